@@ -1,0 +1,1 @@
+//! Generic branch-and-bound engine over boxes (built with the baseline).

@@ -1,0 +1,187 @@
+//! Command-line interface: the subcommands of the pipeline and their exit codes (0 success,
+//! 1 failure while running, 2 bad input). Each stage owns its argument struct.
+
+use crate::error::CliError;
+use crate::system::{self, System};
+use clap::{Parser, Subcommand};
+use std::path::PathBuf;
+
+#[derive(Parser, Debug)]
+#[command(
+    name = "dosverify",
+    version,
+    about = "Find, certify and use the domain of stabilization of x+ = f(x,u) with inputs in a box"
+)]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+pub enum Command {
+    /// Validate a system file and print dimensions, equilibrium residual and linearization.
+    System(SystemArgs),
+    /// Quadratic Lyapunov baseline (K, P by SDP or LQR) with certified levels c1, c2.
+    Baseline(crate::baseline::BaselineArgs),
+    /// Generate value-function data and train the neural value function.
+    Train(crate::train::TrainArgs),
+    /// Prove conditions C1–C4 for a trained model and write a certificate.
+    Certify(crate::certify::CertifyArgs),
+    /// Re-verify a certificate with the independent checker.
+    Check(CheckArgs),
+    /// Simulate the certified closed loop.
+    Simulate(crate::simulate::SimulateArgs),
+    /// Write an audit report (HTML + Markdown + figures).
+    Report(crate::report::ReportArgs),
+    /// Everything: baseline, train, certify, check, simulate, report.
+    Run(RunArgs),
+}
+
+#[derive(clap::Args, Debug)]
+pub struct SystemArgs {
+    /// System description (JSON).
+    pub file: PathBuf,
+    /// Machine-readable output.
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(clap::Args, Debug)]
+pub struct CheckArgs {
+    /// Certificate (JSON).
+    pub file: PathBuf,
+    /// Machine-readable output.
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(clap::Args, Debug)]
+pub struct RunArgs {
+    /// System description (JSON).
+    pub file: PathBuf,
+    /// Output directory.
+    #[arg(long, default_value = "out")]
+    pub out: PathBuf,
+}
+
+fn fmt_mat(m: &nalgebra::DMatrix<f64>) -> String {
+    let rows: Vec<String> = (0..m.nrows())
+        .map(|i| {
+            let r: Vec<String> = (0..m.ncols())
+                .map(|j| format!("{}", round_sig(m[(i, j)])))
+                .collect();
+            format!("[{}]", r.join(", "))
+        })
+        .collect();
+    format!("[{}]", rows.join(", "))
+}
+
+fn round_sig(x: f64) -> f64 {
+    if x == 0.0 {
+        return 0.0;
+    }
+    let s = 10f64.powi(12 - x.abs().log10().ceil() as i32);
+    (x * s).round() / s
+}
+
+fn run_system(args: &SystemArgs) -> Result<(), CliError> {
+    let sys = System::load(&args.file)?;
+    let (a, b) = sys.linearization();
+    let eig = system::eigenvalues(&a);
+    let stab = system::stabilizable(&a, &b);
+    if args.json {
+        let v = serde_json::json!({
+            "name": sys.spec.name,
+            "states": sys.spec.states,
+            "inputs": sys.spec.inputs,
+            "n": sys.n,
+            "m": sys.m,
+            "x_eq": sys.x_eq,
+            "u_eq": sys.u_eq,
+            "equilibrium_residual": sys.equilibrium_residual,
+            "A": (0..sys.n).map(|i| (0..sys.n).map(|j| a[(i, j)]).collect::<Vec<_>>()).collect::<Vec<_>>(),
+            "B": (0..sys.n).map(|i| (0..sys.m).map(|j| b[(i, j)]).collect::<Vec<_>>()).collect::<Vec<_>>(),
+            "eigenvalues": eig.iter().map(|c| [c.re, c.im]).collect::<Vec<_>>(),
+            "stabilizable": stab,
+            "hull_exact": sys.hull_exact,
+        });
+        println!("{}", serde_json::to_string_pretty(&v).expect("json"));
+        return Ok(());
+    }
+    println!("system    {}  ({})", sys.spec.name, sys.file);
+    println!("states    n = {}: {}", sys.n, sys.spec.states.join(", "));
+    println!("inputs    m = {}: {}", sys.m, sys.spec.inputs.join(", "));
+    let bx = |v: &[crate::interval::Interval]| {
+        v.iter()
+            .map(|i| format!("[{}, {}]", i.lo, i.hi))
+            .collect::<Vec<_>>()
+            .join(" x ")
+    };
+    println!("U         {}", bx(&sys.input_box));
+    println!("X         {}", bx(&sys.domain));
+    println!("x*        {:?}   u* {:?}", sys.x_eq, sys.u_eq);
+    println!(
+        "residual  |f(x*,u*) - x*| = {:.3e}",
+        sys.equilibrium_residual
+    );
+    println!("A = {}", fmt_mat(&a));
+    println!("B = {}ᵀ", fmt_mat(&b.transpose()));
+    let es: Vec<String> = eig
+        .iter()
+        .map(|c| {
+            if c.im.abs() < 1e-12 {
+                format!("{:.4}", c.re)
+            } else {
+                format!("{:.4}{:+.4}i", c.re, c.im)
+            }
+        })
+        .collect();
+    println!(
+        "eig(A)    {}   (|λ| max = {:.4})",
+        es.join(", "),
+        eig.iter().map(|c| c.norm()).fold(0.0, f64::max)
+    );
+    let unstable = eig.iter().any(|c| c.norm() >= 1.0);
+    println!(
+        "x* is {} without control; (A, B) is {}",
+        if unstable { "unstable" } else { "stable" },
+        if stab {
+            "stabilizable"
+        } else {
+            "NOT stabilizable"
+        }
+    );
+    println!(
+        "F{{x}} hull {}",
+        if sys.hull_exact {
+            "exact (each input enters each component once, affinely)"
+        } else {
+            "over-approximated by interval evaluation"
+        }
+    );
+    Ok(())
+}
+
+fn run_check(_args: &CheckArgs) -> Result<(), CliError> {
+    Err(CliError::Failed(
+        "`dosverify check` is not built yet".into(),
+    ))
+}
+
+fn run_run(_args: &RunArgs) -> Result<(), CliError> {
+    Err(CliError::Failed("`dosverify run` is not built yet".into()))
+}
+
+/// Run the parsed command; the caller maps the error to an exit code.
+pub fn dispatch(cli: &Cli) -> Result<(), CliError> {
+    match &cli.command {
+        Command::System(a) => run_system(a),
+        Command::Baseline(a) => crate::baseline::run(a),
+        Command::Train(a) => crate::train::run(a),
+        Command::Certify(a) => crate::certify::run(a),
+        Command::Check(a) => run_check(a),
+        Command::Simulate(a) => crate::simulate::run(a),
+        Command::Report(a) => crate::report::run(a),
+        Command::Run(a) => run_run(a),
+    }
+}

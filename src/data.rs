@@ -1,0 +1,1 @@
+//! Trajectory-sampled finite-horizon value data (paper §V-A).

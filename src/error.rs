@@ -1,0 +1,87 @@
+//! Error types for user input: every message names the file and the field, and maps to exit
+//! code 2 at the command line.
+
+use std::fmt;
+
+/// Bad user input (a file that is missing, malformed or inconsistent).
+#[derive(Clone, Debug, PartialEq)]
+pub struct InputError {
+    pub file: String,
+    /// JSON path of the offending field, e.g. `dynamics[1]` or `training.n_traj`.
+    pub field: String,
+    pub message: String,
+}
+
+impl InputError {
+    pub fn new(
+        file: impl Into<String>,
+        field: impl Into<String>,
+        message: impl Into<String>,
+    ) -> Self {
+        InputError {
+            file: file.into(),
+            field: field.into(),
+            message: message.into(),
+        }
+    }
+}
+
+impl fmt::Display for InputError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        if self.field.is_empty() {
+            write!(f, "{}: {}", self.file, self.message)
+        } else {
+            write!(f, "{}: field `{}`: {}", self.file, self.field, self.message)
+        }
+    }
+}
+
+impl std::error::Error for InputError {}
+
+/// Errors of a command: bad input (exit 2) or a failure while running (exit 1).
+#[derive(Debug, thiserror::Error)]
+pub enum CliError {
+    #[error("{0}")]
+    Input(#[from] InputError),
+    #[error("{0}")]
+    Failed(String),
+}
+
+impl CliError {
+    pub fn exit_code(&self) -> i32 {
+        match self {
+            CliError::Input(_) => 2,
+            CliError::Failed(_) => 1,
+        }
+    }
+}
+
+/// Read a JSON file into `T`, naming the file and the failing field on error.
+pub fn read_json<T: serde::de::DeserializeOwned>(path: &std::path::Path) -> Result<T, InputError> {
+    let file = path.display().to_string();
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| InputError::new(&file, "", format!("cannot read: {e}")))?;
+    parse_json(&text, &file)
+}
+
+/// Parse JSON text into `T`; serde's message names the unknown or missing field and the line.
+pub fn parse_json<T: serde::de::DeserializeOwned>(text: &str, file: &str) -> Result<T, InputError> {
+    serde_json::from_str(text).map_err(|e| {
+        let msg = e.to_string();
+        let field = field_from_serde(&msg);
+        InputError::new(file, field, msg)
+    })
+}
+
+fn field_from_serde(msg: &str) -> String {
+    // serde messages look like "unknown field `foo`, expected ..." or "missing field `bar`".
+    for key in ["unknown field `", "missing field `"] {
+        if let Some(i) = msg.find(key) {
+            let rest = &msg[i + key.len()..];
+            if let Some(j) = rest.find('`') {
+                return rest[..j].to_string();
+            }
+        }
+    }
+    String::new()
+}

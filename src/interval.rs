@@ -1,0 +1,624 @@
+//! Outward-rounded interval arithmetic: the one `Interval` type every claim of the certifier rests
+//! on. Guarantee: for every operation, the exact real result for any arguments inside the operand
+//! intervals lies inside the returned interval (basic operations are rounded to nearest and then
+//! widened one ulp outward; libm functions are widened by `LIBM_ULPS`). An empty or NaN result is
+//! represented as the entire line `[-inf, inf]`, never as a silently narrow interval.
+
+use serde::{Deserialize, Serialize};
+use std::f64::consts::{FRAC_PI_2, PI};
+use std::ops::{Add, Div, Mul, Neg, Sub};
+
+/// Outward widening applied to libm results (sin, exp, ...), in ulps.
+pub const LIBM_ULPS: u32 = 4;
+
+/// Directed-rounding helpers on `f64`: `*_up` is `>=` the exact result, `*_down` is `<=`.
+pub mod round {
+    #[inline]
+    pub fn up(x: f64) -> f64 {
+        if x.is_nan() {
+            f64::INFINITY
+        } else {
+            x.next_up()
+        }
+    }
+    #[inline]
+    pub fn down(x: f64) -> f64 {
+        if x.is_nan() {
+            f64::NEG_INFINITY
+        } else {
+            x.next_down()
+        }
+    }
+    /// Widen by `k` ulps upward.
+    #[inline]
+    pub fn up_n(mut x: f64, k: u32) -> f64 {
+        for _ in 0..k {
+            x = up(x);
+        }
+        x
+    }
+    #[inline]
+    pub fn down_n(mut x: f64, k: u32) -> f64 {
+        for _ in 0..k {
+            x = down(x);
+        }
+        x
+    }
+    #[inline]
+    pub fn add_up(a: f64, b: f64) -> f64 {
+        up(a + b)
+    }
+    #[inline]
+    pub fn add_down(a: f64, b: f64) -> f64 {
+        down(a + b)
+    }
+    #[inline]
+    pub fn sub_up(a: f64, b: f64) -> f64 {
+        up(a - b)
+    }
+    #[inline]
+    pub fn sub_down(a: f64, b: f64) -> f64 {
+        down(a - b)
+    }
+    #[inline]
+    pub fn mul_up(a: f64, b: f64) -> f64 {
+        let p = a * b;
+        // 0 * x is exact; skipping the widening keeps exact zeros exact.
+        if p == 0.0 && (a == 0.0 || b == 0.0) {
+            0.0
+        } else {
+            up(p)
+        }
+    }
+    #[inline]
+    pub fn mul_down(a: f64, b: f64) -> f64 {
+        let p = a * b;
+        if p == 0.0 && (a == 0.0 || b == 0.0) {
+            0.0
+        } else {
+            down(p)
+        }
+    }
+    #[inline]
+    pub fn div_up(a: f64, b: f64) -> f64 {
+        let q = a / b;
+        if q == 0.0 && a == 0.0 {
+            0.0
+        } else {
+            up(q)
+        }
+    }
+    #[inline]
+    pub fn div_down(a: f64, b: f64) -> f64 {
+        let q = a / b;
+        if q == 0.0 && a == 0.0 {
+            0.0
+        } else {
+            down(q)
+        }
+    }
+    #[inline]
+    pub fn sqrt_up(a: f64) -> f64 {
+        let s = a.sqrt();
+        if s == 0.0 {
+            0.0
+        } else {
+            up(s)
+        }
+    }
+    #[inline]
+    pub fn sqrt_down(a: f64) -> f64 {
+        let s = a.max(0.0).sqrt();
+        if s == 0.0 {
+            0.0
+        } else {
+            down(s).max(0.0)
+        }
+    }
+    /// Upper bound on `Σ a_i b_i`.
+    pub fn dot_up(a: &[f64], b: &[f64]) -> f64 {
+        a.iter()
+            .zip(b)
+            .fold(0.0, |s, (x, y)| add_up(s, mul_up(*x, *y)))
+    }
+    /// Lower bound on `Σ a_i b_i`.
+    pub fn dot_down(a: &[f64], b: &[f64]) -> f64 {
+        a.iter()
+            .zip(b)
+            .fold(0.0, |s, (x, y)| add_down(s, mul_down(*x, *y)))
+    }
+}
+
+/// A closed interval `[lo, hi]` of reals (ends may be infinite).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Interval {
+    pub lo: f64,
+    pub hi: f64,
+}
+
+impl Default for Interval {
+    fn default() -> Self {
+        Interval::ZERO
+    }
+}
+
+impl Interval {
+    pub const ZERO: Interval = Interval { lo: 0.0, hi: 0.0 };
+    pub const ONE: Interval = Interval { lo: 1.0, hi: 1.0 };
+    pub const ENTIRE: Interval = Interval {
+        lo: f64::NEG_INFINITY,
+        hi: f64::INFINITY,
+    };
+
+    /// `[lo, hi]`; a NaN end or `lo > hi` gives the entire line (the safe answer).
+    #[inline]
+    pub fn new(lo: f64, hi: f64) -> Interval {
+        if lo.is_nan() || hi.is_nan() || lo > hi {
+            Interval::ENTIRE
+        } else {
+            Interval { lo, hi }
+        }
+    }
+    #[inline]
+    pub fn point(x: f64) -> Interval {
+        Interval::new(x, x)
+    }
+    #[inline]
+    pub fn is_point(&self) -> bool {
+        self.lo == self.hi
+    }
+    #[inline]
+    pub fn is_finite(&self) -> bool {
+        self.lo.is_finite() && self.hi.is_finite()
+    }
+    /// Midpoint (a plain f64 inside the interval; not rounded in any direction).
+    #[inline]
+    pub fn mid(&self) -> f64 {
+        if self.lo == self.hi {
+            return self.lo;
+        }
+        let m = 0.5 * self.lo + 0.5 * self.hi;
+        if m.is_finite() {
+            m.clamp(self.lo, self.hi)
+        } else if self.lo.is_finite() {
+            self.lo
+        } else if self.hi.is_finite() {
+            self.hi
+        } else {
+            0.0
+        }
+    }
+    /// Upper bound on the width.
+    #[inline]
+    pub fn width(&self) -> f64 {
+        round::sub_up(self.hi, self.lo)
+    }
+    /// Upper bound on the radius around `mid()`.
+    #[inline]
+    pub fn rad(&self) -> f64 {
+        let m = self.mid();
+        round::sub_up(self.hi, m).max(round::sub_up(m, self.lo))
+    }
+    /// Largest absolute value.
+    #[inline]
+    pub fn mag(&self) -> f64 {
+        self.lo.abs().max(self.hi.abs())
+    }
+    /// Smallest absolute value.
+    #[inline]
+    pub fn mig(&self) -> f64 {
+        if self.lo <= 0.0 && self.hi >= 0.0 {
+            0.0
+        } else {
+            self.lo.abs().min(self.hi.abs())
+        }
+    }
+    #[inline]
+    pub fn contains(&self, x: f64) -> bool {
+        self.lo <= x && x <= self.hi
+    }
+    #[inline]
+    pub fn contains_zero(&self) -> bool {
+        self.lo <= 0.0 && 0.0 <= self.hi
+    }
+    #[inline]
+    pub fn subset_of(&self, other: &Interval) -> bool {
+        other.lo <= self.lo && self.hi <= other.hi
+    }
+    #[inline]
+    pub fn hull(&self, other: &Interval) -> Interval {
+        Interval::new(self.lo.min(other.lo), self.hi.max(other.hi))
+    }
+    #[inline]
+    pub fn intersect(&self, other: &Interval) -> Option<Interval> {
+        let lo = self.lo.max(other.lo);
+        let hi = self.hi.min(other.hi);
+        if lo <= hi {
+            Some(Interval { lo, hi })
+        } else {
+            None
+        }
+    }
+
+    /// `x²`, tight (non-negative, unlike `x*x` for intervals containing 0).
+    pub fn sqr(self) -> Interval {
+        let a = self.mig();
+        let b = self.mag();
+        Interval::new(round::mul_down(a, a), round::mul_up(b, b))
+    }
+
+    /// Integer power, tight for even powers.
+    pub fn powi(self, k: i32) -> Interval {
+        if k == 0 {
+            return Interval::ONE;
+        }
+        if k < 0 {
+            return Interval::ONE / self.powi(-k);
+        }
+        if k == 1 {
+            return self;
+        }
+        if k == 2 {
+            return self.sqr();
+        }
+        if k % 2 == 0 {
+            let lo = pow_down(self.mig(), k as u32);
+            let hi = pow_up(self.mag(), k as u32);
+            Interval::new(lo, hi)
+        } else {
+            // Odd powers are monotone increasing.
+            let lo = if self.lo >= 0.0 {
+                pow_down(self.lo, k as u32)
+            } else {
+                -pow_up(-self.lo, k as u32)
+            };
+            let hi = if self.hi >= 0.0 {
+                pow_up(self.hi, k as u32)
+            } else {
+                -pow_down(-self.hi, k as u32)
+            };
+            Interval::new(lo, hi)
+        }
+    }
+
+    /// `x^y` for real `y`, defined as `exp(y·ln x)` on `x > 0` (the part of `self` at or below 0 is
+    /// outside the domain; an interval entirely outside gives the entire line).
+    pub fn powf(self, y: Interval) -> Interval {
+        if y.is_point() && y.lo == y.lo.trunc() && y.lo.abs() < 1e9 {
+            return self.powi(y.lo as i32);
+        }
+        if self.hi <= 0.0 {
+            return Interval::ENTIRE;
+        }
+        if self.lo <= 0.0 && y.lo > 0.0 {
+            // x^y -> 0 as x -> 0+ for positive y.
+            let pos = Interval::new(f64::MIN_POSITIVE, self.hi);
+            let r = (y * pos.ln()).exp();
+            return Interval::new(0.0, r.hi);
+        }
+        let x = Interval::new(self.lo.max(0.0), self.hi);
+        (y * x.ln()).exp()
+    }
+
+    pub fn sqrt(self) -> Interval {
+        if self.hi < 0.0 {
+            return Interval::ENTIRE;
+        }
+        Interval::new(round::sqrt_down(self.lo.max(0.0)), round::sqrt_up(self.hi))
+    }
+
+    pub fn exp(self) -> Interval {
+        if self.is_point() && self.lo == 0.0 {
+            return Interval::ONE;
+        }
+        let lo = round::down_n(self.lo.exp(), LIBM_ULPS).max(0.0);
+        let hi = round::up_n(self.hi.exp(), LIBM_ULPS);
+        Interval::new(lo, hi)
+    }
+
+    /// Natural logarithm on the part of `self` above 0 (`ln` of an interval reaching 0 has
+    /// lower end `-inf`).
+    pub fn ln(self) -> Interval {
+        if self.hi <= 0.0 {
+            return Interval::ENTIRE;
+        }
+        if self.is_point() && self.lo == 1.0 {
+            return Interval::ZERO;
+        }
+        let lo = if self.lo <= 0.0 {
+            f64::NEG_INFINITY
+        } else {
+            round::down_n(self.lo.ln(), LIBM_ULPS)
+        };
+        Interval::new(lo, round::up_n(self.hi.ln(), LIBM_ULPS))
+    }
+
+    pub fn tanh(self) -> Interval {
+        if self.is_point() && self.lo == 0.0 {
+            return Interval::ZERO;
+        }
+        let lo = round::down_n(self.lo.tanh(), LIBM_ULPS).max(-1.0);
+        let hi = round::up_n(self.hi.tanh(), LIBM_ULPS).min(1.0);
+        Interval::new(lo, hi)
+    }
+
+    pub fn sin(self) -> Interval {
+        if self.is_point() && self.lo == 0.0 {
+            return Interval::ZERO;
+        }
+        // sin(x) = cos(x - pi/2); shift with outward rounding (pi/2 itself is inexact, so the
+        // shift is widened by an extra ulp of the argument scale).
+        let shifted = self - Interval::new(round::down(FRAC_PI_2), round::up(FRAC_PI_2));
+        shifted.cos()
+    }
+
+    pub fn cos(self) -> Interval {
+        if !self.is_finite() || self.width() >= 2.0 * PI {
+            return Interval::new(-1.0, 1.0);
+        }
+        if self.is_point() && self.lo == 0.0 {
+            return Interval::ONE;
+        }
+        let lo_c = self.lo.cos();
+        let hi_c = self.hi.cos();
+        let mut lo = lo_c.min(hi_c);
+        let mut hi = lo_c.max(hi_c);
+        // Extrema of cos at k*pi: include +1 at even k, -1 at odd k inside the interval. The
+        // candidate k's are found with margins so rounding in the division cannot skip one.
+        let k_lo = ((self.lo / PI) - 1e-9).floor() as i64 - 1;
+        let k_hi = ((self.hi / PI) + 1e-9).ceil() as i64 + 1;
+        for k in k_lo..=k_hi {
+            let kp = Interval::point(k as f64) * Interval::new(round::down(PI), round::up(PI));
+            // If k*pi possibly lies within [lo, hi], include the extremum.
+            if kp.hi >= self.lo && kp.lo <= self.hi {
+                if k.rem_euclid(2) == 0 {
+                    hi = 1.0;
+                } else {
+                    lo = -1.0;
+                }
+            }
+        }
+        Interval::new(
+            round::down_n(lo, LIBM_ULPS).max(-1.0),
+            round::up_n(hi, LIBM_ULPS).min(1.0),
+        )
+    }
+
+    /// `tan` on an interval that does not contain a pole; otherwise the entire line.
+    pub fn tan(self) -> Interval {
+        if self.is_point() && self.lo == 0.0 {
+            return Interval::ZERO;
+        }
+        if !self.is_finite() || self.width() >= PI {
+            return Interval::ENTIRE;
+        }
+        // Poles at pi/2 + k*pi; check with a margin.
+        let k_lo = ((self.lo - FRAC_PI_2) / PI - 1e-9).floor() as i64 - 1;
+        let k_hi = ((self.hi - FRAC_PI_2) / PI + 1e-9).ceil() as i64 + 1;
+        for k in k_lo..=k_hi {
+            let pole = Interval::new(round::down(FRAC_PI_2), round::up(FRAC_PI_2))
+                + Interval::point(k as f64) * Interval::new(round::down(PI), round::up(PI));
+            if pole.hi >= self.lo && pole.lo <= self.hi {
+                return Interval::ENTIRE;
+            }
+        }
+        Interval::new(
+            round::down_n(self.lo.tan(), LIBM_ULPS),
+            round::up_n(self.hi.tan(), LIBM_ULPS),
+        )
+    }
+
+    pub fn abs(self) -> Interval {
+        Interval::new(self.mig(), self.mag())
+    }
+
+    pub fn min(self, o: Interval) -> Interval {
+        Interval::new(self.lo.min(o.lo), self.hi.min(o.hi))
+    }
+
+    pub fn max(self, o: Interval) -> Interval {
+        Interval::new(self.lo.max(o.lo), self.hi.max(o.hi))
+    }
+
+    /// `max(x, 0)`.
+    pub fn relu(self) -> Interval {
+        Interval::new(self.lo.max(0.0), self.hi.max(0.0))
+    }
+}
+
+/// Lower bound on `x^k` for `x >= 0` (repeated rounded multiplication).
+fn pow_down(x: f64, k: u32) -> f64 {
+    let mut r = 1.0;
+    for _ in 0..k {
+        r = round::mul_down(r, x);
+    }
+    r.max(0.0)
+}
+
+/// Upper bound on `x^k` for `x >= 0`.
+fn pow_up(x: f64, k: u32) -> f64 {
+    let mut r = 1.0;
+    for _ in 0..k {
+        r = round::mul_up(r, x);
+    }
+    r
+}
+
+impl Add for Interval {
+    type Output = Interval;
+    #[inline]
+    fn add(self, o: Interval) -> Interval {
+        Interval::new(round::add_down(self.lo, o.lo), round::add_up(self.hi, o.hi))
+    }
+}
+
+impl Sub for Interval {
+    type Output = Interval;
+    #[inline]
+    fn sub(self, o: Interval) -> Interval {
+        Interval::new(round::sub_down(self.lo, o.hi), round::sub_up(self.hi, o.lo))
+    }
+}
+
+impl Neg for Interval {
+    type Output = Interval;
+    #[inline]
+    fn neg(self) -> Interval {
+        Interval {
+            lo: -self.hi,
+            hi: -self.lo,
+        }
+    }
+}
+
+impl Mul for Interval {
+    type Output = Interval;
+    #[inline]
+    fn mul(self, o: Interval) -> Interval {
+        if self.is_point() && o.is_point() {
+            return Interval::new(round::mul_down(self.lo, o.lo), round::mul_up(self.lo, o.lo));
+        }
+        // 0 * inf is treated as 0 (the products of finite reals inside the operands).
+        let m = |a: f64, b: f64, up: bool| -> f64 {
+            if a == 0.0 || b == 0.0 {
+                0.0
+            } else if up {
+                round::mul_up(a, b)
+            } else {
+                round::mul_down(a, b)
+            }
+        };
+        let lo = m(self.lo, o.lo, false)
+            .min(m(self.lo, o.hi, false))
+            .min(m(self.hi, o.lo, false))
+            .min(m(self.hi, o.hi, false));
+        let hi = m(self.lo, o.lo, true)
+            .max(m(self.lo, o.hi, true))
+            .max(m(self.hi, o.lo, true))
+            .max(m(self.hi, o.hi, true));
+        Interval::new(lo, hi)
+    }
+}
+
+impl Div for Interval {
+    type Output = Interval;
+    /// Division; a divisor containing 0 gives the entire line (the hull of the two-piece
+    /// extended result), except `0 / y` which is exactly 0.
+    #[inline]
+    fn div(self, o: Interval) -> Interval {
+        if self.is_point() && self.lo == 0.0 && !(o.is_point() && o.lo == 0.0) {
+            return Interval::ZERO;
+        }
+        if o.contains_zero() {
+            return Interval::ENTIRE;
+        }
+        let d = |a: f64, b: f64, up: bool| -> f64 {
+            if up {
+                round::div_up(a, b)
+            } else {
+                round::div_down(a, b)
+            }
+        };
+        let lo = d(self.lo, o.lo, false)
+            .min(d(self.lo, o.hi, false))
+            .min(d(self.hi, o.lo, false))
+            .min(d(self.hi, o.hi, false));
+        let hi = d(self.lo, o.lo, true)
+            .max(d(self.lo, o.hi, true))
+            .max(d(self.hi, o.lo, true))
+            .max(d(self.hi, o.hi, true));
+        Interval::new(lo, hi)
+    }
+}
+
+macro_rules! scalar_ops {
+    ($($tr:ident $f:ident),*) => {$(
+        impl $tr<f64> for Interval {
+            type Output = Interval;
+            #[inline]
+            fn $f(self, o: f64) -> Interval {
+                self.$f(Interval::point(o))
+            }
+        }
+        impl $tr<Interval> for f64 {
+            type Output = Interval;
+            #[inline]
+            fn $f(self, o: Interval) -> Interval {
+                Interval::point(self).$f(o)
+            }
+        }
+    )*};
+}
+scalar_ops!(Add add, Sub sub, Mul mul, Div div);
+
+/// A box: one interval per coordinate.
+pub type IBox = Vec<Interval>;
+
+/// Volume of a box, rounded down (a sound lower bound).
+pub fn volume_down(b: &[Interval]) -> f64 {
+    b.iter().fold(1.0, |v, i| {
+        round::mul_down(v, round::sub_down(i.hi, i.lo).max(0.0))
+    })
+}
+
+/// Volume of a box, rounded up.
+pub fn volume_up(b: &[Interval]) -> f64 {
+    b.iter().fold(1.0, |v, i| round::mul_up(v, i.width()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sqr_is_tighter_than_mul() {
+        let x = Interval::new(-1.0, 2.0);
+        assert_eq!(x.sqr().lo, 0.0);
+        assert!((x * x).lo < 0.0);
+        assert!(x.sqr().hi >= 4.0);
+    }
+
+    #[test]
+    fn division_by_zero_containing_is_entire() {
+        let r = Interval::new(1.0, 2.0) / Interval::new(-1.0, 1.0);
+        assert_eq!(r, Interval::ENTIRE);
+        assert_eq!(Interval::ZERO / Interval::new(-1.0, 1.0), Interval::ZERO);
+    }
+
+    #[test]
+    fn cos_covers_extrema() {
+        let r = Interval::new(-0.1, 0.1).cos();
+        assert_eq!(r.hi, 1.0);
+        let r = Interval::new(3.0, 3.3).cos();
+        assert_eq!(r.lo, -1.0);
+        let r = Interval::new(1.0, 1.2).sin();
+        assert!(r.contains(1.0f64.sin()) && r.contains(1.2f64.sin()));
+        assert!(r.hi < 1.0);
+    }
+
+    #[test]
+    fn odd_zero_point_is_exact() {
+        assert_eq!(Interval::ZERO.sin(), Interval::ZERO);
+        assert_eq!(Interval::ZERO.tanh(), Interval::ZERO);
+        assert_eq!(Interval::ZERO.exp(), Interval::ONE);
+    }
+
+    #[test]
+    fn log_and_sqrt_near_zero() {
+        let l = Interval::new(0.0, 1.0).ln();
+        assert_eq!(l.lo, f64::NEG_INFINITY);
+        assert!(l.hi >= 0.0);
+        let s = Interval::new(-1e-300, 4.0).sqrt();
+        assert_eq!(s.lo, 0.0);
+        assert!(s.hi >= 2.0);
+    }
+
+    #[test]
+    fn huge_powers_do_not_wrap() {
+        let r = Interval::new(-10.0, 10.0).powi(400);
+        assert_eq!(r.lo, 0.0);
+        assert_eq!(r.hi, f64::INFINITY);
+        let r = Interval::new(-2.0, -1.0).powi(3);
+        assert!(r.lo <= -8.0 && r.hi >= -1.0);
+    }
+}

@@ -1,0 +1,23 @@
+//! dosverify: find, certify and use the domain of stabilization (DOS) of an input-constrained
+//! discrete-time system `x+ = f(x, u)`. Every "proved" claim rests on outward-rounded interval
+//! arithmetic; solver and sampling results are hints that are re-verified.
+
+pub mod baseline;
+pub mod bnb;
+pub mod certify;
+pub mod cli;
+pub mod data;
+pub mod error;
+pub mod expr;
+pub mod interval;
+pub mod nn;
+pub mod report;
+pub mod simulate;
+pub mod system;
+pub mod tape;
+pub mod train;
+
+pub use dosverify_check::schema;
+
+/// The tool version written into models and certificates.
+pub const TOOL_VERSION: &str = env!("CARGO_PKG_VERSION");

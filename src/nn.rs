@@ -1,0 +1,1 @@
+//! ReLU MLP with hand-written forward/backward passes and Adam.

@@ -1,0 +1,436 @@
+//! The system `x+ = f(x, u)` a user describes in JSON: loading, validation and compiled
+//! evaluation. Guarantees: a `System` that loads has finite, non-empty boxes `U` and `X`, an
+//! equilibrium inside them whose residual `|f(x*, u*) − x*|` is within the stated tolerance, and
+//! dynamics that parse; every error names the file and the field.
+
+use crate::error::InputError;
+use crate::expr::{self, Expr};
+use crate::interval::Interval;
+use crate::schema::SystemSpec;
+use crate::tape::{GradScratch, Tape};
+use nalgebra::{Complex, DMatrix};
+use std::cell::RefCell;
+use std::path::Path;
+
+/// Relative tolerance for the equilibrium residual `|f(x*,u*) − x*|∞ ≤ tol·(1 + |x*|∞)`.
+pub const EQUILIBRIUM_TOL: f64 = 1e-9;
+
+#[derive(Clone, Debug)]
+pub struct System {
+    pub spec: SystemSpec,
+    /// Where it was read from (for messages).
+    pub file: String,
+    pub n: usize,
+    pub m: usize,
+    pub x_eq: Vec<f64>,
+    pub u_eq: Vec<f64>,
+    pub input_box: Vec<Interval>,
+    pub domain: Vec<Interval>,
+    pub exprs: Vec<Expr>,
+    /// `max_i |f_i(x*, u*) − x*_i|` in f64.
+    pub equilibrium_residual: f64,
+    /// Whether `image_hull` is exact: each input occurs at most once in each component, and
+    /// only affinely (then interval evaluation over `U` is the exact range, up to rounding).
+    pub hull_exact: bool,
+    tape: Tape,
+}
+
+thread_local! {
+    static SCRATCH: RefCell<Vec<f64>> = const { RefCell::new(Vec::new()) };
+    static ISCRATCH: RefCell<Vec<Interval>> = const { RefCell::new(Vec::new()) };
+}
+
+fn check_box(
+    file: &str,
+    field: &str,
+    b: &[[f64; 2]],
+    len: usize,
+    what: &str,
+) -> Result<Vec<Interval>, InputError> {
+    if b.len() != len {
+        return Err(InputError::new(
+            file,
+            field,
+            format!("has {} entries but there are {len} {what}", b.len()),
+        ));
+    }
+    b.iter()
+        .enumerate()
+        .map(|(i, [lo, hi])| {
+            if !lo.is_finite() || !hi.is_finite() {
+                Err(InputError::new(
+                    file,
+                    format!("{field}[{i}]"),
+                    "bounds must be finite",
+                ))
+            } else if lo > hi {
+                Err(InputError::new(
+                    file,
+                    format!("{field}[{i}]"),
+                    format!("empty interval [{lo}, {hi}] (lower end above upper end)"),
+                ))
+            } else {
+                Ok(Interval::new(*lo, *hi))
+            }
+        })
+        .collect()
+}
+
+fn check_names(
+    file: &str,
+    field: &str,
+    names: &[String],
+    taken: &mut Vec<String>,
+) -> Result<(), InputError> {
+    for (i, s) in names.iter().enumerate() {
+        let ok = !s.is_empty()
+            && s.chars()
+                .next()
+                .is_some_and(|c| c.is_alphabetic() || c == '_')
+            && s.chars().all(|c| c.is_alphanumeric() || c == '_');
+        if !ok {
+            return Err(InputError::new(
+                file,
+                format!("{field}[{i}]"),
+                format!("'{s}' is not a valid name"),
+            ));
+        }
+        if expr::Func::from_name(s).is_some() || s == "pi" {
+            return Err(InputError::new(
+                file,
+                format!("{field}[{i}]"),
+                format!("'{s}' is reserved"),
+            ));
+        }
+        if taken.contains(s) {
+            return Err(InputError::new(
+                file,
+                format!("{field}[{i}]"),
+                format!("'{s}' is defined twice"),
+            ));
+        }
+        taken.push(s.clone());
+    }
+    Ok(())
+}
+
+/// Whether input variable `v` enters `e` at most once and only affinely.
+fn affine_once(e: &Expr, v: usize) -> bool {
+    use crate::expr::BinOp;
+    fn free(e: &Expr, v: usize) -> bool {
+        expr::occurrences(e, v) == 0
+    }
+    match e {
+        Expr::Num(_) | Expr::Var(_) => true,
+        Expr::Neg(a) => affine_once(a, v),
+        Expr::Bin(BinOp::Add | BinOp::Sub, a, b) => {
+            expr::occurrences(e, v) <= 1 && affine_once(a, v) && affine_once(b, v)
+        }
+        Expr::Bin(BinOp::Mul, a, b) => {
+            (free(a, v) && affine_once(b, v)) || (free(b, v) && affine_once(a, v))
+        }
+        Expr::Bin(BinOp::Div, a, b) => free(b, v) && affine_once(a, v),
+        _ => free(e, v),
+    }
+}
+
+impl System {
+    /// Read and validate a system file.
+    pub fn load(path: &Path) -> Result<System, InputError> {
+        let spec: SystemSpec = crate::error::read_json(path)?;
+        System::from_spec(spec, &path.display().to_string())
+    }
+
+    /// Validate a parsed description; `file` is used in messages.
+    pub fn from_spec(spec: SystemSpec, file: &str) -> Result<System, InputError> {
+        let n = spec.states.len();
+        let m = spec.inputs.len();
+        if n == 0 {
+            return Err(InputError::new(
+                file,
+                "states",
+                "at least one state is needed",
+            ));
+        }
+        if m == 0 {
+            return Err(InputError::new(
+                file,
+                "inputs",
+                "at least one input is needed",
+            ));
+        }
+        let mut taken = Vec::new();
+        check_names(file, "states", &spec.states, &mut taken)?;
+        check_names(file, "inputs", &spec.inputs, &mut taken)?;
+        for (k, v) in &spec.params {
+            if taken.contains(k) {
+                return Err(InputError::new(
+                    file,
+                    format!("params.{k}"),
+                    "shadows a state or input",
+                ));
+            }
+            if !v.is_finite() {
+                return Err(InputError::new(
+                    file,
+                    format!("params.{k}"),
+                    "must be finite",
+                ));
+            }
+        }
+        if spec.dynamics.len() != n {
+            return Err(InputError::new(
+                file,
+                "dynamics",
+                format!(
+                    "has {} expressions but there are {n} states",
+                    spec.dynamics.len()
+                ),
+            ));
+        }
+        let vars: Vec<String> = spec.states.iter().chain(&spec.inputs).cloned().collect();
+        let mut exprs = Vec::with_capacity(n);
+        for (i, src) in spec.dynamics.iter().enumerate() {
+            let e = expr::parse(src, &vars, &spec.params).map_err(|e| {
+                InputError::new(
+                    file,
+                    format!("dynamics[{i}]"),
+                    format!("{e}\n{}", e.caret(src)),
+                )
+            })?;
+            exprs.push(e);
+        }
+        let input_box = check_box(file, "input_box", &spec.input_box, m, "inputs")?;
+        let domain = check_box(file, "domain", &spec.domain, n, "states")?;
+        let (x_eq, u_eq) = match &spec.equilibrium {
+            Some(eq) => (eq.x.clone(), eq.u.clone()),
+            None => (vec![0.0; n], vec![0.0; m]),
+        };
+        if x_eq.len() != n {
+            return Err(InputError::new(
+                file,
+                "equilibrium.x",
+                format!("needs {n} entries"),
+            ));
+        }
+        if u_eq.len() != m {
+            return Err(InputError::new(
+                file,
+                "equilibrium.u",
+                format!("needs {m} entries"),
+            ));
+        }
+        for (i, (x, d)) in x_eq.iter().zip(&domain).enumerate() {
+            if !x.is_finite() || !(d.lo < *x && *x < d.hi) {
+                return Err(InputError::new(
+                    file,
+                    format!("equilibrium.x[{i}]"),
+                    format!(
+                        "{x} is not in the interior of the domain [{}, {}]",
+                        d.lo, d.hi
+                    ),
+                ));
+            }
+        }
+        for (i, (u, b)) in u_eq.iter().zip(&input_box).enumerate() {
+            if !u.is_finite() || !b.contains(*u) {
+                return Err(InputError::new(
+                    file,
+                    format!("equilibrium.u[{i}]"),
+                    format!("{u} is not in the input box [{}, {}]", b.lo, b.hi),
+                ));
+            }
+        }
+        let tape = Tape::compile(&exprs, n + m);
+        let hull_exact = exprs.iter().all(|e| (n..n + m).all(|v| affine_once(e, v)));
+        let mut sys = System {
+            spec,
+            file: file.to_string(),
+            n,
+            m,
+            x_eq,
+            u_eq,
+            input_box,
+            domain,
+            exprs,
+            equilibrium_residual: 0.0,
+            hull_exact,
+            tape,
+        };
+        let mut fx = vec![0.0; n];
+        sys.step(&sys.x_eq.clone(), &sys.u_eq.clone(), &mut fx);
+        let res = fx
+            .iter()
+            .zip(&sys.x_eq)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
+        let scale = 1.0 + sys.x_eq.iter().map(|x| x.abs()).fold(0.0, f64::max);
+        if !res.is_finite() || res > EQUILIBRIUM_TOL * scale {
+            return Err(InputError::new(
+                file,
+                "equilibrium",
+                format!(
+                    "f(x*, u*) differs from x* by {res:.3e} (tolerance {:.1e}·(1+|x*|))",
+                    EQUILIBRIUM_TOL
+                ),
+            ));
+        }
+        sys.equilibrium_residual = res;
+        Ok(sys)
+    }
+
+    pub fn tape(&self) -> &Tape {
+        &self.tape
+    }
+
+    /// `f(x, u)` in f64; allocation-free after the first call on a thread.
+    #[inline]
+    pub fn step(&self, x: &[f64], u: &[f64], out: &mut [f64]) {
+        SCRATCH.with(|s| {
+            let mut s = s.borrow_mut();
+            let mut vars = [0.0f64; 16];
+            let nv = self.n + self.m;
+            if nv <= 16 {
+                vars[..self.n].copy_from_slice(x);
+                vars[self.n..nv].copy_from_slice(u);
+                self.tape.eval(&vars[..nv], &mut s, out);
+            } else {
+                let v: Vec<f64> = x.iter().chain(u).copied().collect();
+                self.tape.eval(&v, &mut s, out);
+            }
+        })
+    }
+
+    /// Batched `f(x, u)`: structure-of-arrays, `xs[i*len + b]` is state `i` of point `b`,
+    /// `us[j*len + b]` input `j`, result in `out[i*len + b]`. `work` holds the variables and
+    /// `scratch` the tape registers; both are reused across calls.
+    pub fn step_batch(
+        &self,
+        xs: &[f64],
+        us: &[f64],
+        len: usize,
+        work: &mut BatchScratch,
+        out: &mut [f64],
+    ) {
+        work.vars.clear();
+        work.vars.extend_from_slice(&xs[..self.n * len]);
+        work.vars.extend_from_slice(&us[..self.m * len]);
+        self.tape.eval_batch(&work.vars, len, &mut work.regs, out);
+    }
+
+    /// Interval enclosure of `f(x, u)` over boxes `x`, `u`.
+    pub fn step_interval(&self, x: &[Interval], u: &[Interval], out: &mut [Interval]) {
+        ISCRATCH.with(|s| {
+            let mut s = s.borrow_mut();
+            let v: Vec<Interval> = x.iter().chain(u).copied().collect();
+            self.tape.eval(&v, &mut s, out);
+        })
+    }
+
+    /// Value and Jacobians at a point: `jx` is n×n (∂f/∂x), `ju` n×m (∂f/∂u), row-major.
+    pub fn jacobian(&self, x: &[f64], u: &[f64]) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
+        let nv = self.n + self.m;
+        let v: Vec<f64> = x.iter().chain(u).copied().collect();
+        let mut fx = vec![0.0; self.n];
+        let mut jac = vec![0.0; self.n * nv];
+        self.tape
+            .eval_grad(&v, &mut GradScratch::new(), &mut fx, &mut jac);
+        split_jac(&jac, self.n, self.m, fx)
+    }
+
+    /// Interval value and Jacobian enclosures over boxes `x`, `u` (for mean-value forms).
+    pub fn jacobian_interval(
+        &self,
+        x: &[Interval],
+        u: &[Interval],
+    ) -> (Vec<Interval>, Vec<Interval>, Vec<Interval>) {
+        let nv = self.n + self.m;
+        let v: Vec<Interval> = x.iter().chain(u).copied().collect();
+        let mut fx = vec![Interval::ZERO; self.n];
+        let mut jac = vec![Interval::ZERO; self.n * nv];
+        self.tape
+            .eval_grad(&v, &mut GradScratch::new(), &mut fx, &mut jac);
+        split_jac(&jac, self.n, self.m, fx)
+    }
+
+    /// Enclosure of the interval hull of `F{x} = f(x, U)` at a point `x` (natural interval
+    /// extension over `U`). Exact up to rounding when `hull_exact` (each input enters each
+    /// component once and affinely, as in the paper's examples); otherwise an over-approximation.
+    pub fn image_hull(&self, x: &[f64]) -> Vec<Interval> {
+        let xi: Vec<Interval> = x.iter().map(|&v| Interval::point(v)).collect();
+        let mut out = vec![Interval::ZERO; self.n];
+        self.step_interval(&xi, &self.input_box, &mut out);
+        out
+    }
+
+    /// Linearization at the equilibrium: `A = ∂f/∂x`, `B = ∂f/∂u` at `(x*, u*)`.
+    pub fn linearization(&self) -> (DMatrix<f64>, DMatrix<f64>) {
+        let (_, jx, ju) = self.jacobian(&self.x_eq, &self.u_eq);
+        (
+            DMatrix::from_row_slice(self.n, self.n, &jx),
+            DMatrix::from_row_slice(self.n, self.m, &ju),
+        )
+    }
+
+    /// Whether `x` lies in the domain box `X`.
+    pub fn in_domain(&self, x: &[f64]) -> bool {
+        x.iter().zip(&self.domain).all(|(v, d)| d.contains(*v))
+    }
+
+    /// Volume of `X`.
+    pub fn domain_volume(&self) -> f64 {
+        self.domain.iter().map(|d| d.hi - d.lo).product()
+    }
+}
+
+fn split_jac<T: Copy>(jac: &[T], n: usize, m: usize, fx: Vec<T>) -> (Vec<T>, Vec<T>, Vec<T>) {
+    let nv = n + m;
+    let mut jx = Vec::with_capacity(n * n);
+    let mut ju = Vec::with_capacity(n * m);
+    for r in 0..n {
+        jx.extend_from_slice(&jac[r * nv..r * nv + n]);
+        ju.extend_from_slice(&jac[r * nv + n..(r + 1) * nv]);
+    }
+    (fx, jx, ju)
+}
+
+/// Reusable buffers for `System::step_batch`.
+#[derive(Clone, Debug, Default)]
+pub struct BatchScratch {
+    vars: Vec<f64>,
+    regs: Vec<f64>,
+}
+
+/// Eigenvalues of a square matrix (complex).
+pub fn eigenvalues(a: &DMatrix<f64>) -> Vec<Complex<f64>> {
+    a.clone().complex_eigenvalues().iter().copied().collect()
+}
+
+/// PBH test: `(A, B)` is stabilizable iff `rank [A − λI, B] = n` for every eigenvalue with
+/// `|λ| ≥ 1` (discrete time). Numerical (a hint for users; the baseline proves what it uses).
+pub fn stabilizable(a: &DMatrix<f64>, b: &DMatrix<f64>) -> bool {
+    let n = a.nrows();
+    let m = b.ncols();
+    for lam in eigenvalues(a) {
+        if lam.norm() < 1.0 - 1e-12 {
+            continue;
+        }
+        let mut mat = DMatrix::<Complex<f64>>::zeros(n, n + m);
+        for i in 0..n {
+            for j in 0..n {
+                mat[(i, j)] = Complex::new(a[(i, j)], 0.0)
+                    - if i == j { lam } else { Complex::new(0.0, 0.0) };
+            }
+            for j in 0..m {
+                mat[(i, n + j)] = Complex::new(b[(i, j)], 0.0);
+            }
+        }
+        let sv = mat.svd(false, false).singular_values;
+        let smax = sv.iter().fold(0.0f64, |a, &s| a.max(s));
+        let rank = sv.iter().filter(|&&s| s > 1e-10 * smax.max(1.0)).count();
+        if rank < n {
+            return false;
+        }
+    }
+    true
+}
