@@ -44,21 +44,47 @@ pub mod round {
         }
         x
     }
+    /// Rounding error of `s = fl(a + b)` (Knuth's TwoSum): `a + b = s + err` exactly when no
+    /// overflow occurs. Lets us widen only when the sum was inexact, and only on the side the
+    /// exact value lies on.
+    #[inline]
+    fn two_sum_err(a: f64, b: f64, s: f64) -> f64 {
+        let bb = s - a;
+        (a - (s - bb)) + (b - bb)
+    }
     #[inline]
     pub fn add_up(a: f64, b: f64) -> f64 {
-        up(a + b)
+        let s = a + b;
+        if !s.is_finite() {
+            return if s.is_nan() { f64::INFINITY } else { s };
+        }
+        let e = two_sum_err(a, b, s);
+        if e > 0.0 {
+            s.next_up()
+        } else {
+            s
+        }
     }
     #[inline]
     pub fn add_down(a: f64, b: f64) -> f64 {
-        down(a + b)
+        let s = a + b;
+        if !s.is_finite() {
+            return if s.is_nan() { f64::NEG_INFINITY } else { s };
+        }
+        let e = two_sum_err(a, b, s);
+        if e < 0.0 {
+            s.next_down()
+        } else {
+            s
+        }
     }
     #[inline]
     pub fn sub_up(a: f64, b: f64) -> f64 {
-        up(a - b)
+        add_up(a, -b)
     }
     #[inline]
     pub fn sub_down(a: f64, b: f64) -> f64 {
-        down(a - b)
+        add_down(a, -b)
     }
     #[inline]
     pub fn mul_up(a: f64, b: f64) -> f64 {
@@ -281,16 +307,18 @@ impl Interval {
         }
     }
 
-    /// `x^y` for real `y`, defined as `exp(y·ln x)` on `x > 0` (the part of `self` at or below 0 is
-    /// outside the domain; an interval entirely outside gives the entire line).
+    /// `x^y` for real `y`, defined as `exp(y·ln x)` on `x > 0` (and `0^y = 0` for `y > 0`).
+    /// A box that reaches outside the domain gives the entire line: claims never rest on points
+    /// where the expression is undefined.
     pub fn powf(self, y: Interval) -> Interval {
         if y.is_point() && y.lo == y.lo.trunc() && y.lo.abs() < 1e9 {
             return self.powi(y.lo as i32);
         }
-        if self.hi <= 0.0 {
+        // Strict domain: a box reaching outside x >= 0 (x > 0 for y <= 0) gives the entire line.
+        if self.lo < 0.0 || (self.lo == 0.0 && y.lo <= 0.0) {
             return Interval::ENTIRE;
         }
-        if self.lo <= 0.0 && y.lo > 0.0 {
+        if self.lo == 0.0 {
             // x^y -> 0 as x -> 0+ for positive y.
             let pos = Interval::new(f64::MIN_POSITIVE, self.hi);
             let r = (y * pos.ln()).exp();
@@ -300,8 +328,9 @@ impl Interval {
         (y * x.ln()).exp()
     }
 
+    /// Square root; a box reaching below 0 (outside the domain) gives the entire line.
     pub fn sqrt(self) -> Interval {
-        if self.hi < 0.0 {
+        if self.lo < 0.0 {
             return Interval::ENTIRE;
         }
         Interval::new(round::sqrt_down(self.lo.max(0.0)), round::sqrt_up(self.hi))
@@ -316,20 +345,15 @@ impl Interval {
         Interval::new(lo, hi)
     }
 
-    /// Natural logarithm on the part of `self` above 0 (`ln` of an interval reaching 0 has
-    /// lower end `-inf`).
+    /// Natural logarithm; a box reaching 0 or below (outside the domain) gives the entire line.
     pub fn ln(self) -> Interval {
-        if self.hi <= 0.0 {
+        if self.lo <= 0.0 {
             return Interval::ENTIRE;
         }
         if self.is_point() && self.lo == 1.0 {
             return Interval::ZERO;
         }
-        let lo = if self.lo <= 0.0 {
-            f64::NEG_INFINITY
-        } else {
-            round::down_n(self.lo.ln(), LIBM_ULPS)
-        };
+        let lo = round::down_n(self.lo.ln(), LIBM_ULPS);
         Interval::new(lo, round::up_n(self.hi.ln(), LIBM_ULPS))
     }
 
@@ -605,12 +629,17 @@ mod tests {
 
     #[test]
     fn log_and_sqrt_near_zero() {
-        let l = Interval::new(0.0, 1.0).ln();
-        assert_eq!(l.lo, f64::NEG_INFINITY);
-        assert!(l.hi >= 0.0);
-        let s = Interval::new(-1e-300, 4.0).sqrt();
+        assert_eq!(Interval::new(0.0, 1.0).ln(), Interval::ENTIRE);
+        let l = Interval::new(1e-300, 1.0).ln();
+        assert!(l.lo <= (1e-300f64).ln() && l.hi >= 0.0);
+        assert_eq!(Interval::new(-1e-300, 4.0).sqrt(), Interval::ENTIRE);
+        let s = Interval::new(0.0, 4.0).sqrt();
         assert_eq!(s.lo, 0.0);
         assert!(s.hi >= 2.0);
+        // Exact sums are not widened: 0 + 0 stays 0, so sqrt(x^2 + y^2) stays defined.
+        let z = Interval::new(-1.0, 1.0).sqr() + Interval::new(-2.0, 2.0).sqr();
+        assert_eq!(z.lo, 0.0);
+        assert!(z.sqrt().hi >= 5f64.sqrt());
     }
 
     #[test]

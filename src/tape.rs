@@ -112,13 +112,14 @@ impl Scalar for f64 {
     fn abs(self) -> f64 {
         f64::abs(self)
     }
+    /// NaN-propagating (unlike `f64::min`): an undefined argument makes the result undefined.
     #[inline]
     fn min(self, o: f64) -> f64 {
-        f64::min(self, o)
+        nan_min(self, o)
     }
     #[inline]
     fn max(self, o: f64) -> f64 {
-        f64::max(self, o)
+        nan_max(self, o)
     }
     #[inline]
     fn abs_deriv(self) -> f64 {
@@ -216,6 +217,24 @@ impl Scalar for Interval {
             let w = Interval::new(0.0, 1.0);
             (w, w)
         }
+    }
+}
+
+#[inline]
+fn nan_min(a: f64, b: f64) -> f64 {
+    if a.is_nan() || b.is_nan() {
+        f64::NAN
+    } else {
+        a.min(b)
+    }
+}
+
+#[inline]
+fn nan_max(a: f64, b: f64) -> f64 {
+    if a.is_nan() || b.is_nan() {
+        f64::NAN
+    } else {
+        a.max(b)
     }
 }
 
@@ -573,8 +592,8 @@ impl Tape {
                 Op::Sqrt(a) => map1!(a, |x| x.sqrt()),
                 Op::Tanh(a) => map1!(a, |x| x.tanh()),
                 Op::Abs(a) => map1!(a, |x| x.abs()),
-                Op::Min(a, b) => map2!(a, b, |x, y| x.min(y)),
-                Op::Max(a, b) => map2!(a, b, |x, y| x.max(y)),
+                Op::Min(a, b) => map2!(a, b, |x, y| nan_min(x, y)),
+                Op::Max(a, b) => map2!(a, b, |x, y| nan_max(x, y)),
             }
         }
         for (r, &i) in self.outputs.iter().enumerate() {

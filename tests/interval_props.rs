@@ -75,7 +75,7 @@ proptest! {
             let mut v = [0.0];
             tape.eval(&x, &mut fs, &mut v);
             if v[0].is_finite() {
-                prop_assert!(enc[0].contains(v[0]), "f({x:?}) = {} not in {:?}", v[0], enc[0]);
+                prop_assert!(enc[0].contains(v[0]), "{e:?}: f({x:?}) = {} not in {:?}", v[0], enc[0]);
             }
         }
     }
