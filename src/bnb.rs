@@ -1,1 +1,554 @@
-//! Generic branch-and-bound engine over boxes (built with the baseline).
+//! Generic branch-and-bound over boxes: a `Condition` assesses a box (excluded, local, proved,
+//! refuted, unknown, or "split me"), the engine bisects at exactly `0.5*(lo+hi)` (the rule of
+//! `certs/SCHEMA.md`) until every leaf is decided or the budget runs out, and returns the tree in
+//! preorder (lower half first). Guarantees: the leaves cover the region exactly; with no time
+//! limit the output is identical for any thread count (recursion by `rayon::join`, results
+//! concatenated in tree order); a box that still wants to split at `max_depth` becomes
+//! `Unknown("depth limit")`. The engine claims nothing itself: a leaf is as sound as the
+//! `Condition` that judged it.
+
+use crate::interval::{self, Interval};
+use crate::schema::{Leaf, Node, Partition};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::time::{Duration, Instant};
+
+/// What a condition says about one box.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Verdict<W> {
+    /// The box lies outside the set where the condition is asked (leaf `"excluded"`).
+    Excluded,
+    /// The box lies inside the local region (leaf `"local"`, C1 only).
+    Local,
+    /// The condition holds on the whole box.
+    Proved {
+        witness: Option<W>,
+        /// Bound method hint: `"ibp"`, `"mean_value"`, `"crown"`.
+        method: &'static str,
+        /// C4 only: the box lies in `{ω ≤ ω2}`.
+        in_d: Option<bool>,
+    },
+    /// Cannot decide: bisect along the given dimension (or the widest one).
+    Split(Option<usize>),
+    /// Give up on this box (with a reason).
+    Unknown(String),
+    /// Proved violation at `point`.
+    Refuted { point: Vec<f64>, why: String },
+}
+
+impl<W> Verdict<W> {
+    /// The leaf kind written to certificates (`"split"` for `Split`).
+    pub fn kind(&self) -> &'static str {
+        match self {
+            Verdict::Excluded => "excluded",
+            Verdict::Local => "local",
+            Verdict::Proved { .. } => "proved",
+            Verdict::Split(_) => "split",
+            Verdict::Unknown(_) => "unknown",
+            Verdict::Refuted { .. } => "refuted",
+        }
+    }
+    /// Whether this leaf is a failure (unknown or refuted).
+    pub fn is_failure(&self) -> bool {
+        matches!(self, Verdict::Unknown(_) | Verdict::Refuted { .. })
+    }
+}
+
+/// A property of boxes to prove by bisection.
+pub trait Condition: Sync {
+    type Witness: Clone + Send + Sync;
+    /// Judge box `b` (at tree depth `depth`, the root is 0).
+    fn assess(&self, b: &[Interval], depth: usize) -> Verdict<Self::Witness>;
+    /// The witness as written to `Leaf.u`.
+    fn witness_to_json(&self, w: &Self::Witness) -> Vec<f64>;
+}
+
+/// Limits of one search. `max_depth` is the deterministic budget; a `time_limit` makes the
+/// result depend on machine speed and thread count (boxes left when it hits become
+/// `Unknown("time limit")`), so it breaks run-to-run identity.
+#[derive(Clone, Debug)]
+pub struct Budget {
+    pub max_depth: usize,
+    pub time_limit: Option<Duration>,
+    /// Stop at the first unknown or refuted leaf: all boxes not yet assessed become
+    /// `Unknown("stopped after a failure")`. Whether the outcome has a failure is still
+    /// deterministic (a failure exists iff the full search has one); which leaves are listed is
+    /// not. Used by level searches that only need pass/fail.
+    pub stop_on_failure: bool,
+}
+
+impl Default for Budget {
+    fn default() -> Self {
+        Budget {
+            max_depth: 30,
+            time_limit: None,
+            stop_on_failure: false,
+        }
+    }
+}
+
+/// One node of the preorder bisection tree.
+#[derive(Clone, Debug, PartialEq)]
+pub enum BnbNode<W> {
+    /// Bisect along this dimension; the two subtrees follow (lower half first).
+    Split(usize),
+    /// A leaf box with its verdict (never `Verdict::Split`).
+    Leaf {
+        lo: Vec<f64>,
+        hi: Vec<f64>,
+        verdict: Verdict<W>,
+    },
+}
+
+/// Why the search ended.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum StopReason {
+    /// Every leaf decided (proved / excluded / local).
+    Complete,
+    /// Some leaves unknown (depth limit or condition gave up) or refuted.
+    Incomplete,
+    /// The time limit turned remaining boxes into unknowns.
+    TimeLimit,
+    /// `stop_on_failure` cut the search at the first failure.
+    StoppedOnFailure,
+}
+
+/// Counts and volumes of an outcome.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Stats {
+    pub excluded: u64,
+    pub local: u64,
+    pub proved: u64,
+    pub unknown: u64,
+    pub refuted: u64,
+    pub splits: u64,
+    /// Volumes (sums of `volume_down` per leaf).
+    pub proved_volume: f64,
+    pub excluded_volume: f64,
+    pub local_volume: f64,
+    pub unknown_volume: f64,
+    pub max_depth_reached: usize,
+    pub elapsed: Duration,
+    pub leaves_per_sec: f64,
+}
+
+impl Stats {
+    pub fn leaves(&self) -> u64 {
+        self.excluded + self.local + self.proved + self.unknown + self.refuted
+    }
+}
+
+/// The result of `solve`.
+#[derive(Clone, Debug)]
+pub struct Outcome<W> {
+    pub partition_nodes: Vec<BnbNode<W>>,
+    pub stats: Stats,
+    pub stop: StopReason,
+}
+
+impl<W> Outcome<W> {
+    /// No unknown or refuted leaf.
+    pub fn complete(&self) -> bool {
+        self.stop == StopReason::Complete
+    }
+}
+
+struct Ctx<'a, C: Condition> {
+    cond: &'a C,
+    budget: &'a Budget,
+    start: Instant,
+    timed_out: AtomicBool,
+    failed: AtomicBool,
+    leaves: AtomicU64,
+    progress: Option<&'a indicatif::ProgressBar>,
+}
+
+/// Bisection point of `[lo, hi]` per SCHEMA.md; `None` if it does not lie strictly inside.
+#[inline]
+pub fn split_point(lo: f64, hi: f64) -> Option<f64> {
+    let m = 0.5 * (lo + hi);
+    (lo < m && m < hi).then_some(m)
+}
+
+/// The widest dimension (first on ties) that can still be bisected.
+pub fn widest_dim(b: &[Interval]) -> Option<usize> {
+    let mut best: Option<(usize, f64)> = None;
+    for (i, x) in b.iter().enumerate() {
+        if split_point(x.lo, x.hi).is_none() {
+            continue;
+        }
+        let w = x.hi - x.lo;
+        if best.is_none_or(|(_, bw)| w > bw) {
+            best = Some((i, w));
+        }
+    }
+    best.map(|(i, _)| i)
+}
+
+fn leaf<W>(b: &[Interval], verdict: Verdict<W>) -> BnbNode<W> {
+    BnbNode::Leaf {
+        lo: b.iter().map(|x| x.lo).collect(),
+        hi: b.iter().map(|x| x.hi).collect(),
+        verdict,
+    }
+}
+
+fn rec<C: Condition>(ctx: &Ctx<C>, b: Vec<Interval>, depth: usize) -> Vec<BnbNode<C::Witness>> {
+    let verdict = if ctx.timed_out.load(Ordering::Relaxed) {
+        Verdict::Unknown("time limit".into())
+    } else if ctx.budget.stop_on_failure && ctx.failed.load(Ordering::Relaxed) {
+        Verdict::Unknown("stopped after a failure".into())
+    } else if ctx
+        .budget
+        .time_limit
+        .is_some_and(|t| ctx.start.elapsed() > t)
+    {
+        ctx.timed_out.store(true, Ordering::Relaxed);
+        Verdict::Unknown("time limit".into())
+    } else {
+        ctx.cond.assess(&b, depth)
+    };
+    let verdict = match verdict {
+        Verdict::Split(pref) => {
+            let dim = pref
+                .filter(|&d| d < b.len() && split_point(b[d].lo, b[d].hi).is_some())
+                .or_else(|| widest_dim(&b));
+            match dim {
+                Some(d) if depth < ctx.budget.max_depth => {
+                    let m = split_point(b[d].lo, b[d].hi).expect("checked");
+                    let mut lo_box = b.clone();
+                    let mut hi_box = b;
+                    lo_box[d].hi = m;
+                    hi_box[d].lo = m;
+                    let (mut l, r) = rayon::join(
+                        || rec(ctx, lo_box, depth + 1),
+                        || rec(ctx, hi_box, depth + 1),
+                    );
+                    let mut out = Vec::with_capacity(1 + l.len() + r.len());
+                    out.push(BnbNode::Split(d));
+                    out.append(&mut l);
+                    out.extend(r);
+                    return out;
+                }
+                Some(_) => Verdict::Unknown("depth limit".into()),
+                None => Verdict::Unknown("box too small to bisect".into()),
+            }
+        }
+        v => v,
+    };
+    if verdict.is_failure() {
+        ctx.failed.store(true, Ordering::Relaxed);
+    }
+    let n = ctx.leaves.fetch_add(1, Ordering::Relaxed);
+    if let Some(p) = ctx.progress {
+        if n % 1024 == 0 {
+            p.set_position(n);
+        }
+    }
+    vec![leaf(&b, verdict)]
+}
+
+/// Run branch-and-bound of `cond` over `region` within `budget`.
+pub fn solve<C: Condition>(
+    cond: &C,
+    region: &[Interval],
+    budget: &Budget,
+    progress: Option<&indicatif::ProgressBar>,
+) -> Outcome<C::Witness> {
+    let ctx = Ctx {
+        cond,
+        budget,
+        start: Instant::now(),
+        timed_out: AtomicBool::new(false),
+        failed: AtomicBool::new(false),
+        leaves: AtomicU64::new(0),
+        progress,
+    };
+    let nodes = rec(&ctx, region.to_vec(), 0);
+    let elapsed = ctx.start.elapsed();
+    let mut stats = stats_of(region, &nodes);
+    stats.elapsed = elapsed;
+    stats.leaves_per_sec = stats.leaves() as f64 / elapsed.as_secs_f64().max(1e-9);
+    let stop = if ctx.timed_out.load(Ordering::Relaxed) {
+        StopReason::TimeLimit
+    } else if budget.stop_on_failure && ctx.failed.load(Ordering::Relaxed) {
+        StopReason::StoppedOnFailure
+    } else if stats.unknown + stats.refuted > 0 {
+        StopReason::Incomplete
+    } else {
+        StopReason::Complete
+    };
+    if let Some(p) = progress {
+        p.set_position(stats.leaves());
+    }
+    Outcome {
+        partition_nodes: nodes,
+        stats,
+        stop,
+    }
+}
+
+/// Counts, volumes and depth of a preorder node list (region needed for depth bookkeeping only
+/// through the leaves' own boxes).
+fn stats_of<W>(_region: &[Interval], nodes: &[BnbNode<W>]) -> Stats {
+    let mut s = Stats::default();
+    // Depth by a stack of pending children counts.
+    let mut stack: Vec<u8> = Vec::new();
+    for node in nodes {
+        let depth = stack.len();
+        match node {
+            BnbNode::Split(_) => {
+                s.splits += 1;
+                stack.push(2);
+                continue;
+            }
+            BnbNode::Leaf { lo, hi, verdict } => {
+                s.max_depth_reached = s.max_depth_reached.max(depth);
+                let b: Vec<Interval> = lo
+                    .iter()
+                    .zip(hi)
+                    .map(|(&l, &h)| Interval::new(l, h))
+                    .collect();
+                let v = interval::volume_down(&b);
+                match verdict {
+                    Verdict::Excluded => {
+                        s.excluded += 1;
+                        s.excluded_volume += v;
+                    }
+                    Verdict::Local => {
+                        s.local += 1;
+                        s.local_volume += v;
+                    }
+                    Verdict::Proved { .. } => {
+                        s.proved += 1;
+                        s.proved_volume += v;
+                    }
+                    Verdict::Unknown(_) => {
+                        s.unknown += 1;
+                        s.unknown_volume += v;
+                    }
+                    Verdict::Refuted { .. } => {
+                        s.refuted += 1;
+                        s.unknown_volume += v;
+                    }
+                    Verdict::Split(_) => unreachable!("leaves never carry Split"),
+                }
+            }
+        }
+        // A leaf completes one child of each finished ancestor.
+        while let Some(top) = stack.last_mut() {
+            *top -= 1;
+            if *top == 0 {
+                stack.pop();
+            } else {
+                break;
+            }
+        }
+    }
+    s
+}
+
+/// Convert an outcome to the certificate's `Partition` (leaf kinds and fields per SCHEMA.md).
+pub fn to_partition<W>(
+    cond: &impl Condition<Witness = W>,
+    region: &[Interval],
+    out: &Outcome<W>,
+) -> Partition {
+    let nodes = out
+        .partition_nodes
+        .iter()
+        .map(|n| match n {
+            BnbNode::Split(d) => Node::Split(*d),
+            BnbNode::Leaf { verdict, .. } => {
+                let mut l = Leaf {
+                    t: verdict.kind().to_string(),
+                    u: None,
+                    d: None,
+                    m: None,
+                    why: None,
+                    x: None,
+                };
+                match verdict {
+                    Verdict::Proved {
+                        witness,
+                        method,
+                        in_d,
+                    } => {
+                        l.u = witness.as_ref().map(|w| cond.witness_to_json(w));
+                        l.m = Some(method.to_string());
+                        l.d = *in_d;
+                    }
+                    Verdict::Unknown(why) => l.why = Some(why.clone()),
+                    Verdict::Refuted { point, why } => {
+                        l.why = Some(why.clone());
+                        l.x = Some(point.clone());
+                    }
+                    _ => {}
+                }
+                Node::Leaf(l)
+            }
+        })
+        .collect();
+    Partition {
+        region: region.iter().map(|x| [x.lo, x.hi]).collect(),
+        nodes,
+    }
+}
+
+/// Walk a partition's preorder tree and call `visit(box, leaf)` for every leaf, rebuilding the
+/// boxes by the SCHEMA.md bisection rule. Errors if a split point is not strictly inside or the
+/// node list is not consumed exactly.
+pub fn for_each_leaf(
+    p: &Partition,
+    mut visit: impl FnMut(&[Interval], &Leaf),
+) -> Result<(), String> {
+    let region: Vec<Interval> = p.region.iter().map(|[l, h]| Interval::new(*l, *h)).collect();
+    let mut stack: Vec<Vec<Interval>> = vec![region];
+    let mut i = 0;
+    while let Some(b) = stack.pop() {
+        let Some(node) = p.nodes.get(i) else {
+            return Err("node list ends before the tree is complete".into());
+        };
+        i += 1;
+        match node {
+            Node::Split(d) => {
+                let d = *d;
+                if d >= b.len() {
+                    return Err(format!("node {}: split dimension {d} out of range", i - 1));
+                }
+                let Some(m) = split_point(b[d].lo, b[d].hi) else {
+                    return Err(format!("node {}: box too small to split", i - 1));
+                };
+                let mut lo_box = b.clone();
+                let mut hi_box = b;
+                lo_box[d].hi = m;
+                hi_box[d].lo = m;
+                stack.push(hi_box);
+                stack.push(lo_box);
+            }
+            Node::Leaf(l) => visit(&b, l),
+        }
+    }
+    if i != p.nodes.len() {
+        return Err(format!("{} nodes left after the tree", p.nodes.len() - i));
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Proves `x² + y² ≥ 0.25` outside the disc, excludes boxes inside radius 0.5.
+    struct Ring;
+    impl Condition for Ring {
+        type Witness = Vec<f64>;
+        fn assess(&self, b: &[Interval], _d: usize) -> Verdict<Vec<f64>> {
+            let r = b[0].sqr() + b[1].sqr();
+            if r.hi < 0.25 {
+                Verdict::Excluded
+            } else if r.lo > 0.25 {
+                Verdict::Proved {
+                    witness: Some(vec![b[0].lo]),
+                    method: "ibp",
+                    in_d: None,
+                }
+            } else {
+                Verdict::Split(None)
+            }
+        }
+        fn witness_to_json(&self, w: &Vec<f64>) -> Vec<f64> {
+            w.clone()
+        }
+    }
+
+    fn region() -> Vec<Interval> {
+        vec![Interval::new(-1.0, 1.0), Interval::new(-1.0, 1.0)]
+    }
+
+    #[test]
+    fn covers_region_and_is_thread_independent() {
+        let budget = Budget {
+            max_depth: 10,
+            ..Budget::default()
+        };
+        let a = solve(&Ring, &region(), &budget, None);
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(1)
+            .build()
+            .unwrap();
+        let b = pool.install(|| solve(&Ring, &region(), &budget, None));
+        assert_eq!(a.partition_nodes, b.partition_nodes);
+        // Boundary boxes hit the depth limit.
+        assert_eq!(a.stop, StopReason::Incomplete);
+        assert!(a.stats.unknown > 0 && a.stats.proved > 0 && a.stats.excluded > 0);
+        let p = to_partition(&Ring, &region(), &a);
+        let mut vol = 0.0;
+        let mut count = 0;
+        for_each_leaf(&p, |b, _| {
+            vol += (b[0].hi - b[0].lo) * (b[1].hi - b[1].lo);
+            count += 1;
+        })
+        .unwrap();
+        assert_eq!(count, a.stats.leaves());
+        assert!((vol - 4.0).abs() < 1e-12);
+        assert_eq!(a.stats.max_depth_reached, 10);
+        // Leaves rebuilt from the partition coincide with the engine's boxes.
+        let mut boxes = Vec::new();
+        for_each_leaf(&p, |b, _| boxes.push(b.to_vec())).unwrap();
+        let engine: Vec<Vec<Interval>> = a
+            .partition_nodes
+            .iter()
+            .filter_map(|n| match n {
+                BnbNode::Leaf { lo, hi, .. } => Some(
+                    lo.iter()
+                        .zip(hi)
+                        .map(|(&l, &h)| Interval::new(l, h))
+                        .collect(),
+                ),
+                _ => None,
+            })
+            .collect();
+        assert_eq!(boxes, engine);
+    }
+
+    #[test]
+    fn stop_on_failure_and_time_limit() {
+        let budget = Budget {
+            max_depth: 12,
+            stop_on_failure: true,
+            ..Budget::default()
+        };
+        let a = solve(&Ring, &region(), &budget, None);
+        assert_eq!(a.stop, StopReason::StoppedOnFailure);
+        let budget = Budget {
+            max_depth: 40,
+            time_limit: Some(Duration::ZERO),
+            stop_on_failure: false,
+        };
+        let a = solve(&Ring, &region(), &budget, None);
+        assert_eq!(a.stop, StopReason::TimeLimit);
+        assert_eq!(a.stats.leaves(), 1);
+    }
+
+    #[test]
+    fn malformed_partitions_are_rejected() {
+        let p = Partition {
+            region: vec![[0.0, 1.0]],
+            nodes: vec![Node::Split(0)],
+        };
+        assert!(for_each_leaf(&p, |_, _| {}).is_err());
+        let l = Leaf {
+            t: "excluded".into(),
+            u: None,
+            d: None,
+            m: None,
+            why: None,
+            x: None,
+        };
+        let p = Partition {
+            region: vec![[0.0, 1.0]],
+            nodes: vec![Node::Leaf(l.clone()), Node::Leaf(l)],
+        };
+        assert!(for_each_leaf(&p, |_, _| {}).is_err());
+    }
+}
