@@ -1,0 +1,228 @@
+//! Conditions C3 (`ω ≤ ω1 ⇒ ν ≤ c2`) and C4 (decrease of `ω` by `δω` with a witness input on the
+//! band `ω1 ≤ ω ≤ ω2`) as branch-and-bound `Condition`s, plus the proof of counterexamples by
+//! interval branch-and-bound over `U`. Guarantee: a box is `Excluded` / `Proved` only when the
+//! claim of `certs/SCHEMA.md` for that leaf kind holds with a safety margin (so that an
+//! independent checker with slightly different rounding also accepts it); `Refuted` only when no
+//! input in `U` works at the reported point, proved with intervals.
+
+use super::net::{step_bound, StateNet};
+use crate::bnb::{widest_dim, Condition, Verdict};
+use crate::interval::Interval;
+use crate::system::System;
+
+/// Relative slack kept between a proved bound and its threshold, so that an independent
+/// re-computation that is slightly looser still passes.
+pub const SLACK_REL: f64 = 1e-7;
+/// Absolute slack for level tests.
+pub const SLACK_ABS: f64 = 1e-9;
+
+/// `ν(B)` by the formula of SCHEMA.md.
+pub fn nu_box(p: &[Vec<f64>], x_eq: &[f64], b: &[Interval]) -> Interval {
+    let n = x_eq.len();
+    let e: Vec<Interval> = b.iter().zip(x_eq).map(|(bi, x)| *bi - *x).collect();
+    let mut s = Interval::ZERO;
+    for i in 0..n {
+        s = s + e[i].sqr() * p[i][i];
+    }
+    for i in 0..n {
+        for j in i + 1..n {
+            s = s + (e[i] * e[j]) * (Interval::point(p[i][j]) * 2.0);
+        }
+    }
+    s
+}
+
+/// `ν(x)` in f64 (hint).
+pub fn nu_point(p: &[Vec<f64>], x_eq: &[f64], x: &[f64]) -> f64 {
+    let n = x.len();
+    let mut s = 0.0;
+    for i in 0..n {
+        for j in 0..n {
+            s += (x[i] - x_eq[i]) * p[i][j] * (x[j] - x_eq[j]);
+        }
+    }
+    s
+}
+
+fn above(v: f64, level: f64) -> bool {
+    v > level + SLACK_ABS + SLACK_REL * level.abs()
+}
+
+fn below(v: f64, level: f64) -> bool {
+    v < level - SLACK_ABS - SLACK_REL * level.abs()
+}
+
+/// C3: every box either has `ω > ω1` (excluded) or `ν ≤ c2` (proved).
+pub struct C3<'a> {
+    pub net: &'a StateNet,
+    pub p: &'a [Vec<f64>],
+    pub x_eq: &'a [f64],
+    pub c2: f64,
+    pub omega1: f64,
+}
+
+impl Condition for C3<'_> {
+    type Witness = ();
+
+    fn assess(&self, b: &[Interval], _depth: usize) -> Verdict<()> {
+        let nu = nu_box(self.p, self.x_eq, b);
+        if nu.hi <= self.c2 - SLACK_ABS - SLACK_REL * self.c2 {
+            return Verdict::Proved {
+                witness: None,
+                method: "ibp",
+                in_d: None,
+            };
+        }
+        let w = self.net.bounds(b);
+        if above(w.lo, self.omega1) {
+            return Verdict::Excluded;
+        }
+        Verdict::Split(widest_dim(b))
+    }
+
+    fn witness_to_json(&self, _w: &()) -> Vec<f64> {
+        Vec::new()
+    }
+}
+
+/// C4: every box has `ω < ω1`, `ω > ω2` (excluded), or a witness `u` with `f(B,u) ⊆ X` and
+/// `sup (ω(f(x,u)) − ω(x)) ≤ −δω` (proved).
+pub struct C4<'a> {
+    pub net: &'a StateNet,
+    pub sys: &'a System,
+    pub omega1: f64,
+    pub omega2: f64,
+    pub delta_omega: f64,
+    /// Candidate witnesses (a grid of `U`), tried in the order of their sampled decrease.
+    pub candidates: Vec<Vec<f64>>,
+    /// How many candidates get a full bound per box.
+    pub tries: usize,
+    /// Depth from which a failing box centre is tested for a proved counterexample.
+    pub refute_depth: usize,
+}
+
+impl C4<'_> {
+    fn image_in_domain(&self, img: &[Interval]) -> bool {
+        img.iter().zip(&self.sys.domain).all(|(y, d)| y.subset_of(d))
+    }
+
+    /// Sampled one-step change at `x` for input `u` (`None` if `f(x,u)` leaves `X`).
+    fn sampled_change(&self, x: &[f64], wx: f64, u: &[f64]) -> Option<f64> {
+        let mut y = vec![0.0; self.sys.n];
+        self.sys.step(x, u, &mut y);
+        if !self.sys.in_domain(&y) {
+            return None;
+        }
+        Some(self.net.eval(&y) - wx)
+    }
+
+    /// Proved: at point `x`, no `u ∈ U` has `f(x,u) ∈ X` and `ω(f(x,u)) ≤ ω(x) − δω`
+    /// (interval branch-and-bound over `U`, depth-limited; `false` means "not proved").
+    pub fn no_input_works(&self, x: &[f64]) -> bool {
+        let xi: Vec<Interval> = x.iter().map(|&v| Interval::point(v)).collect();
+        let wx = self.net.bounds(&xi);
+        let mut stack = vec![(self.sys.input_box.clone(), 0usize)];
+        let mut evals = 0;
+        while let Some((v, depth)) = stack.pop() {
+            evals += 1;
+            if evals > 4096 {
+                return false;
+            }
+            let mut y = vec![Interval::ZERO; self.sys.n];
+            self.sys.step_interval(&xi, &v, &mut y);
+            // Pieces whose image misses X entirely fail the "stays in X" requirement.
+            let mut clipped = Vec::with_capacity(y.len());
+            let mut misses = false;
+            for (yi, d) in y.iter().zip(&self.sys.domain) {
+                match yi.intersect(d) {
+                    Some(c) => clipped.push(c),
+                    None => {
+                        misses = true;
+                        break;
+                    }
+                }
+            }
+            if misses {
+                continue;
+            }
+            let wy = self.net.bounds(&clipped);
+            // Every u in this piece (with image in X) has ω(f) − ω(x) > −δω.
+            if (wy - wx).lo > -self.delta_omega {
+                continue;
+            }
+            if depth >= 40 {
+                return false;
+            }
+            let Some(d) = widest_dim(&v) else {
+                return false;
+            };
+            let m = 0.5 * (v[d].lo + v[d].hi);
+            let mut a = v.clone();
+            let mut b = v;
+            a[d].hi = m;
+            b[d].lo = m;
+            stack.push((a, depth + 1));
+            stack.push((b, depth + 1));
+        }
+        true
+    }
+}
+
+impl Condition for C4<'_> {
+    type Witness = Vec<f64>;
+
+    fn assess(&self, b: &[Interval], depth: usize) -> Verdict<Vec<f64>> {
+        let w = self.net.bounds(b);
+        if below(w.hi, self.omega1) || above(w.lo, self.omega2) {
+            return Verdict::Excluded;
+        }
+        // Rank candidate inputs by the sampled change at the centre and the corners.
+        let c: Vec<f64> = b.iter().map(|i| 0.5 * (i.lo + i.hi)).collect();
+        let wc = self.net.eval(&c);
+        let mut scored: Vec<(f64, usize)> = self
+            .candidates
+            .iter()
+            .enumerate()
+            .filter_map(|(k, u)| self.sampled_change(&c, wc, u).map(|h| (h, k)))
+            .collect();
+        scored.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+        let target = -self.delta_omega;
+        let mut best_gap = f64::INFINITY;
+        for &(h, k) in scored.iter().take(self.tries) {
+            if h > target {
+                break;
+            }
+            let u = &self.candidates[k];
+            let sb = step_bound(self.net, self.sys, b, u);
+            if !self.image_in_domain(&sb.image) {
+                continue;
+            }
+            let margin = SLACK_REL * target.abs() + 0.02 * sb.spread;
+            if sb.sup + margin <= target {
+                return Verdict::Proved {
+                    witness: Some(u.clone()),
+                    method: sb.method,
+                    in_d: None,
+                };
+            }
+            best_gap = best_gap.min(sb.sup - target);
+        }
+        let centre_fails = scored.first().is_none_or(|&(h, _)| h > target);
+        let centre_in_band = wc >= self.omega1 && wc <= self.omega2;
+        if centre_fails && centre_in_band && depth >= self.refute_depth && self.no_input_works(&c) {
+            return Verdict::Refuted {
+                point: c,
+                why: format!(
+                    "no input in U decreases ω by δω = {:.1e} at this point (proved by interval branch-and-bound over U)",
+                    self.delta_omega
+                ),
+            };
+        }
+        let _ = best_gap;
+        Verdict::Split(widest_dim(b))
+    }
+
+    fn witness_to_json(&self, w: &Vec<f64>) -> Vec<f64> {
+        w.clone()
+    }
+}

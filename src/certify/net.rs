@@ -1,0 +1,436 @@
+//! Sound bounds for the learned value function `ω(x) = ω̃(x, x)` over boxes: interval bound
+//! propagation (IBP), CROWN backward linear bounds, interval gradients, and the mean-value and
+//! CROWN bounds of the one-step change `h(x) = ω(f(x,u)) − ω(x)` through the composed graph.
+//! Guarantee: every returned interval encloses the exact real value for every point of the box
+//! (all arithmetic outward-rounded; the first layer's folding `W[:, :n] + W[:, n:]` is kept as an
+//! interval matrix so that no rounding of the weights is ever trusted).
+
+use crate::interval::{round, Interval};
+use crate::schema::MlpSpec;
+use crate::system::System;
+
+/// One affine layer; `w` is row-major `nout × nin`.
+#[derive(Clone, Debug)]
+struct Dense {
+    nin: usize,
+    nout: usize,
+    w: Vec<Interval>,
+    wf: Vec<f64>,
+    b: Vec<f64>,
+}
+
+/// The state-space network `ω(x) = ω̃(x, x)`: ReLU after every layer but the last.
+#[derive(Clone, Debug)]
+pub struct StateNet {
+    n: usize,
+    layers: Vec<Dense>,
+}
+
+/// Per-layer pre-activation bounds of the hidden layers (from IBP) and the output enclosure.
+#[derive(Clone, Debug)]
+pub struct Ibp {
+    pub pre: Vec<Vec<Interval>>,
+    pub out: Interval,
+}
+
+impl StateNet {
+    /// Fold the embedding into the first layer. Errors on inconsistent shapes or non-finite
+    /// weights.
+    pub fn new(spec: &MlpSpec, n: usize) -> Result<StateNet, String> {
+        if spec.layers.is_empty() {
+            return Err("network has no layers".into());
+        }
+        let mut layers = Vec::new();
+        let mut nin = 2 * n;
+        for (l, layer) in spec.layers.iter().enumerate() {
+            let nout = layer.biases.len();
+            if nout == 0 {
+                return Err(format!("layer {l} has no outputs"));
+            }
+            if layer.weights.len() != nout {
+                return Err(format!("layer {l}: {} weight rows for {nout} biases", layer.weights.len()));
+            }
+            let mut w = Vec::with_capacity(nout * nin);
+            let mut wf = Vec::with_capacity(nout * nin);
+            for (i, row) in layer.weights.iter().enumerate() {
+                if row.len() != nin {
+                    return Err(format!("layer {l} row {i}: {} inputs, expected {nin}", row.len()));
+                }
+                if row.iter().any(|v| !v.is_finite()) {
+                    return Err(format!("layer {l} row {i}: non-finite weight"));
+                }
+                if l == 0 {
+                    for j in 0..n {
+                        let s = Interval::point(row[j]) + Interval::point(row[n + j]);
+                        w.push(s);
+                        wf.push(row[j] + row[n + j]);
+                    }
+                } else {
+                    w.extend(row.iter().map(|&v| Interval::point(v)));
+                    wf.extend_from_slice(row);
+                }
+            }
+            if layer.biases.iter().any(|v| !v.is_finite()) {
+                return Err(format!("layer {l}: non-finite bias"));
+            }
+            let nin_eff = if l == 0 { n } else { nin };
+            layers.push(Dense {
+                nin: nin_eff,
+                nout,
+                w,
+                wf,
+                b: layer.biases.clone(),
+            });
+            nin = nout;
+        }
+        if layers.last().map(|d| d.nout) != Some(1) {
+            return Err("the last layer must have one output".into());
+        }
+        Ok(StateNet { n, layers })
+    }
+
+    pub fn n(&self) -> usize {
+        self.n
+    }
+
+    /// `ω(x)` in f64 (a hint: sampling, witness choice, plots).
+    pub fn eval(&self, x: &[f64]) -> f64 {
+        let mut a: Vec<f64> = x.to_vec();
+        let last = self.layers.len() - 1;
+        for (l, d) in self.layers.iter().enumerate() {
+            let mut z = d.b.clone();
+            for (i, zi) in z.iter_mut().enumerate() {
+                let row = &d.wf[i * d.nin..(i + 1) * d.nin];
+                *zi += row.iter().zip(&a).map(|(w, v)| w * v).sum::<f64>();
+            }
+            if l < last {
+                for v in z.iter_mut() {
+                    *v = v.max(0.0);
+                }
+            }
+            a = z;
+        }
+        a[0]
+    }
+
+    /// Interval bound propagation over the box `b`.
+    pub fn ibp(&self, b: &[Interval]) -> Ibp {
+        let mut a: Vec<Interval> = b.to_vec();
+        let mut pre = Vec::with_capacity(self.layers.len() - 1);
+        let last = self.layers.len() - 1;
+        for (l, d) in self.layers.iter().enumerate() {
+            let z: Vec<Interval> = (0..d.nout)
+                .map(|i| {
+                    let row = &d.w[i * d.nin..(i + 1) * d.nin];
+                    row.iter().zip(&a).fold(Interval::point(d.b[i]), |s, (w, v)| s + *w * *v)
+                })
+                .collect();
+            if l < last {
+                a = z.iter().map(|v| v.relu()).collect();
+                pre.push(z);
+            } else {
+                return Ibp { pre, out: z[0] };
+            }
+        }
+        unreachable!("network has at least one layer")
+    }
+
+    /// CROWN bound on `sign·ω` over `b` given hidden pre-activation bounds `pre` (from IBP):
+    /// returns an upper bound of `sign·ω(x)` (sign = ±1). Lower ReLU slopes are chosen
+    /// adaptively (1 where the neuron is mostly active, else 0); any slope in [0,1] is valid.
+    /// Also returns the linear coefficients over `x` (intervals) and the constant, so callers
+    /// can compose.
+    pub fn crown_linear(&self, pre: &[Vec<Interval>], sign: f64) -> (Vec<Interval>, Interval) {
+        let last = self.layers.len() - 1;
+        // Coefficients over the output of layer `last` (one scalar).
+        let mut lam: Vec<Interval> = vec![Interval::point(sign)];
+        let mut cst = Interval::ZERO;
+        for l in (0..=last).rev() {
+            let d = &self.layers[l];
+            // lam is over this layer's pre-activation z = W a + b.
+            for (i, li) in lam.iter().enumerate() {
+                cst = cst + *li * d.b[i];
+            }
+            let mut next = vec![Interval::ZERO; d.nin];
+            for (i, li) in lam.iter().enumerate() {
+                if li.lo == 0.0 && li.hi == 0.0 {
+                    continue;
+                }
+                let row = &d.w[i * d.nin..(i + 1) * d.nin];
+                for (nj, w) in next.iter_mut().zip(row) {
+                    *nj = *nj + *li * *w;
+                }
+            }
+            if l == 0 {
+                return (next, cst);
+            }
+            // `next` is over the previous layer's post-activations a = relu(z) >= 0, so for an
+            // upper bound the upper end of each coefficient is a valid scalar coefficient.
+            let zb = &pre[l - 1];
+            lam = next
+                .iter()
+                .zip(zb)
+                .map(|(c, z)| {
+                    let c = c.hi;
+                    if z.lo >= 0.0 {
+                        Interval::point(c)
+                    } else if z.hi <= 0.0 || c == 0.0 {
+                        Interval::ZERO
+                    } else if c > 0.0 {
+                        // a <= s (z - l), s >= u/(u-l) rounded up: the chord or steeper.
+                        let s = round::div_up(z.hi, round::sub_down(z.hi, z.lo));
+                        let cs = Interval::point(c) * s;
+                        cst = cst + cs * Interval::point(-z.lo);
+                        cs
+                    } else {
+                        // c < 0: a >= alpha z with alpha in {0, 1}.
+                        if z.hi > -z.lo {
+                            Interval::point(c)
+                        } else {
+                            Interval::ZERO
+                        }
+                    }
+                })
+                .collect();
+        }
+        unreachable!()
+    }
+
+    /// Enclosure of `ω` over `b`: the intersection of IBP and CROWN.
+    pub fn bounds(&self, b: &[Interval]) -> Interval {
+        let ibp = self.ibp(b);
+        self.bounds_with(b, &ibp)
+    }
+
+    /// As `bounds`, reusing an IBP pass.
+    pub fn bounds_with(&self, b: &[Interval], ibp: &Ibp) -> Interval {
+        if self.layers.len() == 1 {
+            return ibp.out;
+        }
+        let up = {
+            let (coef, cst) = self.crown_linear(&ibp.pre, 1.0);
+            linear_sup(&coef, cst, b)
+        };
+        let lo = {
+            let (coef, cst) = self.crown_linear(&ibp.pre, -1.0);
+            -linear_sup(&coef, cst, b)
+        };
+        Interval::new(ibp.out.lo.max(lo), ibp.out.hi.min(up))
+    }
+
+    /// Interval enclosure of the (Clarke) gradient of `ω` over `b`, given IBP pre-activations
+    /// (ReLU derivative 0, 1 or [0, 1]).
+    pub fn gradient(&self, ibp: &Ibp) -> Vec<Interval> {
+        let last = self.layers.len() - 1;
+        let mut g: Vec<Interval> = vec![Interval::ONE];
+        for l in (0..=last).rev() {
+            let d = &self.layers[l];
+            let mut next = vec![Interval::ZERO; d.nin];
+            for (i, gi) in g.iter().enumerate() {
+                if gi.lo == 0.0 && gi.hi == 0.0 {
+                    continue;
+                }
+                let row = &d.w[i * d.nin..(i + 1) * d.nin];
+                for (nj, w) in next.iter_mut().zip(row) {
+                    *nj = *nj + *gi * *w;
+                }
+            }
+            if l == 0 {
+                return next;
+            }
+            let zb = &ibp.pre[l - 1];
+            g = next
+                .iter()
+                .zip(zb)
+                .map(|(c, z)| {
+                    if z.lo > 0.0 {
+                        *c
+                    } else if z.hi < 0.0 {
+                        Interval::ZERO
+                    } else {
+                        *c * Interval::new(0.0, 1.0)
+                    }
+                })
+                .collect();
+        }
+        unreachable!()
+    }
+}
+
+/// `sup_{x ∈ b} (cst + Σ coef_j x_j)` rounded up.
+pub fn linear_sup(coef: &[Interval], cst: Interval, b: &[Interval]) -> f64 {
+    let mut s = cst;
+    for (c, x) in coef.iter().zip(b) {
+        s = s + *c * *x;
+    }
+    s.hi
+}
+
+/// Bound of the one-step change `h(x) = ω(f(x, u)) − ω(x)` over a box for a fixed input.
+#[derive(Clone, Debug)]
+pub struct StepBound {
+    /// Enclosure of `f(B, u)`.
+    pub image: Vec<Interval>,
+    /// Upper bound of `h` over the box.
+    pub sup: f64,
+    /// Which bound gave `sup`.
+    pub method: &'static str,
+    /// `h` at the box centre (an enclosure; for witness ranking).
+    pub centre: Interval,
+    /// The part of the mean-value bound due to the spread over the box.
+    pub spread: f64,
+    /// The two bounds separately (each is sound on its own).
+    pub mean_value_sup: f64,
+    pub ibp_sup: f64,
+}
+
+/// Upper bound of `h(x) = ω(f(x,u)) − ω(x)` over `b`: the tighter of the IBP difference and the
+/// mean-value form `h(c) + ∇h(B)·(B − c)` with `∇h = J_f(B,u)ᵀ ∇ω(f(B,u)) − ∇ω(B)`.
+pub fn step_bound(net: &StateNet, sys: &System, b: &[Interval], u: &[f64]) -> StepBound {
+    let n = sys.n;
+    let ui: Vec<Interval> = u.iter().map(|&v| Interval::point(v)).collect();
+    let (fx, jx, _) = sys.jacobian_interval(b, &ui);
+    let ibp_x = net.ibp(b);
+    let ibp_y = net.ibp(&fx);
+    let w_x = net.bounds_with(b, &ibp_x);
+    let w_y = net.bounds_with(&fx, &ibp_y);
+    let ibp_sup = (w_y - w_x).hi;
+    // Mean-value form around the centre.
+    let c: Vec<f64> = b.iter().map(|i| i.mid()).collect();
+    let ci: Vec<Interval> = c.iter().map(|&v| Interval::point(v)).collect();
+    let mut fc = vec![Interval::ZERO; n];
+    sys.step_interval(&ci, &ui, &mut fc);
+    let h_c = net.bounds(&fc) - net.bounds(&ci);
+    let gy = net.gradient(&ibp_y);
+    let gx = net.gradient(&ibp_x);
+    let mut mv = h_c;
+    for j in 0..n {
+        let mut gj = -gx[j];
+        for k in 0..n {
+            gj = gj + jx[k * n + j] * gy[k];
+        }
+        mv = mv + gj * (b[j] - ci[j]);
+    }
+    let spread = round::sub_up(mv.hi, h_c.hi).max(0.0);
+    let (sup, method) = if mv.hi <= ibp_sup {
+        (mv.hi, "mean_value")
+    } else {
+        (ibp_sup, "ibp")
+    };
+    StepBound {
+        image: fx,
+        sup,
+        method,
+        centre: h_c,
+        spread,
+        mean_value_sup: mv.hi,
+        ibp_sup,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::schema::LayerSpec;
+    use proptest::prelude::*;
+    use rand::{Rng, SeedableRng};
+
+    pub(crate) fn random_net(n: usize, widths: &[usize], seed: u64) -> MlpSpec {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let mut nin = 2 * n;
+        let mut layers = Vec::new();
+        for &w in widths.iter().chain(std::iter::once(&1)) {
+            layers.push(LayerSpec {
+                weights: (0..w)
+                    .map(|_| (0..nin).map(|_| rng.gen_range(-1.0..1.0)).collect())
+                    .collect(),
+                biases: (0..w).map(|_| rng.gen_range(-0.5..0.5)).collect(),
+            });
+            nin = w;
+        }
+        MlpSpec { layers }
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(300))]
+        #[test]
+        fn bounds_and_gradients_contain_samples(seed in 0u64..1000, c in proptest::collection::vec(-1.0f64..1.0, 2), w in proptest::collection::vec(0.0f64..0.8, 2), ts in proptest::collection::vec((0.0f64..=1.0, 0.0f64..=1.0), 16)) {
+            let spec = random_net(2, &[8, 6], seed);
+            let net = StateNet::new(&spec, 2).unwrap();
+            let b: Vec<Interval> = c.iter().zip(&w).map(|(c, w)| Interval::new(c - w / 2.0, c + w / 2.0)).collect();
+            let ibp = net.ibp(&b);
+            let enc = net.bounds_with(&b, &ibp);
+            prop_assert!(enc.lo <= ibp.out.hi && enc.subset_of(&ibp.out));
+            let g = net.gradient(&ibp);
+            for (s, t) in &ts {
+                let x = [b[0].lo + s * (b[0].hi - b[0].lo), b[1].lo + t * (b[1].hi - b[1].lo)];
+                let v = net.eval(&x);
+                prop_assert!(enc.contains(v), "ω({x:?}) = {v} not in {enc:?}");
+                // Finite-difference gradient at a random point is inside the enclosure when the
+                // step stays inside the box (one-sided differences inside it).
+                for j in 0..2 {
+                    let h = 1e-7;
+                    let mut xp = x;
+                    xp[j] = (xp[j] + h).min(b[j].hi);
+                    let dx = xp[j] - x[j];
+                    if dx > 1e-9 {
+                        let fd = (net.eval(&xp) - v) / dx;
+                        prop_assert!(g[j].lo - 1e-5 <= fd && fd <= g[j].hi + 1e-5, "grad {j}: {fd} not in {:?}", g[j]);
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn crown_alone_is_sound_and_often_tighter() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        let mut tighter = 0;
+        for seed in 0..80u64 {
+            let net = StateNet::new(&random_net(2, &[12, 9], seed), 2).unwrap();
+            let c = [rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0)];
+            let w = rng.gen_range(0.01..0.5);
+            let b = [Interval::new(c[0] - w, c[0] + w), Interval::new(c[1] - w, c[1] + w)];
+            let ibp = net.ibp(&b);
+            let (cu, ku) = net.crown_linear(&ibp.pre, 1.0);
+            let (cl, kl) = net.crown_linear(&ibp.pre, -1.0);
+            let up = linear_sup(&cu, ku, &b);
+            let lo = -linear_sup(&cl, kl, &b);
+            for _ in 0..100 {
+                let x = [rng.gen_range(b[0].lo..=b[0].hi), rng.gen_range(b[1].lo..=b[1].hi)];
+                let v = net.eval(&x);
+                assert!(lo - 1e-12 <= v && v <= up + 1e-12, "{v} not in CROWN [{lo}, {up}]");
+            }
+            tighter += usize::from(up - lo < ibp.out.hi - ibp.out.lo);
+        }
+        assert!(tighter >= 20, "CROWN tighter than IBP only {tighter} times");
+    }
+
+    #[test]
+    fn step_bound_contains_samples() {
+        let sys = System::load(std::path::Path::new("examples/paper_2d.json")).unwrap();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        let mut mv_wins = 0;
+        for seed in 0..60u64 {
+            let net = StateNet::new(&random_net(2, &[10, 10], seed), 2).unwrap();
+            let c = [rng.gen_range(-0.9..0.9), rng.gen_range(-0.9..0.9)];
+            let w = if seed % 2 == 0 { rng.gen_range(0.0005..0.01) } else { rng.gen_range(0.01..0.3) };
+            let b = [Interval::new(c[0] - w, c[0] + w), Interval::new(c[1] - w, c[1] + w)];
+            let u = [rng.gen_range(-0.5..0.5)];
+            let sb = step_bound(&net, &sys, &b, &u);
+            for _ in 0..50 {
+                let x = [rng.gen_range(b[0].lo..=b[0].hi), rng.gen_range(b[1].lo..=b[1].hi)];
+                let mut y = [0.0; 2];
+                sys.step(&x, &u, &mut y);
+                let h = net.eval(&y) - net.eval(&x);
+                assert!(h <= sb.sup + 1e-12, "h = {h} > sup {} ({})", sb.sup, sb.method);
+                assert!(h <= sb.mean_value_sup + 1e-12, "h = {h} > mean-value sup {}", sb.mean_value_sup);
+                assert!(h <= sb.ibp_sup + 1e-12, "h = {h} > ibp sup {}", sb.ibp_sup);
+                assert!(sb.image[0].contains(y[0]) && sb.image[1].contains(y[1]));
+            }
+            mv_wins += usize::from(sb.method == "mean_value");
+        }
+        // The mean-value form must actually be exercised (it wins on the small boxes).
+        assert!(mv_wins >= 10, "mean-value form won only {mv_wins} times");
+    }
+}
