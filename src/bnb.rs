@@ -401,7 +401,11 @@ pub fn for_each_leaf(
     p: &Partition,
     mut visit: impl FnMut(&[Interval], &Leaf),
 ) -> Result<(), String> {
-    let region: Vec<Interval> = p.region.iter().map(|[l, h]| Interval::new(*l, *h)).collect();
+    let region: Vec<Interval> = p
+        .region
+        .iter()
+        .map(|[l, h]| Interval::new(*l, *h))
+        .collect();
     let mut stack: Vec<Vec<Interval>> = vec![region];
     let mut i = 0;
     while let Some(b) = stack.pop() {

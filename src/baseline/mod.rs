@@ -33,9 +33,13 @@ pub fn prove_for(
     _k: &[Vec<f64>],
     _s: &BaselineSettings,
 ) -> Result<BaselineResult, CliError> {
-    Err(CliError::Failed("`dosverify baseline` is not built yet".into()))
+    Err(CliError::Failed(
+        "`dosverify baseline` is not built yet".into(),
+    ))
 }
 
 pub fn run(_args: &BaselineArgs) -> Result<(), CliError> {
-    Err(CliError::Failed("`dosverify baseline` is not built yet".into()))
+    Err(CliError::Failed(
+        "`dosverify baseline` is not built yet".into(),
+    ))
 }

@@ -103,7 +103,9 @@ pub struct C4<'a> {
 
 impl C4<'_> {
     fn image_in_domain(&self, img: &[Interval]) -> bool {
-        img.iter().zip(&self.sys.domain).all(|(y, d)| y.subset_of(d))
+        img.iter()
+            .zip(&self.sys.domain)
+            .all(|(y, d)| y.subset_of(d))
     }
 
     /// Sampled one-step change at `x` for input `u` (`None` if `f(x,u)` leaves `X`).

@@ -144,7 +144,12 @@ fn domain_of(sys: &System) -> Vec<Interval> {
 fn sample_points(sys: &System, count: usize, seed: u64) -> Vec<Vec<f64>> {
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
     (0..count)
-        .map(|_| sys.domain.iter().map(|d| rng.gen_range(d.lo..=d.hi)).collect())
+        .map(|_| {
+            sys.domain
+                .iter()
+                .map(|d| rng.gen_range(d.lo..=d.hi))
+                .collect()
+        })
         .collect()
 }
 
@@ -181,7 +186,9 @@ fn strictly_below(m: f64) -> f64 {
 fn budget(depth: usize, settings: &CertifySettings) -> Budget {
     Budget {
         max_depth: depth,
-        time_limit: settings.time_limit_s.map(std::time::Duration::from_secs_f64),
+        time_limit: settings
+            .time_limit_s
+            .map(std::time::Duration::from_secs_f64),
         stop_on_failure: false,
     }
 }
@@ -192,8 +199,10 @@ fn progress(quiet: bool, msg: &str) -> Option<indicatif::ProgressBar> {
     }
     let pb = indicatif::ProgressBar::new_spinner();
     pb.set_style(
-        indicatif::ProgressStyle::with_template("{spinner} {msg} {pos} leaves ({per_sec}) {elapsed}")
-            .expect("template"),
+        indicatif::ProgressStyle::with_template(
+            "{spinner} {msg} {pos} leaves ({per_sec}) {elapsed}",
+        )
+        .expect("template"),
     );
     pb.set_message(msg.to_string());
     Some(pb)
@@ -221,7 +230,9 @@ fn partition_of<W>(
                     x: None,
                 };
                 match verdict {
-                    Verdict::Proved { witness: w, method, .. } => {
+                    Verdict::Proved {
+                        witness: w, method, ..
+                    } => {
                         l.u = w.as_ref().map(&witness);
                         l.m = Some(method.to_string());
                     }
@@ -232,7 +243,11 @@ fn partition_of<W>(
                     }
                     _ => {}
                 }
-                let b: Vec<Interval> = lo.iter().zip(hi).map(|(a, b)| Interval::new(*a, *b)).collect();
+                let b: Vec<Interval> = lo
+                    .iter()
+                    .zip(hi)
+                    .map(|(a, b)| Interval::new(*a, *b))
+                    .collect();
                 tag(&b, verdict, &mut l);
                 Node::Leaf(l)
             }
@@ -249,7 +264,10 @@ fn failures<W>(out: &Outcome<W>) -> Vec<(Vec<Interval>, &Verdict<W>)> {
         .iter()
         .filter_map(|n| match n {
             BnbNode::Leaf { lo, hi, verdict } if verdict.is_failure() => Some((
-                lo.iter().zip(hi).map(|(a, b)| Interval::new(*a, *b)).collect(),
+                lo.iter()
+                    .zip(hi)
+                    .map(|(a, b)| Interval::new(*a, *b))
+                    .collect(),
                 verdict,
             )),
             _ => None,
@@ -325,8 +343,8 @@ pub fn certify(
     let mut rates = Vec::new();
     let sys = System::from_spec(model.system.clone(), "model.system")?;
     let n = sys.n;
-    let net = StateNet::new(&model.network, n)
-        .map_err(|e| InputError::new("model", "network", e))?;
+    let net =
+        StateNet::new(&model.network, n).map_err(|e| InputError::new("model", "network", e))?;
     let p = model.baseline.p.clone();
     let k = model.baseline.k.clone();
 
@@ -374,7 +392,12 @@ pub fn certify(
         omega1: omega1_target,
     };
     let pb = progress(quiet, "C3 (ω ≤ ω1 ⇒ ν ≤ c2)");
-    let out3 = bnb::solve(&c3, &region, &budget(settings.max_depth_c3, settings), pb.as_ref());
+    let out3 = bnb::solve(
+        &c3,
+        &region,
+        &budget(settings.max_depth_c3, settings),
+        pb.as_ref(),
+    );
     if let Some(pb) = pb {
         pb.finish_and_clear();
     }
@@ -435,7 +458,12 @@ pub fn certify(
         refute_depth: settings.refute_depth,
     };
     let pb = progress(quiet, "C4 (ω decreases on ω1 ≤ ω ≤ ω2)");
-    let out4 = bnb::solve(&c4, &region, &budget(settings.max_depth_c4, settings), pb.as_ref());
+    let out4 = bnb::solve(
+        &c4,
+        &region,
+        &budget(settings.max_depth_c4, settings),
+        pb.as_ref(),
+    );
     if let Some(pb) = pb {
         pb.finish_and_clear();
     }
@@ -493,8 +521,14 @@ pub fn certify(
     let mut conds = BTreeMap::new();
     conds.insert("c1".to_string(), c1_summary);
     conds.insert("c2".to_string(), c2_summary);
-    conds.insert("c3".to_string(), condition_summary(&part3, omega1_target, omega1));
-    conds.insert("c4".to_string(), condition_summary(&part4, omega2_target, omega2));
+    conds.insert(
+        "c3".to_string(),
+        condition_summary(&part3, omega1_target, omega1),
+    );
+    conds.insert(
+        "c4".to_string(),
+        condition_summary(&part4, omega2_target, omega2),
+    );
 
     let cert = Certificate {
         format: "dosverify-certificate".into(),
@@ -570,7 +604,10 @@ pub struct CertifyArgs {
 }
 
 /// Settings from the model's embedded system file (`certification` and `baseline` sections).
-pub fn settings_from_model(model: &ModelFile, file: &str) -> Result<(CertifySettings, BaselineSettings), InputError> {
+pub fn settings_from_model(
+    model: &ModelFile,
+    file: &str,
+) -> Result<(CertifySettings, BaselineSettings), InputError> {
     let cs: CertifySettings = match &model.system.certification {
         Some(v) => serde_json::from_value(v.clone())
             .map_err(|e| InputError::new(file, "system.certification", e.to_string()))?,
@@ -608,17 +645,39 @@ pub fn print_outcome(out: &CertifyOutcome, path: &std::path::Path) {
         100.0 * s.estimated_volume_fraction,
         100.0 * s.ellipsoid_volume_fraction
     );
-    let t: Vec<String> = out.timings.iter().map(|(k, v)| format!("{k} {v:.2}s")).collect();
+    let t: Vec<String> = out
+        .timings
+        .iter()
+        .map(|(k, v)| format!("{k} {v:.2}s"))
+        .collect();
     println!("time         {}", t.join(", "));
-    let r: Vec<String> = out.rates.iter().map(|(k, v)| format!("{k} {v:.0} leaves/s")).collect();
+    let r: Vec<String> = out
+        .rates
+        .iter()
+        .map(|(k, v)| format!("{k} {v:.0} leaves/s"))
+        .collect();
     println!("rate         {}", r.join(", "));
     if out.unproved.is_empty() {
         println!("unproved     none");
     } else {
-        println!("unproved     {} boxes (the levels were shrunk below them):", out.unproved.len());
+        println!(
+            "unproved     {} boxes (the levels were shrunk below them):",
+            out.unproved.len()
+        );
         for u in out.unproved.iter().take(20) {
-            let b: Vec<String> = u.lo.iter().zip(&u.hi).map(|(a, b)| format!("[{a:.4}, {b:.4}]")).collect();
-            println!("  {} {} {}  ω ≥ {:.6}: {}", u.condition, u.kind, b.join("×"), u.forced_level, u.why);
+            let b: Vec<String> =
+                u.lo.iter()
+                    .zip(&u.hi)
+                    .map(|(a, b)| format!("[{a:.4}, {b:.4}]"))
+                    .collect();
+            println!(
+                "  {} {} {}  ω ≥ {:.6}: {}",
+                u.condition,
+                u.kind,
+                b.join("×"),
+                u.forced_level,
+                u.why
+            );
         }
         if out.unproved.len() > 20 {
             println!("  ... {} more (see --facts)", out.unproved.len() - 20);

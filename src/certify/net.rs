@@ -48,13 +48,19 @@ impl StateNet {
                 return Err(format!("layer {l} has no outputs"));
             }
             if layer.weights.len() != nout {
-                return Err(format!("layer {l}: {} weight rows for {nout} biases", layer.weights.len()));
+                return Err(format!(
+                    "layer {l}: {} weight rows for {nout} biases",
+                    layer.weights.len()
+                ));
             }
             let mut w = Vec::with_capacity(nout * nin);
             let mut wf = Vec::with_capacity(nout * nin);
             for (i, row) in layer.weights.iter().enumerate() {
                 if row.len() != nin {
-                    return Err(format!("layer {l} row {i}: {} inputs, expected {nin}", row.len()));
+                    return Err(format!(
+                        "layer {l} row {i}: {} inputs, expected {nin}",
+                        row.len()
+                    ));
                 }
                 if row.iter().any(|v| !v.is_finite()) {
                     return Err(format!("layer {l} row {i}: non-finite weight"));
@@ -122,7 +128,9 @@ impl StateNet {
             let z: Vec<Interval> = (0..d.nout)
                 .map(|i| {
                     let row = &d.w[i * d.nin..(i + 1) * d.nin];
-                    row.iter().zip(&a).fold(Interval::point(d.b[i]), |s, (w, v)| s + *w * *v)
+                    row.iter()
+                        .zip(&a)
+                        .fold(Interval::point(d.b[i]), |s, (w, v)| s + *w * *v)
                 })
                 .collect();
             if l < last {
@@ -282,6 +290,7 @@ pub struct StepBound {
     /// The two bounds separately (each is sound on its own).
     pub mean_value_sup: f64,
     pub ibp_sup: f64,
+    pub crown_sup: f64,
 }
 
 /// Upper bound of `h(x) = ω(f(x,u)) − ω(x)` over `b`: the tighter of the IBP difference and the
@@ -312,11 +321,16 @@ pub fn step_bound(net: &StateNet, sys: &System, b: &[Interval], u: &[f64]) -> St
         mv = mv + gj * (b[j] - ci[j]);
     }
     let spread = round::sub_up(mv.hi, h_c.hi).max(0.0);
-    let (sup, method) = if mv.hi <= ibp_sup {
+    let crown = crown_step_sup(net, &ibp_x, &ibp_y, b, &fx, &jx, &fc, &c);
+    let (mut sup, mut method) = if mv.hi <= ibp_sup {
         (mv.hi, "mean_value")
     } else {
         (ibp_sup, "ibp")
     };
+    if crown < sup {
+        sup = crown;
+        method = "crown";
+    }
     StepBound {
         image: fx,
         sup,
@@ -325,7 +339,48 @@ pub fn step_bound(net: &StateNet, sys: &System, b: &[Interval], u: &[f64]) -> St
         spread,
         mean_value_sup: mv.hi,
         ibp_sup,
+        crown_sup: crown,
     }
+}
+
+/// CROWN through the composed graph: `ω(y) ≤ Λ·y + κ` over `Y = f(B,u)` and
+/// `ω(x) ≥ −(C·x + K)` over `B`, with `y = f(x,u)` relaxed by its mean-value form
+/// `f(c) + J(B)(x − c)`; the coefficients on `x − c` of both networks are added before the sup
+/// over the box, which keeps the correlation through `x`. `Λ = m + [−r, r]` is split so that the
+/// interval part is bounded by `|Y|` (valid since `y ∈ Y`).
+#[allow(clippy::too_many_arguments)]
+fn crown_step_sup(
+    net: &StateNet,
+    ibp_x: &Ibp,
+    ibp_y: &Ibp,
+    b: &[Interval],
+    y: &[Interval],
+    jx: &[Interval],
+    fc: &[Interval],
+    c: &[f64],
+) -> f64 {
+    let n = b.len();
+    if net.layers.len() == 1 {
+        return f64::INFINITY;
+    }
+    let (lam, kap) = net.crown_linear(&ibp_y.pre, 1.0);
+    let (cx, kx) = net.crown_linear(&ibp_x.pre, -1.0);
+    let mut cst = kap + kx;
+    let mut coef: Vec<Interval> = cx.clone();
+    for k in 0..n {
+        let m = lam[k].mid();
+        let rest = lam[k] - m;
+        cst = cst + rest * y[k] + fc[k] * m;
+        for j in 0..n {
+            coef[j] = coef[j] + jx[k * n + j] * m;
+        }
+    }
+    for j in 0..n {
+        // C_j x_j = C_j (x_j − c_j) + C_j c_j; the first part is in `coef`.
+        cst = cst + cx[j] * c[j];
+        cst = cst + coef[j] * (b[j] - c[j]);
+    }
+    cst.hi
 }
 
 #[cfg(test)]
@@ -390,16 +445,25 @@ mod tests {
             let net = StateNet::new(&random_net(2, &[12, 9], seed), 2).unwrap();
             let c = [rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0)];
             let w = rng.gen_range(0.01..0.5);
-            let b = [Interval::new(c[0] - w, c[0] + w), Interval::new(c[1] - w, c[1] + w)];
+            let b = [
+                Interval::new(c[0] - w, c[0] + w),
+                Interval::new(c[1] - w, c[1] + w),
+            ];
             let ibp = net.ibp(&b);
             let (cu, ku) = net.crown_linear(&ibp.pre, 1.0);
             let (cl, kl) = net.crown_linear(&ibp.pre, -1.0);
             let up = linear_sup(&cu, ku, &b);
             let lo = -linear_sup(&cl, kl, &b);
             for _ in 0..100 {
-                let x = [rng.gen_range(b[0].lo..=b[0].hi), rng.gen_range(b[1].lo..=b[1].hi)];
+                let x = [
+                    rng.gen_range(b[0].lo..=b[0].hi),
+                    rng.gen_range(b[1].lo..=b[1].hi),
+                ];
                 let v = net.eval(&x);
-                assert!(lo - 1e-12 <= v && v <= up + 1e-12, "{v} not in CROWN [{lo}, {up}]");
+                assert!(
+                    lo - 1e-12 <= v && v <= up + 1e-12,
+                    "{v} not in CROWN [{lo}, {up}]"
+                );
             }
             tighter += usize::from(up - lo < ibp.out.hi - ibp.out.lo);
         }
@@ -411,26 +475,59 @@ mod tests {
         let sys = System::load(std::path::Path::new("examples/paper_2d.json")).unwrap();
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
         let mut mv_wins = 0;
+        let mut crown_wins = 0;
         for seed in 0..60u64 {
             let net = StateNet::new(&random_net(2, &[10, 10], seed), 2).unwrap();
             let c = [rng.gen_range(-0.9..0.9), rng.gen_range(-0.9..0.9)];
-            let w = if seed % 2 == 0 { rng.gen_range(0.0005..0.01) } else { rng.gen_range(0.01..0.3) };
-            let b = [Interval::new(c[0] - w, c[0] + w), Interval::new(c[1] - w, c[1] + w)];
+            let w = if seed % 2 == 0 {
+                rng.gen_range(0.0005..0.01)
+            } else {
+                rng.gen_range(0.01..0.3)
+            };
+            let b = [
+                Interval::new(c[0] - w, c[0] + w),
+                Interval::new(c[1] - w, c[1] + w),
+            ];
             let u = [rng.gen_range(-0.5..0.5)];
             let sb = step_bound(&net, &sys, &b, &u);
             for _ in 0..50 {
-                let x = [rng.gen_range(b[0].lo..=b[0].hi), rng.gen_range(b[1].lo..=b[1].hi)];
+                let x = [
+                    rng.gen_range(b[0].lo..=b[0].hi),
+                    rng.gen_range(b[1].lo..=b[1].hi),
+                ];
                 let mut y = [0.0; 2];
                 sys.step(&x, &u, &mut y);
                 let h = net.eval(&y) - net.eval(&x);
-                assert!(h <= sb.sup + 1e-12, "h = {h} > sup {} ({})", sb.sup, sb.method);
-                assert!(h <= sb.mean_value_sup + 1e-12, "h = {h} > mean-value sup {}", sb.mean_value_sup);
+                assert!(
+                    h <= sb.sup + 1e-12,
+                    "h = {h} > sup {} ({})",
+                    sb.sup,
+                    sb.method
+                );
+                assert!(
+                    h <= sb.mean_value_sup + 1e-12,
+                    "h = {h} > mean-value sup {}",
+                    sb.mean_value_sup
+                );
                 assert!(h <= sb.ibp_sup + 1e-12, "h = {h} > ibp sup {}", sb.ibp_sup);
+                assert!(
+                    h <= sb.crown_sup + 1e-12,
+                    "h = {h} > crown sup {}",
+                    sb.crown_sup
+                );
                 assert!(sb.image[0].contains(y[0]) && sb.image[1].contains(y[1]));
             }
             mv_wins += usize::from(sb.method == "mean_value");
+            crown_wins += usize::from(sb.method == "crown");
         }
         // The mean-value form must actually be exercised (it wins on the small boxes).
-        assert!(mv_wins >= 10, "mean-value form won only {mv_wins} times");
+        assert!(
+            mv_wins + crown_wins >= 10,
+            "linear forms won only {mv_wins} + {crown_wins} times"
+        );
+        assert!(
+            crown_wins >= 3,
+            "composed CROWN won only {crown_wins} times"
+        );
     }
 }
