@@ -99,6 +99,8 @@ pub struct C4<'a> {
     pub tries: usize,
     /// Depth from which a failing box centre is tested for a proved counterexample.
     pub refute_depth: usize,
+    /// Depth from which an LP (HiGHS) proposes a witness when the sampled candidates fail.
+    pub lp_depth: usize,
 }
 
 impl C4<'_> {
@@ -208,6 +210,24 @@ impl Condition for C4<'_> {
                 };
             }
             best_gap = best_gap.min(sb.sup - target);
+        }
+        // Hard box: ask the LP for a candidate around the best sampled input.
+        if depth >= self.lp_depth {
+            let u0 = scored
+                .first()
+                .map(|&(_, k)| self.candidates[k].clone())
+                .unwrap_or_else(|| self.sys.u_eq.clone());
+            if let Some(u) = super::lp::lp_witness(self.net, self.sys, &c, &u0, 0.25) {
+                let sb = step_bound(self.net, self.sys, b, &u);
+                let margin = SLACK_REL * target.abs() + 0.02 * sb.spread;
+                if self.image_in_domain(&sb.image) && sb.sup + margin <= target {
+                    return Verdict::Proved {
+                        witness: Some(u),
+                        method: sb.method,
+                        in_d: None,
+                    };
+                }
+            }
         }
         let centre_fails = scored.first().is_none_or(|&(h, _)| h > target);
         let centre_in_band = wc >= self.omega1 && wc <= self.omega2;

@@ -5,6 +5,7 @@
 //! of the model and the settings (no timings inside, byte-identical for any thread count).
 
 pub mod conditions;
+pub mod lp;
 pub mod net;
 
 use crate::baseline::{self, BaselineSettings};
@@ -47,6 +48,8 @@ pub struct CertifySettings {
     pub tries: usize,
     /// Depth from which failing box centres are tested for proved counterexamples.
     pub refute_depth: usize,
+    /// Depth from which an LP (HiGHS) proposes witnesses for boxes the grid candidates miss.
+    pub lp_depth: usize,
     /// Points for level sampling and the Monte Carlo volume estimate.
     pub samples: usize,
     pub seed: u64,
@@ -66,6 +69,7 @@ impl Default for CertifySettings {
             u_grid: 11,
             tries: 3,
             refute_depth: 14,
+            lp_depth: 16,
             samples: 40_000,
             seed: 0,
             time_limit_s: None,
@@ -456,6 +460,7 @@ pub fn certify(
         candidates: grid,
         tries: settings.tries,
         refute_depth: settings.refute_depth,
+        lp_depth: settings.lp_depth,
     };
     let pb = progress(quiet, "C4 (ω decreases on ω1 ≤ ω ≤ ω2)");
     let out4 = bnb::solve(
