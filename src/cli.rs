@@ -162,10 +162,20 @@ fn run_system(args: &SystemArgs) -> Result<(), CliError> {
     Ok(())
 }
 
-fn run_check(_args: &CheckArgs) -> Result<(), CliError> {
-    Err(CliError::Failed(
-        "`dosverify check` is not built yet".into(),
-    ))
+fn run_check(args: &CheckArgs) -> Result<(), CliError> {
+    let mut a = vec![args.file.display().to_string()];
+    if args.json {
+        a.push("--json".into());
+    }
+    match dosverify_check::run_cli(&a) {
+        0 => Ok(()),
+        2 => Err(CliError::Input(crate::error::InputError::new(
+            args.file.display().to_string(),
+            "",
+            "unreadable certificate",
+        ))),
+        _ => Err(CliError::Failed("certificate REJECTED".into())),
+    }
 }
 
 fn run_run(_args: &RunArgs) -> Result<(), CliError> {

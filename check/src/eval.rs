@@ -170,7 +170,10 @@ mod tests {
             assert_eq!(value(&e, &b), v);
             for i in 0..=10 {
                 for j in 0..=10 {
-                    let p = [(-0.7 + 1.1 * i as f64 / 10.0).min(0.4), (0.1 + 0.8 * j as f64 / 10.0).min(0.9)];
+                    let p = [
+                        (-0.7 + 1.1 * i as f64 / 10.0).min(0.4),
+                        (0.1 + 0.8 * j as f64 / 10.0).min(0.9),
+                    ];
                     let pi = [iv::pt(p[0]), iv::pt(p[1])];
                     let pv = value(&e, &pi);
                     assert!(v.lo <= pv.lo && pv.hi <= v.hi, "{s} at {p:?}");
@@ -184,7 +187,11 @@ mod tests {
                         let fa = value(&e, &[iv::pt(a[0]), iv::pt(a[1])]).lo;
                         let fc = value(&e, &[iv::pt(c[0]), iv::pt(c[1])]).lo;
                         let fd = (fa - fc) / (a[k] - c[k]);
-                        assert!(g[k].lo - 1e-4 <= fd && fd <= g[k].hi + 1e-4, "{s} d{k} at {p:?}: {fd} vs {:?}", g[k]);
+                        assert!(
+                            g[k].lo - 1e-4 <= fd && fd <= g[k].hi + 1e-4,
+                            "{s} d{k} at {p:?}: {fd} vs {:?}",
+                            g[k]
+                        );
                     }
                 }
             }

@@ -88,7 +88,10 @@ pub fn add(a: I, b: I) -> I {
 }
 
 pub fn neg(a: I) -> I {
-    I { lo: -a.hi, hi: -a.lo }
+    I {
+        lo: -a.hi,
+        hi: -a.lo,
+    }
 }
 
 pub fn sub(a: I, b: I) -> I {
@@ -113,7 +116,12 @@ pub fn mul(a: I, b: I) -> I {
     if b.is_pt() && b.lo == 1.0 {
         return a;
     }
-    let c = [prod(a.lo, b.lo), prod(a.lo, b.hi), prod(a.hi, b.lo), prod(a.hi, b.hi)];
+    let c = [
+        prod(a.lo, b.lo),
+        prod(a.lo, b.hi),
+        prod(a.hi, b.lo),
+        prod(a.hi, b.hi),
+    ];
     let lo = c.iter().copied().fold(f64::INFINITY, f64::min);
     let hi = c.iter().copied().fold(f64::NEG_INFINITY, f64::max);
     mk(dn(lo), up(hi))
@@ -208,7 +216,10 @@ pub fn powf(a: I, y: I) -> I {
         return WHOLE;
     }
     if a.lo == 0.0 {
-        let r = exp(mul(y, ln(mk(f64::MIN_POSITIVE, a.hi.max(f64::MIN_POSITIVE)))));
+        let r = exp(mul(
+            y,
+            ln(mk(f64::MIN_POSITIVE, a.hi.max(f64::MIN_POSITIVE))),
+        ));
         return mk(0.0, r.hi);
     }
     exp(mul(y, ln(a)))

@@ -32,7 +32,11 @@ pub fn run_cli(args: &[String]) -> i32 {
             if json {
                 println!("{}", r.to_json());
             } else if r.accepted {
-                println!("ACCEPTED  {file}  ({} leaves re-verified in {:.2}s)", r.leaves_checked, t.elapsed().as_secs_f64());
+                println!(
+                    "ACCEPTED  {file}  ({} leaves re-verified in {:.2}s)",
+                    r.leaves_checked,
+                    t.elapsed().as_secs_f64()
+                );
                 for f in &r.facts {
                     println!("  {f}");
                 }

@@ -51,10 +51,9 @@ pub fn inverse_diag_upper(l: &[Vec<I>]) -> Vec<f64> {
 
 /// `‖A‖_F` rounded up, for an interval matrix (each entry bounded by its magnitude).
 pub fn frobenius_upper(a: &[Vec<I>]) -> f64 {
-    let s = a
-        .iter()
-        .flatten()
-        .fold(iv::pt(0.0), |s, x| iv::add(s, iv::sq(iv::pt(x.lo.abs().max(x.hi.abs())))));
+    let s = a.iter().flatten().fold(iv::pt(0.0), |s, x| {
+        iv::add(s, iv::sq(iv::pt(x.lo.abs().max(x.hi.abs()))))
+    });
     iv::sqrt(s).hi
 }
 
@@ -75,7 +74,9 @@ pub fn transpose(a: &[Vec<I>]) -> Vec<Vec<I>> {
 }
 
 pub fn to_i(a: &[Vec<f64>]) -> Vec<Vec<I>> {
-    a.iter().map(|r| r.iter().map(|v| iv::pt(*v)).collect()).collect()
+    a.iter()
+        .map(|r| r.iter().map(|v| iv::pt(*v)).collect())
+        .collect()
 }
 
 #[cfg(test)]

@@ -30,16 +30,27 @@ impl Net {
         }
         for (l, layer) in spec.layers.iter().enumerate() {
             if layer.weights.len() != layer.biases.len() || layer.biases.is_empty() {
-                return Err(format!("layer {l}: {} weight rows, {} biases", layer.weights.len(), layer.biases.len()));
+                return Err(format!(
+                    "layer {l}: {} weight rows, {} biases",
+                    layer.weights.len(),
+                    layer.biases.len()
+                ));
             }
             let mut rows = Vec::new();
             let mut frows = Vec::new();
             for (r, row) in layer.weights.iter().enumerate() {
                 if row.len() != width {
-                    return Err(format!("layer {l} row {r}: {} inputs, expected {width}", row.len()));
+                    return Err(format!(
+                        "layer {l} row {r}: {} inputs, expected {width}",
+                        row.len()
+                    ));
                 }
                 if l == 0 {
-                    rows.push((0..n).map(|j| iv::add(iv::pt(row[j]), iv::pt(row[n + j]))).collect());
+                    rows.push(
+                        (0..n)
+                            .map(|j| iv::add(iv::pt(row[j]), iv::pt(row[n + j])))
+                            .collect(),
+                    );
                     frows.push((0..n).map(|j| row[j] + row[n + j]).collect());
                 } else {
                     rows.push(row.iter().map(|v| iv::pt(*v)).collect());
@@ -85,12 +96,19 @@ impl Net {
             let z: Vec<I> = rows
                 .iter()
                 .zip(bias)
-                .map(|(row, bi)| row.iter().zip(&a).fold(iv::pt(*bi), |s, (w, v)| iv::add(s, iv::mul(*w, *v))))
+                .map(|(row, bi)| {
+                    row.iter()
+                        .zip(&a)
+                        .fold(iv::pt(*bi), |s, (w, v)| iv::add(s, iv::mul(*w, *v)))
+                })
                 .collect();
             if l == last {
                 return Pass { pre, out: z[0] };
             }
-            a = z.iter().map(|v| iv::mk(v.lo.max(0.0), v.hi.max(0.0))).collect();
+            a = z
+                .iter()
+                .map(|v| iv::mk(v.lo.max(0.0), v.hi.max(0.0)))
+                .collect();
             pre.push(z);
         }
         unreachable!()
@@ -193,7 +211,10 @@ impl Net {
 }
 
 pub fn lin_sup(c: &[I], k: I, b: &[I]) -> f64 {
-    c.iter().zip(b).fold(k, |s, (ci, bi)| iv::add(s, iv::mul(*ci, *bi))).hi
+    c.iter()
+        .zip(b)
+        .fold(k, |s, (ci, bi)| iv::add(s, iv::mul(*ci, *bi)))
+        .hi
 }
 
 /// Upper bound of `h(x) = ω(f(x,u)) − ω(x)` over `b`, the tightest of three sound bounds.
@@ -228,7 +249,13 @@ pub fn step_sup(net: &Net, b: &[I], fb: &[I], jx: &[I], fc: &[I]) -> f64 {
         let mut coef = cx.clone();
         for r in 0..n {
             let m = centre(lam[r]);
-            k = iv::add(k, iv::add(iv::mul(iv::sub(lam[r], iv::pt(m)), fb[r]), iv::mul(fc[r], iv::pt(m))));
+            k = iv::add(
+                k,
+                iv::add(
+                    iv::mul(iv::sub(lam[r], iv::pt(m)), fb[r]),
+                    iv::mul(fc[r], iv::pt(m)),
+                ),
+            );
             for j in 0..n {
                 coef[j] = iv::add(coef[j], iv::mul(jx[r * n + j], iv::pt(m)));
             }

@@ -26,12 +26,22 @@ pub struct Report {
 
 impl Report {
     pub fn to_json(&self) -> String {
-        let esc = |s: &str| s.replace('\\', "\\\\").replace('"', "\\\"").replace('\n', "\\n");
-        let facts: Vec<String> = self.facts.iter().map(|f| format!("\"{}\"", esc(f))).collect();
+        let esc = |s: &str| {
+            s.replace('\\', "\\\\")
+                .replace('"', "\\\"")
+                .replace('\n', "\\n")
+        };
+        let facts: Vec<String> = self
+            .facts
+            .iter()
+            .map(|f| format!("\"{}\"", esc(f)))
+            .collect();
         format!(
             "{{\"accepted\":{},\"failure\":{},\"leaves_checked\":{},\"facts\":[{}]}}",
             self.accepted,
-            self.failure.as_ref().map_or("null".to_string(), |f| format!("\"{}\"", esc(f))),
+            self.failure
+                .as_ref()
+                .map_or("null".to_string(), |f| format!("\"{}\"", esc(f))),
             self.leaves_checked,
             facts.join(",")
         )
@@ -41,14 +51,17 @@ impl Report {
 /// Read and check a certificate file. `Err` means unreadable input (exit code 2); a
 /// certificate that parses but contains a non-finite number is *rejected*, not unreadable.
 pub fn check_file(path: &Path) -> Result<Report, String> {
-    let text = std::fs::read_to_string(path).map_err(|e| format!("{}: cannot read: {e}", path.display()))?;
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| format!("{}: cannot read: {e}", path.display()))?;
     match serde_json::from_str::<Certificate>(&text) {
         Ok(cert) => Ok(check(&cert)),
         Err(e) => {
             // JSON has no NaN or infinities: such tokens (or overflowing numbers) mean a
             // certificate with a non-finite number, which is a false claim, not a reading error.
             let msg = e.to_string();
-            let nonfinite = ["NaN", "Infinity", "-Infinity"].iter().any(|t| text.contains(t))
+            let nonfinite = ["NaN", "Infinity", "-Infinity"]
+                .iter()
+                .any(|t| text.contains(t))
                 || msg.contains("out of range");
             if nonfinite {
                 Ok(Report {
@@ -97,7 +110,10 @@ struct Ctx {
 }
 
 fn fmt_box(b: &[I]) -> String {
-    let parts: Vec<String> = b.iter().map(|x| format!("[{:.6}, {:.6}]", x.lo, x.hi)).collect();
+    let parts: Vec<String> = b
+        .iter()
+        .map(|x| format!("[{:.6}, {:.6}]", x.lo, x.hi))
+        .collect();
     parts.join("×")
 }
 
@@ -131,14 +147,23 @@ impl Ctx {
         }
         for i in 0..n {
             for j in i + 1..n {
-                s = iv::add(s, iv::mul(iv::mul(e[i], e[j]), iv::mul(iv::pt(self.p[i][j]), iv::pt(2.0))));
+                s = iv::add(
+                    s,
+                    iv::mul(
+                        iv::mul(e[i], e[j]),
+                        iv::mul(iv::pt(self.p[i][j]), iv::pt(2.0)),
+                    ),
+                );
             }
         }
         s
     }
 
     fn dev(&self, b: &[I]) -> Vec<I> {
-        b.iter().zip(&self.x_eq).map(|(x, c)| iv::sub(*x, iv::pt(*c))).collect()
+        b.iter()
+            .zip(&self.x_eq)
+            .map(|(x, c)| iv::sub(*x, iv::pt(*c)))
+            .collect()
     }
 
     fn nu(&self, b: &[I]) -> I {
@@ -149,7 +174,13 @@ impl Ctx {
     fn feedback(&self, b: &[I]) -> Vec<I> {
         let e = self.dev(b);
         (0..self.m)
-            .map(|i| e.iter().zip(&self.k[i]).fold(iv::pt(self.u_eq[i]), |s, (ej, kij)| iv::add(s, iv::mul(iv::pt(*kij), *ej))))
+            .map(|i| {
+                e.iter()
+                    .zip(&self.k[i])
+                    .fold(iv::pt(self.u_eq[i]), |s, (ej, kij)| {
+                        iv::add(s, iv::mul(iv::pt(*kij), *ej))
+                    })
+            })
             .collect()
     }
 
@@ -157,7 +188,9 @@ impl Ctx {
     fn two_p(&self, e: &[I]) -> Vec<I> {
         (0..self.n)
             .map(|i| {
-                let s = (0..self.n).fold(iv::pt(0.0), |s, j| iv::add(s, iv::mul(iv::pt(self.p[i][j]), e[j])));
+                let s = (0..self.n).fold(iv::pt(0.0), |s, j| {
+                    iv::add(s, iv::mul(iv::pt(self.p[i][j]), e[j]))
+                });
                 iv::mul(iv::pt(2.0), s)
             })
             .collect()
@@ -181,7 +214,10 @@ impl Ctx {
                 for r in 0..n {
                     for c in 0..n {
                         for q in 0..self.m {
-                            j[r * n + c] = iv::add(j[r * n + c], iv::mul(ju[r * self.m + q], iv::pt(self.k[q][c])));
+                            j[r * n + c] = iv::add(
+                                j[r * n + c],
+                                iv::mul(ju[r * self.m + q], iv::pt(self.k[q][c])),
+                            );
                         }
                     }
                 }
@@ -213,8 +249,14 @@ impl Ctx {
 
 fn walk(part: &Partition, name: &str) -> Result<Vec<(Vec<I>, Leaf)>, String> {
     let region: Vec<I> = part.region.iter().map(|r| iv::mk(r[0], r[1])).collect();
-    if part.region.iter().any(|r| !(r[0].is_finite() && r[1].is_finite() && r[0] < r[1])) {
-        return Err(format!("condition {name}: region is not a finite non-empty box"));
+    if part
+        .region
+        .iter()
+        .any(|r| !(r[0].is_finite() && r[1].is_finite() && r[0] < r[1]))
+    {
+        return Err(format!(
+            "condition {name}: region is not a finite non-empty box"
+        ));
     }
     let mut out = Vec::new();
     let mut stack = vec![region];
@@ -229,11 +271,17 @@ fn walk(part: &Partition, name: &str) -> Result<Vec<(Vec<I>, Leaf)>, String> {
             Node::Split(d) => {
                 let d = *d;
                 if d >= b.len() {
-                    return Err(format!("condition {name}, node {}: split dimension {d} out of range", i - 1));
+                    return Err(format!(
+                        "condition {name}, node {}: split dimension {d} out of range",
+                        i - 1
+                    ));
                 }
                 let mid = 0.5 * (b[d].lo + b[d].hi);
                 if !(b[d].lo < mid && mid < b[d].hi) {
-                    return Err(format!("condition {name}, node {}: split point not strictly inside", i - 1));
+                    return Err(format!(
+                        "condition {name}, node {}: split point not strictly inside",
+                        i - 1
+                    ));
                 }
                 let mut lo = b.clone();
                 let mut hi = b;
@@ -246,7 +294,10 @@ fn walk(part: &Partition, name: &str) -> Result<Vec<(Vec<I>, Leaf)>, String> {
         }
     }
     if i != part.nodes.len() {
-        return Err(format!("condition {name}: {} nodes after the end of the tree", part.nodes.len() - i));
+        return Err(format!(
+            "condition {name}: {} nodes after the end of the tree",
+            part.nodes.len() - i
+        ));
     }
     Ok(out)
 }
@@ -256,7 +307,9 @@ fn par_leaves<F>(leaves: &[(Vec<I>, Leaf)], f: F) -> Result<(), String>
 where
     F: Fn(usize, &[I], &Leaf) -> Result<(), String> + Sync,
 {
-    let threads = std::thread::available_parallelism().map_or(1, |n| n.get()).min(16);
+    let threads = std::thread::available_parallelism()
+        .map_or(1, |n| n.get())
+        .min(16);
     let chunk = leaves.len().div_ceil(threads).max(1);
     let results: Vec<Option<(usize, String)>> = std::thread::scope(|s| {
         let handles: Vec<_> = leaves
@@ -275,7 +328,10 @@ where
                 })
             })
             .collect();
-        handles.into_iter().map(|h| h.join().expect("checker thread")).collect()
+        handles
+            .into_iter()
+            .map(|h| h.join().expect("checker thread"))
+            .collect()
     });
     match results.into_iter().flatten().min_by_key(|(i, _)| *i) {
         Some((_, e)) => Err(e),
@@ -292,32 +348,55 @@ fn counts(leaves: &[(Vec<I>, Leaf)]) -> BTreeMap<String, u64> {
 }
 
 fn matrix_ok(a: &[Vec<f64>], rows: usize, cols: usize) -> bool {
-    a.len() == rows && a.iter().all(|r| r.len() == cols && r.iter().all(|v| v.is_finite()))
+    a.len() == rows
+        && a.iter()
+            .all(|r| r.len() == cols && r.iter().all(|v| v.is_finite()))
 }
 
 fn check_all(cert: &Certificate, leaves_checked: &mut u64) -> Result<Vec<String>, String> {
     if cert.format != "dosverify-certificate" {
-        return Err(format!("format is '{}', expected 'dosverify-certificate'", cert.format));
+        return Err(format!(
+            "format is '{}', expected 'dosverify-certificate'",
+            cert.format
+        ));
     }
     if cert.schema_version != crate::schema::CERT_SCHEMA_VERSION {
-        return Err(format!("schema_version {} is not supported", cert.schema_version));
+        return Err(format!(
+            "schema_version {} is not supported",
+            cert.schema_version
+        ));
     }
     // Model hash.
-    let bytes = serde_json::to_vec(&cert.model).map_err(|e| format!("model does not serialize: {e}"))?;
-    let hash: String = Sha256::digest(&bytes).iter().map(|b| format!("{b:02x}")).collect();
+    let bytes =
+        serde_json::to_vec(&cert.model).map_err(|e| format!("model does not serialize: {e}"))?;
+    let hash: String = Sha256::digest(&bytes)
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect();
     if hash != cert.model_sha256 {
-        return Err(format!("model_sha256 {} does not match the embedded model ({hash})", cert.model_sha256));
+        return Err(format!(
+            "model_sha256 {} does not match the embedded model ({hash})",
+            cert.model_sha256
+        ));
     }
     // System.
     let sys = &cert.model.system;
     let (n, m) = (sys.states.len(), sys.inputs.len());
-    if n == 0 || m == 0 || sys.dynamics.len() != n || sys.domain.len() != n || sys.input_box.len() != m {
+    if n == 0
+        || m == 0
+        || sys.dynamics.len() != n
+        || sys.domain.len() != n
+        || sys.input_box.len() != m
+    {
         return Err("system: inconsistent dimensions".into());
     }
     let vars: Vec<String> = sys.states.iter().chain(&sys.inputs).cloned().collect();
     let mut exprs = Vec::new();
     for (i, src) in sys.dynamics.iter().enumerate() {
-        exprs.push(expr::parse(src, &vars, &sys.params).map_err(|e| format!("system dynamics[{i}]: {e}"))?);
+        exprs.push(
+            expr::parse(src, &vars, &sys.params)
+                .map_err(|e| format!("system dynamics[{i}]: {e}"))?,
+        );
     }
     let to_box = |v: &[[f64; 2]], what: &str| -> Result<Vec<I>, String> {
         v.iter()
@@ -359,7 +438,15 @@ fn check_all(cert: &Certificate, leaves_checked: &mut u64) -> Result<Vec<String>
             }
         }
     }
-    let nums = [th.c1, th.kappa, th.c2, th.delta_nu, th.omega1, th.omega2, th.delta_omega];
+    let nums = [
+        th.c1,
+        th.kappa,
+        th.c2,
+        th.delta_nu,
+        th.omega1,
+        th.omega2,
+        th.delta_omega,
+    ];
     if nums.iter().any(|v| !v.is_finite()) {
         return Err("theorem: non-finite number".into());
     }
@@ -367,7 +454,10 @@ fn check_all(cert: &Certificate, leaves_checked: &mut u64) -> Result<Vec<String>
         return Err(format!("theorem: κ = {} not in (0, 1)", th.kappa));
     }
     if !(th.c1 > 0.0 && th.c1 <= th.c2) {
-        return Err(format!("theorem: need 0 < c1 ≤ c2 (c1 = {}, c2 = {})", th.c1, th.c2));
+        return Err(format!(
+            "theorem: need 0 < c1 ≤ c2 (c1 = {}, c2 = {})",
+            th.c1, th.c2
+        ));
     }
     if !(th.delta_nu > 0.0 && th.delta_omega > 0.0) {
         return Err("theorem: δν and δω must be positive".into());
@@ -375,7 +465,8 @@ fn check_all(cert: &Certificate, leaves_checked: &mut u64) -> Result<Vec<String>
     if !(th.omega1 <= th.omega2) {
         return Err(format!("theorem: ω1 = {} > ω2 = {}", th.omega1, th.omega2));
     }
-    let pl = linalg::cholesky(&linalg::to_i(&th.p)).ok_or("theorem: P is not positive definite (interval Cholesky fails)")?;
+    let pl = linalg::cholesky(&linalg::to_i(&th.p))
+        .ok_or("theorem: P is not positive definite (interval Cholesky fails)")?;
     let net = Net::new(&cert.model.network, n).map_err(|e| format!("model network: {e}"))?;
     let ctx = Ctx {
         n,
@@ -399,7 +490,8 @@ fn check_all(cert: &Certificate, leaves_checked: &mut u64) -> Result<Vec<String>
     let inv_diag = linalg::inverse_diag_upper(&pl);
 
     // Region checks for C1/C2.
-    let region_of = |p: &Partition| -> Vec<I> { p.region.iter().map(|r| iv::mk(r[0], r[1])).collect() };
+    let region_of =
+        |p: &Partition| -> Vec<I> { p.region.iter().map(|r| iv::mk(r[0], r[1])).collect() };
     let covers_ellipsoid = |r: &[I], c: f64, name: &str| -> Result<(), String> {
         for i in 0..n {
             let hw = iv::sqrt(iv::mul(iv::pt(c), iv::pt(inv_diag[i]))).hi;
@@ -409,7 +501,9 @@ fn check_all(cert: &Certificate, leaves_checked: &mut u64) -> Result<Vec<String>
                 return Err(format!("condition {name}: region does not contain the bounding box of the ellipsoid in dimension {i}"));
             }
             if !r[i].within(&dom[i]) {
-                return Err(format!("condition {name}: region is not inside X in dimension {i}"));
+                return Err(format!(
+                    "condition {name}: region is not inside X in dimension {i}"
+                ));
             }
         }
         Ok(())
@@ -425,23 +519,38 @@ fn check_all(cert: &Certificate, leaves_checked: &mut u64) -> Result<Vec<String>
     let lbox: Vec<I> = (0..n)
         .map(|i| {
             let r = c1p.local_radius[i];
-            iv::mk(iv::sub(iv::pt(x_eq[i]), iv::pt(r)).lo, iv::add(iv::pt(x_eq[i]), iv::pt(r)).hi)
+            iv::mk(
+                iv::sub(iv::pt(x_eq[i]), iv::pt(r)).lo,
+                iv::add(iv::pt(x_eq[i]), iv::pt(r)).hi,
+            )
         })
         .collect();
-    if c1p.local_radius.iter().any(|r| !(r.is_finite() && *r >= 0.0)) {
+    if c1p
+        .local_radius
+        .iter()
+        .any(|r| !(r.is_finite() && *r >= 0.0))
+    {
         return Err("condition C1: local radius must be finite and non-negative".into());
     }
     check_local(&ctx, &lbox, th.kappa)?;
     let leaves1 = walk(&c1p.partition, "C1")?;
     par_leaves(&leaves1, |idx, b, l| {
-        let fail = |msg: String| Err(format!("condition C1, leaf {idx} (box {}): {msg}", fmt_box(b)));
+        let fail = |msg: String| {
+            Err(format!(
+                "condition C1, leaf {idx} (box {}): {msg}",
+                fmt_box(b)
+            ))
+        };
         match l.t.as_str() {
             "excluded" | "unknown" | "refuted" => {
                 let nu = ctx.nu(b);
                 if nu.lo > th.c1 {
                     Ok(())
                 } else {
-                    fail(format!("ν lower bound {:.6e} is not above c1 = {:.6e}", nu.lo, th.c1))
+                    fail(format!(
+                        "ν lower bound {:.6e} is not above c1 = {:.6e}",
+                        nu.lo, th.c1
+                    ))
                 }
             }
             "local" => {
@@ -477,14 +586,22 @@ fn check_all(cert: &Certificate, leaves_checked: &mut u64) -> Result<Vec<String>
     covers_ellipsoid(&r2, th.c2, "C2")?;
     let leaves2 = walk(c2p, "C2")?;
     par_leaves(&leaves2, |idx, b, l| {
-        let fail = |msg: String| Err(format!("condition C2, leaf {idx} (box {}): {msg}", fmt_box(b)));
+        let fail = |msg: String| {
+            Err(format!(
+                "condition C2, leaf {idx} (box {}): {msg}",
+                fmt_box(b)
+            ))
+        };
         match l.t.as_str() {
             "excluded" | "unknown" | "refuted" => {
                 let nu = ctx.nu(b);
                 if nu.lo > th.c2 || nu.hi < th.c1 {
                     Ok(())
                 } else {
-                    fail(format!("ν ∈ [{:.6e}, {:.6e}] meets the annulus [c1, c2]", nu.lo, nu.hi))
+                    fail(format!(
+                        "ν ∈ [{:.6e}, {:.6e}] meets the annulus [c1, c2]",
+                        nu.lo, nu.hi
+                    ))
                 }
             }
             "proved" => {
@@ -498,7 +615,10 @@ fn check_all(cert: &Certificate, leaves_checked: &mut u64) -> Result<Vec<String>
                 if s <= -th.delta_nu {
                     Ok(())
                 } else {
-                    fail(format!("upper bound {s:.3e} of ν(f) − ν > −δν = {:.3e}", -th.delta_nu))
+                    fail(format!(
+                        "upper bound {s:.3e} of ν(f) − ν > −δν = {:.3e}",
+                        -th.delta_nu
+                    ))
                 }
             }
             t => fail(format!("leaf kind '{t}' is not allowed")),
@@ -509,13 +629,23 @@ fn check_all(cert: &Certificate, leaves_checked: &mut u64) -> Result<Vec<String>
     // C3 and C4 regions are X exactly.
     for (name, p) in [("C3", &cert.conditions.c3), ("C4", &cert.conditions.c4)] {
         let r = region_of(p);
-        if r.len() != n || !r.iter().zip(&dom).all(|(a, b)| a.lo == b.lo && a.hi == b.hi) {
+        if r.len() != n
+            || !r
+                .iter()
+                .zip(&dom)
+                .all(|(a, b)| a.lo == b.lo && a.hi == b.hi)
+        {
             return Err(format!("condition {name}: region is not X"));
         }
     }
     let leaves3 = walk(&cert.conditions.c3, "C3")?;
     par_leaves(&leaves3, |idx, b, l| {
-        let fail = |msg: String| Err(format!("condition C3, leaf {idx} (box {}): {msg}", fmt_box(b)));
+        let fail = |msg: String| {
+            Err(format!(
+                "condition C3, leaf {idx} (box {}): {msg}",
+                fmt_box(b)
+            ))
+        };
         match l.t.as_str() {
             "proved" => {
                 let nu = ctx.nu(b);
@@ -530,7 +660,10 @@ fn check_all(cert: &Certificate, leaves_checked: &mut u64) -> Result<Vec<String>
                 if w.lo > th.omega1 {
                     Ok(())
                 } else {
-                    fail(format!("ω lower bound {:.6e} is not above ω1 = {:.6e}", w.lo, th.omega1))
+                    fail(format!(
+                        "ω lower bound {:.6e} is not above ω1 = {:.6e}",
+                        w.lo, th.omega1
+                    ))
                 }
             }
             t => fail(format!("leaf kind '{t}' is not allowed")),
@@ -540,17 +673,28 @@ fn check_all(cert: &Certificate, leaves_checked: &mut u64) -> Result<Vec<String>
 
     let leaves4 = walk(&cert.conditions.c4, "C4")?;
     par_leaves(&leaves4, |idx, b, l| {
-        let fail = |msg: String| Err(format!("condition C4, leaf {idx} (box {}): {msg}", fmt_box(b)));
+        let fail = |msg: String| {
+            Err(format!(
+                "condition C4, leaf {idx} (box {}): {msg}",
+                fmt_box(b)
+            ))
+        };
         let w = ctx.net.range(b);
         if l.d == Some(true) && !(w.hi <= th.omega2) {
-            return fail(format!("marked inside {{ω ≤ ω2}} but ω upper bound {:.6e} > ω2 = {:.6e}", w.hi, th.omega2));
+            return fail(format!(
+                "marked inside {{ω ≤ ω2}} but ω upper bound {:.6e} > ω2 = {:.6e}",
+                w.hi, th.omega2
+            ));
         }
         match l.t.as_str() {
             "excluded" | "unknown" | "refuted" => {
                 if w.lo > th.omega2 || w.hi < th.omega1 {
                     Ok(())
                 } else {
-                    fail(format!("ω ∈ [{:.6e}, {:.6e}] meets the band [ω1, ω2] = [{:.6e}, {:.6e}]", w.lo, w.hi, th.omega1, th.omega2))
+                    fail(format!(
+                        "ω ∈ [{:.6e}, {:.6e}] meets the band [ω1, ω2] = [{:.6e}, {:.6e}]",
+                        w.lo, w.hi, th.omega1, th.omega2
+                    ))
                 }
             }
             "proved" => {
@@ -566,7 +710,10 @@ fn check_all(cert: &Certificate, leaves_checked: &mut u64) -> Result<Vec<String>
                 if s <= -th.delta_omega {
                     Ok(())
                 } else {
-                    fail(format!("upper bound {s:.3e} of ω(f) − ω > −δω = {:.3e}", -th.delta_omega))
+                    fail(format!(
+                        "upper bound {s:.3e} of ω(f) − ω > −δω = {:.3e}",
+                        -th.delta_omega
+                    ))
                 }
             }
             t => fail(format!("leaf kind '{t}' is not allowed")),
@@ -580,7 +727,9 @@ fn check_all(cert: &Certificate, leaves_checked: &mut u64) -> Result<Vec<String>
         return Err("summary: levels differ from the theorem's".into());
     }
     let vol_x = iv::volume_lower(&dom);
-    let vol_x_up = dom.iter().fold(1.0f64, |v, d| (v * (d.hi - d.lo)).next_up());
+    let vol_x_up = dom
+        .iter()
+        .fold(1.0f64, |v, d| (v * (d.hi - d.lo)).next_up());
     let mut vol_d = 0.0f64;
     for (b, l) in &leaves4 {
         if l.d == Some(true) {
@@ -595,10 +744,18 @@ fn check_all(cert: &Certificate, leaves_checked: &mut u64) -> Result<Vec<String>
         ));
     }
     let _ = vol_x;
-    for (name, leaves) in [("c1", &leaves1), ("c2", &leaves2), ("c3", &leaves3), ("c4", &leaves4)] {
+    for (name, leaves) in [
+        ("c1", &leaves1),
+        ("c2", &leaves2),
+        ("c3", &leaves3),
+        ("c4", &leaves4),
+    ] {
         let c = counts(leaves);
         let get = |k: &str| c.get(k).copied().unwrap_or(0);
-        let cs = s.conditions.get(name).ok_or_else(|| format!("summary: condition {name} missing"))?;
+        let cs = s
+            .conditions
+            .get(name)
+            .ok_or_else(|| format!("summary: condition {name} missing"))?;
         let status = if get("refuted") > 0 {
             "refuted"
         } else if get("unknown") > 0 {
@@ -612,7 +769,9 @@ fn check_all(cert: &Certificate, leaves_checked: &mut u64) -> Result<Vec<String>
             || cs.refuted != get("refuted")
             || cs.status != status
         {
-            return Err(format!("summary: counts or status of {name} do not match its leaves"));
+            return Err(format!(
+                "summary: counts or status of {name} do not match its leaves"
+            ));
         }
     }
     let steps4 = ((th.omega2 - th.omega1) / th.delta_omega).ceil();
@@ -674,7 +833,10 @@ fn check_local(ctx: &Ctx, lbox: &[I], kappa: f64) -> Result<(), String> {
             mm[r][c] = v;
         }
     }
-    let ac: Vec<Vec<f64>> = mm.iter().map(|r| r.iter().map(|x| net::centre(*x)).collect()).collect();
+    let ac: Vec<Vec<f64>> = mm
+        .iter()
+        .map(|r| r.iter().map(|x| net::centre(*x)).collect())
+        .collect();
     let rad: Vec<Vec<I>> = mm
         .iter()
         .zip(&ac)
@@ -682,7 +844,9 @@ fn check_local(ctx: &Ctx, lbox: &[I], kappa: f64) -> Result<(), String> {
             r.iter()
                 .zip(a)
                 .map(|(x, c)| {
-                    let d = iv::sub(iv::pt(x.hi), iv::pt(*c)).hi.max(iv::sub(iv::pt(*c), iv::pt(x.lo)).hi);
+                    let d = iv::sub(iv::pt(x.hi), iv::pt(*c))
+                        .hi
+                        .max(iv::sub(iv::pt(*c), iv::pt(x.lo)).hi);
                     iv::pt(d)
                 })
                 .collect()
@@ -693,7 +857,10 @@ fn check_local(ctx: &Ctx, lbox: &[I], kappa: f64) -> Result<(), String> {
     let aci = linalg::to_i(&ac);
     let pa = linalg::matmul(&p, &aci);
     let beta = iv::add(
-        iv::mul(iv::mul(iv::pt(2.0), iv::pt(linalg::frobenius_upper(&pa))), iv::pt(delta)),
+        iv::mul(
+            iv::mul(iv::pt(2.0), iv::pt(linalg::frobenius_upper(&pa))),
+            iv::pt(delta),
+        ),
         iv::mul(iv::pt(linalg::frobenius_upper(&p)), iv::sq(iv::pt(delta))),
     )
     .hi;
@@ -702,7 +869,10 @@ fn check_local(ctx: &Ctx, lbox: &[I], kappa: f64) -> Result<(), String> {
         .map(|i| {
             (0..n)
                 .map(|j| {
-                    let mut v = iv::sub(iv::mul(iv::sub(iv::pt(1.0), iv::pt(kappa)), p[i][j]), apa[i][j]);
+                    let mut v = iv::sub(
+                        iv::mul(iv::sub(iv::pt(1.0), iv::pt(kappa)), p[i][j]),
+                        apa[i][j],
+                    );
                     if i == j {
                         v = iv::sub(v, iv::pt(beta));
                     }
@@ -711,7 +881,9 @@ fn check_local(ctx: &Ctx, lbox: &[I], kappa: f64) -> Result<(), String> {
                 .collect()
         })
         .collect();
-    let sym: Vec<Vec<I>> = (0..n).map(|i| (0..n).map(|j| iv::hull(s[i][j], s[j][i])).collect()).collect();
+    let sym: Vec<Vec<I>> = (0..n)
+        .map(|i| (0..n).map(|j| iv::hull(s[i][j], s[j][i])).collect())
+        .collect();
     if linalg::cholesky(&sym).is_none() {
         return Err(format!(
             "condition C1: local argument fails: (1−κ)P − A_cᵀPA_c − βI is not positive definite (β = {beta:.3e}, δ = {delta:.3e})"

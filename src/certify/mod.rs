@@ -55,6 +55,8 @@ pub struct CertifySettings {
     pub seed: u64,
     /// Wall-clock limit per condition in seconds (breaks run-to-run identity when hit).
     pub time_limit_s: Option<f64>,
+    /// Searches per level (each failing pass shrinks the level and searches again).
+    pub passes: usize,
 }
 
 impl Default for CertifySettings {
@@ -73,6 +75,7 @@ impl Default for CertifySettings {
             samples: 40_000,
             seed: 0,
             time_limit_s: None,
+            passes: 3,
         }
     }
 }
@@ -106,6 +109,9 @@ impl CertifySettings {
         if self.tries == 0 {
             return field("tries", "must be at least 1");
         }
+        if self.passes == 0 || self.passes > 10 {
+            return field("passes", "must be in 1..=10");
+        }
         if self.samples < 100 {
             return field("samples", "must be at least 100");
         }
@@ -118,17 +124,12 @@ impl CertifySettings {
     }
 }
 
-/// A region the certifier could not prove, as reported to the user.
-#[derive(Clone, Debug, Serialize)]
-pub struct Unproved {
-    pub condition: String,
-    pub lo: Vec<f64>,
-    pub hi: Vec<f64>,
-    pub kind: String,
-    pub why: String,
-    /// The level this box forced (its lower bound of ω, which the level was shrunk below).
-    pub forced_level: f64,
-}
+/// A region the certifier could not prove (the schema's record).
+pub use crate::schema::UnprovedRegion as Unproved;
+
+/// At most this many unproved boxes per condition are listed (the most level-limiting first);
+/// the count of the rest is reported.
+pub const MAX_LISTED: usize = 100;
 
 /// Everything `certify` produces: the certificate plus run facts that stay out of it.
 pub struct CertifyOutcome {
@@ -279,6 +280,58 @@ fn failures<W>(out: &Outcome<W>) -> Vec<(Vec<Interval>, &Verdict<W>)> {
         .collect()
 }
 
+/// Record the failing leaves of a pass; returns the least ω lower bound among them (`inf` if
+/// none).
+fn record_failures<W>(
+    net: &StateNet,
+    out: &Outcome<W>,
+    condition: &str,
+    list: &mut Vec<Unproved>,
+) -> f64 {
+    let mut least = f64::INFINITY;
+    for (b, v) in failures(out) {
+        let lo = net.bounds(&b).lo;
+        least = least.min(lo);
+        list.push(Unproved {
+            condition: condition.into(),
+            lo: b.iter().map(|i| i.lo).collect(),
+            hi: b.iter().map(|i| i.hi).collect(),
+            kind: v.kind().into(),
+            why: why_of(v),
+            forced_level: lo,
+        });
+    }
+    least
+}
+
+/// Keep the `MAX_LISTED` most level-limiting boxes per condition (refuted first), in a
+/// deterministic order.
+fn trim_unproved(mut list: Vec<Unproved>) -> Vec<Unproved> {
+    list.sort_by(|a, b| {
+        a.condition
+            .cmp(&b.condition)
+            .then((b.kind == "refuted").cmp(&(a.kind == "refuted")))
+            .then(a.forced_level.total_cmp(&b.forced_level))
+            .then(
+                a.lo.iter()
+                    .zip(&b.lo)
+                    .map(|(x, y)| x.total_cmp(y))
+                    .find(|o| o.is_ne())
+                    .unwrap_or(std::cmp::Ordering::Equal),
+            )
+    });
+    let mut out = Vec::new();
+    let mut per: BTreeMap<String, usize> = BTreeMap::new();
+    for u in list {
+        let c = per.entry(u.condition.clone()).or_insert(0);
+        *c += 1;
+        if *c <= MAX_LISTED {
+            out.push(u);
+        }
+    }
+    out
+}
+
 fn why_of<W>(v: &Verdict<W>) -> String {
     match v {
         Verdict::Unknown(w) => w.clone(),
@@ -385,43 +438,49 @@ pub fn certify(
         omegas.iter().fold(f64::NEG_INFINITY, |a, &b| a.max(b))
     };
 
-    // C3.
+    // C3: search at the target level; every failing box forces the level strictly below its
+    // ω lower bound, and the search is repeated at the shrunk level so that the certificate's
+    // partition is clean (the failures of earlier passes are reported as unproved).
     let t = Instant::now();
     let region = domain_of(&sys);
-    let c3 = C3 {
-        net: &net,
-        p: &p,
-        x_eq: &x_eq,
-        c2,
-        omega1: omega1_target,
-    };
-    let pb = progress(quiet, "C3 (ω ≤ ω1 ⇒ ν ≤ c2)");
-    let out3 = bnb::solve(
-        &c3,
-        &region,
-        &budget(settings.max_depth_c3, settings),
-        pb.as_ref(),
-    );
-    if let Some(pb) = pb {
-        pb.finish_and_clear();
-    }
     let mut unproved = Vec::new();
     let mut omega1 = omega1_target;
-    for (b, v) in failures(&out3) {
-        let lo = net.bounds(&b).lo;
-        omega1 = omega1.min(strictly_below(lo));
-        unproved.push(Unproved {
-            condition: "C3".into(),
-            lo: b.iter().map(|i| i.lo).collect(),
-            hi: b.iter().map(|i| i.hi).collect(),
-            kind: v.kind().into(),
-            why: why_of(v),
-            forced_level: lo,
-        });
+    let mut out3 = None;
+    let mut leaves3 = 0u64;
+    for pass in 0..settings.passes {
+        let c3 = C3 {
+            net: &net,
+            p: &p,
+            x_eq: &x_eq,
+            c2,
+            omega1,
+        };
+        let pb = progress(quiet, &format!("C3 pass {} (ω ≤ ω1 ⇒ ν ≤ c2)", pass + 1));
+        let out = bnb::solve(
+            &c3,
+            &region,
+            &budget(settings.max_depth_c3, settings),
+            pb.as_ref(),
+        );
+        if let Some(pb) = pb {
+            pb.finish_and_clear();
+        }
+        leaves3 += out.stats.leaves();
+        let fails = record_failures(&net, &out, "C3", &mut unproved);
+        let clean = fails.is_infinite();
+        if !clean {
+            omega1 = omega1.min(strictly_below(fails));
+        }
+        out3 = Some(out);
+        if clean {
+            break;
+        }
     }
+    let out3 = out3.expect("at least one pass");
     let part3 = partition_of(&region, &out3, |_: &()| Vec::new(), |_, _, _| {});
-    timings.push(("c3".to_string(), t.elapsed().as_secs_f64()));
-    rates.push(("c3".to_string(), out3.stats.leaves_per_sec));
+    let dt = t.elapsed().as_secs_f64();
+    timings.push(("c3".to_string(), dt));
+    rates.push(("c3".to_string(), leaves3 as f64 / dt.max(1e-9)));
 
     // ω2 hint: the smallest sampled ω in the band where no grid input decreases ω by 2δω.
     let grid = input_grid(&sys, settings.u_grid);
@@ -449,46 +508,52 @@ pub fn certify(
     });
     let omega2_target = omega2_target.max(omega1);
 
-    // C4.
+    // C4, with the same shrink-and-repeat scheme as C3.
     let t = Instant::now();
-    let c4 = C4 {
-        net: &net,
-        sys: &sys,
-        omega1,
-        omega2: omega2_target,
-        delta_omega: settings.delta_omega,
-        candidates: grid,
-        tries: settings.tries,
-        refute_depth: settings.refute_depth,
-        lp_depth: settings.lp_depth,
-    };
-    let pb = progress(quiet, "C4 (ω decreases on ω1 ≤ ω ≤ ω2)");
-    let out4 = bnb::solve(
-        &c4,
-        &region,
-        &budget(settings.max_depth_c4, settings),
-        pb.as_ref(),
-    );
-    if let Some(pb) = pb {
-        pb.finish_and_clear();
-    }
     let mut omega2 = omega2_target;
-    for (b, v) in failures(&out4) {
-        let lo = net.bounds(&b).lo;
-        omega2 = omega2.min(strictly_below(lo));
-        unproved.push(Unproved {
-            condition: "C4".into(),
-            lo: b.iter().map(|i| i.lo).collect(),
-            hi: b.iter().map(|i| i.hi).collect(),
-            kind: v.kind().into(),
-            why: why_of(v),
-            forced_level: lo,
-        });
+    let mut out4 = None;
+    let mut leaves4 = 0u64;
+    for pass in 0..settings.passes {
+        let c4 = C4 {
+            net: &net,
+            sys: &sys,
+            omega1,
+            omega2,
+            delta_omega: settings.delta_omega,
+            candidates: grid.clone(),
+            tries: settings.tries,
+            refute_depth: settings.refute_depth,
+            lp_depth: settings.lp_depth,
+        };
+        let pb = progress(
+            quiet,
+            &format!("C4 pass {} (ω decreases on ω1 ≤ ω ≤ ω2)", pass + 1),
+        );
+        let out = bnb::solve(
+            &c4,
+            &region,
+            &budget(settings.max_depth_c4, settings),
+            pb.as_ref(),
+        );
+        if let Some(pb) = pb {
+            pb.finish_and_clear();
+        }
+        leaves4 += out.stats.leaves();
+        let fails = record_failures(&net, &out, "C4", &mut unproved);
+        let clean = fails.is_infinite();
+        if !clean {
+            omega2 = omega2.min(strictly_below(fails));
+        }
+        out4 = Some(out);
+        if clean {
+            break;
+        }
     }
+    let out4 = out4.expect("at least one pass");
     if omega2 < omega1 {
         return Err(CliError::Failed(format!(
             "C4 failed below ω1 = {omega1:.6}: a box with ω as low as {omega2:.6} could not be proved; \
-             no band above ω1 is certified (see the unproved boxes: {} of them)",
+             no band above ω1 is certified ({} unproved boxes)",
             unproved.iter().filter(|u| u.condition == "C4").count()
         )));
     }
@@ -507,8 +572,10 @@ pub fn certify(
             }
         },
     );
-    timings.push(("c4".to_string(), t.elapsed().as_secs_f64()));
-    rates.push(("c4".to_string(), out4.stats.leaves_per_sec));
+    let dt = t.elapsed().as_secs_f64();
+    timings.push(("c4".to_string(), dt));
+    rates.push(("c4".to_string(), leaves4 as f64 / dt.max(1e-9)));
+    let unproved = trim_unproved(unproved);
     let certified_fraction = round::down(round::div_down(vol_d, round::up(vol_x)) * (1.0 - 1e-9));
 
     // Estimates (not claims).
@@ -564,6 +631,7 @@ pub fn certify(
             c3: part3,
             c4: part4,
         },
+        unproved: unproved.clone(),
         summary: Summary {
             omega1,
             omega2,
