@@ -1,0 +1,126 @@
+//! Small dense interval linear algebra for the theorem's matrix claims: interval Cholesky (a
+//! proof of positive definiteness), upper bounds on the diagonal of `P⁻¹`, Frobenius norms
+//! rounded up. Matrices are row-major `Vec<I>` of size n×n. Guarantees: `cholesky` returns `Some`
+//! only if every symmetric real matrix whose lower-triangle entries lie in the given intervals is
+//! positive definite; the returned factor encloses the exact Cholesky factor of each of them.
+
+use crate::interval::rnd::{add_up, mul_up, sqrt_up};
+use crate::interval::I;
+
+/// Interval Cholesky `A = L Lᵀ` using the lower triangle of `a`; `None` if a pivot is not
+/// provably positive.
+pub fn cholesky(a: &[I], n: usize) -> Option<Vec<I>> {
+    let mut l = vec![I::ZERO; n * n];
+    for j in 0..n {
+        let mut s = a[j * n + j];
+        for k in 0..j {
+            s = s - l[j * n + k].sqr();
+        }
+        if !(s.lo > 0.0) || !s.is_finite() {
+            return None;
+        }
+        let d = s.sqrt();
+        if !(d.lo > 0.0) {
+            return None;
+        }
+        l[j * n + j] = d;
+        for i in j + 1..n {
+            let mut t = a[i * n + j];
+            for k in 0..j {
+                t = t - l[i * n + k] * l[j * n + k];
+            }
+            l[i * n + j] = t / d;
+        }
+    }
+    Some(l)
+}
+
+/// Upper bounds on `(A⁻¹)_ii = ‖L⁻¹ e_i‖²` from an enclosing Cholesky factor.
+pub fn inv_diag_upper(l: &[I], n: usize) -> Vec<f64> {
+    let mut out = vec![0.0; n];
+    let mut y = vec![I::ZERO; n];
+    for (i, o) in out.iter_mut().enumerate() {
+        for v in y.iter_mut() {
+            *v = I::ZERO;
+        }
+        for k in i..n {
+            let mut t = if k == i { I::ONE } else { I::ZERO };
+            for j in i..k {
+                t = t - l[k * n + j] * y[j];
+            }
+            y[k] = t / l[k * n + k];
+        }
+        let mut s = 0.0;
+        for v in &y[i..] {
+            let m = v.mag();
+            s = add_up(s, mul_up(m, m));
+        }
+        *o = s;
+    }
+    out
+}
+
+/// Upper bound on the Frobenius norm of every matrix in the interval matrix.
+pub fn frobenius_upper(a: &[I]) -> f64 {
+    let mut s = 0.0;
+    for v in a {
+        let m = v.mag();
+        s = add_up(s, mul_up(m, m));
+    }
+    sqrt_up(s)
+}
+
+/// Interval product of `p×q` and `q×r` matrices.
+pub fn matmul(a: &[I], b: &[I], p: usize, q: usize, r: usize) -> Vec<I> {
+    let mut c = vec![I::ZERO; p * r];
+    for i in 0..p {
+        for j in 0..r {
+            let mut s = I::ZERO;
+            for k in 0..q {
+                s = s + a[i * q + k] * b[k * r + j];
+            }
+            c[i * r + j] = s;
+        }
+    }
+    c
+}
+
+/// Transpose of a `p×q` matrix.
+pub fn transpose(a: &[I], p: usize, q: usize) -> Vec<I> {
+    let mut t = vec![I::ZERO; p * q];
+    for i in 0..p {
+        for j in 0..q {
+            t[j * p + i] = a[i * q + j];
+        }
+    }
+    t
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn pts(v: &[f64]) -> Vec<I> {
+        v.iter().map(|&x| I::point(x)).collect()
+    }
+
+    #[test]
+    fn cholesky_accepts_pd_rejects_indefinite() {
+        let p = pts(&[4.0, 1.0, 1.0, 3.0]);
+        let l = cholesky(&p, 2).expect("pd");
+        assert!(l[0].contains(2.0));
+        let inv = inv_diag_upper(&l, 2);
+        // P⁻¹ = [3, -1; -1, 4]/11
+        assert!(inv[0] >= 3.0 / 11.0 && inv[0] < 3.0 / 11.0 + 1e-12);
+        assert!(inv[1] >= 4.0 / 11.0 && inv[1] < 4.0 / 11.0 + 1e-12);
+        assert!(cholesky(&pts(&[1.0, 2.0, 2.0, 1.0]), 2).is_none());
+        assert!(cholesky(&pts(&[1.0, 1.0, 1.0, 1.0]), 2).is_none());
+        assert!(cholesky(&pts(&[0.0]), 1).is_none());
+    }
+
+    #[test]
+    fn frobenius() {
+        let f = frobenius_upper(&pts(&[3.0, 4.0]));
+        assert!((5.0..5.0 + 1e-14).contains(&f));
+    }
+}
