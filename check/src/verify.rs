@@ -1224,9 +1224,9 @@ fn run(
     let steps_n = div_up(sub_up(t.c2, t.c1), t.delta_nu).ceil();
     let steps = add_up(steps_w.max(0.0), steps_n.max(0.0));
     Ok(format!(
-        "Theorem: every x in D = {{x ∈ X : ω(x) ≤ ω2 = {:e}}} ∪ {{ν(x) ≤ c2 = {:e}}} is steered to x* = {} by the switching controller \
-(u* + K(x−x*) when ν(x) ≤ c1 = {:e}, else the C2 witness when ν(x) ≤ c2, else the C4 witness), with inputs in U and states in X; \
-it enters E_c1 within {} steps (⌈(ω2−ω1)/δω⌉ + ⌈(c2−c1)/δν⌉ with ω1 = {:e}, δω = {:e}, δν = {:e}), after which ν shrinks by the factor 1−κ = {} per step. \
+        "Theorem: every x in D = {{x ∈ X : ω(x) ≤ ω2 = {}}} ∪ {{ν(x) ≤ c2 = {}}} is steered to x* = {} by the switching controller \
+(u* + K(x−x*) when ν(x) ≤ c1 = {}, else the C2 witness when ν(x) ≤ c2, else the C4 witness), with inputs in U and states in X; \
+it enters E_c1 within {} steps (⌈(ω2−ω1)/δω⌉ + ⌈(c2−c1)/δν⌉ with ω1 = {}, δω = {}, δν = {}), after which ν shrinks by the factor 1−κ = {} per step. \
 vol(D)/vol(X) ≥ {} (certified lower bound).",
         t.omega2,
         t.c2,
