@@ -2,6 +2,7 @@
 //! 30-30 network): `cargo run --release -p dosverify-check --example bench`.
 //! Measures IBP, CROWN-tightened ω bounds and the full h4 pipeline (natural, mean-value, CROWN,
 //! refined) on random small boxes; the full pipeline is the worst case of a C4 `proved` leaf.
+#![allow(clippy::needless_range_loop)]
 
 use dosverify_check::eval::{Dynamics, FixedUImage};
 use dosverify_check::expr::parse;
@@ -28,25 +29,42 @@ impl Rng {
 
 fn main() {
     let cases: [(&str, usize, Vec<&str>, usize); 2] = [
-        ("paper-2d", 2, vec!["x1 + 0.1*x2", "x2 + 0.1*(x1 + x1^3 + x2 + u)"], 20),
+        (
+            "paper-2d",
+            2,
+            vec!["x1 + 0.1*x2", "x2 + 0.1*(x1 + x1^3 + x2 + u)"],
+            20,
+        ),
         (
             "paper-3d",
             3,
-            vec!["x1 + 0.1*x2", "x2 + 0.1*x3", "x3 + 0.1*(x1 + x1^3 - x2 + u)"],
+            vec![
+                "x1 + 0.1*x2",
+                "x2 + 0.1*x3",
+                "x3 + 0.1*(x1 + x1^3 - x2 + u)",
+            ],
             30,
         ),
     ];
     for (name, n, src, h) in cases {
         let mut rng = Rng(1);
-        let names: Vec<String> = (1..=n).map(|i| format!("x{i}")).chain(["u".into()]).collect();
-        let exprs = src.iter().map(|s| parse(s, &names, &BTreeMap::new()).unwrap()).collect();
+        let names: Vec<String> = (1..=n)
+            .map(|i| format!("x{i}"))
+            .chain(["u".into()])
+            .collect();
+        let exprs = src
+            .iter()
+            .map(|s| parse(s, &names, &BTreeMap::new()).unwrap())
+            .collect();
         let d = Dynamics { n, m: 1, exprs };
         let mut layers = Vec::new();
         let mut nin = 2 * n;
         for w in [h, h, 1] {
             let s = (1.0 / nin as f64).sqrt();
             layers.push(LayerSpec {
-                weights: (0..w).map(|_| (0..nin).map(|_| rng.range(-s, s)).collect()).collect(),
+                weights: (0..w)
+                    .map(|_| (0..nin).map(|_| rng.range(-s, s)).collect())
+                    .collect(),
                 biases: (0..w).map(|_| rng.range(-0.1, 0.1)).collect(),
             });
             nin = w;

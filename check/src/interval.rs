@@ -79,8 +79,7 @@ pub mod rnd {
         }
         let (aa, bb, pp) = (a.abs(), b.abs(), p.abs());
         // Ranges in which splitting cannot overflow and the error term cannot underflow.
-        if !(aa < 1e290 && bb < 1e290 && pp < 1e290 && aa > 1e-280 && bb > 1e-280 && pp > 1e-280)
-        {
+        if !(aa < 1e290 && bb < 1e290 && pp < 1e290 && aa > 1e-280 && bb > 1e-280 && pp > 1e-280) {
             return false;
         }
         two_prod(a, b).1 == 0.0
@@ -380,7 +379,7 @@ impl I {
             }
             r
         };
-        if k % 2 == 0 {
+        if k.is_multiple_of(2) {
             let a = I::new(self.mig(), self.mag());
             I::new(pd(a.lo), pu(a.hi))
         } else {
@@ -560,6 +559,24 @@ impl I {
             return I::ENTIRE;
         }
         (b * self.ln()).exp()
+    }
+
+    /// Product rounded one ulp outward without the exactness test (hot loops).
+    #[inline]
+    pub fn mul_fast(self, o: I) -> I {
+        let (a, b, c, d) = (self.lo, self.hi, o.lo, o.hi);
+        if a >= 0.0 && c >= 0.0 {
+            return I::new(fmul_down(a, c), fmul_up(b, d));
+        }
+        let lo = fmul_down(a, c)
+            .min(fmul_down(a, d))
+            .min(fmul_down(b, c))
+            .min(fmul_down(b, d));
+        let hi = fmul_up(a, c)
+            .max(fmul_up(a, d))
+            .max(fmul_up(b, c))
+            .max(fmul_up(b, d));
+        I::new(lo, hi)
     }
 
     /// `self` scaled by a float (both ends), outward rounded.

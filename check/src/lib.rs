@@ -3,6 +3,10 @@
 //! are its own; it shares only the plain-data schema and the expression syntax tree. Guarantee:
 //! a certificate is ACCEPTED only if every claim re-verifies (see `verify` and certs/SCHEMA.md).
 #![forbid(unsafe_code)]
+// `!(a <= b)` is deliberate throughout: a NaN must make a claim fail, never pass.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
+// Dense index arithmetic over small matrices reads better with explicit ranges.
+#![allow(clippy::needless_range_loop)]
 
 pub mod eval;
 pub mod expr;

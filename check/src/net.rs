@@ -9,7 +9,9 @@
 //! using the known activation bounds, so the floats need not be exact.
 
 use crate::eval::FixedUImage;
-use crate::interval::rnd::{add_down, add_up, div_up, fadd_down, fmul_down, fmul_up, sub_down, sub_up};
+use crate::interval::rnd::{
+    add_down, add_up, div_up, fadd_down, fmul_down, fmul_up, sub_down, sub_up,
+};
 use crate::interval::{dot_enc, I};
 use crate::schema::MlpSpec;
 
@@ -130,7 +132,12 @@ impl Net {
 
     pub fn new_bounds(&self) -> Bounds {
         let h = self.hidden();
-        let wmax = self.layers.iter().map(|l| l.nin.max(l.nout)).max().unwrap_or(1);
+        let wmax = self
+            .layers
+            .iter()
+            .map(|l| l.nin.max(l.nout))
+            .max()
+            .unwrap_or(1);
         Bounds {
             x: vec![I::ZERO; self.n],
             l: (0..h).map(|k| vec![0.0; self.layers[k].nout]).collect(),
@@ -160,7 +167,7 @@ impl Net {
         let n = self.n;
         let mut z = I::point(self.layers[0].b[i]);
         for j in 0..n {
-            z = z + self.w0f[i * n + j] * x[j];
+            z = z + self.w0f[i * n + j].mul_fast(x[j]);
         }
         z
     }
@@ -317,7 +324,7 @@ impl Net {
     pub fn concretize(coef: &[I], mu: f64, x: &[I]) -> f64 {
         let mut s = mu;
         for (c, xi) in coef.iter().zip(x) {
-            s = add_down(s, (*c * *xi).lo);
+            s = add_down(s, c.mul_fast(*xi).lo);
         }
         s
     }
@@ -343,6 +350,16 @@ impl Net {
             let d = &self.layers[k];
             for i in 0..d.nout {
                 let zi = self.affine_ibp(k, i, &am, &ar);
+                let old = I::new(bd.l[k][i], bd.u[k][i]);
+                let z0 = zi.meet(old);
+                // A stable neuron's bounds enter no relaxation or gradient mask (only its sign
+                // does), just the next layer's IBP, which CROWN supersedes: spend CROWN on
+                // unstable neurons only.
+                if z0.lo >= 0.0 || z0.hi <= 0.0 {
+                    bd.l[k][i] = z0.lo;
+                    bd.u[k][i] = z0.hi;
+                    continue;
+                }
                 let row = &d.w[i * d.nin..(i + 1) * d.nin];
                 bd.cur[..d.nin].copy_from_slice(row);
                 let mu = self.backward(bd, k - 1, d.b[i], &mut coef);
@@ -352,7 +369,7 @@ impl Net {
                 }
                 let mu = self.backward(bd, k - 1, -d.b[i], &mut coef);
                 let hi = -Self::concretize(&coef, mu, &bd.x);
-                let z = zi.meet(I::new(lo, hi)).meet(I::new(bd.l[k][i], bd.u[k][i]));
+                let z = z0.meet(I::new(lo, hi));
                 bd.l[k][i] = z.lo;
                 bd.u[k][i] = z.hi;
             }

@@ -52,7 +52,13 @@ fn no_decrease(c: &Certificate) -> Option<Certificate> {
     let corners = 1usize << m.min(4);
     for mask in 0..corners {
         let corner: Vec<f64> = (0..m)
-            .map(|j| if mask >> j & 1 == 1 { ub[j][1] } else { ub[j][0] })
+            .map(|j| {
+                if mask >> j & 1 == 1 {
+                    ub[j][1]
+                } else {
+                    ub[j][0]
+                }
+            })
             .collect();
         for w in [1.0, 0.5, 0.25] {
             cands.push(

@@ -16,7 +16,9 @@ use crate::interval::rnd::{add_down, add_up, div_down, div_up, mul_up, sqrt_up, 
 use crate::interval::{volume_down, volume_up, I};
 use crate::linalg;
 use crate::net::{h4_crown, h4_mean_value, H4Scratch, Net};
-use crate::schema::{Certificate, ConditionSummary, Leaf, Node, Partition, CERT_SCHEMA_VERSION, MODEL_SCHEMA_VERSION};
+use crate::schema::{
+    Certificate, ConditionSummary, Leaf, Node, Partition, CERT_SCHEMA_VERSION, MODEL_SCHEMA_VERSION,
+};
 use sha2::{Digest, Sha256};
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -104,7 +106,13 @@ fn find_null(v: &serde_json::Value, path: String, at: &mut Option<String>) {
         return;
     }
     match v {
-        serde_json::Value::Null => *at = Some(if path.is_empty() { "(top)".into() } else { path }),
+        serde_json::Value::Null => {
+            *at = Some(if path.is_empty() {
+                "(top)".into()
+            } else {
+                path
+            })
+        }
         serde_json::Value::Array(a) => {
             for (i, x) in a.iter().enumerate() {
                 find_null(x, format!("{path}[{i}]"), at);
@@ -116,7 +124,11 @@ fn find_null(v: &serde_json::Value, path: String, at: &mut Option<String>) {
                 let info = matches!(k.as_str(), "training" | "settings" | "certification")
                     || (k == "baseline" && path.ends_with("system"));
                 if !info {
-                    let p = if path.is_empty() { k.clone() } else { format!("{path}.{k}") };
+                    let p = if path.is_empty() {
+                        k.clone()
+                    } else {
+                        format!("{path}.{k}")
+                    };
                     find_null(x, p, at);
                 }
             }
@@ -279,8 +291,14 @@ fn finiteness(c: &Certificate) -> Option<String> {
         f.f(|| format!("summary.{name}"), v);
     }
     for (k, cs) in &s.conditions {
-        f.f(|| format!("summary.conditions.{k}.target_level"), cs.target_level);
-        f.f(|| format!("summary.conditions.{k}.certified_level"), cs.certified_level);
+        f.f(
+            || format!("summary.conditions.{k}.target_level"),
+            cs.target_level,
+        );
+        f.f(
+            || format!("summary.conditions.{k}.certified_level"),
+            cs.certified_level,
+        );
     }
     first
 }
@@ -365,7 +383,10 @@ fn parse_tree<'a>(name: &str, p: &'a Partition, n: usize) -> Result<Vec<LeafBox<
     }
     for (i, r) in p.region.iter().enumerate() {
         if !(r[0] <= r[1]) {
-            return Err(format!("{name}: region[{i}] = [{}, {}] is empty", r[0], r[1]));
+            return Err(format!(
+                "{name}: region[{i}] = [{}, {}] is empty",
+                r[0], r[1]
+            ));
         }
     }
     let mut leaves = Vec::new();
@@ -555,7 +576,11 @@ impl Ctx {
             return Err("proved leaf without a witness input `u`".into());
         };
         if u.len() != self.m {
-            return Err(format!("witness u has {} entries, expected {}", u.len(), self.m));
+            return Err(format!(
+                "witness u has {} entries, expected {}",
+                u.len(),
+                self.m
+            ));
         }
         for (j, (v, b)) in u.iter().zip(&self.ubox).enumerate() {
             if !b.contains(*v) {
@@ -602,7 +627,10 @@ impl Ctx {
                 return Err("a point `x` is only allowed on refuted leaves".into());
             }
             if x.len() != self.n || !x.iter().zip(b).all(|(v, i)| i.contains(*v)) {
-                return Err(format!("refuted point x = {} is not in the leaf box", fmt_vec(x)));
+                return Err(format!(
+                    "refuted point x = {} is not in the leaf box",
+                    fmt_vec(x)
+                ));
             }
         }
         let how = match (cond, t) {
@@ -694,7 +722,13 @@ impl Ctx {
         Ok(())
     }
 
-    fn check_excluded(&self, cond: Cond, b: &[I], sc: &mut Scratch, t: &str) -> Result<How, String> {
+    fn check_excluded(
+        &self,
+        cond: Cond,
+        b: &[I],
+        sc: &mut Scratch,
+        t: &str,
+    ) -> Result<How, String> {
         match cond {
             Cond::C1 => {
                 let nu = self.nu(b);
@@ -789,7 +823,9 @@ fn threads() -> usize {
             return t.max(1);
         }
     }
-    std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)
+    std::thread::available_parallelism()
+        .map(|n| n.get())
+        .unwrap_or(1)
 }
 
 /// Check all leaves of one condition in parallel; the failure with the smallest leaf index wins.
@@ -859,8 +895,11 @@ fn sq_mat(name: &str, v: &[Vec<f64>], r: usize, c: usize) -> Result<Vec<f64>, St
     Ok(v.iter().flatten().copied().collect())
 }
 
+/// The four conditions' leaves, in check order.
+type Trees<'a> = Vec<(Cond, Vec<LeafBox<'a>>)>;
+
 /// Steps (1)–(9): everything before the leaves.
-fn prepare<'a>(cert: &'a Certificate, facts: &mut Vec<String>) -> Result<(Ctx, Vec<(Cond, Vec<LeafBox<'a>>)>), String> {
+fn prepare<'a>(cert: &'a Certificate, facts: &mut Vec<String>) -> Result<(Ctx, Trees<'a>), String> {
     // (1) format
     if cert.format != "dosverify-certificate" {
         return Err(format!(
@@ -940,7 +979,10 @@ fn prepare<'a>(cert: &'a Certificate, facts: &mut Vec<String>) -> Result<(Ctx, V
     for (name, bx) in [("input_box", &sys.input_box), ("domain", &sys.domain)] {
         for (i, r) in bx.iter().enumerate() {
             if !(r[0] <= r[1]) {
-                return Err(format!("model.system.{name}[{i}] = [{}, {}] is empty", r[0], r[1]));
+                return Err(format!(
+                    "model.system.{name}[{i}] = [{}, {}] is empty",
+                    r[0], r[1]
+                ));
             }
         }
     }
@@ -981,7 +1023,8 @@ fn prepare<'a>(cert: &'a Certificate, facts: &mut Vec<String>) -> Result<(Ctx, V
         }
     }
     let pi: Vec<I> = p.iter().map(|&v| I::point(v)).collect();
-    let lp = linalg::cholesky(&pi, n).ok_or("theorem.p is not provably positive definite (interval Cholesky fails)")?;
+    let lp = linalg::cholesky(&pi, n)
+        .ok_or("theorem.p is not provably positive definite (interval Cholesky fails)")?;
     facts.push("P is symmetric and positive definite (interval Cholesky)".into());
     let req = |ok: bool, what: &str| -> Result<(), String> {
         if ok {
@@ -995,8 +1038,14 @@ fn prepare<'a>(cert: &'a Certificate, facts: &mut Vec<String>) -> Result<(Ctx, V
     req(t.delta_nu > 0.0, "delta_nu > 0")?;
     req(t.delta_omega > 0.0, "delta_omega > 0")?;
     req(t.omega1 <= t.omega2, "omega1 ≤ omega2")?;
-    req(t.x_eq.iter().zip(&dom).all(|(x, d)| d.contains(*x)), "x_eq ∈ X")?;
-    req(t.u_eq.iter().zip(&ubox).all(|(u, d)| d.contains(*u)), "u_eq ∈ U")?;
+    req(
+        t.x_eq.iter().zip(&dom).all(|(x, d)| d.contains(*x)),
+        "x_eq ∈ X",
+    )?;
+    req(
+        t.u_eq.iter().zip(&ubox).all(|(u, d)| d.contains(*u)),
+        "u_eq ∈ U",
+    )?;
     let mut fe = vec![I::ZERO; n];
     let xe: Vec<I> = t.x_eq.iter().map(|&v| I::point(v)).collect();
     let ue: Vec<I> = t.u_eq.iter().map(|&v| I::point(v)).collect();
@@ -1024,10 +1073,22 @@ fn prepare<'a>(cert: &'a Certificate, facts: &mut Vec<String>) -> Result<(Ctx, V
     ));
     // (7) trees
     let trees = vec![
-        (Cond::C1, parse_tree("condition C1", &cert.conditions.c1.partition, n)?),
-        (Cond::C2, parse_tree("condition C2", &cert.conditions.c2, n)?),
-        (Cond::C3, parse_tree("condition C3", &cert.conditions.c3, n)?),
-        (Cond::C4, parse_tree("condition C4", &cert.conditions.c4, n)?),
+        (
+            Cond::C1,
+            parse_tree("condition C1", &cert.conditions.c1.partition, n)?,
+        ),
+        (
+            Cond::C2,
+            parse_tree("condition C2", &cert.conditions.c2, n)?,
+        ),
+        (
+            Cond::C3,
+            parse_tree("condition C3", &cert.conditions.c3, n)?,
+        ),
+        (
+            Cond::C4,
+            parse_tree("condition C4", &cert.conditions.c4, n)?,
+        ),
     ];
     // (8) regions
     let pinv = linalg::inv_diag_upper(&lp, n);
@@ -1057,7 +1118,10 @@ fn prepare<'a>(cert: &'a Certificate, facts: &mut Vec<String>) -> Result<(Ctx, V
             }
         }
     }
-    for (cond, part) in [(Cond::C3, &cert.conditions.c3), (Cond::C4, &cert.conditions.c4)] {
+    for (cond, part) in [
+        (Cond::C3, &cert.conditions.c3),
+        (Cond::C4, &cert.conditions.c4),
+    ] {
         if part.region != sys.domain {
             return Err(format!(
                 "condition {}: region {} is not X = {}",
@@ -1108,7 +1172,11 @@ fn prepare<'a>(cert: &'a Certificate, facts: &mut Vec<String>) -> Result<(Ctx, V
 
 /// Check a single leaf (leaf index in tree order) of a certificate whose steps (1)–(9) pass;
 /// `Err` if those steps fail or the leaf does not exist. Used by the tampering code.
-pub fn check_one_leaf(cert: &Certificate, cond: Cond, leaf: usize) -> Result<Result<(), String>, String> {
+pub fn check_one_leaf(
+    cert: &Certificate,
+    cond: Cond,
+    leaf: usize,
+) -> Result<Result<(), String>, String> {
     let mut facts = Vec::new();
     let (ctx, trees) = prepare(cert, &mut facts)?;
     let (_, leaves) = trees
@@ -1167,8 +1235,14 @@ fn run(
             Err(format!("summary: {what}"))
         }
     };
-    sreq(s.omega1 == t.omega1, format!("omega1 {} ≠ theorem's {}", s.omega1, t.omega1))?;
-    sreq(s.omega2 == t.omega2, format!("omega2 {} ≠ theorem's {}", s.omega2, t.omega2))?;
+    sreq(
+        s.omega1 == t.omega1,
+        format!("omega1 {} ≠ theorem's {}", s.omega1, t.omega1),
+    )?;
+    sreq(
+        s.omega2 == t.omega2,
+        format!("omega2 {} ≠ theorem's {}", s.omega2, t.omega2),
+    )?;
     sreq(s.c1 == t.c1, format!("c1 {} ≠ theorem's {}", s.c1, t.c1))?;
     sreq(s.c2 == t.c2, format!("c2 {} ≠ theorem's {}", s.c2, t.c2))?;
     let keys: Vec<&str> = s.conditions.keys().map(|k| k.as_str()).collect();
@@ -1179,7 +1253,12 @@ fn run(
     for (key, kinds) in &counts_by_cond {
         let cs: &ConditionSummary = &s.conditions[*key];
         let g = |k: &str| kinds.get(k).copied().unwrap_or(0);
-        let want = (g("proved") + g("local"), g("excluded"), g("unknown"), g("refuted"));
+        let want = (
+            g("proved") + g("local"),
+            g("excluded"),
+            g("unknown"),
+            g("refuted"),
+        );
         let have = (cs.proved, cs.excluded, cs.unknown, cs.refuted);
         sreq(
             want == have,
@@ -1296,7 +1375,10 @@ fn c1_local(ctx: &Ctx, pi: &[I], facts: &mut Vec<String>) -> Result<(), String> 
     let atpa = linalg::matmul(&linalg::transpose(&aci, n, n), &pa, n, n, n);
     let fpa = linalg::frobenius_upper(&pa);
     let fp = linalg::frobenius_upper(pi);
-    let beta = add_up(mul_up(2.0, mul_up(fpa, delta)), mul_up(fp, mul_up(delta, delta)));
+    let beta = add_up(
+        mul_up(2.0, mul_up(fpa, delta)),
+        mul_up(fp, mul_up(delta, delta)),
+    );
     let mut sm = vec![I::ZERO; n * n];
     for i in 0..n {
         for j in 0..n {

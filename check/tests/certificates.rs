@@ -1,5 +1,6 @@
 //! End-to-end checks on the tiny hand-built certificate: accepted as is; every tampered variant
 //! rejected for its stated reason, in memory and through a file; the CLI's exit codes.
+#![allow(clippy::needless_range_loop)]
 
 mod common;
 
@@ -10,10 +11,17 @@ use dosverify_check::{check, check_file, tamper};
 #[test]
 fn tiny_certificate_is_accepted() {
     let rep = check(&tiny_cert());
-    assert!(rep.accepted, "rejected: {:?}\nfacts: {:#?}", rep.failure, rep.facts);
+    assert!(
+        rep.accepted,
+        "rejected: {:?}\nfacts: {:#?}",
+        rep.failure, rep.facts
+    );
     let t = rep.theorem.unwrap();
-    assert!(t.contains("ω2 = 9.5e-1"), "{t}");
-    assert!(rep.facts.iter().any(|f| f.contains("condition C4: all 12 leaves")));
+    assert!(t.contains("ω2 = 0.95"), "{t}");
+    assert!(rep
+        .facts
+        .iter()
+        .any(|f| f.contains("condition C4: all 12 leaves")));
 }
 
 #[test]
@@ -37,7 +45,12 @@ fn every_tampered_variant_is_rejected_for_its_reason() {
         let rep = check(&v.cert);
         assert!(!rep.accepted, "{} accepted", v.name);
         let f = rep.failure.unwrap();
-        assert!(f.contains(&v.reason), "{}: failure \"{f}\" lacks \"{}\"", v.name, v.reason);
+        assert!(
+            f.contains(&v.reason),
+            "{}: failure \"{f}\" lacks \"{}\"",
+            v.name,
+            v.reason
+        );
     }
 }
 
@@ -55,7 +68,10 @@ fn tampered_files_are_rejected_and_written_sets_verify() {
     let nan = out.join("tiny.nan.json");
     let rep = check_file(&nan).unwrap();
     assert!(!rep.accepted);
-    assert!(rep.failure.unwrap().contains("non-finite number at model.network.layers[0].weights[0][0]"));
+    assert!(rep
+        .failure
+        .unwrap()
+        .contains("non-finite number at model.network.layers[0].weights[0][0]"));
     std::fs::remove_dir_all(&dir).ok();
 }
 
@@ -73,7 +89,10 @@ fn cli_exit_codes() {
     std::fs::write(&junk, "{\"format\": 3").unwrap();
     let arg = |p: &std::path::Path| vec![p.display().to_string()];
     assert_eq!(dosverify_check::run_cli(&arg(&good)), 0);
-    assert_eq!(dosverify_check::run_cli(&[good.display().to_string(), "--json".into()]), 0);
+    assert_eq!(
+        dosverify_check::run_cli(&[good.display().to_string(), "--json".into()]),
+        0
+    );
     assert_eq!(dosverify_check::run_cli(&arg(&badp)), 1);
     assert_eq!(dosverify_check::run_cli(&arg(&junk)), 2);
     assert_eq!(dosverify_check::run_cli(&arg(&dir.join("missing.json"))), 2);
@@ -97,7 +116,10 @@ fn specific_rejections() {
     let mut c = tiny_cert();
     c.conditions.c1.local_radius = vec![0.2];
     let f = check(&c).failure.unwrap();
-    assert!(f.contains("condition C1, leaf 1") && f.contains("local box"), "{f}");
+    assert!(
+        f.contains("condition C1, leaf 1") && f.contains("local box"),
+        "{f}"
+    );
     // A C2 excluded leaf that is not excluded.
     let mut c = tiny_cert();
     c.theorem.c1 = 0.2;
@@ -120,7 +142,10 @@ fn specific_rejections() {
         l.d = Some(true);
     }
     let f = check(&c).failure.unwrap();
-    assert!(f.contains("condition C4, leaf 1") && f.contains("marked d"), "{f}");
+    assert!(
+        f.contains("condition C4, leaf 1") && f.contains("marked d"),
+        "{f}"
+    );
     // Split node out of range and extra nodes.
     let mut c = tiny_cert();
     c.conditions.c3.nodes[0] = Node::Split(1);
@@ -142,5 +167,8 @@ fn specific_rejections() {
     c.summary.conditions.get_mut("c3").unwrap().unknown = 1;
     c.summary.conditions.get_mut("c3").unwrap().status = "partial".into();
     let f = check(&c).failure.unwrap();
-    assert!(f.contains("condition C3, leaf 1") && f.contains("unknown leaf needs"), "{f}");
+    assert!(
+        f.contains("condition C3, leaf 1") && f.contains("unknown leaf needs"),
+        "{f}"
+    );
 }

@@ -2,11 +2,18 @@
 //! (clarabel, good_lp/HiGHS, rayon, nalgebra) nor on the main crate. Checked on the manifest
 //! (direct dependencies are exactly serde, serde_json, sha2) and on the workspace Cargo.lock
 //! (the transitive closure of dosverify-check, dev-dependencies included, avoids the list).
+#![allow(clippy::needless_range_loop)]
 
 use std::collections::{BTreeMap, BTreeSet};
 
 const FORBIDDEN: [&str; 7] = [
-    "clarabel", "good_lp", "highs", "highs-sys", "rayon", "nalgebra", "dosverify",
+    "clarabel",
+    "good_lp",
+    "highs",
+    "highs-sys",
+    "rayon",
+    "nalgebra",
+    "dosverify",
 ];
 
 fn manifest_dir() -> std::path::PathBuf {
@@ -36,10 +43,19 @@ fn section_keys(toml: &str, section: &str) -> Vec<String> {
 fn direct_dependencies_are_minimal() {
     let toml = std::fs::read_to_string(manifest_dir().join("Cargo.toml")).unwrap();
     let deps: BTreeSet<String> = section_keys(&toml, "dependencies").into_iter().collect();
-    let allowed: BTreeSet<String> = ["serde", "serde_json", "sha2"].iter().map(|s| s.to_string()).collect();
-    assert!(deps.is_subset(&allowed), "checker dependencies {deps:?} exceed {allowed:?}");
+    let allowed: BTreeSet<String> = ["serde", "serde_json", "sha2"]
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
+    assert!(
+        deps.is_subset(&allowed),
+        "checker dependencies {deps:?} exceed {allowed:?}"
+    );
     let dev = section_keys(&toml, "dev-dependencies");
-    assert!(dev.iter().all(|d| d == "proptest"), "dev-dependencies {dev:?}");
+    assert!(
+        dev.iter().all(|d| d == "proptest"),
+        "dev-dependencies {dev:?}"
+    );
     assert!(!toml.contains("[build-dependencies]"));
 }
 
@@ -58,16 +74,30 @@ fn lock_graph(lock: &str) -> BTreeMap<String, BTreeSet<String>> {
             g.entry(name.clone()).or_default();
         } else if l.starts_with("dependencies = [") {
             in_deps = !l.ends_with(']');
-            let inline = l.trim_start_matches("dependencies = [").trim_end_matches(']');
+            let inline = l
+                .trim_start_matches("dependencies = [")
+                .trim_end_matches(']');
             for d in inline.split(',').filter(|s| !s.trim().is_empty()) {
-                let d = d.trim().trim_matches('"').split(' ').next().unwrap().to_string();
+                let d = d
+                    .trim()
+                    .trim_matches('"')
+                    .split(' ')
+                    .next()
+                    .unwrap()
+                    .to_string();
                 g.entry(name.clone()).or_default().insert(d);
             }
         } else if in_deps {
             if l == "]" {
                 in_deps = false;
             } else {
-                let d = l.trim_end_matches(',').trim_matches('"').split(' ').next().unwrap().to_string();
+                let d = l
+                    .trim_end_matches(',')
+                    .trim_matches('"')
+                    .split(' ')
+                    .next()
+                    .unwrap()
+                    .to_string();
                 g.entry(name.clone()).or_default().insert(d);
             }
         }
@@ -79,7 +109,10 @@ fn lock_graph(lock: &str) -> BTreeMap<String, BTreeSet<String>> {
 fn lockfile_closure_avoids_forbidden_crates() {
     let lock = std::fs::read_to_string(manifest_dir().join("../Cargo.lock")).unwrap();
     let g = lock_graph(&lock);
-    assert!(g.contains_key("dosverify-check"), "Cargo.lock has no dosverify-check");
+    assert!(
+        g.contains_key("dosverify-check"),
+        "Cargo.lock has no dosverify-check"
+    );
     // Sanity: the parser sees the main crate's heavy dependencies.
     assert!(g["dosverify"].contains("nalgebra") && g["dosverify"].contains("dosverify-check"));
     let mut seen = BTreeSet::new();
@@ -93,7 +126,10 @@ fn lockfile_closure_avoids_forbidden_crates() {
         }
     }
     for f in FORBIDDEN {
-        assert!(!seen.contains(f), "dosverify-check depends (transitively) on {f}");
+        assert!(
+            !seen.contains(f),
+            "dosverify-check depends (transitively) on {f}"
+        );
     }
 }
 
@@ -102,7 +138,11 @@ fn sources_do_not_use_the_main_crate() {
     for e in std::fs::read_dir(manifest_dir().join("src")).unwrap() {
         let p = e.unwrap().path();
         let s = std::fs::read_to_string(&p).unwrap();
-        assert!(!s.contains("dosverify::"), "{} uses the main crate", p.display());
+        assert!(
+            !s.contains("dosverify::"),
+            "{} uses the main crate",
+            p.display()
+        );
         assert!(!s.contains("unsafe {"), "{} has unsafe code", p.display());
     }
     let lib = std::fs::read_to_string(manifest_dir().join("src/lib.rs")).unwrap();

@@ -1,6 +1,7 @@
 //! Sampling soundness tests: for random boxes and points inside them, every enclosure the checker
 //! computes must contain (or, for two independent enclosures of the same real, overlap) the value
 //! at the point. Basic operations are tested exactly with error-free transformations.
+#![allow(clippy::needless_range_loop)]
 
 use dosverify_check::eval::{eval, Dynamics, FixedUImage};
 use dosverify_check::expr::parse;
@@ -83,8 +84,14 @@ proptest! {
 }
 
 fn dynamics(src: &[&str], n: usize) -> Dynamics {
-    let names: Vec<String> = (1..=n).map(|i| format!("x{i}")).chain(["u".to_string()]).collect();
-    let exprs = src.iter().map(|s| parse(s, &names, &BTreeMap::new()).unwrap()).collect();
+    let names: Vec<String> = (1..=n)
+        .map(|i| format!("x{i}"))
+        .chain(["u".to_string()])
+        .collect();
+    let exprs = src
+        .iter()
+        .map(|s| parse(s, &names, &BTreeMap::new()).unwrap())
+        .collect();
     Dynamics { n, m: 1, exprs }
 }
 
@@ -92,7 +99,9 @@ fn random_net(rng: &mut Rng, n: usize, widths: &[usize]) -> Net {
     let mut layers = Vec::new();
     let mut nin = 2 * n;
     for &w in widths.iter().chain([1usize].iter()) {
-        let weights = (0..w).map(|_| (0..nin).map(|_| rng.range(-1.0, 1.0)).collect()).collect();
+        let weights = (0..w)
+            .map(|_| (0..nin).map(|_| rng.range(-1.0, 1.0)).collect())
+            .collect();
         let biases = (0..w).map(|_| rng.range(-0.3, 0.3)).collect();
         layers.push(LayerSpec { weights, biases });
         nin = w;
@@ -117,7 +126,11 @@ fn sample(rng: &mut Rng, b: &[I]) -> Vec<f64> {
         .map(|x| {
             let t = rng.next();
             if corner {
-                if t < 0.5 { x.lo } else { x.hi }
+                if t < 0.5 {
+                    x.lo
+                } else {
+                    x.hi
+                }
             } else {
                 x.lo + (x.hi - x.lo) * t
             }

@@ -1,6 +1,7 @@
 //! A tiny hand-built certificate (1-D linear system, 2-neuron network ω(x) = |x|) that the
 //! checker must accept; the tampering tests start from it.
 #![allow(dead_code)]
+#![allow(clippy::needless_range_loop)]
 
 use dosverify_check::model_sha256;
 use dosverify_check::schema::*;
@@ -114,7 +115,19 @@ pub fn tiny_cert() -> Certificate {
         local_radius: vec![0.45],
         partition: Partition {
             region: vec![[-0.6, 0.6]],
-            nodes: vec![s(), s(), s(), p(), loc(), loc(), s(), loc(), s(), loc(), p()],
+            nodes: vec![
+                s(),
+                s(),
+                s(),
+                p(),
+                loc(),
+                loc(),
+                s(),
+                loc(),
+                s(),
+                loc(),
+                p(),
+            ],
         },
     };
     let c2 = Partition {
