@@ -123,6 +123,25 @@ pub struct Certificate {
     pub theorem: Theorem,
     pub conditions: Conditions,
     pub summary: Summary,
+    /// What the certifier could not prove (informational, but each region must lie outside the
+    /// certified set at the final levels, which the checker verifies).
+    #[serde(default)]
+    pub unproved: Vec<UnprovedRegion>,
+}
+
+/// A box the certifier failed on, the reason, and the level it forced.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct UnprovedRegion {
+    /// `"C1"` … `"C4"`.
+    pub condition: String,
+    pub lo: Vec<f64>,
+    pub hi: Vec<f64>,
+    /// `"unknown"` or `"refuted"`.
+    pub kind: String,
+    pub why: String,
+    /// For C3/C4: the lower bound of ω on the box; the level was shrunk strictly below it.
+    pub forced_level: f64,
 }
 
 /// The numbers of the theorem in `DESIGN.md` (conditions C1–C4).

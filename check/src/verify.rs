@@ -290,6 +290,11 @@ fn finiteness(c: &Certificate) -> Option<String> {
     ] {
         f.f(|| format!("summary.{name}"), v);
     }
+    for (i, r) in c.unproved.iter().enumerate() {
+        f.v(&format!("unproved[{i}].lo"), &r.lo);
+        f.v(&format!("unproved[{i}].hi"), &r.hi);
+        f.f(|| format!("unproved[{i}].forced_level"), r.forced_level);
+    }
     for (k, cs) in &s.conditions {
         f.f(
             || format!("summary.conditions.{k}.target_level"),
@@ -1277,6 +1282,54 @@ fn run(
             cs.status == status,
             format!("{key} status \"{}\" should be \"{status}\"", cs.status),
         )?;
+    }
+    // Unproved regions listed apart from the trees must lie outside the certified set too.
+    let mut sc = Scratch {
+        h4: H4Scratch::new(&ctx.net),
+        img: FixedUImage::new(ctx.n),
+    };
+    for (i, r) in cert.unproved.iter().enumerate() {
+        let cond = match r.condition.as_str() {
+            "C1" => Cond::C1,
+            "C2" => Cond::C2,
+            "C3" => Cond::C3,
+            "C4" => Cond::C4,
+            c => return Err(format!("unproved[{i}]: unknown condition \"{c}\"")),
+        };
+        if !matches!(r.kind.as_str(), "unknown" | "refuted") {
+            return Err(format!(
+                "unproved[{i}]: kind \"{}\" is not unknown/refuted",
+                r.kind
+            ));
+        }
+        if r.lo.len() != ctx.n
+            || r.hi.len() != ctx.n
+            || r.lo.iter().zip(&r.hi).any(|(a, b)| !(a <= b))
+        {
+            return Err(format!(
+                "unproved[{i}]: lo/hi must be {} ordered pairs",
+                ctx.n
+            ));
+        }
+        let bx: Vec<I> =
+            r.lo.iter()
+                .zip(&r.hi)
+                .map(|(&a, &b)| I::new(a, b))
+                .collect();
+        ctx.check_excluded(cond, &bx, &mut sc, "unproved")
+            .map_err(|e| {
+                format!(
+                    "unproved[{i}] (condition {}, box {}): {e}",
+                    cond.name(),
+                    fmt_box(&bx)
+                )
+            })?;
+    }
+    if !cert.unproved.is_empty() {
+        facts.push(format!(
+            "{} unproved regions listed apart from the trees lie outside the certified set (excluded test at the final levels)",
+            cert.unproved.len()
+        ));
     }
     let frac = div_down(dvol, volume_up(&ctx.dom));
     sreq(

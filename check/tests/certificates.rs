@@ -158,6 +158,20 @@ fn specific_rejections() {
     c.model.system.dynamics = vec!["x + 0.5*u + 1e-300".into()];
     c.model_sha256 = dosverify_check::model_sha256(&c.model);
     assert!(check(&c).failure.unwrap().contains("not exactly x_eq"));
+    // Unproved regions listed apart from the tree must be excluded at the final levels.
+    let mut c = tiny_cert();
+    c.unproved.push(dosverify_check::schema::UnprovedRegion {
+        condition: "C4".into(),
+        lo: vec![0.9],
+        hi: vec![1.0],
+        kind: "unknown".into(),
+        why: "test".into(),
+        forced_level: 0.9,
+    });
+    let f = check(&c).failure.unwrap();
+    assert!(f.starts_with("unproved[0] (condition C4"), "{f}");
+    c.unproved[0].lo = vec![0.97];
+    assert!(check(&c).accepted);
     // Unknown leaves must still satisfy the excluded test.
     let mut c = tiny_cert();
     if let Node::Leaf(l) = &mut c.conditions.c3.nodes[5] {

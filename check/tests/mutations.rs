@@ -140,8 +140,16 @@ fn mutate(c: &mut Certificate, which: usize, factor: f64) {
         6 => t.kappa = (t.kappa * factor).min(0.999),
         7 => c.summary.certified_volume_fraction *= factor,
         8 => c.conditions.c1.local_radius[0] *= factor,
-        9 => leaf_u(&mut c.conditions.c4, (factor.abs() * 10.0) as usize % 6, factor),
-        _ => leaf_u(&mut c.conditions.c2, (factor.abs() * 10.0) as usize % 4, factor),
+        9 => leaf_u(
+            &mut c.conditions.c4,
+            (factor.abs() * 10.0) as usize % 6,
+            factor,
+        ),
+        _ => leaf_u(
+            &mut c.conditions.c2,
+            (factor.abs() * 10.0) as usize % 4,
+            factor,
+        ),
     }
 }
 

@@ -232,6 +232,7 @@ pub fn tiny_cert() -> Certificate {
         theorem,
         conditions: Conditions { c1, c2, c3, c4 },
         summary,
+        unproved: vec![],
     };
     cert.model_sha256 = model_sha256(&cert.model);
     cert
