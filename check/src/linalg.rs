@@ -1,97 +1,126 @@
-//! Small dense interval linear algebra for the checker: interval Cholesky (a matrix that passes
-//! is positive definite), upper bounds on the diagonal of the inverse, and Frobenius norms
-//! rounded up.
+//! Small dense interval linear algebra for the theorem's matrix claims: interval Cholesky (a
+//! proof of positive definiteness), upper bounds on the diagonal of `P⁻¹`, Frobenius norms
+//! rounded up. Matrices are row-major `Vec<I>` of size n×n. Guarantees: `cholesky` returns `Some`
+//! only if every symmetric real matrix whose lower-triangle entries lie in the given intervals is
+//! positive definite; the returned factor encloses the exact Cholesky factor of each of them.
 
-use crate::iv::{self, I};
+use crate::interval::rnd::{add_up, mul_up, sqrt_up};
+use crate::interval::I;
 
-/// Interval Cholesky of a symmetric interval matrix: `Some(L)` proves every symmetric matrix in
-/// the enclosure positive definite (every pivot's lower end is > 0).
-pub fn cholesky(a: &[Vec<I>]) -> Option<Vec<Vec<I>>> {
-    let n = a.len();
-    let mut l = vec![vec![iv::pt(0.0); n]; n];
+/// Interval Cholesky `A = L Lᵀ` using the lower triangle of `a`; `None` if a pivot is not
+/// provably positive.
+pub fn cholesky(a: &[I], n: usize) -> Option<Vec<I>> {
+    let mut l = vec![I::ZERO; n * n];
     for j in 0..n {
-        let mut d = a[j][j];
+        let mut s = a[j * n + j];
         for k in 0..j {
-            d = iv::sub(d, iv::sq(l[j][k]));
+            s = s - l[j * n + k].sqr();
         }
+        if !(s.lo > 0.0) || !s.is_finite() {
+            return None;
+        }
+        let d = s.sqrt();
         if !(d.lo > 0.0) {
             return None;
         }
-        let ljj = iv::sqrt(d);
-        l[j][j] = ljj;
+        l[j * n + j] = d;
         for i in j + 1..n {
-            let mut s = a[i][j];
+            let mut t = a[i * n + j];
             for k in 0..j {
-                s = iv::sub(s, iv::mul(l[i][k], l[j][k]));
+                t = t - l[i * n + k] * l[j * n + k];
             }
-            l[i][j] = iv::div(s, ljj);
+            l[i * n + j] = t / d;
         }
     }
     Some(l)
 }
 
-/// Upper bounds on `(P⁻¹)_ii` from the Cholesky factor: `(P⁻¹)_ii = ‖L⁻¹ e_i‖²`.
-pub fn inverse_diag_upper(l: &[Vec<I>]) -> Vec<f64> {
-    let n = l.len();
-    (0..n)
-        .map(|i| {
-            // Solve L y = e_i by forward substitution.
-            let mut y = vec![iv::pt(0.0); n];
-            for r in 0..n {
-                let mut s = iv::pt(if r == i { 1.0 } else { 0.0 });
-                for k in 0..r {
-                    s = iv::sub(s, iv::mul(l[r][k], y[k]));
-                }
-                y[r] = iv::div(s, l[r][r]);
+/// Upper bounds on `(A⁻¹)_ii = ‖L⁻¹ e_i‖²` from an enclosing Cholesky factor.
+pub fn inv_diag_upper(l: &[I], n: usize) -> Vec<f64> {
+    let mut out = vec![0.0; n];
+    let mut y = vec![I::ZERO; n];
+    for (i, o) in out.iter_mut().enumerate() {
+        for v in y.iter_mut() {
+            *v = I::ZERO;
+        }
+        for k in i..n {
+            let mut t = if k == i { I::ONE } else { I::ZERO };
+            for j in i..k {
+                t = t - l[k * n + j] * y[j];
             }
-            y.iter().fold(iv::pt(0.0), |s, v| iv::add(s, iv::sq(*v))).hi
-        })
-        .collect()
+            y[k] = t / l[k * n + k];
+        }
+        let mut s = 0.0;
+        for v in &y[i..] {
+            let m = v.mag();
+            s = add_up(s, mul_up(m, m));
+        }
+        *o = s;
+    }
+    out
 }
 
-/// `‖A‖_F` rounded up, for an interval matrix (each entry bounded by its magnitude).
-pub fn frobenius_upper(a: &[Vec<I>]) -> f64 {
-    let s = a.iter().flatten().fold(iv::pt(0.0), |s, x| {
-        iv::add(s, iv::sq(iv::pt(x.lo.abs().max(x.hi.abs()))))
-    });
-    iv::sqrt(s).hi
+/// Upper bound on the Frobenius norm of every matrix in the interval matrix.
+pub fn frobenius_upper(a: &[I]) -> f64 {
+    let mut s = 0.0;
+    for v in a {
+        let m = v.mag();
+        s = add_up(s, mul_up(m, m));
+    }
+    sqrt_up(s)
 }
 
-pub fn matmul(a: &[Vec<I>], b: &[Vec<I>]) -> Vec<Vec<I>> {
-    let (n, m, p) = (a.len(), b.len(), b[0].len());
-    (0..n)
-        .map(|i| {
-            (0..p)
-                .map(|j| (0..m).fold(iv::pt(0.0), |s, k| iv::add(s, iv::mul(a[i][k], b[k][j]))))
-                .collect()
-        })
-        .collect()
+/// Interval product of `p×q` and `q×r` matrices.
+pub fn matmul(a: &[I], b: &[I], p: usize, q: usize, r: usize) -> Vec<I> {
+    let mut c = vec![I::ZERO; p * r];
+    for i in 0..p {
+        for j in 0..r {
+            let mut s = I::ZERO;
+            for k in 0..q {
+                s = s + a[i * q + k] * b[k * r + j];
+            }
+            c[i * r + j] = s;
+        }
+    }
+    c
 }
 
-pub fn transpose(a: &[Vec<I>]) -> Vec<Vec<I>> {
-    let (n, m) = (a.len(), a[0].len());
-    (0..m).map(|j| (0..n).map(|i| a[i][j]).collect()).collect()
-}
-
-pub fn to_i(a: &[Vec<f64>]) -> Vec<Vec<I>> {
-    a.iter()
-        .map(|r| r.iter().map(|v| iv::pt(*v)).collect())
-        .collect()
+/// Transpose of a `p×q` matrix.
+pub fn transpose(a: &[I], p: usize, q: usize) -> Vec<I> {
+    let mut t = vec![I::ZERO; p * q];
+    for i in 0..p {
+        for j in 0..q {
+            t[j * p + i] = a[i * q + j];
+        }
+    }
+    t
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
 
+    fn pts(v: &[f64]) -> Vec<I> {
+        v.iter().map(|&x| I::point(x)).collect()
+    }
+
     #[test]
-    fn cholesky_decides_definiteness() {
-        let p = to_i(&[vec![2.0, 0.5], vec![0.5, 1.0]]);
-        let l = cholesky(&p).expect("positive definite");
-        let d = inverse_diag_upper(&l);
-        // P⁻¹ = [[1, -0.5], [-0.5, 2]] / 1.75
-        assert!(d[0] >= 1.0 / 1.75 && d[0] < 1.0 / 1.75 + 1e-12);
-        assert!(d[1] >= 2.0 / 1.75 && d[1] < 2.0 / 1.75 + 1e-12);
-        assert!(cholesky(&to_i(&[vec![1.0, 2.0], vec![2.0, 1.0]])).is_none());
-        assert!(frobenius_upper(&p) >= (4.0f64 + 0.25 + 0.25 + 1.0).sqrt());
+    fn cholesky_accepts_pd_rejects_indefinite() {
+        let p = pts(&[4.0, 1.0, 1.0, 3.0]);
+        let l = cholesky(&p, 2).expect("pd");
+        assert!(l[0].contains(2.0));
+        let inv = inv_diag_upper(&l, 2);
+        // P⁻¹ = [3, -1; -1, 4]/11
+        assert!(inv[0] >= 3.0 / 11.0 && inv[0] < 3.0 / 11.0 + 1e-12);
+        assert!(inv[1] >= 4.0 / 11.0 && inv[1] < 4.0 / 11.0 + 1e-12);
+        assert!(cholesky(&pts(&[1.0, 2.0, 2.0, 1.0]), 2).is_none());
+        assert!(cholesky(&pts(&[1.0, 1.0, 1.0, 1.0]), 2).is_none());
+        assert!(cholesky(&pts(&[0.0]), 1).is_none());
+    }
+
+    #[test]
+    fn frobenius() {
+        let f = frobenius_upper(&pts(&[3.0, 4.0]));
+        assert!((5.0..5.0 + 1e-14).contains(&f));
     }
 }

@@ -1,5 +1,5 @@
-//! Stand-alone checker binary: `dosverify-check CERT.json [--json]` (exit 0 accepted, 1 rejected,
-//! 2 unreadable input). Auditors can build only this crate.
+//! Stand-alone checker binary `dosverify-check CERT.json [--json]` (exit 0 accepted, 1 rejected,
+//! 2 unreadable input), so auditors can build only the checker crate.
 #![forbid(unsafe_code)]
 
 fn main() {
