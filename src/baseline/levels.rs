@@ -1,0 +1,752 @@
+//! Proofs of conditions C1 and C2 (DESIGN.md) for a given `P`, `K`: the local box of C1 (LMI
+//! margin `β` test of SCHEMA.md), the C1 and C2 branch-and-bound conditions, the level searches
+//! for `c1` and `c2`, and the paper's non-formal grid `c2`. Guarantee: a leaf judged `proved`,
+//! `excluded` or `local` satisfies exactly the SCHEMA.md rule of its kind, evaluated in
+//! outward-rounded interval arithmetic with a small extra safety slack (so that a checker
+//! rounding slightly differently still accepts it); samples only choose witnesses and split
+//! dimensions or make the search give up early ("unknown"), they never prove anything.
+
+use super::linalg::{self, IMat};
+use crate::bnb::{self, Budget, Condition, Outcome, Verdict};
+use crate::interval::{round, Interval};
+use crate::system::System;
+use rayon::prelude::*;
+
+/// Relative safety slack on every level / bound comparison (the checker may round differently).
+pub const SLACK: f64 = 1e-9;
+/// Relative widening of the region beyond the sound bounding box of `E_c`.
+pub const REGION_PAD: f64 = 1e-9;
+
+/// Shared data of the C1/C2 proofs.
+pub struct Quad<'a> {
+    pub sys: &'a System,
+    pub p: &'a [Vec<f64>],
+    pub k: &'a [Vec<f64>],
+}
+
+fn pt(x: &[f64]) -> Vec<Interval> {
+    x.iter().map(|&v| Interval::point(v)).collect()
+}
+
+/// Midpoint by the bisection rule (plain f64, inside the box).
+fn centre(b: &[Interval]) -> Vec<f64> {
+    b.iter()
+        .map(|x| (0.5 * (x.lo + x.hi)).clamp(x.lo, x.hi))
+        .collect()
+}
+
+impl<'a> Quad<'a> {
+    pub fn n(&self) -> usize {
+        self.sys.n
+    }
+
+    /// `E = B − x*`.
+    pub fn err(&self, b: &[Interval]) -> Vec<Interval> {
+        b.iter().zip(&self.sys.x_eq).map(|(bi, x)| *bi - *x).collect()
+    }
+
+    /// `u* + K(B − x*)` in intervals.
+    pub fn u_lin(&self, b: &[Interval]) -> Vec<Interval> {
+        let e = self.err(b);
+        self.k
+            .iter()
+            .zip(&self.sys.u_eq)
+            .map(|(row, &u0)| {
+                let mut s = Interval::point(u0);
+                for (kj, ej) in row.iter().zip(&e) {
+                    s = s + *kj * *ej;
+                }
+                s
+            })
+            .collect()
+    }
+
+    /// `u* + K(x − x*)` in f64.
+    pub fn u_lin_f64(&self, x: &[f64]) -> Vec<f64> {
+        self.k
+            .iter()
+            .zip(&self.sys.u_eq)
+            .map(|(row, &u0)| {
+                u0 + row
+                    .iter()
+                    .zip(x.iter().zip(&self.sys.x_eq))
+                    .map(|(k, (a, b))| k * (a - b))
+                    .sum::<f64>()
+            })
+            .collect()
+    }
+
+    pub fn nu(&self, x: &[f64]) -> f64 {
+        linalg::nu(self.p, &self.sys.x_eq, x)
+    }
+
+    pub fn nu_i(&self, b: &[Interval]) -> Interval {
+        linalg::nu_interval(self.p, &self.sys.x_eq, b)
+    }
+
+    /// `2P·v` for an interval vector.
+    fn two_p(&self, v: &[Interval]) -> Vec<Interval> {
+        self.p
+            .iter()
+            .map(|row| {
+                let mut s = Interval::ZERO;
+                for (pij, vj) in row.iter().zip(v) {
+                    s = s + (2.0 * pij) * *vj;
+                }
+                s
+            })
+            .collect()
+    }
+
+    /// Closed-loop interval Jacobian `J_x + J_u·K` over `(B, u*+K(B−x*))`, and `f` over it.
+    fn closed_loop_jac(&self, b: &[Interval]) -> (Vec<Interval>, IMat) {
+        let n = self.n();
+        let m = self.sys.m;
+        let ub = self.u_lin(b);
+        let (fx, jx, ju) = self.sys.jacobian_interval(b, &ub);
+        let mut mm = vec![vec![Interval::ZERO; n]; n];
+        for i in 0..n {
+            for j in 0..n {
+                let mut s = jx[i * n + j];
+                for l in 0..m {
+                    s = s + ju[i * m + l] * self.k[l][j];
+                }
+                mm[i][j] = s;
+            }
+        }
+        (fx, mm)
+    }
+
+    /// `h1(x) = ν(f(x, u*+K(x−x*))) − (1−κ)ν(x)` enclosed over `B` (natural extension) and
+    /// the gradient enclosure over `B`; `None` values mean "unbounded".
+    fn h1_natural(&self, b: &[Interval], one_m_kappa: Interval) -> Interval {
+        let ub = self.u_lin(b);
+        let mut f = vec![Interval::ZERO; self.n()];
+        self.sys.step_interval(b, &ub, &mut f);
+        self.nu_i(&f) - one_m_kappa * self.nu_i(b)
+    }
+
+    /// Upper bounds on `sup h1(B)` by the natural extension and the mean-value form, plus the
+    /// gradient enclosure (for choosing a split dimension).
+    pub fn h1_sup(&self, b: &[Interval], kappa: f64) -> (f64, f64, Vec<Interval>) {
+        let omk = Interval::ONE - kappa;
+        let nat = self.h1_natural(b, omk);
+        let c = centre(b);
+        let hc = self.h1_natural(&pt(&c), omk);
+        let (fx, mm) = self.closed_loop_jac(b);
+        let e = self.err(b);
+        let gf = self.two_p(&self.err(&fx));
+        let ge = self.two_p(&e);
+        let n = self.n();
+        let mut grad = vec![Interval::ZERO; n];
+        for (j, g) in grad.iter_mut().enumerate() {
+            let mut s = Interval::ZERO;
+            for i in 0..n {
+                s = s + mm[i][j] * gf[i];
+            }
+            *g = s - omk * ge[j];
+        }
+        let mut mv = hc;
+        for j in 0..n {
+            mv = mv + grad[j] * (b[j] - c[j]);
+        }
+        (nat.hi, mv.hi, grad)
+    }
+
+    /// `h2(x) = ν(f(x,u)) − ν(x)` over `B` for a constant `u`: `(f(B,u), sup natural, sup
+    /// mean-value, gradient)`.
+    pub fn h2_sup(&self, b: &[Interval], u: &[f64]) -> (Vec<Interval>, f64, f64, Vec<Interval>) {
+        let n = self.n();
+        let ui = pt(u);
+        let (fx, jx, _) = self.sys.jacobian_interval(b, &ui);
+        let nat = self.nu_i(&fx) - self.nu_i(b);
+        let c = pt(&centre(b));
+        let mut fc = vec![Interval::ZERO; n];
+        self.sys.step_interval(&c, &ui, &mut fc);
+        let hc = self.nu_i(&fc) - self.nu_i(&c);
+        let gf = self.two_p(&self.err(&fx));
+        let ge = self.two_p(&self.err(b));
+        let mut grad = vec![Interval::ZERO; n];
+        for (j, g) in grad.iter_mut().enumerate() {
+            let mut s = Interval::ZERO;
+            for i in 0..n {
+                s = s + jx[i * n + j] * gf[i];
+            }
+            *g = s - ge[j];
+        }
+        let mut mv = hc;
+        for j in 0..n {
+            mv = mv + grad[j] * (b[j] - c[j].lo);
+        }
+        (fx, nat.hi, mv.hi, grad)
+    }
+
+    /// The local box `L = x* + [−r, r]` (outward).
+    pub fn local_box(&self, r: &[f64]) -> Vec<Interval> {
+        self.sys
+            .x_eq
+            .iter()
+            .zip(r)
+            .map(|(&x, &ri)| Interval::point(x) + Interval::new(-ri, ri))
+            .collect()
+    }
+
+    /// The SCHEMA.md local argument on `L = x* + [−r, r]`: `L ⊆ X`, `u*+K(L−x*) ⊆ U`, and
+    /// `(1−κ)P − A_cᵀPA_c − βI` passes interval Cholesky (with `β` inflated by the slack).
+    pub fn local_ok(&self, r: &[f64], kappa: f64) -> bool {
+        if r.iter().any(|&v| !(v > 0.0) || !v.is_finite()) {
+            return false;
+        }
+        let l = self.local_box(r);
+        if !l.iter().zip(&self.sys.domain).all(|(a, d)| a.subset_of(d)) {
+            return false;
+        }
+        if !self
+            .u_lin(&l)
+            .iter()
+            .zip(&self.sys.input_box)
+            .all(|(a, u)| a.subset_of(u))
+        {
+            return false;
+        }
+        let n = self.n();
+        let (_, mm) = self.closed_loop_jac(&l);
+        let ac: Vec<Vec<f64>> = mm
+            .iter()
+            .map(|r| r.iter().map(|v| v.mid()).collect())
+            .collect();
+        let rad: IMat = mm
+            .iter()
+            .map(|r| r.iter().map(|v| Interval::point(v.rad())).collect())
+            .collect();
+        if !ac.iter().flatten().all(|v| v.is_finite()) {
+            return false;
+        }
+        let delta = linalg::frobenius_up(&rad);
+        let pi = linalg::to_imat(self.p);
+        let aci = linalg::to_imat(&ac);
+        let pac = linalg::imat_mul(&pi, &aci);
+        let beta = round::add_up(
+            round::mul_up(round::mul_up(2.0, linalg::frobenius_up(&pac)), delta),
+            round::mul_up(linalg::frobenius_up(&pi), round::mul_up(delta, delta)),
+        );
+        let beta = round::mul_up(beta, 1.0 + SLACK) + 1e-300;
+        let actpac = linalg::imat_mul(&linalg::imat_transpose(&aci), &pac);
+        let omk = Interval::ONE - kappa;
+        let mut s = vec![vec![Interval::ZERO; n]; n];
+        for i in 0..n {
+            for j in 0..n {
+                s[i][j] = omk * pi[i][j] - actpac[i][j];
+                if i == j {
+                    s[i][j] = s[i][j] - beta;
+                }
+            }
+        }
+        linalg::interval_cholesky(&s).is_some()
+    }
+}
+
+/// Condition C1 at level `c1` (SCHEMA.md leaf rules).
+pub struct C1Cond<'a> {
+    pub q: &'a Quad<'a>,
+    pub c1: f64,
+    pub kappa: f64,
+    /// `L` shrunk by a relative hair, for the `B ⊆ L` test.
+    pub local_inner: Vec<Interval>,
+}
+
+impl<'a> C1Cond<'a> {
+    pub fn new(q: &'a Quad<'a>, c1: f64, kappa: f64, r: &[f64]) -> Self {
+        let local_inner = q
+            .sys
+            .x_eq
+            .iter()
+            .zip(r)
+            .map(|(&x, &ri)| {
+                let s = ri * (1.0 - 1e-12);
+                Interval::new(x - s, x + s)
+            })
+            .collect();
+        C1Cond {
+            q,
+            c1,
+            kappa,
+            local_inner,
+        }
+    }
+}
+
+fn split_by_grad(b: &[Interval], grad: &[Interval]) -> Option<usize> {
+    let mut best: Option<(usize, f64)> = None;
+    for (j, (x, g)) in b.iter().zip(grad).enumerate() {
+        if bnb::split_point(x.lo, x.hi).is_none() {
+            continue;
+        }
+        let s = g.mag() * (x.hi - x.lo);
+        let s = if s.is_finite() { s } else { f64::MAX };
+        if best.is_none_or(|(_, bs)| s > bs) {
+            best = Some((j, s));
+        }
+    }
+    best.map(|(j, _)| j)
+}
+
+impl Condition for C1Cond<'_> {
+    type Witness = Vec<f64>;
+    fn assess(&self, b: &[Interval], _depth: usize) -> Verdict<Vec<f64>> {
+        let q = self.q;
+        let nu = q.nu_i(b);
+        if nu.lo > self.c1 * (1.0 + SLACK) {
+            return Verdict::Excluded;
+        }
+        if b.iter().zip(&self.local_inner).all(|(a, l)| a.subset_of(l)) {
+            return Verdict::Local;
+        }
+        let c = centre(b);
+        let u_ok = q
+            .u_lin(b)
+            .iter()
+            .zip(&q.sys.input_box)
+            .all(|(a, u)| a.subset_of(u));
+        if u_ok {
+            let (nat, mv, grad) = q.h1_sup(b, self.kappa);
+            let target = -SLACK * self.c1;
+            if mv <= target || nat <= target {
+                let method = if mv <= nat { "mean_value" } else { "ibp" };
+                return Verdict::Proved {
+                    witness: None,
+                    method,
+                    in_d: None,
+                };
+            }
+            // Proved violation at the centre (all in intervals at the point).
+            let cp = pt(&c);
+            if q.nu_i(&cp).hi <= self.c1 {
+                let h = q.h1_natural(&cp, Interval::ONE - self.kappa);
+                if h.lo > 0.0 {
+                    return Verdict::Refuted {
+                        point: c,
+                        why: "nu(f(x, u*+Ke)) > (1-kappa) nu(x) at this point".into(),
+                    };
+                }
+            }
+            return Verdict::Split(split_by_grad(b, &grad));
+        }
+        let cp = pt(&c);
+        if q.nu_i(&cp).hi <= self.c1
+            && q
+                .u_lin(&cp)
+                .iter()
+                .zip(&q.sys.input_box)
+                .any(|(a, u)| a.lo > u.hi || a.hi < u.lo)
+        {
+            return Verdict::Refuted {
+                point: c,
+                why: "u*+K(x-x*) outside U at this point".into(),
+            };
+        }
+        Verdict::Split(None)
+    }
+    fn witness_to_json(&self, w: &Vec<f64>) -> Vec<f64> {
+        w.clone()
+    }
+}
+
+/// Condition C2 on the annulus `c1 ≤ ν ≤ c2` (SCHEMA.md leaf rules).
+pub struct C2Cond<'a> {
+    pub q: &'a Quad<'a>,
+    pub c1: f64,
+    pub c2: f64,
+    pub delta_nu: f64,
+    /// Candidate constant inputs (corners, grid of U, u*), tried after the clipped feedback.
+    pub candidates: Vec<Vec<f64>>,
+    /// Dense grid of U used only to decide to give up early at a box centre.
+    pub dense: Vec<Vec<f64>>,
+}
+
+/// Tensor grid of `k` points per input over `U` (k ≥ 2), in lexicographic order.
+pub fn input_grid(u: &[Interval], k: usize) -> Vec<Vec<f64>> {
+    let k = k.max(2);
+    let m = u.len();
+    let total = k.pow(m as u32);
+    (0..total)
+        .map(|mut idx| {
+            (0..m)
+                .map(|j| {
+                    let i = idx % k;
+                    idx /= k;
+                    let t = i as f64 / (k - 1) as f64;
+                    if i == k - 1 {
+                        u[j].hi
+                    } else {
+                        u[j].lo + t * (u[j].hi - u[j].lo)
+                    }
+                })
+                .collect()
+        })
+        .collect()
+}
+
+impl<'a> C2Cond<'a> {
+    pub fn new(
+        q: &'a Quad<'a>,
+        c1: f64,
+        c2: f64,
+        delta_nu: f64,
+        witness_grid: usize,
+        dense_grid: usize,
+    ) -> Self {
+        let mut candidates = input_grid(&q.sys.input_box, witness_grid);
+        candidates.push(q.sys.u_eq.clone());
+        let dense = input_grid(&q.sys.input_box, dense_grid);
+        C2Cond {
+            q,
+            c1,
+            c2,
+            delta_nu,
+            candidates,
+            dense,
+        }
+    }
+
+    /// Sample points of a box: centre and corners (centre and face centres for n > 4).
+    fn samples(b: &[Interval]) -> Vec<Vec<f64>> {
+        let n = b.len();
+        let c = centre(b);
+        let mut s = vec![c.clone()];
+        if n <= 4 {
+            for mask in 0..(1usize << n) {
+                s.push(
+                    (0..n)
+                        .map(|j| if mask >> j & 1 == 1 { b[j].hi } else { b[j].lo })
+                        .collect(),
+                );
+            }
+        } else {
+            for j in 0..n {
+                let mut a = c.clone();
+                a[j] = b[j].lo;
+                s.push(a.clone());
+                a[j] = b[j].hi;
+                s.push(a);
+            }
+        }
+        s
+    }
+
+    /// Worst sampled `ν(f(x,u)) − ν(x)` (infinite if `f(x,u) ∉ X`).
+    fn score(&self, xs: &[Vec<f64>], u: &[f64], fx: &mut [f64]) -> f64 {
+        let mut worst = f64::NEG_INFINITY;
+        for x in xs {
+            self.q.sys.step(x, u, fx);
+            if !self.q.sys.in_domain(fx) {
+                return f64::INFINITY;
+            }
+            let d = self.q.nu(fx) - self.q.nu(x);
+            if !d.is_finite() {
+                return f64::INFINITY;
+            }
+            worst = worst.max(d);
+        }
+        worst
+    }
+
+    fn clipped_feedback(&self, x: &[f64]) -> Vec<f64> {
+        self.q
+            .u_lin_f64(x)
+            .iter()
+            .zip(&self.q.sys.input_box)
+            .map(|(v, u)| v.clamp(u.lo, u.hi))
+            .collect()
+    }
+}
+
+impl Condition for C2Cond<'_> {
+    type Witness = Vec<f64>;
+    fn assess(&self, b: &[Interval], _depth: usize) -> Verdict<Vec<f64>> {
+        let q = self.q;
+        let nu = q.nu_i(b);
+        if nu.lo > self.c2 * (1.0 + SLACK) || nu.hi < self.c1 * (1.0 - SLACK) {
+            return Verdict::Excluded;
+        }
+        let xs = Self::samples(b);
+        let mut fx = vec![0.0; q.n()];
+        // Witness: best sampled decrease among the clipped feedback and the candidates.
+        let mut best_u = self.clipped_feedback(&xs[0]);
+        let mut best = self.score(&xs, &best_u, &mut fx);
+        for u in &self.candidates {
+            let s = self.score(&xs, u, &mut fx);
+            if s < best {
+                best = s;
+                best_u = u.clone();
+            }
+        }
+        let target = -self.delta_nu - SLACK * self.c2.max(self.delta_nu);
+        let mut grad_for_split = None;
+        if best.is_finite() {
+            let (f, nat, mv, grad) = q.h2_sup(b, &best_u);
+            let in_x = f.iter().zip(&q.sys.domain).all(|(a, d)| a.subset_of(d));
+            if in_x && (mv <= target || nat <= target) {
+                let method = if mv <= nat { "mean_value" } else { "ibp" };
+                return Verdict::Proved {
+                    witness: Some(best_u),
+                    method,
+                    in_d: None,
+                };
+            }
+            grad_for_split = Some(grad);
+        }
+        // Give up early (a hint, not a claim) when no input of the dense grid achieves the
+        // decrease at the centre while the centre lies in the annulus.
+        let c = &xs[0];
+        let nc = q.nu(c);
+        if nc >= self.c1 && nc <= self.c2 {
+            let single = [c.clone()];
+            let ok = self
+                .dense
+                .iter()
+                .chain(std::iter::once(&self.clipped_feedback(c)))
+                .any(|u| self.score(&single, u, &mut fx) <= -self.delta_nu);
+            if !ok {
+                return Verdict::Unknown(
+                    "no input of the U-grid decreases nu by delta_nu at the box centre (sampled)"
+                        .into(),
+                );
+            }
+        }
+        match grad_for_split {
+            Some(g) => Verdict::Split(split_by_grad(b, &g)),
+            None => Verdict::Split(None),
+        }
+    }
+    fn witness_to_json(&self, w: &Vec<f64>) -> Vec<f64> {
+        w.clone()
+    }
+}
+
+/// Largest `c` (f64 hint) with `bbox(E_c) ⊆ X`, slightly reduced; 0 if `P` is not SPD.
+pub fn c_domain_cap(q: &Quad) -> f64 {
+    let Some(d) = linalg::pinv_diag_up(q.p) else {
+        return 0.0;
+    };
+    let mut c = f64::INFINITY;
+    for ((x, dom), dii) in q.sys.x_eq.iter().zip(&q.sys.domain).zip(&d) {
+        let r = (x - dom.lo).min(dom.hi - x);
+        c = c.min(r * r / dii);
+    }
+    let mut c = c * (1.0 - 1e-6);
+    // Make sure the padded sound box really fits (shrink a little until it does).
+    for _ in 0..60 {
+        if region_in_domain(q, c).is_some() {
+            return c;
+        }
+        c *= 1.0 - 1e-6;
+    }
+    0.0
+}
+
+/// The C1/C2 region for level `c`: padded sound `bbox(E_c)`, if it lies inside `X`.
+pub fn region_in_domain(q: &Quad, c: f64) -> Option<Vec<Interval>> {
+    let r = linalg::ellipsoid_bbox(q.p, &q.sys.x_eq, c, REGION_PAD)?;
+    r.iter()
+        .zip(&q.sys.domain)
+        .all(|(a, d)| a.subset_of(d))
+        .then_some(r)
+}
+
+/// Largest `c` (f64 hint) such that `u*+K e ∈ U` on `E_c`: `min_i ū_i² / (K_i P⁻¹ K_iᵀ)`.
+pub fn c_input_cap(q: &Quad) -> f64 {
+    let n = q.n();
+    let pm = nalgebra::DMatrix::from_fn(n, n, |i, j| q.p[i][j]);
+    let Some(pinv) = pm.try_inverse() else {
+        return 0.0;
+    };
+    let mut c = f64::INFINITY;
+    for ((row, &u0), ub) in q.k.iter().zip(&q.sys.u_eq).zip(&q.sys.input_box) {
+        let kv = nalgebra::DVector::from_column_slice(row);
+        let s = (kv.transpose() * &pinv * &kv)[(0, 0)];
+        let ubar = (u0 - ub.lo).min(ub.hi - u0);
+        if s > 0.0 {
+            c = c.min(ubar * ubar / s);
+        }
+    }
+    c
+}
+
+/// The local box of C1: `r_i = sqrt(c_L·(P⁻¹)_ii)` for the largest `c_L` (bisection in log
+/// scale, 40 steps) that passes `local_ok`. Returns `(r, c_L)` or `None`.
+pub fn local_radius(q: &Quad, kappa: f64, c_hi: f64) -> Option<(Vec<f64>, f64)> {
+    let d = linalg::pinv_diag_up(q.p)?;
+    let r_of = |c: f64| -> Vec<f64> { d.iter().map(|v| (c * v).sqrt()).collect() };
+    if !(c_hi > 0.0) {
+        return None;
+    }
+    if q.local_ok(&r_of(c_hi), kappa) {
+        return Some((r_of(c_hi), c_hi));
+    }
+    // Find some passing level by shrinking.
+    let mut lo = c_hi;
+    let mut found = false;
+    for _ in 0..60 {
+        lo *= 0.25;
+        if q.local_ok(&r_of(lo), kappa) {
+            found = true;
+            break;
+        }
+    }
+    if !found {
+        return None;
+    }
+    let mut hi = (lo * 4.0).min(c_hi);
+    for _ in 0..40 {
+        let mid = (lo * hi).sqrt();
+        if q.local_ok(&r_of(mid), kappa) {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+        if hi / lo < 1.0 + 1e-4 {
+            break;
+        }
+    }
+    Some((r_of(lo), lo))
+}
+
+/// One attempt of a level search.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct Attempt {
+    pub level: f64,
+    pub proved: bool,
+    pub leaves: u64,
+    pub seconds: f64,
+}
+
+/// Search the largest level in `[lo, hi]` for which `run(level)` is complete: first `hi`, then
+/// `lo`, then `steps` bisections. Returns the best passing level and its outcome.
+pub fn level_search<W>(
+    lo: f64,
+    hi: f64,
+    steps: usize,
+    rel_tol: f64,
+    mut run: impl FnMut(f64) -> Option<Outcome<W>>,
+    attempts: &mut Vec<Attempt>,
+) -> Option<(f64, Outcome<W>)> {
+    let mut try_level = |c: f64, attempts: &mut Vec<Attempt>| {
+        let t = std::time::Instant::now();
+        let out = run(c);
+        let ok = out.as_ref().is_some_and(|o| o.complete());
+        attempts.push(Attempt {
+            level: c,
+            proved: ok,
+            leaves: out.as_ref().map_or(0, |o| o.stats.leaves()),
+            seconds: t.elapsed().as_secs_f64(),
+        });
+        if ok {
+            out
+        } else {
+            None
+        }
+    };
+    if let Some(o) = try_level(hi, attempts) {
+        return Some((hi, o));
+    }
+    let mut best = try_level(lo, attempts).map(|o| (lo, o))?;
+    let mut hi = hi;
+    for _ in 0..steps {
+        let lo = best.0;
+        if hi - lo <= rel_tol * hi {
+            break;
+        }
+        let mid = 0.5 * (lo + hi);
+        match try_level(mid, attempts) {
+            Some(o) => best = (mid, o),
+            None => hi = mid,
+        }
+    }
+    Some(best)
+}
+
+/// Run C1 at level `c` (None if the region does not fit in `X`).
+pub fn run_c1(
+    q: &Quad,
+    c: f64,
+    kappa: f64,
+    r: &[f64],
+    budget: &Budget,
+) -> Option<(Vec<Interval>, Outcome<Vec<f64>>)> {
+    let region = region_in_domain(q, c)?;
+    let cond = C1Cond::new(q, c, kappa, r);
+    let out = bnb::solve(&cond, &region, budget, None);
+    Some((region, out))
+}
+
+/// Settings of a C2 run.
+#[derive(Clone, Copy, Debug)]
+pub struct C2Params {
+    pub c1: f64,
+    pub delta_nu: f64,
+    pub witness_grid: usize,
+    pub dense_grid: usize,
+}
+
+/// Run C2 at level `c2` (None if the region does not fit in `X`).
+pub fn run_c2(
+    q: &Quad,
+    c2: f64,
+    prm: &C2Params,
+    budget: &Budget,
+) -> Option<(Vec<Interval>, Outcome<Vec<f64>>)> {
+    let region = region_in_domain(q, c2)?;
+    let cond = C2Cond::new(
+        q,
+        prm.c1,
+        c2,
+        prm.delta_nu,
+        prm.witness_grid,
+        prm.dense_grid,
+    );
+    let out = bnb::solve(&cond, &region, budget, None);
+    Some((region, out))
+}
+
+/// The paper's non-formal grid `c2`: on a tensor grid of `X` (`pts` per dimension) and a grid of
+/// `U` (`upts` per input), the smallest `ν(x) ≥ c1` at a grid point where no grid input gives
+/// `f(x,u) ∈ X` and `ν(f(x,u)) < ν(x)`; if there is none, the largest `ν` on the grid.
+/// Not a claim.
+pub fn grid_c2(q: &Quad, c1: f64, pts: usize, upts: usize) -> f64 {
+    let n = q.n();
+    let pts = pts.max(2);
+    let total = pts.pow(n as u32);
+    let us = input_grid(&q.sys.input_box, upts);
+    let dom = &q.sys.domain;
+    let (bad, top) = (0..total)
+        .into_par_iter()
+        .map(|mut idx| {
+            let x: Vec<f64> = (0..n)
+                .map(|j| {
+                    let i = idx % pts;
+                    idx /= pts;
+                    dom[j].lo + (dom[j].hi - dom[j].lo) * i as f64 / (pts - 1) as f64
+                })
+                .collect();
+            let v = q.nu(&x);
+            if v < c1 {
+                return (f64::INFINITY, v);
+            }
+            let mut fx = vec![0.0; n];
+            let ok = us.iter().any(|u| {
+                q.sys.step(&x, u, &mut fx);
+                q.sys.in_domain(&fx) && q.nu(&fx) < v
+            });
+            (if ok { f64::INFINITY } else { v }, v)
+        })
+        .reduce(
+            || (f64::INFINITY, f64::NEG_INFINITY),
+            |a, b| (a.0.min(b.0), a.1.max(b.1)),
+        );
+    if bad.is_finite() {
+        bad
+    } else {
+        top
+    }
+}
