@@ -15,7 +15,7 @@ pub mod sdp;
 use crate::bnb::{self, Budget, Outcome};
 use crate::error::{CliError, InputError};
 use crate::interval::Interval;
-use crate::schema::{BaselineSpec, C1Proof, Partition};
+use crate::schema::{BaselineSpec, C1Proof, Partition, SystemSpec};
 use crate::system::System;
 use levels::{Attempt, C2Params, Quad};
 use nalgebra::DMatrix;
@@ -102,7 +102,12 @@ impl Default for BaselineSettings {
 impl BaselineSettings {
     /// Parse the `"baseline"` section of a system (defaults when absent).
     pub fn from_system(sys: &System) -> Result<Self, InputError> {
-        let s = match &sys.spec.baseline {
+        Self::from_spec(&sys.spec, &sys.file)
+    }
+
+    /// Parse the `"baseline"` section of a system description; `file` is used in messages.
+    pub fn from_spec(spec: &SystemSpec, file: &str) -> Result<Self, InputError> {
+        let s = match &spec.baseline {
             None => BaselineSettings::default(),
             Some(v) => serde_json::from_value(v.clone()).map_err(|e| {
                 let msg = e.to_string();
@@ -114,10 +119,10 @@ impl BaselineSettings {
                         Some(rest[..rest.find('`')?].to_string())
                     })
                     .map_or("baseline".to_string(), |f| format!("baseline.{f}"));
-                InputError::new(&sys.file, field, msg)
+                InputError::new(file, field, msg)
             })?,
         };
-        s.validate(&sys.file)?;
+        s.validate(file)?;
         Ok(s)
     }
 
