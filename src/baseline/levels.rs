@@ -500,7 +500,8 @@ impl Condition for C2Cond<'_> {
         // decrease at the centre while the centre lies in the annulus.
         let c = &xs[0];
         let nc = q.nu(c);
-        if nc >= self.c1 && nc <= self.c2 {
+        let centre_fails = !(self.score(&xs[..1], &best_u, &mut fx) <= -self.delta_nu);
+        if centre_fails && nc >= self.c1 && nc <= self.c2 {
             let single = [c.clone()];
             let ok = self
                 .dense
@@ -612,6 +613,82 @@ pub fn local_radius(q: &Quad, kappa: f64, c_hi: f64) -> Option<(Vec<f64>, f64)> 
     Some((r_of(lo), lo))
 }
 
+/// Grow the local box one dimension at a time (greedy, round-robin, at most doubling a
+/// radius per round): the Jacobian variation that limits `L` usually depends on a few states
+/// only, so the box can stretch along the others until inputs or `X` stop it.
+pub fn grow_local_box(q: &Quad, kappa: f64, r: &mut [f64]) {
+    for _round in 0..8 {
+        let mut grew = false;
+        for j in 0..r.len() {
+            let base = r[j];
+            let ok = |s: f64, r: &mut [f64]| {
+                r[j] = base * s;
+                let v = q.local_ok(r, kappa);
+                r[j] = base;
+                v
+            };
+            if !ok(1.0 + 1e-3, r) {
+                continue;
+            }
+            let (mut lo, mut hi) = (1.0 + 1e-3, 2.0);
+            if ok(hi, r) {
+                lo = hi;
+            } else {
+                for _ in 0..12 {
+                    let mid = 0.5 * (lo + hi);
+                    if ok(mid, r) {
+                        lo = mid;
+                    } else {
+                        hi = mid;
+                    }
+                }
+            }
+            r[j] = base * lo;
+            grew = true;
+        }
+        if !grew {
+            break;
+        }
+    }
+}
+
+/// Sampling hint for `c1`: on a tensor grid of `X` (`pts` per dimension), the smallest `ν(x)`
+/// at a point where the linear feedback leaves `U` or `h1(x) > 0` (f64); `c_hi` if none.
+pub fn sampled_c1(q: &Quad, kappa: f64, c_hi: f64, pts: usize) -> f64 {
+    let n = q.n();
+    let pts = pts.max(2);
+    let total = pts.pow(n as u32);
+    let dom = &q.sys.domain;
+    (0..total)
+        .into_par_iter()
+        .map(|mut idx| {
+            let x: Vec<f64> = (0..n)
+                .map(|j| {
+                    let i = idx % pts;
+                    idx /= pts;
+                    dom[j].lo + (dom[j].hi - dom[j].lo) * i as f64 / (pts - 1) as f64
+                })
+                .collect();
+            let v = q.nu(&x);
+            if !(v <= c_hi) {
+                return f64::INFINITY;
+            }
+            let u = q.u_lin_f64(&x);
+            if u.iter().zip(&q.sys.input_box).any(|(a, b)| !b.contains(*a)) {
+                return v;
+            }
+            let mut fx = vec![0.0; n];
+            q.sys.step(&x, &u, &mut fx);
+            let h = q.nu(&fx) - (1.0 - kappa) * v;
+            if h > 0.0 || !h.is_finite() {
+                v
+            } else {
+                f64::INFINITY
+            }
+        })
+        .reduce(|| c_hi, f64::min)
+}
+
 /// One attempt of a level search.
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct Attempt {
@@ -621,13 +698,14 @@ pub struct Attempt {
     pub seconds: f64,
 }
 
-/// Search the largest level in `[lo, hi]` for which `run(level)` is complete: first `hi`, then
-/// `lo`, then `steps` bisections. Returns the best passing level and its outcome.
+/// Search a large level in `[lo, hi]` for which `run(level)` is complete: first `hi`, then
+/// descending `hi·(1 − step·2^k)` for `k = 0, 1, ...` while above `lo`, then `lo`. Failing
+/// attempts are cheap (`stop_on_failure`), so the first success is taken: the result is within
+/// a factor `1 − step·2^k` of the largest provable level below `hi` for the `k` reached.
 pub fn level_search<W>(
     lo: f64,
     hi: f64,
-    steps: usize,
-    rel_tol: f64,
+    step: f64,
     mut run: impl FnMut(f64) -> Option<Outcome<W>>,
     attempts: &mut Vec<Attempt>,
 ) -> Option<(f64, Outcome<W>)> {
@@ -647,23 +725,23 @@ pub fn level_search<W>(
             None
         }
     };
-    if let Some(o) = try_level(hi, attempts) {
-        return Some((hi, o));
-    }
-    let mut best = try_level(lo, attempts).map(|o| (lo, o))?;
-    let mut hi = hi;
-    for _ in 0..steps {
-        let lo = best.0;
-        if hi - lo <= rel_tol * hi {
-            break;
+    if hi > lo {
+        if let Some(o) = try_level(hi, attempts) {
+            return Some((hi, o));
         }
-        let mid = 0.5 * (lo + hi);
-        match try_level(mid, attempts) {
-            Some(o) => best = (mid, o),
-            None => hi = mid,
+        let mut f = step;
+        while f < 1.0 {
+            let c = hi * (1.0 - f);
+            if c <= lo {
+                break;
+            }
+            if let Some(o) = try_level(c, attempts) {
+                return Some((c, o));
+            }
+            f *= 2.0;
         }
     }
-    Some(best)
+    try_level(lo, attempts).map(|o| (lo, o))
 }
 
 /// Run C1 at level `c` (None if the region does not fit in `X`).

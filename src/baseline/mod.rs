@@ -59,9 +59,13 @@ pub struct BaselineSettings {
     /// Bisection depth limit of C1 and C2 (default `10·n` and `12·n`).
     pub max_depth_c1: Option<usize>,
     pub max_depth_c2: Option<usize>,
-    /// Level bisection steps and relative tolerance.
-    pub level_steps: usize,
-    pub level_rel_tol: f64,
+    /// Relative back-off of each level search below its sampled hint (the non-formal grid
+    /// levels), and the first step of the descending search when that fails.
+    pub level_backoff: f64,
+    /// Back-off of the `c1` search below its sampled hint: near the largest provable `c1` the
+    /// C1 partition needs many tiny boxes (the decay margin vanishes there), and the annulus
+    /// it gives up is covered by C2 anyway.
+    pub c1_backoff: f64,
     /// LQR weights `Q = q·I`, `R = r·I`.
     pub lqr_q: f64,
     pub lqr_r: f64,
@@ -81,13 +85,13 @@ impl Default for BaselineSettings {
     fn default() -> Self {
         BaselineSettings {
             design: Design::Sdp,
-            kappa: 0.01,
-            kappa_design: 0.02,
+            kappa: 0.005,
+            kappa_design: 0.03,
             delta_nu: 1e-4,
             max_depth_c1: None,
             max_depth_c2: None,
-            level_steps: 14,
-            level_rel_tol: 1e-3,
+            level_backoff: 0.02,
+            c1_backoff: 0.3,
             lqr_q: 1.0,
             lqr_r: 1.0,
             grid_points: None,
@@ -154,13 +158,16 @@ impl BaselineSettings {
                 }
             }
         }
-        if self.level_steps > 60 {
-            return err("level_steps", format!("{} must be at most 60", self.level_steps));
-        }
-        if !(self.level_rel_tol > 0.0 && self.level_rel_tol < 1.0) {
+        if !(self.level_backoff > 0.0 && self.level_backoff < 0.5) {
             return err(
-                "level_rel_tol",
-                format!("{} must lie in (0, 1)", self.level_rel_tol),
+                "level_backoff",
+                format!("{} must lie in (0, 0.5)", self.level_backoff),
+            );
+        }
+        if !(self.c1_backoff > 0.0 && self.c1_backoff < 1.0) {
+            return err(
+                "c1_backoff",
+                format!("{} must lie in (0, 1)", self.c1_backoff),
             );
         }
         for (f, v) in [("lqr_q", self.lqr_q), ("lqr_r", self.lqr_r)] {
@@ -235,6 +242,8 @@ pub struct BaselineReport {
     /// Upper limits of the searches: inputs feasible for `K` on `E_c`, and `bbox(E_c) ⊆ X`.
     pub c_input_cap: f64,
     pub c_domain_cap: f64,
+    /// Sampling hint for `c1` (smallest sampled violation level, not a claim).
+    pub c1_sampled: f64,
     pub c1: f64,
     pub c2: f64,
     pub c2_grid: f64,
@@ -425,34 +434,28 @@ pub fn prove_for(
         )));
     }
     let t = Instant::now();
-    let (r, c_l) = levels::local_radius(&q, kappa, c_hi).ok_or_else(|| {
+    let (mut r, c_l) = levels::local_radius(&q, kappa, c_hi).ok_or_else(|| {
         fail(format!(
             "the C1 local argument fails for every local box: the closed loop has no decay \
              margin kappa = {kappa} that survives the nonlinearity (try a smaller kappa or a \
              larger kappa_design)"
         ))
     })?;
+    levels::grow_local_box(&q, kappa, &mut r);
     let t_local = t.elapsed().as_secs_f64();
+    let gp = settings.grid_points.unwrap_or_else(|| default_grid_points(n));
 
-    // C1: largest level proved.
+    // C1: from the sampled hint down.
     let t = Instant::now();
+    let c1_hint = levels::sampled_c1(&q, kappa, c_hi, gp);
     let d1 = settings.max_depth_c1.unwrap_or(10 * n).min(200);
     let b1 = settings.budget(d1);
     let mut c1_attempts = Vec::new();
-    let mut c1_region = None;
     let found = levels::level_search(
         c_l,
-        c_hi,
-        settings.level_steps,
-        settings.level_rel_tol,
-        |c| {
-            levels::run_c1(&q, c, kappa, &r, &b1).map(|(reg, o)| {
-                if o.complete() {
-                    c1_region = Some((c, reg));
-                }
-                o
-            })
-        },
+        c1_hint * (1.0 - settings.c1_backoff),
+        settings.level_backoff,
+        |c| levels::run_c1(&q, c, kappa, &r, &b1).map(|(_, o)| o),
         &mut c1_attempts,
     );
     let Some((c1, out1)) = found else {
@@ -460,15 +463,17 @@ pub fn prove_for(
             "C1 could not be proved even at the local level c = {c_l:.3e}"
         )));
     };
-    let reg1 = match c1_region {
-        Some((c, reg)) if c == c1 => reg,
-        _ => levels::region_in_domain(&q, c1).expect("proved level has a region"),
-    };
+    let reg1 = levels::region_in_domain(&q, c1).expect("proved level has a region");
     let cond1 = levels::C1Cond::new(&q, c1, kappa, &r);
     let c1_partition = bnb::to_partition(&cond1, &reg1, &out1);
     let t_c1 = t.elapsed().as_secs_f64();
 
-    // C2: largest level proved, from c1 up to the domain cap.
+    // The paper's non-formal grid c2 (also the hint of the C2 search).
+    let t = Instant::now();
+    let c2_grid = levels::grid_c2(&q, c1, gp, settings.grid_inputs);
+    let t_grid = t.elapsed().as_secs_f64();
+
+    // C2: from the grid hint (capped by bbox(E_c2) ⊆ X) down to c1.
     let t = Instant::now();
     let d2 = settings.max_depth_c2.unwrap_or(12 * n).min(200);
     let b2 = settings.budget(d2);
@@ -479,11 +484,11 @@ pub fn prove_for(
         dense_grid: settings.dense_grid,
     };
     let mut c2_attempts = Vec::new();
+    let c2_hi = (c2_grid * (1.0 - settings.level_backoff)).min(c_dom);
     let found = levels::level_search(
         c1,
-        c_dom.max(c1),
-        settings.level_steps,
-        settings.level_rel_tol,
+        c2_hi.max(c1),
+        settings.level_backoff,
         |c| levels::run_c2(&q, c, &prm, &b2).map(|(_, o)| o),
         &mut c2_attempts,
     );
@@ -506,11 +511,6 @@ pub fn prove_for(
     let c2_partition = bnb::to_partition(&cond2, &reg2, &out2);
     let t_c2 = t.elapsed().as_secs_f64();
 
-    let t = Instant::now();
-    let gp = settings.grid_points.unwrap_or_else(|| default_grid_points(n));
-    let c2_grid = levels::grid_c2(&q, c1, gp, settings.grid_inputs);
-    let t_grid = t.elapsed().as_secs_f64();
-
     let vf = |c: f64| linalg::ellipsoid_volume_fraction(p, c, &sys.domain);
     let report = BaselineReport {
         design: settings.design.name().into(),
@@ -519,6 +519,7 @@ pub fn prove_for(
         local_level: c_l,
         c_input_cap: c_in,
         c_domain_cap: c_dom,
+        c1_sampled: c1_hint,
         c1,
         c2,
         c2_grid,
