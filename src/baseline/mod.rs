@@ -54,8 +54,11 @@ pub struct BaselineSettings {
     /// Decay margin asked of the linearization in the SDP (must exceed `kappa`; the gap pays
     /// for the nonlinearity in the local argument).
     pub kappa_design: f64,
-    /// Certified decrease of C2: `ν(f(x,u)) ≤ ν(x) − δν`.
-    pub delta_nu: f64,
+    /// Certified decrease of C2: `ν(f(x,u)) ≤ ν(x) − δν`; absolute if given, else
+    /// `delta_nu_rel · c1` (the linear feedback decreases ν by about `κ·c1` at the inner edge
+    /// of the annulus, so δν must stay well below that).
+    pub delta_nu: Option<f64>,
+    pub delta_nu_rel: f64,
     /// Bisection depth limit of C1 and C2 (default `10·n` and `12·n`).
     pub max_depth_c1: Option<usize>,
     pub max_depth_c2: Option<usize>,
@@ -87,7 +90,8 @@ impl Default for BaselineSettings {
             design: Design::Sdp,
             kappa: 0.005,
             kappa_design: 0.03,
-            delta_nu: 1e-4,
+            delta_nu: None,
+            delta_nu_rel: 1e-3,
             max_depth_c1: None,
             max_depth_c2: None,
             level_backoff: 0.02,
@@ -145,8 +149,16 @@ impl BaselineSettings {
                 ),
             );
         }
-        if !(self.delta_nu > 0.0 && self.delta_nu.is_finite()) {
-            return err("delta_nu", format!("{} must be positive", self.delta_nu));
+        if let Some(d) = self.delta_nu {
+            if !(d > 0.0 && d.is_finite()) {
+                return err("delta_nu", format!("{d} must be positive"));
+            }
+        }
+        if !(self.delta_nu_rel > 0.0 && self.delta_nu_rel < 1.0) {
+            return err(
+                "delta_nu_rel",
+                format!("{} must lie in (0, 1)", self.delta_nu_rel),
+            );
         }
         for (f, v) in [
             ("max_depth_c1", self.max_depth_c1),
@@ -477,9 +489,10 @@ pub fn prove_for(
     let t = Instant::now();
     let d2 = settings.max_depth_c2.unwrap_or(12 * n).min(200);
     let b2 = settings.budget(d2);
+    let delta_nu = settings.delta_nu.unwrap_or(settings.delta_nu_rel * c1);
     let prm = C2Params {
         c1,
-        delta_nu: settings.delta_nu,
+        delta_nu,
         witness_grid: settings.witness_grid,
         dense_grid: settings.dense_grid,
     };
@@ -495,8 +508,7 @@ pub fn prove_for(
     let Some((c2, out2)) = found else {
         return Err(fail(format!(
             "C2 could not be proved even on the level set nu = c1 = {c1:.6e} (try a smaller \
-             delta_nu than {})",
-            settings.delta_nu
+             delta_nu than {delta_nu})"
         )));
     };
     let reg2 = levels::region_in_domain(&q, c2).expect("proved level has a region");
@@ -504,7 +516,7 @@ pub fn prove_for(
         &q,
         c1,
         c2,
-        settings.delta_nu,
+        delta_nu,
         settings.witness_grid,
         settings.dense_grid,
     );
@@ -524,7 +536,7 @@ pub fn prove_for(
         c2,
         c2_grid,
         kappa,
-        delta_nu: settings.delta_nu,
+        delta_nu,
         volume_fraction_c1: vf(c1),
         volume_fraction_c2: vf(c2),
         volume_fraction_c2_grid: vf(c2_grid.min(c_dom)),
@@ -547,7 +559,7 @@ pub fn prove_for(
             c1,
             kappa,
             c2,
-            delta_nu: settings.delta_nu,
+            delta_nu,
             c2_grid: Some(c2_grid),
         },
         c1_proof: C1Proof {
