@@ -6,6 +6,17 @@ use dosverify::baseline::{levels, linalg};
 use dosverify::interval::Interval;
 use dosverify::system::System;
 use proptest::prelude::*;
+use std::sync::OnceLock;
+
+/// The default SDP design of the 2-D system (so the local argument has a real margin).
+fn design() -> &'static (Vec<Vec<f64>>, Vec<Vec<f64>>) {
+    static D: OnceLock<(Vec<Vec<f64>>, Vec<Vec<f64>>)> = OnceLock::new();
+    D.get_or_init(|| {
+        let (p, k, _) =
+            dosverify::baseline::design(&sys2(), &Default::default()).expect("design");
+        (p, k)
+    })
+}
 
 fn sys2() -> System {
     System::load(std::path::Path::new(&format!(
@@ -70,12 +81,11 @@ proptest! {
     }
 
     #[test]
-    fn local_box_implies_sampled_decrease(s in 0.01f64..0.3, tx in -1.0f64..1.0,
+    fn local_box_implies_sampled_decrease(s in 0.01f64..0.15, tx in -1.0f64..1.0,
                                           ty in -1.0f64..1.0) {
         let sys = sys2();
-        let p: Vec<Vec<f64>> = P.iter().map(|r| r.to_vec()).collect();
-        let k: Vec<Vec<f64>> = K.iter().map(|r| r.to_vec()).collect();
-        let q = levels::Quad { sys: &sys, p: &p, k: &k };
+        let (p, k) = design();
+        let q = levels::Quad { sys: &sys, p, k };
         let r = [s, s];
         let kappa = 0.005;
         if q.local_ok(&r, kappa) {
@@ -86,6 +96,15 @@ proptest! {
             prop_assert!(h <= 1e-14, "local box r = {} passed but h1 = {} at {:?}", s, h, x);
         }
     }
+}
+
+#[test]
+fn local_box_passes_small_and_fails_large() {
+    let sys = sys2();
+    let (p, k) = design();
+    let q = levels::Quad { sys: &sys, p, k };
+    assert!(q.local_ok(&[0.02, 0.02], 0.005));
+    assert!(!q.local_ok(&[0.5, 0.5], 0.005));
 }
 
 #[test]

@@ -6,7 +6,7 @@
 //! rounding slightly differently still accepts it); samples only choose witnesses and split
 //! dimensions or make the search give up early ("unknown"), they never prove anything.
 
-use super::linalg::{self, IMat};
+use super::linalg::{self, scale, IMat};
 use crate::bnb::{self, Budget, Condition, Outcome, Verdict};
 use crate::interval::{round, Interval};
 use crate::system::System;
@@ -54,7 +54,7 @@ impl<'a> Quad<'a> {
             .map(|(row, &u0)| {
                 let mut s = Interval::point(u0);
                 for (kj, ej) in row.iter().zip(&e) {
-                    s = s + *kj * *ej;
+                    s = s + scale(*kj, *ej);
                 }
                 s
             })
@@ -91,7 +91,7 @@ impl<'a> Quad<'a> {
             .map(|row| {
                 let mut s = Interval::ZERO;
                 for (pij, vj) in row.iter().zip(v) {
-                    s = s + (2.0 * pij) * *vj;
+                    s = s + scale(2.0 * pij, *vj);
                 }
                 s
             })
@@ -109,7 +109,7 @@ impl<'a> Quad<'a> {
             for j in 0..n {
                 let mut s = jx[i * n + j];
                 for l in 0..m {
-                    s = s + ju[i * m + l] * self.k[l][j];
+                    s = s + scale(self.k[l][j], ju[i * m + l]);
                 }
                 mm[i][j] = s;
             }
@@ -471,14 +471,23 @@ impl Condition for C2Cond<'_> {
         }
         let xs = Self::samples(b);
         let mut fx = vec![0.0; q.n()];
-        // Witness: best sampled decrease among the clipped feedback and the candidates.
-        let mut best_u = self.clipped_feedback(&xs[0]);
-        let mut best = self.score(&xs, &best_u, &mut fx);
-        for u in &self.candidates {
-            let s = self.score(&xs, u, &mut fx);
+        // Witness: rank the clipped feedback and the candidates by the decrease at the centre,
+        // then take the best worst case over all samples among the top few.
+        let fb = self.clipped_feedback(&xs[0]);
+        let mut ranked: Vec<(f64, usize)> = std::iter::once(&fb)
+            .chain(&self.candidates)
+            .enumerate()
+            .map(|(i, u)| (self.score(&xs[..1], u, &mut fx), i))
+            .collect();
+        ranked.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+        let pick = |i: usize| if i == 0 { &fb } else { &self.candidates[i - 1] };
+        let mut best_u = pick(ranked[0].1).clone();
+        let mut best = f64::INFINITY;
+        for &(_, i) in ranked.iter().take(3) {
+            let s = self.score(&xs, pick(i), &mut fx);
             if s < best {
                 best = s;
-                best_u = u.clone();
+                best_u = pick(i).clone();
             }
         }
         let target = -self.delta_nu - SLACK * self.c2.max(self.delta_nu);
@@ -797,6 +806,9 @@ pub fn grid_c2(q: &Quad, c1: f64, pts: usize, upts: usize) -> f64 {
     let total = pts.pow(n as u32);
     let us = input_grid(&q.sys.input_box, upts);
     let dom = &q.sys.domain;
+    // Running minimum of the bad levels (non-negative f64 order = bit order): points above it
+    // cannot lower the result, so skipping them leaves it unchanged (and deterministic).
+    let running = std::sync::atomic::AtomicU64::new(f64::INFINITY.to_bits());
     let (bad, top) = (0..total)
         .into_par_iter()
         .map(|mut idx| {
@@ -808,7 +820,8 @@ pub fn grid_c2(q: &Quad, c1: f64, pts: usize, upts: usize) -> f64 {
                 })
                 .collect();
             let v = q.nu(&x);
-            if v < c1 {
+            if v < c1 || v >= f64::from_bits(running.load(std::sync::atomic::Ordering::Relaxed))
+            {
                 return (f64::INFINITY, v);
             }
             let mut fx = vec![0.0; n];
@@ -816,6 +829,9 @@ pub fn grid_c2(q: &Quad, c1: f64, pts: usize, upts: usize) -> f64 {
                 q.sys.step(&x, u, &mut fx);
                 q.sys.in_domain(&fx) && q.nu(&fx) < v
             });
+            if !ok {
+                running.fetch_min(v.to_bits(), std::sync::atomic::Ordering::Relaxed);
+            }
             (if ok { f64::INFINITY } else { v }, v)
         })
         .reduce(

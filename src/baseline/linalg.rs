@@ -149,16 +149,29 @@ pub fn nu_interval(p: &[Vec<f64>], x_eq: &[f64], b: &[Interval]) -> Interval {
     nu_of_e(p, &e)
 }
 
+/// `a·x` for a point `a` (the same result as `Interval::point(a) * x`, with two products
+/// instead of four).
+#[inline]
+pub fn scale(a: f64, x: Interval) -> Interval {
+    if a == 0.0 {
+        Interval::ZERO
+    } else if a > 0.0 {
+        Interval::new(round::mul_down(a, x.lo), round::mul_up(a, x.hi))
+    } else {
+        Interval::new(round::mul_down(a, x.hi), round::mul_up(a, x.lo))
+    }
+}
+
 /// `ν` enclosure from the error box `E = B − x*` (same formula as `nu_interval`).
 pub fn nu_of_e(p: &[Vec<f64>], e: &[Interval]) -> Interval {
     let n = e.len();
     let mut s = Interval::ZERO;
     for i in 0..n {
-        s = s + p[i][i] * e[i].sqr();
+        s = s + scale(p[i][i], e[i].sqr());
     }
     for i in 0..n {
         for j in i + 1..n {
-            s = s + (2.0 * p[i][j]) * (e[i] * e[j]);
+            s = s + scale(2.0 * p[i][j], e[i] * e[j]);
         }
     }
     s
@@ -214,6 +227,20 @@ fn gamma_half_plus_one(n: usize) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn scale_matches_interval_product() {
+        for a in [0.0, 0.3, -1.7, 1e-300, -2.5e10] {
+            for x in [
+                Interval::new(-1.0, 2.0),
+                Interval::new(0.1, 0.3),
+                Interval::new(-5.0, -0.25),
+                Interval::ZERO,
+            ] {
+                assert_eq!(scale(a, x), Interval::point(a) * x, "{a} * {x:?}");
+            }
+        }
+    }
 
     #[test]
     fn cholesky_detects_definiteness() {
