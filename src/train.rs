@@ -1,16 +1,999 @@
-//! Value-function data generation and physics-informed training (not built yet: the command says so plainly).
+//! `dosverify train`: value-function data (via `crate::data`) and physics-informed training of
+//! the ReLU network `ω̃` on the hyper-interval embedding (paper §V-B), written as `MODEL.json`.
+//! Guarantees: settings are validated (errors name the field, exit 2); the model file is a
+//! deterministic function of the system, the baseline, the settings and the seed (thread count
+//! does not matter; wall-clock times are the only varying part and can be switched off with
+//! `record_times: false`); floats are written so they read back bit for bit. Nothing here is a
+//! proof: the grid levels `ω1`, `ω2` are the paper's non-formal ones, for comparison only.
 
-use crate::error::CliError;
+use crate::data::{self, Alpha, DataSettings, InputFamily};
+use crate::error::{CliError, InputError};
+use crate::nn::{self, Adam, Mlp};
+use crate::schema::{AlphaSpec, BaselineSpec, ModelFile, MODEL_SCHEMA_VERSION};
+use crate::system::System;
+use indicatif::{ProgressBar, ProgressStyle};
+use nalgebra::DMatrix;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
+use std::time::Instant;
+
+/// Training settings. `Default` is the paper's setting (§VI); the system file's optional
+/// `"training"` section overrides fields, command-line flags override the file.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TrainSettings {
+    /// Horizon `N_s`.
+    pub n_s: usize,
+    /// Sampled input signals per data point, `N_traj`.
+    pub n_traj: usize,
+    /// Data points `N_d` (training).
+    pub n_d: usize,
+    /// Collocation points `N_pi`.
+    pub n_pi: usize,
+    /// Extra data points held out for early stopping and the reported RMSE.
+    pub n_holdout: usize,
+    /// Input-signal family for the data (see `crate::data::InputFamily`).
+    pub input_family: InputFamily,
+    /// Mean dwell time of the bang-bang family (steps).
+    pub mean_dwell: f64,
+    /// `"nu"` (`α = scale·ν`, the baseline's P) or `"euclidean"` (`α = scale·|x−x*|²`).
+    pub alpha: String,
+    /// `None`: `1 / max` of the unscaled `α` over the corners of `X` (so `α ≤ 1` there).
+    pub alpha_scale: Option<f64>,
+    /// Hidden widths; `None`: `[20, 20]` for n ≤ 2, `[30, 30]` otherwise.
+    pub hidden: Option<Vec<usize>>,
+    pub lambda_d: f64,
+    pub lambda_pi: f64,
+    /// Maximum number of epochs (passes over the collocation points).
+    pub epochs: usize,
+    /// Collocation points per mini-batch; data points are spread evenly over the batches.
+    pub batch_size: usize,
+    /// Adam learning rate, cosine-annealed from `lr` to `lr_final` over `epochs`.
+    pub lr: f64,
+    pub lr_final: f64,
+    /// Early stopping: stop after this many epochs without a better held-out error.
+    pub patience: usize,
+    /// Grid points per dimension for the levels `ω1`, `ω2`; `None`: about 40 000 points in all.
+    pub grid: Option<usize>,
+    /// Grid values per input dimension for the `ω2` decrease test.
+    pub u_grid: usize,
+    /// Write wall-clock times into the model (turn off for byte-identical files).
+    pub record_times: bool,
+}
+
+impl Default for TrainSettings {
+    fn default() -> Self {
+        TrainSettings {
+            n_s: 30,
+            n_traj: 5000,
+            n_d: 5000,
+            n_pi: 10000,
+            n_holdout: 500,
+            input_family: InputFamily::Hybrid,
+            mean_dwell: 5.0,
+            alpha: "nu".into(),
+            alpha_scale: None,
+            hidden: None,
+            lambda_d: 0.1,
+            lambda_pi: 1.0,
+            epochs: 400,
+            batch_size: 250,
+            lr: 3e-3,
+            lr_final: 3e-5,
+            patience: 60,
+            grid: None,
+            u_grid: 11,
+            record_times: true,
+        }
+    }
+}
+
+impl TrainSettings {
+    /// Read the `"training"` section of a system file (absent: defaults).
+    pub fn from_system(sys: &System) -> Result<TrainSettings, InputError> {
+        match &sys.spec.training {
+            None => Ok(TrainSettings::default()),
+            Some(v) => serde_json::from_value(v.clone()).map_err(|e| {
+                let msg = e.to_string();
+                let field = ["unknown field `", "missing field `"]
+                    .iter()
+                    .find_map(|k| {
+                        let i = msg.find(k)?;
+                        let rest = &msg[i + k.len()..];
+                        Some(rest[..rest.find('`')?].to_string())
+                    })
+                    .map(|f| format!("training.{f}"))
+                    .unwrap_or_else(|| "training".into());
+                InputError::new(&sys.file, field, msg)
+            }),
+        }
+    }
+
+    /// Hidden widths after defaults.
+    pub fn hidden_for(&self, n: usize) -> Vec<usize> {
+        self.hidden
+            .clone()
+            .unwrap_or_else(|| if n <= 2 { vec![20, 20] } else { vec![30, 30] })
+    }
+
+    /// Check every field; `file` names the source in messages.
+    pub fn validate(&self, file: &str) -> Result<(), InputError> {
+        let err = |f: &str, m: String| Err(InputError::new(file, format!("training.{f}"), m));
+        for (name, v) in [
+            ("n_traj", self.n_traj),
+            ("n_d", self.n_d),
+            ("n_pi", self.n_pi),
+            ("n_holdout", self.n_holdout),
+            ("epochs", self.epochs),
+            ("batch_size", self.batch_size),
+            ("u_grid", self.u_grid),
+        ] {
+            if v == 0 {
+                return err(name, "must be at least 1".into());
+            }
+        }
+        if self.n_s > 100_000 {
+            return err("n_s", format!("{} is unreasonably large", self.n_s));
+        }
+        for (name, v, lo_ok) in [
+            ("mean_dwell", self.mean_dwell, self.mean_dwell >= 1.0),
+            ("lambda_d", self.lambda_d, self.lambda_d >= 0.0),
+            ("lambda_pi", self.lambda_pi, self.lambda_pi >= 0.0),
+            ("lr", self.lr, self.lr > 0.0),
+            ("lr_final", self.lr_final, self.lr_final > 0.0),
+        ] {
+            if !v.is_finite() || !lo_ok {
+                return err(name, format!("{v} is not a finite value in the allowed range"));
+            }
+        }
+        if self.lambda_d + self.lambda_pi <= 0.0 {
+            return err("lambda_d", "lambda_d and lambda_pi cannot both be 0".into());
+        }
+        if let Some(s) = self.alpha_scale {
+            if !(s.is_finite() && s > 0.0) {
+                return err("alpha_scale", format!("{s} must be finite and > 0"));
+            }
+        }
+        if self.alpha != "nu" && self.alpha != "euclidean" {
+            return err(
+                "alpha",
+                format!("\"{}\" must be \"nu\" or \"euclidean\"", self.alpha),
+            );
+        }
+        if let Some(h) = &self.hidden {
+            if h.is_empty() {
+                return err("hidden", "needs at least one hidden layer".into());
+            }
+            if let Some(i) = h.iter().position(|&w| w == 0) {
+                return err(&format!("hidden[{i}]"), "width 0".into());
+            }
+        }
+        if let Some(g) = self.grid {
+            if g < 2 {
+                return err("grid", "needs at least 2 points per dimension".into());
+            }
+        }
+        Ok(())
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// TEMPORARY STAND-IN for `crate::baseline::compute` (being built on the baseline branch).
+// Discrete LQR by Riccati iteration (Q = I, R = I), P = the Riccati solution, c1 and c2 from
+// SAMPLED / GRID checks only: non-formal, good enough to shape α and the hybrid hand-over, never
+// a certified level. The lead swaps this for the real baseline at merge.
+// ---------------------------------------------------------------------------------------------
+
+/// Baseline used by `dosverify train` (temporary stand-in, see above).
+pub fn baseline_for_training(sys: &System) -> Result<BaselineSpec, CliError> {
+    let (n, m) = (sys.n, sys.m);
+    let (a, b) = sys.linearization();
+    let q = DMatrix::<f64>::identity(n, n);
+    let r = DMatrix::<f64>::identity(m, m);
+    let mut p = q.clone();
+    let mut k = DMatrix::<f64>::zeros(m, n);
+    let mut converged = false;
+    for _ in 0..200_000 {
+        let s = &r + b.transpose() * &p * &b;
+        let inv = s
+            .try_inverse()
+            .ok_or_else(|| CliError::Failed("LQR stand-in: R + BᵀPB is singular".into()))?;
+        k = -(inv * b.transpose() * &p * &a);
+        let acl = &a + &b * &k;
+        let pn = &q + k.transpose() * &r * &k + acl.transpose() * &p * &acl;
+        let pn = (&pn + pn.transpose()) * 0.5;
+        let diff = (&pn - &p).norm();
+        p = pn;
+        if !p.iter().all(|v| v.is_finite()) {
+            break;
+        }
+        if diff <= 1e-11 * p.norm() {
+            converged = true;
+            break;
+        }
+    }
+    if !converged {
+        return Err(CliError::Failed(
+            "LQR stand-in: Riccati iteration did not converge (is (A, B) stabilizable?)".into(),
+        ));
+    }
+    let pinv = p
+        .clone()
+        .try_inverse()
+        .ok_or_else(|| CliError::Failed("LQR stand-in: P is singular".into()))?;
+    let chol = p
+        .clone()
+        .cholesky()
+        .ok_or_else(|| CliError::Failed("LQR stand-in: P is not positive definite".into()))?;
+    let linv_t = chol
+        .l()
+        .try_inverse()
+        .ok_or_else(|| CliError::Failed("LQR stand-in: singular Cholesky factor".into()))?
+        .transpose();
+    let pf: Vec<f64> = (0..n * n).map(|t| p[(t / n, t % n)]).collect();
+    let nu = |x: &[f64]| data::quad(&pf, &sys.x_eq, x);
+    // E_c ⊆ X and u* + Ke ∈ U on E_c, exactly for ellipsoids: max e_i = sqrt(c·P⁻¹_ii).
+    let mut c_max = f64::INFINITY;
+    for i in 0..n {
+        let d = (sys.x_eq[i] - sys.domain[i].lo).min(sys.domain[i].hi - sys.x_eq[i]);
+        c_max = c_max.min(d * d / pinv[(i, i)]);
+    }
+    for j in 0..m {
+        let kj = k.row(j);
+        let g = (kj * &pinv * kj.transpose())[(0, 0)];
+        let d = (sys.u_eq[j] - sys.input_box[j].lo).min(sys.input_box[j].hi - sys.u_eq[j]);
+        if g > 0.0 {
+            c_max = c_max.min(d * d / g);
+        }
+    }
+    // Sample directions on the unit sphere, mapped to the ellipsoid surface ν = 1.
+    let mut rng = ChaCha8Rng::seed_from_u64(0x5eed_ba5e);
+    let dirs: Vec<Vec<f64>> = (0..2000)
+        .map(|_| {
+            let d = nalgebra::DVector::from_fn(n, |_, _| gauss(&mut rng));
+            let d = &d / d.norm();
+            (&linv_t * d).iter().copied().collect()
+        })
+        .collect();
+    let kf: Vec<f64> = (0..m * n).map(|t| k[(t / n, t % n)]).collect();
+    let ratio = |e: &[f64], out: &mut Vec<f64>| {
+        let x: Vec<f64> = sys.x_eq.iter().zip(e).map(|(a, b)| a + b).collect();
+        let u: Vec<f64> = (0..m)
+            .map(|j| {
+                let v = sys.u_eq[j] + (0..n).map(|i| kf[j * n + i] * e[i]).sum::<f64>();
+                v.clamp(sys.input_box[j].lo, sys.input_box[j].hi)
+            })
+            .collect();
+        out.resize(n, 0.0);
+        sys.step(&x, &u, out);
+        nu(out) / nu(&x)
+    };
+    let mut out = Vec::new();
+    let tiny = 1e-4 * c_max.sqrt();
+    let worst_lin = dirs
+        .iter()
+        .map(|d| {
+            let e: Vec<f64> = d.iter().map(|v| v * tiny).collect();
+            ratio(&e, &mut out)
+        })
+        .fold(0.0, f64::max);
+    if !(worst_lin < 1.0) {
+        return Err(CliError::Failed(
+            "LQR stand-in: the linear feedback does not decrease ν near x*".into(),
+        ));
+    }
+    let kappa = 0.5 * (1.0 - worst_lin);
+    let ok = |c: f64, out: &mut Vec<f64>| {
+        dirs.iter().all(|d| {
+            (1..=10).all(|s| {
+                let rad = c.sqrt() * s as f64 / 10.0;
+                let e: Vec<f64> = d.iter().map(|v| v * rad).collect();
+                ratio(&e, out) <= 1.0 - kappa
+            })
+        })
+    };
+    let c1 = if ok(c_max, &mut out) {
+        c_max
+    } else {
+        let (mut lo, mut hi) = (0.0, c_max);
+        for _ in 0..40 {
+            let mid = 0.5 * (lo + hi);
+            if ok(mid, &mut out) {
+                lo = mid;
+            } else {
+                hi = mid;
+            }
+        }
+        lo
+    };
+    // c2 by the paper's grid search: largest level whose annulus c1 ≤ ν ≤ c2 has, at every
+    // grid point, a grid input that decreases ν and stays in X; and E_c2 ⊆ X.
+    let mut c_x = f64::INFINITY;
+    for i in 0..n {
+        let d = (sys.x_eq[i] - sys.domain[i].lo).min(sys.domain[i].hi - sys.x_eq[i]);
+        c_x = c_x.min(d * d / pinv[(i, i)]);
+    }
+    let g = default_grid(n);
+    let ugrid = input_grid(sys, 11);
+    let mut pts: Vec<(f64, Vec<f64>)> = grid_points(sys, g)
+        .into_iter()
+        .map(|x| (nu(&x), x))
+        .filter(|(v, _)| *v >= c1 && *v <= c_x)
+        .collect();
+    pts.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let good: Vec<bool> = pts
+        .par_iter()
+        .map(|(v, x)| {
+            let mut f = vec![0.0; n];
+            ugrid.iter().any(|u| {
+                sys.step(x, u, &mut f);
+                sys.in_domain(&f) && nu(&f) < *v
+            })
+        })
+        .collect();
+    let c2 = match good.iter().position(|g| !g) {
+        Some(0) => c1,
+        Some(i) => pts[i - 1].0.max(c1),
+        None => c_x.max(c1),
+    };
+    let rows = |mm: &DMatrix<f64>| -> Vec<Vec<f64>> {
+        (0..mm.nrows())
+            .map(|i| (0..mm.ncols()).map(|j| mm[(i, j)]).collect())
+            .collect()
+    };
+    Ok(BaselineSpec {
+        design: "lqr-standin".into(),
+        p: rows(&p),
+        k: rows(&k),
+        c1,
+        kappa,
+        c2,
+        delta_nu: 0.0,
+        c2_grid: Some(c2),
+    })
+}
+
+fn gauss(rng: &mut ChaCha8Rng) -> f64 {
+    let u1: f64 = 1.0 - rng.gen::<f64>();
+    let u2: f64 = rng.gen::<f64>();
+    (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+}
+
+/// Grid points per dimension giving about 40 000 points in all (at least 3).
+pub fn default_grid(n: usize) -> usize {
+    ((40_000f64).powf(1.0 / n as f64).floor() as usize).max(3)
+}
+
+/// The full tensor grid of `X` with `g` points per dimension (ends included).
+pub fn grid_points(sys: &System, g: usize) -> Vec<Vec<f64>> {
+    let n = sys.n;
+    let total = g.pow(n as u32);
+    (0..total)
+        .map(|mut t| {
+            (0..n)
+                .map(|i| {
+                    let k = t % g;
+                    t /= g;
+                    let d = sys.domain[i];
+                    d.lo + (d.hi - d.lo) * k as f64 / (g - 1) as f64
+                })
+                .collect()
+        })
+        .collect()
+}
+
+/// Tensor grid of `U` with up to `per_dim` values per input (ends included), at most ~1000 in all.
+pub fn input_grid(sys: &System, per_dim: usize) -> Vec<Vec<f64>> {
+    let m = sys.m;
+    let mut g = per_dim.max(1);
+    while g > 2 && g.pow(m as u32) > 1000 {
+        g -= 1;
+    }
+    let total = g.pow(m as u32);
+    (0..total)
+        .map(|mut t| {
+            (0..m)
+                .map(|j| {
+                    let k = t % g;
+                    t /= g;
+                    let b = sys.input_box[j];
+                    if g == 1 {
+                        sys.u_eq[j]
+                    } else {
+                        b.lo + (b.hi - b.lo) * k as f64 / (g - 1) as f64
+                    }
+                })
+                .collect()
+        })
+        .collect()
+}
+
+/// The paper's non-formal grid levels (§VI).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct GridLevels {
+    /// Largest attained grid level with `ω ≤ ω1 ⇒ ν ≤ c2` on the grid.
+    pub omega1: f64,
+    /// Largest attained grid level such that every grid point with `ω1 ≤ ω ≤ ω2` has a grid
+    /// input with `ω(f(x,u)) < ω(x)` and `f(x,u) ∈ X`.
+    pub omega2: f64,
+    pub grid: usize,
+    pub u_grid: usize,
+    pub grid_points: usize,
+    /// Fraction of grid points with `ω ≤ ω2` (a sampled estimate of vol(D_nn)/vol(X)).
+    pub fraction_below_omega2: f64,
+}
+
+/// Compute `ω1`, `ω2` on a grid (parallel, deterministic).
+pub fn grid_levels(
+    sys: &System,
+    net: &Mlp,
+    baseline: &BaselineSpec,
+    g: usize,
+    u_per_dim: usize,
+) -> GridLevels {
+    let n = sys.n;
+    let pf = data::flat_square(&baseline.p, n).unwrap_or_else(|| vec![0.0; n * n]);
+    let pts = grid_points(sys, g);
+    let ug = input_grid(sys, u_per_dim);
+    let om = |x: &[f64], ws: &mut nn::Workspace, z: &mut Vec<f64>| {
+        z.clear();
+        z.extend_from_slice(x);
+        z.extend_from_slice(x);
+        net.forward_ws(z, ws)
+    };
+    let vals: Vec<(f64, f64)> = pts
+        .par_iter()
+        .map_init(
+            || (net.workspace(), Vec::new()),
+            |(ws, z), x| (om(x, ws, z), data::quad(&pf, &sys.x_eq, x)),
+        )
+        .collect();
+    let bad_min = vals
+        .iter()
+        .filter(|(_, v)| *v > baseline.c2)
+        .map(|(w, _)| *w)
+        .fold(f64::INFINITY, f64::min);
+    let omega1 = vals
+        .iter()
+        .map(|(w, _)| *w)
+        .filter(|w| *w < bad_min)
+        .fold(f64::NEG_INFINITY, f64::max);
+    let mut idx: Vec<usize> = (0..pts.len()).filter(|&i| vals[i].0 >= omega1).collect();
+    idx.sort_by(|&a, &b| vals[a].0.total_cmp(&vals[b].0).then(a.cmp(&b)));
+    let dec: Vec<bool> = idx
+        .par_iter()
+        .map_init(
+            || (net.workspace(), Vec::new(), vec![0.0; n]),
+            |(ws, z, f), &i| {
+                let w = vals[i].0;
+                ug.iter().any(|u| {
+                    sys.step(&pts[i], u, f);
+                    sys.in_domain(f) && om(f, ws, z) < w
+                })
+            },
+        )
+        .collect();
+    let omega2 = match dec.iter().position(|d| !d) {
+        Some(0) => omega1,
+        Some(p) => vals[idx[p - 1]].0,
+        None => idx.last().map(|&i| vals[i].0).unwrap_or(omega1),
+    };
+    let below = vals.iter().filter(|(w, _)| *w <= omega2).count();
+    GridLevels {
+        omega1,
+        omega2,
+        grid: g,
+        u_grid: ug.len(),
+        grid_points: pts.len(),
+        fraction_below_omega2: below as f64 / pts.len() as f64,
+    }
+}
+
+/// Mix a seed with a purpose tag (splitmix64 finalizer) so sub-streams are independent.
+pub fn derive_seed(seed: u64, tag: u64) -> u64 {
+    let mut z = seed ^ tag.wrapping_mul(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+fn bar(len: u64, msg: &str, quiet: bool) -> ProgressBar {
+    if quiet {
+        return ProgressBar::hidden();
+    }
+    let pb = ProgressBar::new(len);
+    pb.set_style(
+        ProgressStyle::with_template("{msg:>10} [{bar:40}] {pos}/{len} {per_sec} ETA {eta}")
+            .expect("template")
+            .progress_chars("=> "),
+    );
+    pb.set_message(msg.to_string());
+    pb
+}
+
+/// Training samples in the embedding space.
+struct Samples {
+    /// Data: `z = (x, x)` and target `W̃(x)`.
+    zd: Vec<Vec<f64>>,
+    wd: Vec<f64>,
+    /// Physics: `z = (x, x)`, `T(F{x}) = (lower, upper)`, `ξ(x)`.
+    zp: Vec<Vec<f64>>,
+    zf: Vec<Vec<f64>>,
+    xi: Vec<f64>,
+}
+
+/// Losses at the current parameters.
+#[derive(Clone, Copy, Debug, Default, Serialize)]
+pub struct Losses {
+    pub data: f64,
+    pub physics: f64,
+    pub total: f64,
+}
+
+/// Samples per gradient work unit: fixed so the floating-point summation order (and so the
+/// result) does not depend on the number of threads.
+const UNIT: usize = 32;
+
+#[derive(Clone, Copy)]
+enum Item {
+    D(usize),
+    P(usize),
+}
+
+/// Gradient of `λ_d·mean_d + λ_pi·mean_pi` over the given items (deterministic reduction).
+fn batch_grad(
+    net: &Mlp,
+    s: &Samples,
+    items: &[Item],
+    wd: f64,
+    wp: f64,
+    grad: &mut [f64],
+) -> (f64, f64) {
+    let parts: Vec<(Vec<f64>, f64, f64)> = items
+        .par_chunks(UNIT)
+        .map_init(
+            || net.workspace(),
+            |ws, chunk| {
+                let mut g = vec![0.0; net.num_params()];
+                let (mut ld, mut lp) = (0.0, 0.0);
+                for it in chunk {
+                    match *it {
+                        Item::D(i) => {
+                            let r = net.forward_ws(&s.zd[i], ws) - s.wd[i];
+                            ld += r * r;
+                            net.backward(wd * 2.0 * r, ws, &mut g);
+                        }
+                        Item::P(i) => {
+                            let a = net.forward_ws(&s.zp[i], ws);
+                            let bf = net.forward(&s.zf[i]);
+                            let xi = s.xi[i];
+                            let r = a - bf - xi * (1.0 - bf);
+                            lp += r * r;
+                            net.backward(wp * 2.0 * r, ws, &mut g);
+                            net.forward_ws(&s.zf[i], ws);
+                            net.backward(-wp * 2.0 * r * (1.0 - xi), ws, &mut g);
+                        }
+                    }
+                }
+                (g, ld, lp)
+            },
+        )
+        .collect();
+    grad.fill(0.0);
+    let (mut ld, mut lp) = (0.0, 0.0);
+    for (g, a, b) in parts {
+        for (x, y) in grad.iter_mut().zip(&g) {
+            *x += y;
+        }
+        ld += a;
+        lp += b;
+    }
+    (ld, lp)
+}
+
+fn full_losses(net: &Mlp, s: &Samples, set: &TrainSettings) -> Losses {
+    let ld: f64 = s
+        .zd
+        .par_iter()
+        .zip(&s.wd)
+        .map(|(z, w)| (net.forward(z) - w).powi(2))
+        .collect::<Vec<_>>()
+        .iter()
+        .sum::<f64>()
+        / s.zd.len() as f64;
+    let lp: f64 = (0..s.zp.len())
+        .into_par_iter()
+        .map(|i| {
+            let bf = net.forward(&s.zf[i]);
+            (net.forward(&s.zp[i]) - bf - s.xi[i] * (1.0 - bf)).powi(2)
+        })
+        .collect::<Vec<_>>()
+        .iter()
+        .sum::<f64>()
+        / s.zp.len() as f64;
+    Losses {
+        data: ld,
+        physics: lp,
+        total: set.lambda_d * ld + set.lambda_pi * lp,
+    }
+}
+
+fn mse(net: &Mlp, z: &[Vec<f64>], w: &[f64]) -> (f64, f64) {
+    let errs: Vec<f64> = z
+        .par_iter()
+        .zip(w)
+        .map(|(z, w)| (net.forward(z) - w).abs())
+        .collect();
+    let m = errs.iter().map(|e| e * e).sum::<f64>() / errs.len().max(1) as f64;
+    (m, errs.iter().copied().fold(0.0, f64::max))
+}
+
+fn shuffle(v: &mut [usize], rng: &mut ChaCha8Rng) {
+    for i in (1..v.len()).rev() {
+        let j = rng.gen_range(0..=i);
+        v.swap(i, j);
+    }
+}
+
+/// Generate data, train, compute grid levels; returns the model file (not yet written).
+pub fn train_model(
+    sys: &System,
+    baseline: &BaselineSpec,
+    settings: &TrainSettings,
+    seed: u64,
+    quiet: bool,
+) -> Result<ModelFile, CliError> {
+    settings.validate(&sys.file)?;
+    let t0 = Instant::now();
+    let n = sys.n;
+    if sys.domain.iter().any(|d| d.hi <= d.lo) {
+        return Err(InputError::new(&sys.file, "domain", "the domain box has zero volume").into());
+    }
+    // α and its scale.
+    let unit = AlphaSpec {
+        kind: settings.alpha.clone(),
+        scale: 1.0,
+    };
+    let a1 = Alpha::new(&unit, baseline, &sys.x_eq)
+        .map_err(|e| InputError::new(&sys.file, "training.alpha", e))?;
+    let scale = match settings.alpha_scale {
+        Some(s) => s,
+        None => {
+            let corners = 1usize << n;
+            let worst = (0..corners)
+                .map(|c| {
+                    let x: Vec<f64> = (0..n)
+                        .map(|i| {
+                            if c >> i & 1 == 1 {
+                                sys.domain[i].hi
+                            } else {
+                                sys.domain[i].lo
+                            }
+                        })
+                        .collect();
+                    a1.eval(&x)
+                })
+                .fold(0.0, f64::max);
+            if !(worst.is_finite() && worst > 0.0) {
+                return Err(CliError::Failed(format!(
+                    "cannot scale α automatically (max over the corners of X is {worst})"
+                )));
+            }
+            1.0 / worst
+        }
+    };
+    let alpha_spec = AlphaSpec {
+        kind: settings.alpha.clone(),
+        scale,
+    };
+    let alpha = Alpha::new(&alpha_spec, baseline, &sys.x_eq)
+        .map_err(|e| InputError::new(&sys.file, "training.alpha_scale", e))?;
+    let mut resolved = settings.clone();
+    resolved.alpha_scale = Some(scale);
+    resolved.hidden = Some(settings.hidden_for(n));
+    let g = settings.grid.unwrap_or_else(|| default_grid(n));
+    resolved.grid = Some(g);
+
+    // Data.
+    let ds = DataSettings {
+        n_s: settings.n_s,
+        n_traj: settings.n_traj,
+        family: settings.input_family,
+        mean_dwell: settings.mean_dwell,
+    };
+    let pts_d = data::sample_domain(sys, settings.n_d + settings.n_holdout, seed, 0);
+    let pts_p = data::sample_domain(sys, settings.n_pi, seed, 1);
+    let pb = bar(pts_d.len() as u64, "data", quiet);
+    let w_all = data::value_data(
+        sys,
+        &alpha,
+        baseline,
+        &pts_d,
+        &ds,
+        derive_seed(seed, 2),
+        Some(&pb),
+    );
+    pb.finish_and_clear();
+    let t_data = t0.elapsed().as_secs_f64();
+    let state_steps = (pts_d.len() * settings.n_traj * settings.n_s) as f64;
+    let emb = |x: &[f64]| -> Vec<f64> { x.iter().chain(x).copied().collect() };
+    let (xd, xh) = pts_d.split_at(settings.n_d);
+    let (wd, wh) = w_all.split_at(settings.n_d);
+    let zh: Vec<Vec<f64>> = xh.iter().map(|x| emb(x)).collect();
+    let samples = Samples {
+        zd: xd.iter().map(|x| emb(x)).collect(),
+        wd: wd.to_vec(),
+        zp: pts_p.iter().map(|x| emb(x)).collect(),
+        zf: pts_p
+            .iter()
+            .map(|x| {
+                let h = sys.image_hull(x);
+                h.iter().map(|i| i.lo).chain(h.iter().map(|i| i.hi)).collect()
+            })
+            .collect(),
+        xi: pts_p.iter().map(|x| alpha.xi(x)).collect(),
+    };
+    if let Some(i) = samples
+        .zf
+        .iter()
+        .position(|z| z.iter().any(|v| !v.is_finite()))
+    {
+        return Err(CliError::Failed(format!(
+            "F{{x}} is not finite at collocation point {:?}",
+            pts_p[i]
+        )));
+    }
+
+    // Network and training.
+    let t1 = Instant::now();
+    let mut widths = vec![2 * n];
+    widths.extend(settings.hidden_for(n));
+    widths.push(1);
+    let mut rng = ChaCha8Rng::seed_from_u64(derive_seed(seed, 3));
+    let mut net = Mlp::new(&widths, &mut rng);
+    let mut opt = Adam::new(net.num_params());
+    let mut grad = vec![0.0; net.num_params()];
+    let nb = settings.n_pi.div_ceil(settings.batch_size).max(1);
+    let mut perm_d: Vec<usize> = (0..settings.n_d).collect();
+    let mut perm_p: Vec<usize> = (0..settings.n_pi).collect();
+    let mut best = (f64::INFINITY, net.clone(), 0usize);
+    let mut stop = "max_epochs";
+    let pb = bar(settings.epochs as u64, "train", quiet);
+    let mut epochs_run = 0;
+    for epoch in 0..settings.epochs {
+        let frac = epoch as f64 / settings.epochs as f64;
+        let lr = settings.lr_final
+            + 0.5 * (settings.lr - settings.lr_final) * (1.0 + (std::f64::consts::PI * frac).cos());
+        shuffle(&mut perm_d, &mut rng);
+        shuffle(&mut perm_p, &mut rng);
+        for bi in 0..nb {
+            let (d0, d1) = (bi * settings.n_d / nb, (bi + 1) * settings.n_d / nb);
+            let (p0, p1) = (bi * settings.n_pi / nb, (bi + 1) * settings.n_pi / nb);
+            let items: Vec<Item> = perm_d[d0..d1]
+                .iter()
+                .map(|&i| Item::D(i))
+                .chain(perm_p[p0..p1].iter().map(|&i| Item::P(i)))
+                .collect();
+            let wdd = if d1 > d0 {
+                settings.lambda_d / (d1 - d0) as f64
+            } else {
+                0.0
+            };
+            let wpp = if p1 > p0 {
+                settings.lambda_pi / (p1 - p0) as f64
+            } else {
+                0.0
+            };
+            batch_grad(&net, &samples, &items, wdd, wpp, &mut grad);
+            opt.step(net.params_mut(), &grad, lr);
+        }
+        epochs_run = epoch + 1;
+        let (h, _) = mse(&net, &zh, wh);
+        if !h.is_finite() {
+            stop = "diverged";
+            break;
+        }
+        if h < best.0 {
+            best = (h, net.clone(), epoch);
+        }
+        pb.set_message(format!("rmse {:.4}", h.sqrt()));
+        pb.inc(1);
+        if epoch - best.2 >= settings.patience {
+            stop = "early_stopping";
+            break;
+        }
+    }
+    pb.finish_and_clear();
+    let net = best.1;
+    let t_train = t1.elapsed().as_secs_f64();
+    let losses = full_losses(&net, &samples, settings);
+    let (h_mse, h_max) = mse(&net, &zh, wh);
+    let t2 = Instant::now();
+    let levels = grid_levels(sys, &net, baseline, g, settings.u_grid);
+    let t_grid = t2.elapsed().as_secs_f64();
+    let omega_eq = nn::omega(&net, &sys.x_eq);
+
+    let mut meta = serde_json::json!({
+        "seed": seed,
+        "settings": resolved,
+        "widths": widths,
+        "epochs_run": epochs_run,
+        "best_epoch": best.2,
+        "stop_reason": stop,
+        "losses": losses,
+        "holdout": {"points": settings.n_holdout, "rmse": h_mse.sqrt(), "max_abs_error": h_max},
+        "data_mean": wd.iter().sum::<f64>() / wd.len() as f64,
+        "omega_at_equilibrium": omega_eq,
+        "grid_levels": levels,
+        "baseline_source": baseline.design,
+    });
+    if settings.record_times {
+        meta["times"] = serde_json::json!({
+            "data_s": t_data,
+            "train_s": t_train,
+            "grid_levels_s": t_grid,
+            "total_s": t0.elapsed().as_secs_f64(),
+            "data_state_steps": state_steps,
+            "data_state_steps_per_s": state_steps / t_data.max(1e-9),
+            "threads": rayon::current_num_threads(),
+        });
+    }
+    Ok(ModelFile {
+        format: "dosverify-model".into(),
+        schema_version: MODEL_SCHEMA_VERSION,
+        tool_version: crate::TOOL_VERSION.into(),
+        system: sys.spec.clone(),
+        alpha: alpha_spec,
+        baseline: baseline.clone(),
+        embedding: "hyper-interval".into(),
+        network: net.to_spec(),
+        training: meta,
+    })
+}
 
 #[derive(clap::Args, Debug)]
 pub struct TrainArgs {
-    /// Input file.
+    /// System description (JSON); its optional "training" section sets defaults.
     pub file: PathBuf,
+    /// Output model file.
+    #[arg(short, long, default_value = "model.json")]
+    pub output: PathBuf,
+    /// Seed for all randomness.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// No progress bars or summary.
+    #[arg(long)]
+    pub quiet: bool,
+    /// Override training.n_s.
+    #[arg(long)]
+    pub n_s: Option<usize>,
+    /// Override training.n_traj.
+    #[arg(long)]
+    pub n_traj: Option<usize>,
+    /// Override training.n_d.
+    #[arg(long)]
+    pub n_d: Option<usize>,
+    /// Override training.n_pi.
+    #[arg(long)]
+    pub n_pi: Option<usize>,
+    /// Override training.epochs.
+    #[arg(long)]
+    pub epochs: Option<usize>,
+    /// Override training.input_family (uniform, bang_bang, hybrid).
+    #[arg(long)]
+    pub family: Option<String>,
+    /// Override training.hidden, e.g. "20,20".
+    #[arg(long)]
+    pub hidden: Option<String>,
+    /// Override training.alpha ("nu" or "euclidean").
+    #[arg(long)]
+    pub alpha: Option<String>,
+    /// Override training.alpha_scale.
+    #[arg(long)]
+    pub alpha_scale: Option<f64>,
+    /// Do not record wall-clock times (byte-identical output for a given seed).
+    #[arg(long)]
+    pub no_times: bool,
 }
 
-pub fn run(_args: &TrainArgs) -> Result<(), CliError> {
-    Err(CliError::Failed(
-        "`dosverify train` is not built yet".into(),
-    ))
+/// Settings from the system file, then the flags.
+pub fn settings_from_args(sys: &System, args: &TrainArgs) -> Result<TrainSettings, InputError> {
+    let mut s = TrainSettings::from_system(sys)?;
+    let flag = |f: &str, m: String| InputError::new("command line", f, m);
+    if let Some(v) = args.n_s {
+        s.n_s = v;
+    }
+    if let Some(v) = args.n_traj {
+        s.n_traj = v;
+    }
+    if let Some(v) = args.n_d {
+        s.n_d = v;
+    }
+    if let Some(v) = args.n_pi {
+        s.n_pi = v;
+    }
+    if let Some(v) = args.epochs {
+        s.epochs = v;
+    }
+    if let Some(f) = &args.family {
+        s.input_family = serde_json::from_value(serde_json::Value::String(f.clone())).map_err(
+            |_| {
+                flag(
+                    "--family",
+                    format!("\"{f}\" is not one of uniform, bang_bang, hybrid"),
+                )
+            },
+        )?;
+    }
+    if let Some(h) = &args.hidden {
+        let w: Result<Vec<usize>, _> = h.split(',').map(|t| t.trim().parse::<usize>()).collect();
+        s.hidden = Some(w.map_err(|e| flag("--hidden", format!("\"{h}\": {e}")))?);
+    }
+    if let Some(a) = &args.alpha {
+        s.alpha = a.clone();
+    }
+    if let Some(a) = args.alpha_scale {
+        s.alpha_scale = Some(a);
+    }
+    if args.no_times {
+        s.record_times = false;
+    }
+    s.validate(&sys.file)?;
+    Ok(s)
+}
+
+/// Serialize a model (pretty JSON; floats round-trip bit for bit).
+pub fn model_to_string(model: &ModelFile) -> String {
+    let mut s = serde_json::to_string_pretty(model).expect("model serializes");
+    s.push('\n');
+    s
+}
+
+pub fn run(args: &TrainArgs) -> Result<(), CliError> {
+    let sys = System::load(&args.file)?;
+    let settings = settings_from_args(&sys, args)?;
+    let baseline = baseline_for_training(&sys)?;
+    let model = train_model(&sys, &baseline, &settings, args.seed, args.quiet)?;
+    std::fs::write(&args.output, model_to_string(&model)).map_err(|e| {
+        CliError::Failed(format!("cannot write {}: {e}", args.output.display()))
+    })?;
+    if !args.quiet {
+        let t = &model.training;
+        println!("model      {}", args.output.display());
+        println!(
+            "baseline   {} (c1 = {:.4e}, c2 = {:.4e})  alpha = {:.4e}·{}",
+            baseline.design, baseline.c1, baseline.c2, model.alpha.scale, model.alpha.kind
+        );
+        println!(
+            "losses     data {:.3e}  physics {:.3e}  held-out RMSE {:.4} (max {:.4})",
+            t["losses"]["data"].as_f64().unwrap_or(f64::NAN),
+            t["losses"]["physics"].as_f64().unwrap_or(f64::NAN),
+            t["holdout"]["rmse"].as_f64().unwrap_or(f64::NAN),
+            t["holdout"]["max_abs_error"].as_f64().unwrap_or(f64::NAN),
+        );
+        println!(
+            "epochs     {} ({}, best {})",
+            t["epochs_run"], t["stop_reason"], t["best_epoch"]
+        );
+        println!(
+            "omega(x*)  {:.4}   grid levels (non-formal): omega1 = {:.4}, omega2 = {:.4}, {:.1}% of grid below omega2",
+            t["omega_at_equilibrium"].as_f64().unwrap_or(f64::NAN),
+            t["grid_levels"]["omega1"].as_f64().unwrap_or(f64::NAN),
+            t["grid_levels"]["omega2"].as_f64().unwrap_or(f64::NAN),
+            100.0 * t["grid_levels"]["fraction_below_omega2"].as_f64().unwrap_or(f64::NAN),
+        );
+        if let Some(tm) = t.get("times") {
+            println!(
+                "times      data {:.2} s ({:.1} M state-steps/s), training {:.2} s, total {:.2} s",
+                tm["data_s"].as_f64().unwrap_or(0.0),
+                tm["data_state_steps_per_s"].as_f64().unwrap_or(0.0) / 1e6,
+                tm["train_s"].as_f64().unwrap_or(0.0),
+                tm["total_s"].as_f64().unwrap_or(0.0),
+            );
+        }
+    }
+    Ok(())
 }
