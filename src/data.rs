@@ -35,10 +35,12 @@ pub enum InputFamily {
     /// probability `1/mean_dwell` (geometric dwell times), the corner redrawn at each switch
     /// (so a "switch" may keep the same corner).
     BangBang,
-    /// Bang-bang signals (as `BangBang`); every second trajectory hands over, once it first
-    /// enters `E_c1 = {ν ≤ c1}`, to the baseline's local feedback `u* + K(x − x*)` clipped to `U`
-    /// for the rest of the horizon. (Handing over all of them loses exploration: the minimum is
-    /// taken per step, so bang-bang trajectories passing closer to `x*` still count.)
+    /// A mixture by trajectory index `t`: `t ≡ 0 (mod 3)` bang-bang; `t ≡ 1` bang-bang until the
+    /// trajectory first enters `E_c1 = {ν ≤ c1}`, then the baseline's local feedback
+    /// `u* + K(x − x*)` clipped to `U` for the rest of the horizon; `t ≡ 2` i.i.d. uniform.
+    /// (Handing over every trajectory loses exploration: the minimum is taken per step, so
+    /// open-loop trajectories passing closer to `x*` still count; uniform inputs average out
+    /// near `u*`, which is what helps right next to `x*`.)
     Hybrid,
 }
 
@@ -291,7 +293,7 @@ impl<'a> Simulator<'a> {
             nu: vec![0.0; l],
             pen: vec![0.0; l],
             feedback: vec![false; l],
-            rand: vec![0; m * l],
+            rand: vec![0; (m + 1) * l],
             scratch: BatchScratch::default(),
         }
     }
@@ -361,7 +363,8 @@ impl<'a> Simulator<'a> {
                         }
                     }
                     InputFamily::BangBang | InputFamily::Hybrid => {
-                        rng.fill(&mut b.rand[..len]);
+                        let nr = if hybrid { (m + 1) * len } else { len };
+                        rng.fill(&mut b.rand[..nr]);
                         for j in 0..m {
                             let (lo, hi) = (self.lo[j], self.hi[j]);
                             for (u, &r) in b.us[j * len..(j + 1) * len]
@@ -372,15 +375,24 @@ impl<'a> Simulator<'a> {
                                     *u = if (r >> (j % 31)) & 1 == 0 { lo } else { hi };
                                 }
                             }
+                            if hybrid {
+                                // Every third trajectory (index ≡ 2 mod 3) is i.i.d. uniform.
+                                let w = hi - lo;
+                                let rr = &b.rand[(j + 1) * len..(j + 2) * len];
+                                for t in (2..len).step_by(3) {
+                                    b.us[j * len + t] =
+                                        (lo + w * (rr[t] as f64 * (1.0 / 4294967296.0))).min(hi);
+                                }
+                            }
                         }
                     }
                 }
                 if hybrid {
                     // Latch the hand-over on entering E_c1, then u = clip(u* + K(x − x*)).
                     // (`nu` is +inf for frozen trajectories.)
-                    // Only odd-indexed trajectories hand over; the even ones keep exploring with
-                    // bang-bang inputs (the per-step minimum takes the better of both).
-                    for (fb, &v) in b.feedback[..len].iter_mut().zip(&b.nu[..len]).skip(1).step_by(2) {
+                    // Only trajectories with index ≡ 1 mod 3 hand over; the others keep exploring
+                    // (the per-step minimum takes the best of the three sub-families).
+                    for (fb, &v) in b.feedback[..len].iter_mut().zip(&b.nu[..len]).skip(1).step_by(3) {
                         *fb |= v <= self.c1;
                     }
                     for j in 0..m {
