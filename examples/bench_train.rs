@@ -18,7 +18,7 @@ const FAMILIES: [InputFamily; 3] = [
 ];
 
 fn alpha_for(sys: &System, bl: &dosverify::schema::BaselineSpec) -> Alpha {
-    // Same automatic scale as `train_model`: α ≤ 1 on the corners of X.
+    // Same automatic scale as `train_model`.
     let unit = Alpha::new(
         &AlphaSpec {
             kind: "nu".into(),
@@ -46,12 +46,25 @@ fn alpha_for(sys: &System, bl: &dosverify::schema::BaselineSpec) -> Alpha {
     Alpha::new(
         &AlphaSpec {
             kind: "nu".into(),
-            scale: 1.0 / worst,
+            scale: train::ALPHA_AUTO_PEAK / worst,
         },
         bl,
         &sys.x_eq,
     )
     .unwrap()
+}
+
+/// CPU time (user + system) of this process so far, from /proc (Linux; 0 elsewhere). On a
+/// shared machine wall-clock figures mix in other load; CPU seconds do not.
+fn cpu_seconds() -> f64 {
+    let Ok(s) = std::fs::read_to_string("/proc/self/stat") else {
+        return 0.0;
+    };
+    // Fields after the command name (which is in parentheses and may contain spaces).
+    let rest = &s[s.rfind(')').map_or(0, |i| i + 2)..];
+    let f: Vec<&str> = rest.split_whitespace().collect();
+    let ticks = |i: usize| f.get(i).and_then(|v| v.parse::<f64>().ok()).unwrap_or(0.0);
+    (ticks(11) + ticks(12)) / 100.0
 }
 
 fn throughput(sys: &System) {
@@ -69,15 +82,18 @@ fn throughput(sys: &System) {
                 .build()
                 .unwrap();
             let t = Instant::now();
+            let c = cpu_seconds();
             let w = pool.install(|| data::value_data(sys, &alpha, &bl, &pts, &st, 7, None));
             let dt = t.elapsed().as_secs_f64();
+            let dc = cpu_seconds() - c;
             let steps = (pts.len() * st.n_traj * st.n_s) as f64;
             println!(
-                "{:<10} {:<9} threads {threads}: {:7.1} M state-steps/s ({:6.1} per core)  mean W {:.4}",
+                "{:<10} {:<9} threads {threads}: {:7.1} M state-steps/s wall ({:6.1} per core), {:6.1} M per CPU-second  mean W {:.4}",
                 sys.spec.name,
                 fam.name(),
                 steps / dt / 1e6,
                 steps / dt / 1e6 / threads as f64,
+                steps / dc.max(1e-9) / 1e6,
                 w.iter().sum::<f64>() / w.len() as f64
             );
         }
@@ -158,10 +174,12 @@ fn full(sys: &System) {
     let bl = train::baseline_for_training(sys).unwrap();
     let settings = TrainSettings::default();
     let t = Instant::now();
+    let c = cpu_seconds();
     let model = train::train_model(sys, &bl, &settings, 0, true).unwrap();
+    let cpu = cpu_seconds() - c;
     let tm = &model.training["times"];
     println!(
-        "{}: paper settings: data {:.2} s ({:.1} M state-steps/s on {} threads), training {:.2} s, grid levels {:.2} s, total {:.2} s; held-out RMSE {:.4}, omega(x*) {:.4}, omega1 {:.4}, omega2 {:.4}",
+        "{}: paper settings: CPU {cpu:.1} s; wall: data {:.2} s ({:.1} M state-steps/s on {} threads), training {:.2} s, grid levels {:.2} s, total {:.2} s; held-out RMSE {:.4}, omega(x*) {:.4}, omega1 {:.4}, omega2 {:.4}",
         sys.spec.name,
         tm["data_s"].as_f64().unwrap(),
         tm["data_state_steps_per_s"].as_f64().unwrap() / 1e6,

@@ -20,6 +20,12 @@ use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
 use std::time::Instant;
 
+/// Automatic `α` scale: `α` reaches this value at the farthest corner of `X`. Measured on the
+/// paper's 2-D system (N_traj 500, N_d 1500, N_pi 3000, 300 epochs): peak 1 gave held-out RMSE
+/// 0.049 and grid ω2 0.46; peak 4 gave 0.017 and 0.76; peak 16 gave 0.020 and 0.84 (with W̃
+/// saturating towards 1 over more of X, which leaves less room for decrease margins).
+pub const ALPHA_AUTO_PEAK: f64 = 4.0;
+
 /// Training settings. `Default` is the paper's setting (§VI); the system file's optional
 /// `"training"` section overrides fields, command-line flags override the file.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -41,7 +47,7 @@ pub struct TrainSettings {
     pub mean_dwell: f64,
     /// `"nu"` (`α = scale·ν`, the baseline's P) or `"euclidean"` (`α = scale·|x−x*|²`).
     pub alpha: String,
-    /// `None`: `1 / max` of the unscaled `α` over the corners of `X` (so `α ≤ 1` there).
+    /// `None`: `ALPHA_AUTO_PEAK / max` of the unscaled `α` over the corners of `X`.
     pub alpha_scale: Option<f64>,
     /// Hidden widths; `None`: `[20, 20]` for n ≤ 2, `[30, 30]` otherwise.
     pub hidden: Option<Vec<usize>>,
@@ -79,10 +85,10 @@ impl Default for TrainSettings {
             hidden: None,
             lambda_d: 0.1,
             lambda_pi: 1.0,
-            epochs: 400,
-            batch_size: 250,
-            lr: 3e-3,
-            lr_final: 3e-5,
+            epochs: 300,
+            batch_size: 100,
+            lr: 1e-2,
+            lr_final: 1e-5,
             patience: 60,
             grid: None,
             u_grid: 11,
@@ -424,6 +430,8 @@ pub struct GridLevels {
     pub grid_points: usize,
     /// Fraction of grid points with `ω ≤ ω2` (a sampled estimate of vol(D_nn)/vol(X)).
     pub fraction_below_omega2: f64,
+    /// The first grid point (by increasing ω) where no grid input decreases ω: `(x, ω(x))`.
+    pub omega2_blocked_at: Option<(Vec<f64>, f64)>,
 }
 
 /// Compute `ω1`, `ω2` on a grid (parallel, deterministic).
@@ -482,6 +490,10 @@ pub fn grid_levels(
         None => idx.last().map(|&i| vals[i].0).unwrap_or(omega1),
     };
     let below = vals.iter().filter(|(w, _)| *w <= omega2).count();
+    let blocked = dec
+        .iter()
+        .position(|d| !d)
+        .map(|p| (pts[idx[p]].clone(), vals[idx[p]].0));
     GridLevels {
         omega1,
         omega2,
@@ -489,6 +501,7 @@ pub fn grid_levels(
         u_grid: ug.len(),
         grid_points: pts.len(),
         fraction_below_omega2: below as f64 / pts.len() as f64,
+        omega2_blocked_at: blocked,
     }
 }
 
@@ -555,8 +568,8 @@ fn batch_grad(
     let parts: Vec<(Vec<f64>, f64, f64)> = items
         .par_chunks(UNIT)
         .map_init(
-            || net.workspace(),
-            |ws, chunk| {
+            || (net.workspace(), net.workspace()),
+            |(ws, wf), chunk| {
                 let mut g = vec![0.0; net.num_params()];
                 let (mut ld, mut lp) = (0.0, 0.0);
                 for it in chunk {
@@ -568,13 +581,12 @@ fn batch_grad(
                         }
                         Item::P(i) => {
                             let a = net.forward_ws(&s.zp[i], ws);
-                            let bf = net.forward(&s.zf[i]);
+                            let bf = net.forward_ws(&s.zf[i], wf);
                             let xi = s.xi[i];
                             let r = a - bf - xi * (1.0 - bf);
                             lp += r * r;
                             net.backward(wp * 2.0 * r, ws, &mut g);
-                            net.forward_ws(&s.zf[i], ws);
-                            net.backward(-wp * 2.0 * r * (1.0 - xi), ws, &mut g);
+                            net.backward(-wp * 2.0 * r * (1.0 - xi), wf, &mut g);
                         }
                     }
                 }
@@ -625,7 +637,7 @@ fn mse(net: &Mlp, z: &[Vec<f64>], w: &[f64]) -> (f64, f64) {
     let errs: Vec<f64> = z
         .par_iter()
         .zip(w)
-        .map(|(z, w)| (net.forward(z) - w).abs())
+        .map_init(|| net.workspace(), |ws, (z, w)| (net.forward_ws(z, ws) - w).abs())
         .collect();
     let m = errs.iter().map(|e| e * e).sum::<f64>() / errs.len().max(1) as f64;
     (m, errs.iter().copied().fold(0.0, f64::max))
@@ -682,7 +694,7 @@ pub fn train_model(
                     "cannot scale α automatically (max over the corners of X is {worst})"
                 )));
             }
-            1.0 / worst
+            ALPHA_AUTO_PEAK / worst
         }
     };
     let alpha_spec = AlphaSpec {

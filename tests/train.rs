@@ -87,11 +87,11 @@ fn trained_model_is_near_zero_at_equilibrium_and_fits_held_out_data() {
     let sys = paper_2d();
     let s = TrainSettings {
         n_s: 30,
-        n_traj: 500,
-        n_d: 1500,
-        n_pi: 3000,
+        n_traj: 300,
+        n_d: 1000,
+        n_pi: 2000,
         n_holdout: 200,
-        epochs: 80,
+        epochs: 200,
         grid: Some(41),
         record_times: false,
         ..TrainSettings::default()
@@ -103,12 +103,13 @@ fn trained_model_is_near_zero_at_equilibrium_and_fits_held_out_data() {
     let at_eq = omega(&net, &sys.x_eq);
     // Points the paper's figure shows outside the DOS: x1 and x2 of the same sign, far out.
     let far = omega(&net, &[0.95, 0.95]);
-    assert!(rmse < 0.05, "held-out RMSE {rmse}");
+    assert!(rmse < 0.04, "held-out RMSE {rmse}");
     assert!(at_eq.abs() < 0.05, "omega(x*) = {at_eq}");
     assert!(far > 0.9, "omega(0.95, 0.95) = {far}");
     let o1 = model.training["grid_levels"]["omega1"].as_f64().unwrap();
     let o2 = model.training["grid_levels"]["omega2"].as_f64().unwrap();
     assert!(o1 <= o2, "omega1 {o1} > omega2 {o2}");
+    eprintln!("rmse {rmse} omega(x*) {at_eq} omega(far) {far} omega1 {o1} omega2 {o2}");
 }
 
 #[test]
