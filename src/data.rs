@@ -420,9 +420,16 @@ impl<'a> Simulator<'a> {
                 std::mem::swap(&mut b.xs, &mut b.next);
                 // Sanity: freeze diverged trajectories (`!(|v| <= L)` is also true for NaN);
                 // `pen` is +inf for frozen ones, so `α + pen` drops them from the minimum.
+                // A trajectory that leaves the working domain X is frozen too: the DOS we
+                // estimate and certify is the set steerable to x* while staying in X.
                 for i in 0..n {
+                    let (dlo, dhi) = (self.sys.domain[i].lo, self.sys.domain[i].hi);
                     for (p, &v) in b.pen[..len].iter_mut().zip(&b.xs[i * len..(i + 1) * len]) {
-                        *p = if v.abs() <= SANE_LIMIT { *p } else { f64::INFINITY };
+                        *p = if v.abs() <= SANE_LIMIT && v >= dlo && v <= dhi {
+                            *p
+                        } else {
+                            f64::INFINITY
+                        };
                     }
                 }
                 // Park frozen states at x* (keeps the arithmetic finite) and form x − x*.
