@@ -495,12 +495,31 @@ impl Neg for Interval {
     }
 }
 
+impl Interval {
+    /// `c · self` for a real `c` (two rounded products instead of four).
+    #[inline]
+    fn scale(self, c: f64) -> Interval {
+        if c == 0.0 {
+            // 0 · x = 0 for every real x in the interval (ends may be infinite).
+            return Interval::ZERO;
+        }
+        if c > 0.0 {
+            Interval::new(round::mul_down(c, self.lo), round::mul_up(c, self.hi))
+        } else {
+            Interval::new(round::mul_down(c, self.hi), round::mul_up(c, self.lo))
+        }
+    }
+}
+
 impl Mul for Interval {
     type Output = Interval;
     #[inline]
     fn mul(self, o: Interval) -> Interval {
-        if self.is_point() && o.is_point() {
-            return Interval::new(round::mul_down(self.lo, o.lo), round::mul_up(self.lo, o.lo));
+        if self.is_point() {
+            return o.scale(self.lo);
+        }
+        if o.is_point() {
+            return self.scale(o.lo);
         }
         // 0 * inf is treated as 0 (the products of finite reals inside the operands).
         let m = |a: f64, b: f64, up: bool| -> f64 {
@@ -512,14 +531,34 @@ impl Mul for Interval {
                 round::mul_down(a, b)
             }
         };
-        let lo = m(self.lo, o.lo, false)
-            .min(m(self.lo, o.hi, false))
-            .min(m(self.hi, o.lo, false))
-            .min(m(self.hi, o.hi, false));
-        let hi = m(self.lo, o.lo, true)
-            .max(m(self.lo, o.hi, true))
-            .max(m(self.hi, o.lo, true))
-            .max(m(self.hi, o.hi, true));
+        let (a, b, c, d) = (self.lo, self.hi, o.lo, o.hi);
+        // Sign cases: two products where the signs are known, four only when both straddle 0.
+        let (lo, hi) = if a >= 0.0 {
+            if c >= 0.0 {
+                (m(a, c, false), m(b, d, true))
+            } else if d <= 0.0 {
+                (m(b, c, false), m(a, d, true))
+            } else {
+                (m(b, c, false), m(b, d, true))
+            }
+        } else if b <= 0.0 {
+            if c >= 0.0 {
+                (m(a, d, false), m(b, c, true))
+            } else if d <= 0.0 {
+                (m(b, d, false), m(a, c, true))
+            } else {
+                (m(a, d, false), m(a, c, true))
+            }
+        } else if c >= 0.0 {
+            (m(a, d, false), m(b, d, true))
+        } else if d <= 0.0 {
+            (m(b, c, false), m(a, c, true))
+        } else {
+            (
+                m(a, d, false).min(m(b, c, false)),
+                m(a, c, true).max(m(b, d, true)),
+            )
+        };
         Interval::new(lo, hi)
     }
 }
@@ -640,6 +679,50 @@ mod tests {
         let z = Interval::new(-1.0, 1.0).sqr() + Interval::new(-2.0, 2.0).sqr();
         assert_eq!(z.lo, 0.0);
         assert!(z.sqrt().hi >= 5f64.sqrt());
+    }
+
+    #[test]
+    fn product_sign_cases_match_the_four_corner_rule() {
+        let vals = [
+            -3.0,
+            -1.5,
+            -0.0,
+            0.0,
+            0.5,
+            2.0,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+        ];
+        for &a in &vals {
+            for &b in &vals {
+                for &c in &vals {
+                    for &d in &vals {
+                        if a > b || c > d {
+                            continue;
+                        }
+                        let x = Interval::new(a, b);
+                        let y = Interval::new(c, d);
+                        let r = x * y;
+                        for p in [a, b, 0.5 * (a + b)] {
+                            for q in [c, d, 0.5 * (c + d)] {
+                                if !(p.is_finite() && q.is_finite())
+                                    || p < a
+                                    || p > b
+                                    || q < c
+                                    || q > d
+                                {
+                                    continue;
+                                }
+                                assert!(
+                                    r.contains(p * q),
+                                    "{x:?} * {y:?} = {r:?} misses {p} * {q}"
+                                );
+                            }
+                        }
+                    }
+                }
+            }
+        }
     }
 
     #[test]

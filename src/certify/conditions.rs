@@ -5,7 +5,7 @@
 //! independent checker with slightly different rounding also accepts it); `Refuted` only when no
 //! input in `U` works at the reported point, proved with intervals.
 
-use super::net::{step_bound, StateNet};
+use super::net::{step_bound_with, BoxSide, StateNet};
 use crate::bnb::{widest_dim, Condition, Verdict};
 use crate::interval::Interval;
 use crate::system::System;
@@ -176,7 +176,8 @@ impl Condition for C4<'_> {
     type Witness = Vec<f64>;
 
     fn assess(&self, b: &[Interval], depth: usize) -> Verdict<Vec<f64>> {
-        let w = self.net.bounds(b);
+        let xs = BoxSide::new(self.net, b);
+        let w = xs.omega;
         if below(w.hi, self.omega1) || above(w.lo, self.omega2) {
             return Verdict::Excluded;
         }
@@ -197,7 +198,7 @@ impl Condition for C4<'_> {
                 break;
             }
             let u = &self.candidates[k];
-            let sb = step_bound(self.net, self.sys, b, u);
+            let sb = step_bound_with(self.net, self.sys, b, &xs, u);
             if !self.image_in_domain(&sb.image) {
                 continue;
             }
@@ -218,7 +219,7 @@ impl Condition for C4<'_> {
                 .map(|&(_, k)| self.candidates[k].clone())
                 .unwrap_or_else(|| self.sys.u_eq.clone());
             if let Some(u) = super::lp::lp_witness(self.net, self.sys, &c, &u0, 0.25) {
-                let sb = step_bound(self.net, self.sys, b, &u);
+                let sb = step_bound_with(self.net, self.sys, b, &xs, &u);
                 let margin = SLACK_REL * target.abs() + 0.02 * sb.spread;
                 if self.image_in_domain(&sb.image) && sb.sup + margin <= target {
                     return Verdict::Proved {

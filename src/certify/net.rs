@@ -283,7 +283,7 @@ pub struct StepBound {
     pub sup: f64,
     /// Which bound gave `sup`.
     pub method: &'static str,
-    /// `h` at the box centre (an enclosure; for witness ranking).
+    /// Upper bound of `h` at the box centre.
     pub centre: Interval,
     /// The part of the mean-value bound due to the spread over the box.
     pub spread: f64,
@@ -293,35 +293,96 @@ pub struct StepBound {
     pub crown_sup: f64,
 }
 
-/// Upper bound of `h(x) = ω(f(x,u)) − ω(x)` over `b`: the tighter of the IBP difference and the
-/// mean-value form `h(c) + ∇h(B)·(B − c)` with `∇h = J_f(B,u)ᵀ ∇ω(f(B,u)) − ∇ω(B)`.
+/// The parts of the one-step bound that depend only on the box (not on the input): computed
+/// once per box and shared by every candidate witness.
+#[derive(Clone, Debug)]
+pub struct BoxSide {
+    pub ibp: Ibp,
+    /// Enclosure of ω over the box (IBP ∩ CROWN).
+    pub omega: Interval,
+    grad: Vec<Interval>,
+    /// CROWN upper bound of −ω (coefficients, constant).
+    neg_lin: (Vec<Interval>, Interval),
+    centre: Vec<f64>,
+    centre_i: Vec<Interval>,
+    /// Lower bound of ω at the centre.
+    omega_c_lo: f64,
+}
+
+impl BoxSide {
+    pub fn new(net: &StateNet, b: &[Interval]) -> BoxSide {
+        let ibp = net.ibp(b);
+        let omega = net.bounds_with(b, &ibp);
+        let grad = net.gradient(&ibp);
+        let neg_lin = if net.layers.len() > 1 {
+            net.crown_linear(&ibp.pre, -1.0)
+        } else {
+            (vec![Interval::ENTIRE; b.len()], Interval::ENTIRE)
+        };
+        let centre: Vec<f64> = b.iter().map(|i| i.mid()).collect();
+        let centre_i: Vec<Interval> = centre.iter().map(|&v| Interval::point(v)).collect();
+        let omega_c_lo = net.bounds(&centre_i).lo;
+        BoxSide {
+            ibp,
+            omega,
+            grad,
+            neg_lin,
+            centre,
+            centre_i,
+            omega_c_lo,
+        }
+    }
+}
+
+/// Upper bound of `h(x) = ω(f(x,u)) − ω(x)` over `b`: the tightest of the IBP difference, the
+/// mean-value form `h(c) + ∇h(B)·(B − c)` with `∇h = J_f(B,u)ᵀ ∇ω(f(B,u)) − ∇ω(B)`, and CROWN
+/// through the composed graph.
 pub fn step_bound(net: &StateNet, sys: &System, b: &[Interval], u: &[f64]) -> StepBound {
+    step_bound_with(net, sys, b, &BoxSide::new(net, b), u)
+}
+
+/// As `step_bound`, reusing the box side.
+pub fn step_bound_with(
+    net: &StateNet,
+    sys: &System,
+    b: &[Interval],
+    xs: &BoxSide,
+    u: &[f64],
+) -> StepBound {
     let n = sys.n;
     let ui: Vec<Interval> = u.iter().map(|&v| Interval::point(v)).collect();
     let (fx, jx, _) = sys.jacobian_interval(b, &ui);
-    let ibp_x = net.ibp(b);
     let ibp_y = net.ibp(&fx);
-    let w_x = net.bounds_with(b, &ibp_x);
-    let w_y = net.bounds_with(&fx, &ibp_y);
-    let ibp_sup = (w_y - w_x).hi;
+    let y_lin = if net.layers.len() > 1 {
+        Some(net.crown_linear(&ibp_y.pre, 1.0))
+    } else {
+        None
+    };
+    let w_y_hi = match &y_lin {
+        Some((c, k)) => ibp_y.out.hi.min(linear_sup(c, *k, &fx)),
+        None => ibp_y.out.hi,
+    };
+    let ibp_sup = round::sub_up(w_y_hi, xs.omega.lo);
     // Mean-value form around the centre.
-    let c: Vec<f64> = b.iter().map(|i| i.mid()).collect();
-    let ci: Vec<Interval> = c.iter().map(|&v| Interval::point(v)).collect();
     let mut fc = vec![Interval::ZERO; n];
-    sys.step_interval(&ci, &ui, &mut fc);
-    let h_c = net.bounds(&fc) - net.bounds(&ci);
+    sys.step_interval(&xs.centre_i, &ui, &mut fc);
+    let w_fc_hi = net.bounds(&fc).hi;
+    // Only the upper end of h(c) enters an upper bound.
+    let h_c = Interval::new(f64::NEG_INFINITY, round::sub_up(w_fc_hi, xs.omega_c_lo));
     let gy = net.gradient(&ibp_y);
-    let gx = net.gradient(&ibp_x);
     let mut mv = h_c;
     for j in 0..n {
-        let mut gj = -gx[j];
+        let mut gj = -xs.grad[j];
         for k in 0..n {
             gj = gj + jx[k * n + j] * gy[k];
         }
-        mv = mv + gj * (b[j] - ci[j]);
+        mv = mv + gj * (b[j] - xs.centre_i[j]);
     }
     let spread = round::sub_up(mv.hi, h_c.hi).max(0.0);
-    let crown = crown_step_sup(net, &ibp_x, &ibp_y, b, &fx, &jx, &fc, &c);
+    let crown = match &y_lin {
+        Some(lin) => crown_step_sup(lin, &xs.neg_lin, b, &fx, &jx, &fc, &xs.centre),
+        None => f64::INFINITY,
+    };
     let (mut sup, mut method) = if mv.hi <= ibp_sup {
         (mv.hi, "mean_value")
     } else {
@@ -348,11 +409,9 @@ pub fn step_bound(net: &StateNet, sys: &System, b: &[Interval], u: &[f64]) -> St
 /// `f(c) + J(B)(x − c)`; the coefficients on `x − c` of both networks are added before the sup
 /// over the box, which keeps the correlation through `x`. `Λ = m + [−r, r]` is split so that the
 /// interval part is bounded by `|Y|` (valid since `y ∈ Y`).
-#[allow(clippy::too_many_arguments)]
 fn crown_step_sup(
-    net: &StateNet,
-    ibp_x: &Ibp,
-    ibp_y: &Ibp,
+    y_lin: &(Vec<Interval>, Interval),
+    x_neg_lin: &(Vec<Interval>, Interval),
     b: &[Interval],
     y: &[Interval],
     jx: &[Interval],
@@ -360,13 +419,10 @@ fn crown_step_sup(
     c: &[f64],
 ) -> f64 {
     let n = b.len();
-    if net.layers.len() == 1 {
-        return f64::INFINITY;
-    }
-    let (lam, kap) = net.crown_linear(&ibp_y.pre, 1.0);
-    let (cx, kx) = net.crown_linear(&ibp_x.pre, -1.0);
+    let (lam, kap) = (&y_lin.0, y_lin.1);
+    let (cx, kx) = (&x_neg_lin.0, x_neg_lin.1);
     let mut cst = kap + kx;
-    let mut coef: Vec<Interval> = cx.clone();
+    let mut coef: Vec<Interval> = cx.to_vec();
     for k in 0..n {
         let m = lam[k].mid();
         let rest = lam[k] - m;
