@@ -240,7 +240,7 @@ fn rec<C: Condition>(ctx: &Ctx<C>, b: Vec<Interval>, depth: usize) -> Vec<BnbNod
     }
     let n = ctx.leaves.fetch_add(1, Ordering::Relaxed);
     if let Some(p) = ctx.progress {
-        if n % 1024 == 0 {
+        if n.is_multiple_of(1024) {
             p.set_position(n);
         }
     }

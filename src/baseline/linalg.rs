@@ -215,7 +215,7 @@ pub fn ellipsoid_volume_fraction(p: &[Vec<f64>], c: f64, dom: &[Interval]) -> f6
 /// `Γ(n/2 + 1)`.
 fn gamma_half_plus_one(n: usize) -> f64 {
     // Γ(k+1) = k! for integer k; Γ(k + 3/2) = (k+1/2)(k-1/2)...(1/2)·sqrt(pi).
-    if n % 2 == 0 {
+    if n.is_multiple_of(2) {
         (1..=n / 2).map(|k| k as f64).product()
     } else {
         let mut g = std::f64::consts::PI.sqrt() / 2.0; // Γ(3/2)

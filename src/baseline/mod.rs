@@ -7,6 +7,10 @@
 //! returns partitions whose every leaf satisfies its SCHEMA.md rule; it is deterministic (same
 //! inputs, same levels and partitions, any thread count) unless a time limit is set.
 
+// `!(x > 0.0)` is deliberate throughout: a NaN must fail every test. Index loops mirror the
+// matrix formulas of SCHEMA.md.
+#![allow(clippy::neg_cmp_op_on_partial_ord, clippy::needless_range_loop)]
+
 pub mod levels;
 pub mod linalg;
 pub mod lqr;
@@ -300,11 +304,11 @@ fn ubar(sys: &System) -> Vec<f64> {
         .collect()
 }
 
+/// `(P, K, status)` of a design (hints).
+pub type DesignHint = (Vec<Vec<f64>>, Vec<Vec<f64>>, String);
+
 /// Design `K`, `P` (hints), with the design status string.
-pub fn design(
-    sys: &System,
-    settings: &BaselineSettings,
-) -> Result<(Vec<Vec<f64>>, Vec<Vec<f64>>, String), CliError> {
+pub fn design(sys: &System, settings: &BaselineSettings) -> Result<DesignHint, CliError> {
     let (a, b) = sys.linearization();
     let ub = ubar(sys);
     if let Some(i) = ub.iter().position(|&v| !(v > 0.0)) {
