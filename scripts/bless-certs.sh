@@ -1,0 +1,21 @@
+#!/usr/bin/env bash
+# Regenerate the golden certificates in certs/ ON PURPOSE ONLY: set DOSVERIFY_BLESS=1.
+# For each paper system: copy the system file, train (fixed seed), certify, check; then write
+# the tampered set certs/bad/ from the 2-D certificate (each with the reason it must produce).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+if [ "${DOSVERIFY_BLESS:-}" != 1 ]; then
+  echo "refusing to overwrite certs/: set DOSVERIFY_BLESS=1 to regenerate the golden certificates" >&2
+  exit 2
+fi
+bash scripts/deps.sh
+cargo build --release --workspace
+bin=target/release/dosverify
+for s in paper_2d paper_3d; do
+  cp "examples/$s.json" "certs/$s.system.json"
+  "$bin" train "certs/$s.system.json" -o "certs/$s.model.json" --seed 1 --quiet
+  "$bin" certify "certs/$s.model.json" -o "certs/$s.cert.json" --quiet --facts "target/$s.facts.json"
+  "$bin" check "certs/$s.cert.json" | head -1
+done
+rm -rf certs/bad && mkdir -p certs/bad
+target/release/dosverify-check --make-bad certs/paper_2d.cert.json certs/bad

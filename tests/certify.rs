@@ -1,0 +1,166 @@
+//! Certifier end to end on the bundled 2-D model: the certificate is byte-identical on 1 and 2
+//! threads and is ACCEPTED by the independent checker; a network with a planted bump (a local
+//! maximum of ω in the band, where no input can decrease ω) makes the certifier shrink ω2 below
+//! the bump instead of claiming it; bad settings are named.
+
+use dosverify::baseline::BaselineSettings;
+use dosverify::certify::{self, CertifySettings};
+use dosverify::schema::{LayerSpec, ModelFile};
+use std::path::Path;
+
+fn model() -> ModelFile {
+    let text =
+        std::fs::read_to_string(Path::new("certs/paper_2d.model.json")).expect("bundled model");
+    serde_json::from_str(&text).expect("model parses")
+}
+
+fn settings() -> (CertifySettings, BaselineSettings) {
+    let m = model();
+    certify::settings_from_model(&m, "certs/paper_2d.model.json").expect("settings")
+}
+
+fn run_with_threads(m: &ModelFile, threads: usize) -> Vec<u8> {
+    let (cs, bs) = settings();
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .unwrap();
+    let out = pool
+        .install(|| certify::certify(m, &cs, &bs, true))
+        .expect("certify");
+    serde_json::to_vec(&out.cert).unwrap()
+}
+
+#[test]
+fn certificate_is_thread_independent_and_accepted() {
+    let m = model();
+    let one = run_with_threads(&m, 1);
+    let two = run_with_threads(&m, 2);
+    assert!(one == two, "certificates differ between 1 and 2 threads");
+    let cert: dosverify::schema::Certificate = serde_json::from_slice(&one).unwrap();
+    let rep = dosverify_check::verify::check(&cert);
+    assert!(rep.accepted, "checker rejected: {:?}", rep.failure);
+    let s = &cert.summary;
+    assert!(
+        s.omega1 < s.omega2,
+        "band is empty: ω1 = {}, ω2 = {}",
+        s.omega1,
+        s.omega2
+    );
+    assert!(
+        s.certified_volume_fraction > s.ellipsoid_volume_fraction,
+        "D not larger than E_c2"
+    );
+    assert!(s.certified_volume_fraction <= s.estimated_volume_fraction + 0.02);
+}
+
+/// Add `(height / r) · relu(r − |x1 − p1| − |x2 − p2|)` (peak `height` at `p`) to ω: four first-layer neurons for the
+/// absolute values, one second-layer neuron for the pyramid, one output weight.
+fn with_bump(m: &ModelFile, p: [f64; 2], r: f64, height: f64) -> ModelFile {
+    let mut m = m.clone();
+    let layers = &mut m.network.layers;
+    assert_eq!(layers.len(), 3, "expects two hidden layers");
+    let (l1, rest) = layers.split_at_mut(1);
+    let (l2, l3) = rest.split_at_mut(1);
+    let (l1, l2, l3): (&mut LayerSpec, &mut LayerSpec, &mut LayerSpec) =
+        (&mut l1[0], &mut l2[0], &mut l3[0]);
+    let h1 = l1.biases.len();
+    // relu(x1 − p1), relu(p1 − x1), relu(x2 − p2), relu(p2 − x2) on the lower-end inputs.
+    for (j, s) in [(0usize, 1.0), (0, -1.0), (1, 1.0), (1, -1.0)] {
+        let mut w = vec![0.0; 4];
+        w[j] = s;
+        l1.weights.push(w);
+        l1.biases.push(-s * p[j]);
+    }
+    for row in l2.weights.iter_mut() {
+        row.extend_from_slice(&[0.0; 4]);
+    }
+    let mut w = vec![0.0; h1];
+    w.extend_from_slice(&[-1.0; 4]);
+    l2.weights.push(w);
+    l2.biases.push(r);
+    l3.weights[0].push(height / r);
+    m
+}
+
+#[test]
+fn planted_bump_shrinks_omega2() {
+    let m = model();
+    let (cs, bs) = settings();
+    let honest = certify::certify(&m, &cs, &bs, true).expect("certify").cert;
+    // A point in the middle of the certified band, outside the ellipsoid.
+    let net = dosverify::certify::net::StateNet::new(&m.network, 2).unwrap();
+    let p = &honest.theorem.p;
+    let (w1, w2) = (honest.summary.omega1, honest.summary.omega2);
+    let mut pick = None;
+    'outer: for i in 0..200 {
+        for j in 0..200 {
+            let x = [-1.0 + 2.0 * i as f64 / 199.0, -1.0 + 2.0 * j as f64 / 199.0];
+            let nu = dosverify::certify::conditions::nu_point(p, &[0.0, 0.0], &x);
+            let w = net.eval(&x);
+            let interior = x[0].abs() < 0.6 && x[1].abs() < 0.6;
+            if interior
+                && nu > 1.5 * honest.summary.c2
+                && w > w1 + 0.4 * (w2 - w1)
+                && w < w2 - 0.3 * (w2 - w1)
+            {
+                pick = Some(x);
+                break 'outer;
+            }
+        }
+    }
+    let x0 = pick.expect("a band point outside the ellipsoid");
+    let bumped = with_bump(&m, x0, 0.08, 0.3);
+    let bnet = dosverify::certify::net::StateNet::new(&bumped.network, 2).unwrap();
+    let peak = bnet.eval(&x0);
+    assert!(peak > net.eval(&x0) + 0.2, "the bump is in place");
+    let out = certify::certify(&bumped, &cs, &bs, true).expect("certify bumped");
+    let cert = out.cert;
+    let rep = dosverify_check::verify::check(&cert);
+    assert!(
+        rep.accepted,
+        "checker rejected the bumped certificate: {:?}",
+        rep.failure
+    );
+    // Near the top of a bump ω cannot decrease: the certified band must end below the peak, and
+    // the certifier must say where it failed.
+    assert!(
+        cert.summary.omega2 < peak,
+        "ω2 = {} is not below the bump's peak {peak}",
+        cert.summary.omega2
+    );
+    assert!(
+        cert.summary.omega2 < honest.summary.omega2,
+        "ω2 did not shrink: {} vs {} (peak {peak} at {x0:?}, unproved {:?})",
+        cert.summary.omega2,
+        honest.summary.omega2,
+        cert.unproved.iter().take(3).collect::<Vec<_>>()
+    );
+    assert!(
+        cert.unproved.iter().any(|u| u.condition == "C4"),
+        "no unproved C4 region reported"
+    );
+}
+
+#[test]
+fn bad_settings_are_named() {
+    let cs = CertifySettings {
+        delta_omega: -1.0,
+        ..CertifySettings::default()
+    };
+    let e = cs.validate("m.json").unwrap_err();
+    assert!(e.to_string().contains("certification.delta_omega"), "{e}");
+    let cs = CertifySettings {
+        max_depth_c4: 0,
+        ..CertifySettings::default()
+    };
+    assert!(cs
+        .validate("m.json")
+        .unwrap_err()
+        .to_string()
+        .contains("max_depth_c4"));
+    let mut m = model();
+    m.system.certification = Some(serde_json::json!({"delta_omegaa": 1e-4}));
+    let e = certify::settings_from_model(&m, "m.json").unwrap_err();
+    assert!(e.to_string().contains("delta_omegaa"), "{e}");
+}
