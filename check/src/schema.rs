@@ -208,7 +208,7 @@ pub struct Leaf {
     /// Witness input (C2 and C4 `proved` leaves): constant `u ∈ U` on the whole leaf.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub u: Option<Vec<f64>>,
-    /// C4 only: the leaf lies in `{ω ≤ ω2}` (counted in `certified_volume_fraction`).
+    /// C4 only: the leaf lies in `D = {ω ≤ ω2} ∪ E_c2` (counted in `certified_volume_fraction`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub d: Option<bool>,
     /// Bound-method hint for `proved` leaves: `"ibp"`, `"mean_value"` or `"crown"`.
@@ -229,7 +229,7 @@ pub struct Summary {
     pub omega2: f64,
     pub c1: f64,
     pub c2: f64,
-    /// Sound lower bound on vol(D)/vol(X) from C4 leaves marked `d`.
+    /// Sound lower bound on vol(D)/vol(X) from C4 leaves marked `d` (each inside D).
     pub certified_volume_fraction: f64,
     /// Monte Carlo estimate of vol(D)/vol(X) (not a claim).
     pub estimated_volume_fraction: f64,

@@ -704,13 +704,17 @@ impl Ctx {
             }
         };
         if cond == Cond::C4 && leaf.d == Some(true) {
-            let w2 = self.w2;
-            let (ok, w) = self.omega_until(b, sc, |w| w.hi <= w2);
-            if !ok {
-                return Err(format!(
-                    "marked d (inside {{ω ≤ ω2}}) but ω_hi(B) = {:e} > ω2 = {:e}",
-                    w.hi, w2
-                ));
+            // d: the leaf lies in D = {ω ≤ ω2} ∪ E_c2 (inside E_c2 by ν, or below ω2 by ω).
+            let nu = self.nu(b);
+            if !(nu.hi <= self.c2) {
+                let w2 = self.w2;
+                let (ok, w) = self.omega_until(b, sc, |w| w.hi <= w2);
+                if !ok {
+                    return Err(format!(
+                        "marked d (inside D) but ω_hi(B) = {:e} > ω2 = {:e} and ν_hi(B) = {:e} > c2 = {:e}",
+                        w.hi, w2, nu.hi, self.c2
+                    ));
+                }
             }
         }
         Ok(how)

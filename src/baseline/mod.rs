@@ -1,5 +1,5 @@
 //! Quadratic Lyapunov baseline: a linear gain `K` and `ν(x) = (x−x*)ᵀP(x−x*)` designed by an LMI
-//! SDP (Clarabel) or LQR, then certified levels `c1` (condition C1: the linear feedback works on
+//! SDP (own log-barrier interior point, see `sdp.rs`) or LQR, then certified levels `c1` (condition C1: the linear feedback works on
 //! `E_c1`, with a local box around `x*` and no hole) and `c2` (condition C2: some constant input
 //! decreases `ν` by `δν` on each leaf box of the annulus `c1 ≤ ν ≤ c2`), and the paper's
 //! non-formal grid `c2` for comparison. Guarantees: the design is only a hint; `prove_for`
@@ -33,7 +33,7 @@ pub use linalg::{nu, nu_interval};
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "lowercase")]
 pub enum Design {
-    /// LMI synthesis by SDP (Clarabel), maximizing log det of the ellipsoid.
+    /// LMI synthesis by SDP (log-barrier interior point), maximizing log det of the ellipsoid.
     Sdp,
     /// Discrete LQR (Riccati iteration), `P` scaled so that `E_1` is the input-feasible level.
     Lqr,

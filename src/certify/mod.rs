@@ -565,8 +565,13 @@ pub fn certify(
         &out4,
         |u: &Vec<f64>| u.clone(),
         |b, _, leaf| {
+            // In D = {ω ≤ ω2} ∪ E_c2: inside the ellipsoid by ν, or below ω2 by ω.
+            let inside_ellipsoid = conditions::nu_box(&p, &x_eq, b).hi
+                <= c2 - conditions::SLACK_ABS - conditions::SLACK_REL * c2;
             let w = net.bounds(b);
-            if w.hi <= omega2 - conditions::SLACK_ABS - conditions::SLACK_REL * omega2.abs() {
+            if inside_ellipsoid
+                || w.hi <= omega2 - conditions::SLACK_ABS - conditions::SLACK_REL * omega2.abs()
+            {
                 leaf.d = Some(true);
                 vol_d = round::add_down(vol_d, volume_down(b));
             }
