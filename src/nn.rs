@@ -169,14 +169,14 @@ impl Mlp {
                     continue;
                 }
                 let row = &w[i * fin..(i + 1) * fin];
-                for j in 0..fin {
-                    ws.delta_prev[j] += d * row[j];
+                for (dp, &wij) in ws.delta_prev.iter_mut().zip(row) {
+                    *dp += d * wij;
                 }
             }
             // Through the ReLU of layer l-1: active where its output is positive.
-            for j in 0..fin {
-                if x[j] <= 0.0 {
-                    ws.delta_prev[j] = 0.0;
+            for (dp, &xj) in ws.delta_prev.iter_mut().zip(x) {
+                if xj <= 0.0 {
+                    *dp = 0.0;
                 }
             }
             std::mem::swap(&mut ws.delta, &mut ws.delta_prev);
@@ -388,13 +388,13 @@ mod tests {
         net.backward(-2.0 * r * (1.0 - xi), &mut ws, &mut grad);
         let h = 1e-6;
         let mut worst: f64 = 0.0;
-        for i in 0..net.num_params() {
+        for (i, &gi) in grad.iter().enumerate() {
             let mut p = net.clone();
             p.params_mut()[i] += h;
             let mut q = net.clone();
             q.params_mut()[i] -= h;
             let fd = (loss(&p) - loss(&q)) / (2.0 * h);
-            worst = worst.max((fd - grad[i]).abs() / (1.0 + fd.abs()));
+            worst = worst.max((fd - gi).abs() / (1.0 + fd.abs()));
         }
         assert!(worst < 1e-6, "worst relative gradient error {worst}");
     }
@@ -407,6 +407,9 @@ mod tests {
             let g = vec![2.0 * (x[0] - 1.0), 20.0 * (x[1] + 0.5)];
             opt.step(&mut x, &g, 0.01);
         }
-        assert!((x[0] - 1.0).abs() < 1e-3 && (x[1] + 0.5).abs() < 1e-3, "{x:?}");
+        assert!(
+            (x[0] - 1.0).abs() < 1e-3 && (x[1] + 0.5).abs() < 1e-3,
+            "{x:?}"
+        );
     }
 }
