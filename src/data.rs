@@ -1,16 +1,18 @@
 //! Trajectory-sampled finite-horizon value data (paper §V-A): `W̃_Ns(x) = 1 − exp(−Ṽ)`,
 //! `Ṽ = Σ_{k=0..Ns} min_j α(φ_j(k))` over `N_traj` sampled input signals from each point.
-//! Guarantees: every sampled state is truly reachable with inputs in `U`, so each `min_j α` is an
-//! upper bound of the exact `inf` over the reachable set (`Ṽ ≥ V_Ns`, up to f64 rounding);
+//! Guarantees: every counted state is truly reachable with inputs in `U` by a trajectory that
+//! stayed in `X`, so each `min_j α` is an upper bound of the exact `inf` over that reachable set
+//! (`Ṽ ≥ V_Ns`, up to f64 rounding);
 //! results depend only on the seed and the point index (one ChaCha8 stream per point), never on
 //! the thread count; memory is `O(N_traj_chunk · (n + m))` per worker, never `N_d × N_traj × N_s`.
 //! These values are training data, not claims.
 //!
-//! Divergent trajectories: a trajectory whose state leaves the sane range (`|x_i| > 1e6`, NaN or
-//! infinity) is frozen: it stops contributing to every later `min_j` (a state that blew up is
-//! not close to `x*`, so it can never be the minimizer of `α` among sane states) and its state is
-//! parked at `x*` only to keep the batch arithmetic finite. If all trajectories of a point are
-//! frozen at some step, that step's minimum is `+∞` and `W̃ = 1` (outside the DOS estimate).
+//! Frozen trajectories: a trajectory whose state leaves the working domain `X` or the sane
+//! range (`|x_i| > 1e6`, NaN or infinity) is frozen: it stops contributing to every later
+//! `min_j`. The DOS estimated and certified is the set steerable to `x*` while staying in `X`,
+//! and a state that blew up is not close to `x*` anyway. Its state is parked at `x*` only to keep
+//! the batch arithmetic finite. If all trajectories of a point are frozen at some step, that
+//! step's minimum is `+∞` and `W̃ = 1` (outside the DOS estimate).
 
 use crate::schema::{AlphaSpec, BaselineSpec};
 use crate::system::{BatchScratch, System};
@@ -425,9 +427,12 @@ impl<'a> Simulator<'a> {
                 std::mem::swap(&mut b.xs, &mut b.next);
                 // Sanity: freeze diverged trajectories (`!(|v| <= L)` is also true for NaN);
                 // `pen` is +inf for frozen ones, so `α + pen` drops them from the minimum.
+                // A trajectory that leaves the working domain X is frozen too: the DOS we
+                // estimate and certify is the set steerable to x* while staying in X.
                 for i in 0..n {
+                    let (dlo, dhi) = (self.sys.domain[i].lo, self.sys.domain[i].hi);
                     for (p, &v) in b.pen[..len].iter_mut().zip(&b.xs[i * len..(i + 1) * len]) {
-                        *p = if v.abs() <= SANE_LIMIT {
+                        *p = if v.abs() <= SANE_LIMIT && v >= dlo && v <= dhi {
                             *p
                         } else {
                             f64::INFINITY
