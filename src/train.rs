@@ -40,6 +40,9 @@ pub struct TrainSettings {
     pub n_pi: usize,
     /// Extra data points held out for early stopping and the reported RMSE.
     pub n_holdout: usize,
+    /// Extra training data points uniform in `x* + 0.1·(X − x*)`: resolution where `ω` should
+    /// follow the level sets of `ν` (without them the fit undershoots at `x*`). 0 disables.
+    pub n_near: usize,
     /// Input-signal family for the data (see `crate::data::InputFamily`).
     pub input_family: InputFamily,
     /// Mean dwell time of the bang-bang family (steps).
@@ -77,6 +80,7 @@ impl Default for TrainSettings {
             n_d: 5000,
             n_pi: 10000,
             n_holdout: 500,
+            n_near: 250,
             input_family: InputFamily::Hybrid,
             mean_dwell: 5.0,
             alpha: "nu".into(),
@@ -545,7 +549,17 @@ pub fn train_model(
         family: settings.input_family,
         mean_dwell: settings.mean_dwell,
     };
-    let pts_d = data::sample_domain(sys, settings.n_d + settings.n_holdout, seed, 0);
+    let mut pts_d = data::sample_domain(sys, settings.n_d + settings.n_holdout, seed, 0);
+    pts_d.extend(
+        data::sample_domain(sys, settings.n_near, seed, 4)
+            .into_iter()
+            .map(|x| {
+                x.iter()
+                    .zip(&sys.x_eq)
+                    .map(|(v, c)| c + 0.1 * (v - c))
+                    .collect::<Vec<f64>>()
+            }),
+    );
     let pts_p = data::sample_domain(sys, settings.n_pi, seed, 1);
     let pb = bar(pts_d.len() as u64, "data", quiet);
     let w_all = data::value_data(
@@ -561,12 +575,23 @@ pub fn train_model(
     let t_data = t0.elapsed().as_secs_f64();
     let state_steps = (pts_d.len() * settings.n_traj * settings.n_s) as f64;
     let emb = |x: &[f64]| -> Vec<f64> { x.iter().chain(x).copied().collect() };
-    let (xd, xh) = pts_d.split_at(settings.n_d);
-    let (wd, wh) = w_all.split_at(settings.n_d);
+    // Layout: [uniform training | uniform held-out | near x* (training)].
+    let nh = settings.n_d + settings.n_holdout;
+    let xh = &pts_d[settings.n_d..nh];
+    let wh = &w_all[settings.n_d..nh];
     let zh: Vec<Vec<f64>> = xh.iter().map(|x| emb(x)).collect();
+    let wd: Vec<f64> = w_all[..settings.n_d]
+        .iter()
+        .chain(&w_all[nh..])
+        .copied()
+        .collect();
     let samples = Samples {
-        zd: xd.iter().map(|x| emb(x)).collect(),
-        wd: wd.to_vec(),
+        zd: pts_d[..settings.n_d]
+            .iter()
+            .chain(&pts_d[nh..])
+            .map(|x| emb(x))
+            .collect(),
+        wd: wd.clone(),
         zp: pts_p.iter().map(|x| emb(x)).collect(),
         zf: pts_p
             .iter()
@@ -601,7 +626,8 @@ pub fn train_model(
     let mut opt = Adam::new(net.num_params());
     let mut grad = vec![0.0; net.num_params()];
     let nb = settings.n_pi.div_ceil(settings.batch_size).max(1);
-    let mut perm_d: Vec<usize> = (0..settings.n_d).collect();
+    let n_d = samples.zd.len();
+    let mut perm_d: Vec<usize> = (0..n_d).collect();
     let mut perm_p: Vec<usize> = (0..settings.n_pi).collect();
     let mut best = (f64::INFINITY, net.clone(), 0usize);
     let mut stop = "max_epochs";
@@ -614,7 +640,7 @@ pub fn train_model(
         shuffle(&mut perm_d, &mut rng);
         shuffle(&mut perm_p, &mut rng);
         for bi in 0..nb {
-            let (d0, d1) = (bi * settings.n_d / nb, (bi + 1) * settings.n_d / nb);
+            let (d0, d1) = (bi * n_d / nb, (bi + 1) * n_d / nb);
             let (p0, p1) = (bi * settings.n_pi / nb, (bi + 1) * settings.n_pi / nb);
             let items: Vec<Item> = perm_d[d0..d1]
                 .iter()
