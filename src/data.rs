@@ -233,6 +233,8 @@ pub struct Simulator<'a> {
     sys: &'a System,
     settings: &'a DataSettings,
     alpha_m: Vec<f64>,
+    /// `1/scale` when `α = scale·ν` (then ν is read off α).
+    nu_per_alpha: Option<f64>,
     /// `P` (for the hybrid hand-over test) and its level `c1`.
     nu_p: Vec<f64>,
     c1: f64,
@@ -276,6 +278,7 @@ impl<'a> Simulator<'a> {
             sys,
             settings,
             alpha_m: alpha.m.clone(),
+            nu_per_alpha: (alpha.spec.kind == "nu").then(|| 1.0 / alpha.spec.scale),
             nu_p,
             c1: baseline.c1,
             k,
@@ -365,24 +368,29 @@ impl<'a> Simulator<'a> {
                         }
                     }
                     InputFamily::BangBang | InputFamily::Hybrid => {
-                        let nr = if hybrid { (m + 1) * len } else { len };
+                        // Hybrid: one extra draw per input for every third trajectory.
+                        let third = len.div_ceil(3);
+                        let nr = if hybrid { len + m * third } else { len };
                         rng.fill(&mut b.rand[..nr]);
                         for j in 0..m {
                             let (lo, hi) = (self.lo[j], self.hi[j]);
+                            // Branch-free so that it vectorizes.
+                            let th = if step == 0 { u32::MAX } else { thresh };
+                            let sh = (j % 31) as u32;
                             for (u, &r) in
                                 b.us[j * len..(j + 1) * len].iter_mut().zip(&b.rand[..len])
                             {
-                                if step == 0 || r < thresh {
-                                    *u = if (r >> (j % 31)) & 1 == 0 { lo } else { hi };
-                                }
+                                let corner = if (r >> sh) & 1 == 0 { lo } else { hi };
+                                *u = if r < th || step == 0 { corner } else { *u };
                             }
                             if hybrid {
                                 // Every third trajectory (index ≡ 2 mod 3) is i.i.d. uniform.
                                 let w = hi - lo;
-                                let rr = &b.rand[(j + 1) * len..(j + 2) * len];
+                                let rr = &b.rand[len + j * third..len + (j + 1) * third];
                                 for t in (2..len).step_by(3) {
-                                    b.us[j * len + t] =
-                                        (lo + w * (rr[t] as f64 * (1.0 / 4294967296.0))).min(hi);
+                                    b.us[j * len + t] = (lo
+                                        + w * (rr[t / 3] as f64 * (1.0 / 4294967296.0)))
+                                        .min(hi);
                                 }
                             }
                         }
@@ -416,9 +424,8 @@ impl<'a> Simulator<'a> {
                             .zip(&b.acc[..len])
                             .zip(&b.feedback[..len])
                         {
-                            if fb {
-                                *u = a.clamp(lo, hi);
-                            }
+                            let c = a.max(lo).min(hi);
+                            *u = if fb { c } else { *u };
                         }
                     }
                 }
@@ -453,7 +460,15 @@ impl<'a> Simulator<'a> {
                 }
                 Self::quad_batch(&self.alpha_m, n, len, &b.e, &mut b.acc);
                 if hybrid {
-                    Self::quad_batch(&self.nu_p, n, len, &b.e, &mut b.nu);
+                    match self.nu_per_alpha {
+                        // α = scale·ν: reuse it (rounding differences are irrelevant here).
+                        Some(f) => {
+                            for (v, &a) in b.nu[..len].iter_mut().zip(&b.acc[..len]) {
+                                *v = a * f;
+                            }
+                        }
+                        None => Self::quad_batch(&self.nu_p, n, len, &b.e, &mut b.nu),
+                    }
                     for (v, &p) in b.nu[..len].iter_mut().zip(&b.pen[..len]) {
                         *v += p;
                     }
