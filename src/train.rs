@@ -20,9 +20,10 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 /// Automatic `α` scale: `α` reaches this value at the farthest corner of `X`. Measured on the
-/// paper's 2-D system (N_traj 500, N_d 1500, N_pi 3000, 300 epochs): peak 1 gave held-out RMSE
-/// 0.049 and grid ω2 0.46; peak 4 gave 0.017 and 0.76; peak 16 gave 0.020 and 0.84 (with W̃
-/// saturating towards 1 over more of X, which leaves less room for decrease margins).
+/// paper's 2-D system at the paper's settings (SDP baseline, seed 0): peak 1 gave held-out RMSE
+/// 0.021, grid ω2 0.19, 22.9% of the grid below ω2; peak 4 gave 0.013, 0.57, 22.3%; peak 16 gave
+/// 0.009, 0.945, 20.7%. The estimate's size barely moves; larger peaks push ω2 towards 1 (as in
+/// the paper) by saturating W̃, which shrinks the decrease margins `ξ(1 − ω(f))` left for C4.
 pub const ALPHA_AUTO_PEAK: f64 = 4.0;
 
 /// Training settings. `Default` is the paper's setting (§VI); the system file's optional
