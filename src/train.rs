@@ -20,9 +20,10 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 /// Automatic `α` scale: `α` reaches this value at the farthest corner of `X`. Measured on the
-/// paper's 2-D system (N_traj 500, N_d 1500, N_pi 3000, 300 epochs): peak 1 gave held-out RMSE
-/// 0.049 and grid ω2 0.46; peak 4 gave 0.017 and 0.76; peak 16 gave 0.020 and 0.84 (with W̃
-/// saturating towards 1 over more of X, which leaves less room for decrease margins).
+/// paper's 2-D system at the paper's settings (SDP baseline, seed 0): peak 1 gave held-out RMSE
+/// 0.021, grid ω2 0.19, 22.9% of the grid below ω2; peak 4 gave 0.013, 0.57, 22.3%; peak 16 gave
+/// 0.009, 0.945, 20.7%. The estimate's size barely moves; larger peaks push ω2 towards 1 (as in
+/// the paper) by saturating W̃, which shrinks the decrease margins `ξ(1 − ω(f))` left for C4.
 pub const ALPHA_AUTO_PEAK: f64 = 4.0;
 
 /// Training settings. `Default` is the paper's setting (§VI); the system file's optional
@@ -40,6 +41,9 @@ pub struct TrainSettings {
     pub n_pi: usize,
     /// Extra data points held out for early stopping and the reported RMSE.
     pub n_holdout: usize,
+    /// Extra training data points uniform in `x* + 0.1·(X − x*)`: resolution where `ω` should
+    /// follow the level sets of `ν` (without them the fit undershoots at `x*`). 0 disables.
+    pub n_near: usize,
     /// Input-signal family for the data (see `crate::data::InputFamily`).
     pub input_family: InputFamily,
     /// Mean dwell time of the bang-bang family (steps).
@@ -77,6 +81,7 @@ impl Default for TrainSettings {
             n_d: 5000,
             n_pi: 10000,
             n_holdout: 500,
+            n_near: 250,
             input_family: InputFamily::Hybrid,
             mean_dwell: 5.0,
             alpha: "nu".into(),
@@ -545,7 +550,17 @@ pub fn train_model(
         family: settings.input_family,
         mean_dwell: settings.mean_dwell,
     };
-    let pts_d = data::sample_domain(sys, settings.n_d + settings.n_holdout, seed, 0);
+    let mut pts_d = data::sample_domain(sys, settings.n_d + settings.n_holdout, seed, 0);
+    pts_d.extend(
+        data::sample_domain(sys, settings.n_near, seed, 4)
+            .into_iter()
+            .map(|x| {
+                x.iter()
+                    .zip(&sys.x_eq)
+                    .map(|(v, c)| c + 0.1 * (v - c))
+                    .collect::<Vec<f64>>()
+            }),
+    );
     let pts_p = data::sample_domain(sys, settings.n_pi, seed, 1);
     let pb = bar(pts_d.len() as u64, "data", quiet);
     let w_all = data::value_data(
@@ -561,12 +576,23 @@ pub fn train_model(
     let t_data = t0.elapsed().as_secs_f64();
     let state_steps = (pts_d.len() * settings.n_traj * settings.n_s) as f64;
     let emb = |x: &[f64]| -> Vec<f64> { x.iter().chain(x).copied().collect() };
-    let (xd, xh) = pts_d.split_at(settings.n_d);
-    let (wd, wh) = w_all.split_at(settings.n_d);
+    // Layout: [uniform training | uniform held-out | near x* (training)].
+    let nh = settings.n_d + settings.n_holdout;
+    let xh = &pts_d[settings.n_d..nh];
+    let wh = &w_all[settings.n_d..nh];
     let zh: Vec<Vec<f64>> = xh.iter().map(|x| emb(x)).collect();
+    let wd: Vec<f64> = w_all[..settings.n_d]
+        .iter()
+        .chain(&w_all[nh..])
+        .copied()
+        .collect();
     let samples = Samples {
-        zd: xd.iter().map(|x| emb(x)).collect(),
-        wd: wd.to_vec(),
+        zd: pts_d[..settings.n_d]
+            .iter()
+            .chain(&pts_d[nh..])
+            .map(|x| emb(x))
+            .collect(),
+        wd: wd.clone(),
         zp: pts_p.iter().map(|x| emb(x)).collect(),
         zf: pts_p
             .iter()
@@ -601,7 +627,8 @@ pub fn train_model(
     let mut opt = Adam::new(net.num_params());
     let mut grad = vec![0.0; net.num_params()];
     let nb = settings.n_pi.div_ceil(settings.batch_size).max(1);
-    let mut perm_d: Vec<usize> = (0..settings.n_d).collect();
+    let n_d = samples.zd.len();
+    let mut perm_d: Vec<usize> = (0..n_d).collect();
     let mut perm_p: Vec<usize> = (0..settings.n_pi).collect();
     let mut best = (f64::INFINITY, net.clone(), 0usize);
     let mut stop = "max_epochs";
@@ -614,7 +641,7 @@ pub fn train_model(
         shuffle(&mut perm_d, &mut rng);
         shuffle(&mut perm_p, &mut rng);
         for bi in 0..nb {
-            let (d0, d1) = (bi * settings.n_d / nb, (bi + 1) * settings.n_d / nb);
+            let (d0, d1) = (bi * n_d / nb, (bi + 1) * n_d / nb);
             let (p0, p1) = (bi * settings.n_pi / nb, (bi + 1) * settings.n_pi / nb);
             let items: Vec<Item> = perm_d[d0..d1]
                 .iter()
