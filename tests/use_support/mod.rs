@@ -1,0 +1,313 @@
+//! Synthetic certificates for the `use_*` tests and `examples/bench_use.rs`: the paper's 2-D
+//! system with `P = I`, a hand-made network `ω(x) = |x1| + |x2|` (a diamond level set) and uniform
+//! partitions. They are structurally valid but NOT meant to pass the checker: witnesses are the
+//! clipped linear feedback at the leaf centre, never proved.
+#![allow(dead_code)]
+
+use dosverify::schema::*;
+use serde_json::json;
+use std::collections::BTreeMap;
+
+pub const C1: f64 = 0.01;
+pub const C2: f64 = 0.04;
+pub const OMEGA1: f64 = 0.2;
+pub const OMEGA2: f64 = 0.8;
+pub const K: [f64; 2] = [-4.0, -6.0];
+
+pub fn paper_2d_spec() -> SystemSpec {
+    let text = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/examples/paper_2d.json"
+    ))
+    .expect("examples/paper_2d.json");
+    serde_json::from_str(&text).expect("paper_2d.json parses")
+}
+
+/// `ω(l, u) = |(l1+u1)/2| + |(l2+u2)/2|`, so `ω(x) = |x1| + |x2|`.
+pub fn diamond_network() -> MlpSpec {
+    let h = |i: usize, s: f64| {
+        let mut w = vec![0.0; 4];
+        w[i] = 0.5 * s;
+        w[i + 2] = 0.5 * s;
+        w
+    };
+    MlpSpec {
+        layers: vec![
+            LayerSpec {
+                weights: vec![h(0, 1.0), h(0, -1.0), h(1, 1.0), h(1, -1.0)],
+                biases: vec![0.0; 4],
+            },
+            LayerSpec {
+                weights: vec![vec![1.0; 4]],
+                biases: vec![0.0],
+            },
+        ],
+    }
+}
+
+/// A uniform bisection tree of `depth` levels (dimensions cycled), leaves from `leaf(box)`.
+pub fn uniform(
+    region: Vec<[f64; 2]>,
+    depth: usize,
+    leaf: &dyn Fn(&[[f64; 2]]) -> Leaf,
+) -> Partition {
+    fn rec(
+        b: &mut Vec<[f64; 2]>,
+        level: usize,
+        depth: usize,
+        leaf: &dyn Fn(&[[f64; 2]]) -> Leaf,
+        out: &mut Vec<Node>,
+    ) {
+        if level == depth {
+            out.push(Node::Leaf(leaf(b)));
+            return;
+        }
+        let d = level % b.len();
+        let [lo, hi] = b[d];
+        let mid = 0.5 * (lo + hi);
+        out.push(Node::Split(d));
+        b[d] = [lo, mid];
+        rec(b, level + 1, depth, leaf, out);
+        b[d] = [mid, hi];
+        rec(b, level + 1, depth, leaf, out);
+        b[d] = [lo, hi];
+    }
+    let mut nodes = Vec::new();
+    let mut b = region.clone();
+    rec(&mut b, 0, depth, leaf, &mut nodes);
+    Partition { region, nodes }
+}
+
+pub fn leaf(t: &str) -> Leaf {
+    Leaf {
+        t: t.into(),
+        u: None,
+        d: None,
+        m: None,
+        why: None,
+        x: None,
+    }
+}
+
+fn nu_range(b: &[[f64; 2]]) -> (f64, f64) {
+    let mut lo = 0.0;
+    let mut hi = 0.0;
+    for [a, c] in b {
+        let mn = if *a <= 0.0 && *c >= 0.0 {
+            0.0
+        } else {
+            a.abs().min(c.abs())
+        };
+        let mx = a.abs().max(c.abs());
+        lo += mn * mn;
+        hi += mx * mx;
+    }
+    (lo, hi)
+}
+
+fn omega_range(b: &[[f64; 2]]) -> (f64, f64) {
+    let mut lo = 0.0;
+    let mut hi = 0.0;
+    for [a, c] in b {
+        lo += if *a <= 0.0 && *c >= 0.0 {
+            0.0
+        } else {
+            a.abs().min(c.abs())
+        };
+        hi += a.abs().max(c.abs());
+    }
+    (lo, hi)
+}
+
+pub fn linear_witness(b: &[[f64; 2]]) -> Vec<f64> {
+    let c: Vec<f64> = b.iter().map(|[lo, hi]| 0.5 * (lo + hi)).collect();
+    vec![(K[0] * c[0] + K[1] * c[1]).clamp(-0.5, 0.5)]
+}
+
+/// Whether the synthetic C4 tree marks the leaf with box `b` as unknown (a corner patch).
+pub fn is_unknown_patch(b: &[[f64; 2]]) -> bool {
+    b[0][0] >= 0.25 && b[1][0] >= 0.25
+}
+
+/// The synthetic certificate; `depth` levels of uniform bisection for C2 and C4.
+pub fn synthetic_certificate(depth: usize) -> Certificate {
+    let spec = paper_2d_spec();
+    let x_region = spec.domain.clone();
+    let p = vec![vec![1.0, 0.0], vec![0.0, 1.0]];
+    let k = vec![K.to_vec()];
+    let baseline = BaselineSpec {
+        design: "lqr".into(),
+        p: p.clone(),
+        k: k.clone(),
+        c1: C1,
+        kappa: 0.01,
+        c2: C2,
+        delta_nu: 1e-4,
+        c2_grid: None,
+    };
+    let model = ModelFile {
+        format: "dosverify-model".into(),
+        schema_version: MODEL_SCHEMA_VERSION,
+        tool_version: "synthetic".into(),
+        system: spec,
+        alpha: AlphaSpec {
+            kind: "nu".into(),
+            scale: 1.0,
+        },
+        baseline,
+        embedding: "hyper-interval".into(),
+        network: diamond_network(),
+        training: json!({}),
+    };
+    let r2 = C2.sqrt() * 1.01;
+    let c2 = uniform(vec![[-r2, r2], [-r2, r2]], depth, &|b| {
+        let (lo, hi) = nu_range(b);
+        if lo > C2 || hi < C1 {
+            leaf("excluded")
+        } else {
+            Leaf {
+                u: Some(linear_witness(b)),
+                m: Some("ibp".into()),
+                ..leaf("proved")
+            }
+        }
+    });
+    let c4 = uniform(x_region.clone(), depth, &|b| {
+        let (lo, hi) = omega_range(b);
+        if lo > OMEGA2 || hi < OMEGA1 {
+            leaf("excluded")
+        } else if is_unknown_patch(b) {
+            Leaf {
+                why: Some("synthetic: bound too loose".into()),
+                ..leaf("unknown")
+            }
+        } else {
+            Leaf {
+                u: Some(linear_witness(b)),
+                d: Some(hi <= OMEGA2),
+                m: Some("crown".into()),
+                ..leaf("proved")
+            }
+        }
+    });
+    let c1 = C1Proof {
+        local_radius: vec![0.1, 0.1],
+        partition: Partition {
+            region: vec![[-0.11, 0.11], [-0.11, 0.11]],
+            nodes: vec![Node::Leaf(leaf("local"))],
+        },
+    };
+    let c3 = Partition {
+        region: x_region.clone(),
+        nodes: vec![Node::Leaf(leaf("excluded"))],
+    };
+    let count = |p: &Partition| {
+        let mut c = BTreeMap::<String, u64>::new();
+        for nd in &p.nodes {
+            if let Node::Leaf(l) = nd {
+                *c.entry(l.t.clone()).or_default() += 1;
+            }
+        }
+        c
+    };
+    let mut conds = BTreeMap::new();
+    for (name, p, target) in [
+        ("c1", &c1.partition, C1),
+        ("c2", &c2, C2),
+        ("c3", &c3, OMEGA1),
+        ("c4", &c4, OMEGA2),
+    ] {
+        let c = count(p);
+        let g = |k: &str| c.get(k).copied().unwrap_or(0);
+        conds.insert(
+            name.to_string(),
+            ConditionSummary {
+                status: if g("refuted") > 0 {
+                    "refuted"
+                } else if g("unknown") > 0 {
+                    "partial"
+                } else {
+                    "proved"
+                }
+                .into(),
+                proved: g("proved") + g("local"),
+                excluded: g("excluded"),
+                unknown: g("unknown"),
+                refuted: g("refuted"),
+                target_level: target,
+                certified_level: target,
+            },
+        );
+    }
+    // Sum of the areas of C4 leaves marked d, over vol(X) = 4.
+    let mut cert_vol = 0.0;
+    for (b, l) in leaf_boxes(&c4) {
+        if l.d == Some(true) {
+            cert_vol += (b[0][1] - b[0][0]) * (b[1][1] - b[1][0]);
+        }
+    }
+    Certificate {
+        format: "dosverify-certificate".into(),
+        schema_version: CERT_SCHEMA_VERSION,
+        tool_version: "synthetic".into(),
+        model_sha256: "0".repeat(64),
+        model,
+        settings: json!({}),
+        theorem: Theorem {
+            x_eq: vec![0.0, 0.0],
+            u_eq: vec![0.0],
+            p,
+            k,
+            c1: C1,
+            kappa: 0.01,
+            c2: C2,
+            delta_nu: 1e-4,
+            omega1: OMEGA1,
+            omega2: OMEGA2,
+            delta_omega: 1e-3,
+        },
+        conditions: Conditions { c1, c2, c3, c4 },
+        summary: Summary {
+            omega1: OMEGA1,
+            omega2: OMEGA2,
+            c1: C1,
+            c2: C2,
+            certified_volume_fraction: cert_vol / 4.0,
+            estimated_volume_fraction: 0.32,
+            ellipsoid_volume_fraction: std::f64::consts::PI * C2 / 4.0,
+            conditions: conds,
+        },
+    }
+}
+
+/// Leaves of a partition with their boxes (independent re-implementation for tests).
+pub fn leaf_boxes(p: &Partition) -> Vec<(Vec<[f64; 2]>, Leaf)> {
+    fn rec(
+        nodes: &[Node],
+        pos: &mut usize,
+        b: &mut Vec<[f64; 2]>,
+        out: &mut Vec<(Vec<[f64; 2]>, Leaf)>,
+    ) {
+        match &nodes[*pos] {
+            Node::Leaf(l) => {
+                *pos += 1;
+                out.push((b.clone(), l.clone()));
+            }
+            Node::Split(d) => {
+                let d = *d;
+                *pos += 1;
+                let [lo, hi] = b[d];
+                let mid = 0.5 * (lo + hi);
+                b[d] = [lo, mid];
+                rec(nodes, pos, b, out);
+                b[d] = [mid, hi];
+                rec(nodes, pos, b, out);
+                b[d] = [lo, hi];
+            }
+        }
+    }
+    let mut out = Vec::new();
+    let mut b = p.region.clone();
+    rec(&p.nodes, &mut 0, &mut b, &mut out);
+    out
+}
