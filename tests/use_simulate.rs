@@ -1,0 +1,159 @@
+//! Closed-loop simulation: trajectories, checks, sampling in D, CSV and the command's errors.
+
+mod use_support;
+
+use dosverify::controller::{Controller, Mode};
+use dosverify::simulate::*;
+use use_support::*;
+
+fn ctrl() -> Controller {
+    Controller::from_certificate(&synthetic_certificate(8)).unwrap()
+}
+
+#[test]
+fn linear_region_converges_and_counts_modes() {
+    let c = ctrl();
+    let t = simulate_one(&c, &[0.05, 0.05], 200, Policy::Certified, 1e-6);
+    assert!(t.ok(), "{t:?}");
+    assert_eq!(t.states.len(), 201);
+    assert_eq!(t.inputs.len(), 200);
+    assert_eq!(t.mode_count(Mode::Linear), 200);
+    assert_eq!(t.steps_to_ec1, Some(0));
+    // ν decreases along the linear closed loop near x*.
+    let nus: Vec<f64> = t.states.iter().map(|x| c.nu(x)).collect();
+    assert!(nus[50] < nus[0] && nus[200] < 1e-12);
+}
+
+#[test]
+fn annulus_start_uses_the_c2_witness_first() {
+    let c = ctrl();
+    let t = simulate_one(&c, &[0.15, 0.05], 300, Policy::Certified, 1e-6);
+    assert_eq!(t.modes[0], Some(Mode::EllipsoidWitness));
+    assert!(t.ok(), "{:?}", t.error);
+    assert!(t.steps_to_ec1.unwrap() >= 1);
+}
+
+#[test]
+fn outside_d_stops_with_a_reason() {
+    let c = ctrl();
+    let t = simulate_one(&c, &[0.6, 0.5], 10, Policy::Certified, 1e-3);
+    assert_eq!(t.inputs.len(), 0);
+    assert!(!t.converged);
+    assert!(t
+        .error
+        .as_deref()
+        .unwrap()
+        .contains("outside the certified set"));
+}
+
+#[test]
+fn sampling_is_deterministic_and_in_d() {
+    let c = ctrl();
+    let a = sample_initial_states(&c, 16, 7, 10_000);
+    let b = sample_initial_states(&c, 16, 7, 10_000);
+    let d = sample_initial_states(&c, 16, 8, 10_000);
+    assert_eq!(a.len(), 16);
+    assert_eq!(a, b);
+    assert_ne!(a, d);
+    for x in &a {
+        assert!(c.input(x).is_ok());
+    }
+    // Prefix property: sample i does not depend on how many are drawn.
+    assert_eq!(sample_initial_states(&c, 4, 7, 10_000), a[..4].to_vec());
+}
+
+#[test]
+fn csv_has_one_row_per_state() {
+    let c = ctrl();
+    let trajs = simulate_with(
+        &c,
+        &[vec![0.05, 0.0], vec![0.1, -0.1]],
+        5,
+        Policy::Certified,
+        1e-3,
+    );
+    let csv = to_csv(&c, &trajs);
+    let lines: Vec<&str> = csv.lines().collect();
+    assert_eq!(lines[0], "traj,k,x1,x2,u,mode,nu,omega");
+    assert_eq!(lines.len(), 1 + 2 * 6);
+    assert!(lines[1].starts_with("0,0,0.05,0,"));
+    assert!(lines[1].contains(",linear,"));
+    // Last state of a trajectory: no input, no mode.
+    let last: Vec<&str> = lines[6].split(',').collect();
+    assert_eq!(last.len(), 8);
+    assert_eq!((last[4], last[5]), ("", ""));
+    let tab = table(&trajs);
+    assert_eq!(tab.lines().count(), 3);
+}
+
+#[test]
+fn greedy_policy_runs_and_stays_in_u() {
+    let c = ctrl();
+    let t = simulate_one(&c, &[0.3, -0.2], 100, Policy::Greedy { grid: 21 }, 1e-3);
+    assert!(t.inputs_in_u);
+    assert!(t.modes.iter().all(|m| m.is_none()));
+    assert_eq!(t.inputs.len(), 100);
+}
+
+#[test]
+fn parse_state_errors() {
+    assert_eq!(parse_state("0.1, -0.2", 2).unwrap(), vec![0.1, -0.2]);
+    assert!(parse_state("0.1", 2).unwrap_err().contains("2 states"));
+    assert!(parse_state("a,b", 2).is_err());
+    assert!(parse_state("nan,0", 2).is_err());
+}
+
+fn bin() -> std::process::Command {
+    std::process::Command::new(env!("CARGO_BIN_EXE_dosverify"))
+}
+
+#[test]
+fn command_line_errors_exit_2() {
+    let dir = std::env::temp_dir().join(format!("use_sim_{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let cert = dir.join("cert.json");
+    std::fs::write(
+        &cert,
+        serde_json::to_string(&synthetic_certificate(6)).unwrap(),
+    )
+    .unwrap();
+    let run = |args: &[&str]| {
+        let o = bin().arg("simulate").args(args).output().unwrap();
+        (
+            o.status.code(),
+            String::from_utf8_lossy(&o.stderr).to_string(),
+            String::from_utf8_lossy(&o.stdout).to_string(),
+        )
+    };
+    let c = cert.to_str().unwrap();
+    let (code, err, _) = run(&[c, "--from", "0.1,0.2,0.3"]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("--from") && err.contains("2 states"), "{err}");
+    let (code, err, _) = run(&[c, "--steps", "0"]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("--steps"));
+    let (code, err, _) = run(&[dir.join("missing.json").to_str().unwrap()]);
+    assert_eq!(code, Some(2));
+    assert!(
+        err.contains("missing.json") && err.contains("cannot read"),
+        "{err}"
+    );
+    std::fs::write(dir.join("bad.json"), "{\"format\": 3}").unwrap();
+    let (code, err, _) = run(&[dir.join("bad.json").to_str().unwrap()]);
+    assert_eq!(code, Some(2), "{err}");
+    // A good run writes the CSV.
+    let csv = dir.join("t.csv");
+    let (code, err, out) = run(&[
+        c,
+        "--from",
+        "0.05,0.05",
+        "--steps",
+        "200",
+        "--csv",
+        csv.to_str().unwrap(),
+    ]);
+    assert_eq!(code, Some(0), "{err}");
+    assert!(out.contains("1/1 trajectories converged"), "{out}");
+    assert_eq!(std::fs::read_to_string(&csv).unwrap().lines().count(), 202);
+    std::fs::remove_dir_all(&dir).ok();
+}
