@@ -9,6 +9,14 @@ use dosverify::system::System;
 use std::path::Path;
 
 fn main() {
+    // `bench_use write-cert FILE DEPTH`: write the synthetic test certificate (for figures).
+    let args: Vec<String> = std::env::args().collect();
+    if args.len() >= 3 && args[1] == "write-cert" {
+        let depth = args.get(3).and_then(|d| d.parse().ok()).unwrap_or(10);
+        let cert = use_support::synthetic_certificate(depth);
+        std::fs::write(&args[2], serde_json::to_string(&cert).unwrap()).unwrap();
+        return;
+    }
     for (file, res) in [
         ("examples/paper_2d.json", vec![101, 201, 301, 601]),
         ("examples/paper_3d.json", vec![31, 61, 81]),
@@ -34,5 +42,4 @@ fn main() {
             );
         }
     }
-    let _ = use_support::synthetic_certificate;
 }

@@ -8,7 +8,7 @@ use dosverify::schema::*;
 use serde_json::json;
 use std::collections::BTreeMap;
 
-pub const C1: f64 = 0.01;
+pub const C1: f64 = 0.004;
 pub const C2: f64 = 0.04;
 pub const OMEGA1: f64 = 0.2;
 pub const OMEGA2: f64 = 0.8;
@@ -23,26 +23,30 @@ pub fn paper_2d_spec() -> SystemSpec {
     serde_json::from_str(&text).expect("paper_2d.json parses")
 }
 
-/// `ω(l, u) = |(l1+u1)/2| + |(l2+u2)/2|`, so `ω(x) = |x1| + |x2|`.
+/// `ω(l, u) = A·|s1| + B·|s2|` with `s1, s2` the averages of `(l+u)/2` along `(1, 1)` and
+/// `(1, −1)`, so `ω(x) = A|x1 + x2| + B|x1 − x2|`: a rhombus along the paper system's DOS band.
+pub const WA: f64 = 2.0;
+pub const WB: f64 = 0.6;
+
 pub fn diamond_network() -> MlpSpec {
-    let h = |i: usize, s: f64| {
-        let mut w = vec![0.0; 4];
-        w[i] = 0.5 * s;
-        w[i + 2] = 0.5 * s;
-        w
-    };
+    let h = |a: f64, b: f64| vec![0.5 * a, 0.5 * b, 0.5 * a, 0.5 * b];
     MlpSpec {
         layers: vec![
             LayerSpec {
-                weights: vec![h(0, 1.0), h(0, -1.0), h(1, 1.0), h(1, -1.0)],
+                weights: vec![h(1.0, 1.0), h(-1.0, -1.0), h(1.0, -1.0), h(-1.0, 1.0)],
                 biases: vec![0.0; 4],
             },
             LayerSpec {
-                weights: vec![vec![1.0; 4]],
+                weights: vec![vec![WA, WA, WB, WB]],
                 biases: vec![0.0],
             },
         ],
     }
+}
+
+/// `ω` of the synthetic network at a point.
+pub fn omega_of(x: &[f64]) -> f64 {
+    WA * (x[0] + x[1]).abs() + WB * (x[0] - x[1]).abs()
 }
 
 /// A uniform bisection tree of `depth` levels (dimensions cycled), leaves from `leaf(box)`.
@@ -106,17 +110,19 @@ fn nu_range(b: &[[f64; 2]]) -> (f64, f64) {
 }
 
 fn omega_range(b: &[[f64; 2]]) -> (f64, f64) {
-    let mut lo = 0.0;
-    let mut hi = 0.0;
-    for [a, c] in b {
-        lo += if *a <= 0.0 && *c >= 0.0 {
+    let r = |lo: f64, hi: f64| {
+        if lo <= 0.0 && hi >= 0.0 {
             0.0
         } else {
-            a.abs().min(c.abs())
-        };
-        hi += a.abs().max(c.abs());
-    }
-    (lo, hi)
+            lo.abs().min(hi.abs())
+        }
+    };
+    let (s_lo, s_hi) = (b[0][0] + b[1][0], b[0][1] + b[1][1]);
+    let (d_lo, d_hi) = (b[0][0] - b[1][1], b[0][1] - b[1][0]);
+    (
+        WA * r(s_lo, s_hi) + WB * r(d_lo, d_hi),
+        WA * s_lo.abs().max(s_hi.abs()) + WB * d_lo.abs().max(d_hi.abs()),
+    )
 }
 
 pub fn linear_witness(b: &[[f64; 2]]) -> Vec<f64> {
@@ -126,7 +132,7 @@ pub fn linear_witness(b: &[[f64; 2]]) -> Vec<f64> {
 
 /// Whether the synthetic C4 tree marks the leaf with box `b` as unknown (a corner patch).
 pub fn is_unknown_patch(b: &[[f64; 2]]) -> bool {
-    b[0][0] >= 0.25 && b[1][0] >= 0.25
+    b[0][0] >= 0.25 && b[1][1] <= -0.125 && b[1][0] >= -0.375
 }
 
 /// The synthetic certificate; `depth` levels of uniform bisection for C2 and C4.
