@@ -105,7 +105,7 @@ fn switching_rule_follows_the_levels() {
     assert_eq!(l.t, "proved");
     assert_eq!(Some(u), l.u, "box {b:?}");
     // ν > c2, ω ≤ ω2: C4 witness.
-    let x = [0.5, -0.2];
+    let x = [-0.4, 0.3];
     let (u, mode) = c.input(&x).unwrap();
     assert_eq!(mode, Mode::ValueWitness);
     assert!(u[0].abs() <= 0.5);
@@ -115,9 +115,10 @@ fn switching_rule_follows_the_levels() {
         other => panic!("expected OutsideD, got {other:?}"),
     }
     // In the unknown patch (ω ≤ ω2 but not proved): outside D, never an invented input.
-    assert!(is_unknown_patch(&[[0.3, 0.3], [0.3, 0.3]]));
+    assert!(is_unknown_patch(&[[0.3, 0.3], [-0.3, -0.3]]));
+    assert!(omega_of(&[0.3, -0.3]) < OMEGA2);
     assert!(matches!(
-        c.input(&[0.3, 0.3]),
+        c.input(&[0.3, -0.3]),
         Err(ControlError::OutsideD { .. })
     ));
     // Outside X and wrong dimension.
@@ -139,7 +140,7 @@ fn switching_rule_follows_the_levels() {
 fn omega_and_nu_evaluate_the_certificate_data() {
     let c = ctrl();
     for x in [[0.3, -0.4], [-0.9, 0.1], [0.0, 0.0]] {
-        assert!((c.omega(&x) - (x[0].abs() + x[1].abs())).abs() < 1e-15);
+        assert!((c.omega(&x) - omega_of(&x)).abs() < 1e-15);
         assert!((c.nu(&x) - (x[0] * x[0] + x[1] * x[1])).abs() < 1e-15);
     }
 }
