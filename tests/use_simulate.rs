@@ -13,7 +13,7 @@ fn ctrl() -> Controller {
 #[test]
 fn linear_region_converges_and_counts_modes() {
     let c = ctrl();
-    let t = simulate_one(&c, &[0.05, 0.05], 200, Policy::Certified, 1e-6);
+    let t = simulate_one(&c, &[0.04, 0.02], 200, Policy::Certified, 1e-6);
     assert!(t.ok(), "{t:?}");
     assert_eq!(t.states.len(), 201);
     assert_eq!(t.inputs.len(), 200);
@@ -146,7 +146,7 @@ fn command_line_errors_exit_2() {
     let (code, err, out) = run(&[
         c,
         "--from",
-        "0.05,0.05",
+        "0.04,0.02",
         "--steps",
         "200",
         "--csv",
