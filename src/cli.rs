@@ -34,7 +34,7 @@ pub enum Command {
     /// Write an audit report (HTML + Markdown + figures).
     Report(crate::report::ReportArgs),
     /// Everything: baseline, train, certify, check, simulate, report.
-    Run(RunArgs),
+    Run(crate::run::RunArgs),
 }
 
 #[derive(clap::Args, Debug)]
@@ -53,15 +53,6 @@ pub struct CheckArgs {
     /// Machine-readable output.
     #[arg(long)]
     pub json: bool,
-}
-
-#[derive(clap::Args, Debug)]
-pub struct RunArgs {
-    /// System description (JSON).
-    pub file: PathBuf,
-    /// Output directory.
-    #[arg(long, default_value = "out")]
-    pub out: PathBuf,
 }
 
 fn fmt_mat(m: &nalgebra::DMatrix<f64>) -> String {
@@ -168,10 +159,6 @@ fn run_check(_args: &CheckArgs) -> Result<(), CliError> {
     ))
 }
 
-fn run_run(_args: &RunArgs) -> Result<(), CliError> {
-    Err(CliError::Failed("`dosverify run` is not built yet".into()))
-}
-
 /// Run the parsed command; the caller maps the error to an exit code.
 pub fn dispatch(cli: &Cli) -> Result<(), CliError> {
     match &cli.command {
@@ -182,6 +169,6 @@ pub fn dispatch(cli: &Cli) -> Result<(), CliError> {
         Command::Check(a) => run_check(a),
         Command::Simulate(a) => crate::simulate::run(a),
         Command::Report(a) => crate::report::run(a),
-        Command::Run(a) => run_run(a),
+        Command::Run(a) => crate::run::run(a),
     }
 }

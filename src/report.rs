@@ -53,6 +53,10 @@ pub struct ReportOptions {
     pub timings: Option<Vec<(String, f64)>>,
     /// Result of the independent checker, if it was run: (accepted, message).
     pub check: Option<(bool, String)>,
+    /// Trajectories already simulated (by `run`); otherwise `samples` are drawn here.
+    pub trajectories: Option<Vec<Trajectory>>,
+    /// A reference estimate already computed (by `run`); otherwise computed here if asked.
+    pub reference_estimate: Option<ReferenceEstimate>,
 }
 
 impl Default for ReportOptions {
@@ -65,6 +69,8 @@ impl Default for ReportOptions {
             reference: true,
             timings: None,
             check: None,
+            trajectories: None,
+            reference_estimate: None,
         }
     }
 }
@@ -942,10 +948,17 @@ pub fn write_report(
     let spec = &sys.spec;
 
     // Evidence computed here.
-    let x0s = simulate::sample_initial_states(&ctrl, opts.samples, opts.seed, 100_000);
-    let trajs = simulate::simulate_with(&ctrl, &x0s, opts.steps, Policy::Certified, 1e-3);
+    let trajs = match &opts.trajectories {
+        Some(t) => t.clone(),
+        None => {
+            let x0s = simulate::sample_initial_states(&ctrl, opts.samples, opts.seed, 100_000);
+            simulate::simulate_with(&ctrl, &x0s, opts.steps, Policy::Certified, 1e-3)
+        }
+    };
     let traj_ok = trajs.iter().filter(|t| t.ok()).count();
-    let reference = if opts.reference && ctrl.n <= 3 {
+    let reference = if let Some(e) = &opts.reference_estimate {
+        Some(e.clone())
+    } else if opts.reference && ctrl.n <= 3 {
         match reference::estimate_for_controller(&ctrl, &ReferenceSettings::default()) {
             Ok(e) => Some(e),
             Err(e) => {
@@ -1435,6 +1448,8 @@ pub fn run(args: &ReportArgs) -> Result<(), CliError> {
         reference: !args.no_reference,
         timings,
         check: None,
+        trajectories: None,
+        reference_estimate: None,
     };
     let out = write_report(&cert, &args.out, &opts)?;
     for w in &out.warnings {

@@ -1,1 +1,284 @@
-//! placeholder
+//! `dosverify run`: the whole pipeline on one system file — baseline → train → certify → check →
+//! simulate → report — with progress, writing `DIR/baseline.json`, `DIR/model.json`,
+//! `DIR/cert.json`, `DIR/timings.json` and `DIR/report/`, and ending in a short summary.
+//! Guarantees: a stage that is not available fails the run with a message naming it (never a
+//! fake result); the summary's "certified" figure is the certificate's sound lower bound, and
+//! the run exits non-zero unless the independent checker accepted the certificate.
+
+use crate::controller::Controller;
+use crate::error::{CliError, InputError};
+use crate::reference::{self, ReferenceSettings};
+use crate::report::{self, ReportOptions};
+use crate::schema::{BaselineSpec, Certificate, ModelFile};
+use crate::simulate::{self, Policy};
+use crate::system::System;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+#[derive(clap::Args, Debug)]
+pub struct RunArgs {
+    /// System description (JSON).
+    pub file: PathBuf,
+    /// Output directory.
+    #[arg(long, default_value = "out")]
+    pub out: PathBuf,
+    /// Seed of every random choice (data, training, sampling, simulation).
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// No progress output (the summary is still printed).
+    #[arg(long)]
+    pub quiet: bool,
+    /// Start from this certificate instead of running baseline, train and certify.
+    #[arg(long, value_name = "CERT.json")]
+    pub cert: Option<PathBuf>,
+    /// Closed-loop trajectories sampled in D for the report.
+    #[arg(long, default_value_t = 8)]
+    pub samples: usize,
+    /// Steps per trajectory.
+    #[arg(long, default_value_t = 300)]
+    pub steps: usize,
+}
+
+/// TODO(merge): a stage whose implementation is not in this build. Fails at run time naming the
+/// function it needs; the intended body follows as tokens that are NOT compiled — at merge,
+/// replace the macro call by that body.
+macro_rules! todo_stage {
+    ($stage:literal, $needs:literal, [$($v:expr),*], $($body:tt)*) => {{
+        let _ = ($(&$v,)*);
+        let _ = stringify!($($body)*);
+        return Err(CliError::Failed(format!(
+            "stage `{}` is not wired into `dosverify run` in this build (needs `{}`)",
+            $stage, $needs
+        )));
+    }};
+}
+
+/// Baseline: `K`, `P`, certified `c1`, `c2`. Returns the spec and the JSON written to
+/// `baseline.json`.
+fn stage_baseline(
+    sys: &System,
+    quiet: bool,
+) -> Result<(BaselineSpec, serde_json::Value), CliError> {
+    todo_stage!("baseline", "crate::baseline::compute", [sys, quiet],
+        let settings = crate::baseline::BaselineSettings::from_system(sys)?;
+        let r = crate::baseline::compute(sys, &settings)?;
+        Ok((r.spec.clone(), serde_json::to_value(&r.spec)))
+    )
+}
+
+/// Data generation and training.
+fn stage_train(
+    sys: &System,
+    baseline: &BaselineSpec,
+    seed: u64,
+    quiet: bool,
+) -> Result<ModelFile, CliError> {
+    todo_stage!("train", "crate::train::train_model", [sys, baseline, seed, quiet],
+        let settings = crate::train::TrainSettings::from_system(sys)?;
+        crate::train::train_model(sys, baseline, &settings, seed, quiet)
+    )
+}
+
+/// Certification of C1–C4.
+fn stage_certify(model: &ModelFile, seed: u64, quiet: bool) -> Result<Certificate, CliError> {
+    todo_stage!("certify", "crate::certify::certify", [model, seed, quiet],
+        let (mut cs, bs) = crate::certify::settings_from_model(model, "model.json")?;
+        cs.seed = seed;
+        Ok(crate::certify::certify(model, &cs, &bs, quiet)?.cert)
+    )
+}
+
+/// The independent checker: (accepted, first failure or the theorem in words).
+fn stage_check(cert: &Certificate) -> Result<(bool, String), CliError> {
+    todo_stage!("check", "dosverify_check::verify::check", [cert],
+        let r = dosverify_check::verify::check(cert);
+        Ok((r.accepted, r.failure.clone().or(r.theorem.clone()).unwrap_or_default()))
+    )
+}
+
+fn write_json<T: serde::Serialize>(path: &Path, v: &T, pretty: bool) -> Result<(), CliError> {
+    let text = if pretty {
+        serde_json::to_string_pretty(v)
+    } else {
+        serde_json::to_string(v)
+    }
+    .map_err(|e| CliError::Failed(format!("cannot serialize {}: {e}", path.display())))?;
+    std::fs::write(path, text)
+        .map_err(|e| CliError::Failed(format!("cannot write {}: {e}", path.display())))
+}
+
+struct Progress {
+    quiet: bool,
+    total: usize,
+    k: usize,
+    timings: Vec<(String, f64)>,
+}
+
+impl Progress {
+    fn stage<T>(
+        &mut self,
+        name: &str,
+        f: impl FnOnce() -> Result<T, CliError>,
+    ) -> Result<T, CliError> {
+        self.k += 1;
+        if !self.quiet {
+            eprintln!("[{}/{}] {name} ...", self.k, self.total);
+        }
+        let t = Instant::now();
+        let r = f();
+        let s = t.elapsed().as_secs_f64();
+        if !self.quiet {
+            match &r {
+                Ok(_) => eprintln!("[{}/{}] {name} done in {s:.2} s", self.k, self.total),
+                Err(e) => eprintln!(
+                    "[{}/{}] {name} FAILED after {s:.2} s: {e}",
+                    self.k, self.total
+                ),
+            }
+        }
+        if r.is_ok() {
+            self.timings.push((name.to_string(), s));
+        }
+        r
+    }
+}
+
+pub fn run(args: &RunArgs) -> Result<(), CliError> {
+    let t_all = Instant::now();
+    let sys = System::load(&args.file)?;
+    if args.steps == 0 {
+        return Err(InputError::new("command line", "--steps", "must be at least 1").into());
+    }
+    std::fs::create_dir_all(&args.out)
+        .map_err(|e| CliError::Failed(format!("cannot create {}: {e}", args.out.display())))?;
+    let given = match &args.cert {
+        Some(p) => {
+            let c: Certificate = crate::error::read_json(p)?;
+            if c.model.system != sys.spec {
+                return Err(InputError::new(
+                    p.display().to_string(),
+                    "model.system",
+                    format!("the certificate is not for the system in {}", sys.file),
+                )
+                .into());
+            }
+            Some(c)
+        }
+        None => None,
+    };
+    let mut pg = Progress {
+        quiet: args.quiet,
+        total: if given.is_some() { 3 } else { 6 },
+        k: 0,
+        timings: Vec::new(),
+    };
+    let cert_path = args.out.join("cert.json");
+    let cert = match given {
+        Some(c) => {
+            write_json(&cert_path, &c, false)?;
+            c
+        }
+        None => {
+            let (spec, bjson) = pg.stage("baseline", || stage_baseline(&sys, args.quiet))?;
+            write_json(&args.out.join("baseline.json"), &bjson, true)?;
+            let model = pg.stage("train", || stage_train(&sys, &spec, args.seed, args.quiet))?;
+            write_json(&args.out.join("model.json"), &model, false)?;
+            let cert = pg.stage("certify", || stage_certify(&model, args.seed, args.quiet))?;
+            write_json(&cert_path, &cert, false)?;
+            cert
+        }
+    };
+    let check = match pg.stage("check", || stage_check(&cert)) {
+        Ok(r) => Ok(r),
+        Err(e) => Err(e.to_string()),
+    };
+    let ctrl = Controller::from_certificate_named(&cert, &cert_path.display().to_string())?;
+    let (trajs, refest) = pg.stage("simulate", || {
+        let x0s = simulate::sample_initial_states(&ctrl, args.samples, args.seed, 100_000);
+        let trajs = simulate::simulate_with(&ctrl, &x0s, args.steps, Policy::Certified, 1e-3);
+        let refest = if ctrl.n <= 3 {
+            reference::estimate_for_controller(&ctrl, &ReferenceSettings::default()).ok()
+        } else {
+            None
+        };
+        Ok((trajs, refest))
+    })?;
+    let report_dir = args.out.join("report");
+    let opts = ReportOptions {
+        cert_name: cert_path.display().to_string(),
+        samples: args.samples,
+        steps: args.steps,
+        seed: args.seed,
+        reference: refest.is_some(),
+        timings: Some(pg.timings.clone()),
+        check: check.as_ref().ok().cloned(),
+        trajectories: Some(trajs),
+        reference_estimate: refest,
+    };
+    let out = pg.stage("report", || report::write_report(&cert, &report_dir, &opts))?;
+    pg.timings
+        .push(("total".into(), t_all.elapsed().as_secs_f64()));
+    let timings: serde_json::Map<String, serde_json::Value> = pg
+        .timings
+        .iter()
+        .map(|(k, v)| (k.clone(), serde_json::json!(v)))
+        .collect();
+    write_json(&args.out.join("timings.json"), &timings, true)?;
+
+    // Summary.
+    let sm = &cert.summary;
+    println!("dosverify run: {} ({})", sys.spec.name, sys.file);
+    println!(
+        "  certified D       {:.2} % of X (sound lower bound; ω2 = {}, c2 = {})",
+        100.0 * sm.certified_volume_fraction,
+        report::num(sm.omega2),
+        report::num(sm.c2)
+    );
+    println!(
+        "  ellipsoid E_c2    {:.2} % of X",
+        100.0 * sm.ellipsoid_volume_fraction
+    );
+    if let (Some(f), Some(c)) = (out.reference_fraction, out.reference_covered) {
+        println!(
+            "  reference DOS     {:.2} % of X (grid estimate, non-formal); D covers {:.1} % of it",
+            100.0 * f,
+            100.0 * c
+        );
+    }
+    let conds: Vec<String> = sm
+        .conditions
+        .iter()
+        .map(|(k, v)| format!("{} {}", k.to_uppercase(), v.status))
+        .collect();
+    println!("  conditions        {}", conds.join(", "));
+    match &check {
+        Ok((true, _)) => println!("  checker           ACCEPTED"),
+        Ok((false, m)) => println!("  checker           REJECTED: {m}"),
+        Err(e) => println!("  checker           NOT RUN: {e}"),
+    }
+    println!(
+        "  simulation        {}/{} trajectories from D converged, inputs in U, states in X",
+        out.trajectories_ok, out.trajectories
+    );
+    let t: Vec<String> = pg
+        .timings
+        .iter()
+        .map(|(k, v)| format!("{k} {v:.1} s"))
+        .collect();
+    println!("  timings           {}", t.join(", "));
+    println!("  report            {}", out.html.display());
+    for w in &out.warnings {
+        eprintln!("warning: {w}");
+    }
+    match check {
+        Ok((true, _)) => Ok(()),
+        Ok((false, m)) => Err(CliError::Failed(format!(
+            "the independent checker rejected {}: {m}",
+            cert_path.display()
+        ))),
+        Err(e) => Err(CliError::Failed(format!(
+            "{} was not checked: {e}",
+            cert_path.display()
+        ))),
+    }
+}

@@ -1,0 +1,117 @@
+//! `dosverify run`: bad input exits 2; starting from a certificate runs check → simulate →
+//! report and writes every file; a run never exits 0 unless the checker accepted.
+
+mod use_support;
+
+use std::process::Command;
+
+fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_dosverify"))
+}
+
+fn tmp(name: &str) -> std::path::PathBuf {
+    let d = std::env::temp_dir().join(format!("use_run_{}_{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+const SYS: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/examples/paper_2d.json");
+
+#[test]
+fn bad_inputs_exit_2() {
+    let d = tmp("bad");
+    let o = bin()
+        .args(["run", d.join("none.json").to_str().unwrap(), "--out"])
+        .arg(d.join("o"))
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("none.json"));
+    // A certificate for another system.
+    let mut cert = use_support::synthetic_certificate(4);
+    cert.model.system.name = "other".into();
+    std::fs::write(d.join("c.json"), serde_json::to_string(&cert).unwrap()).unwrap();
+    let o = bin()
+        .args(["run", SYS, "--out"])
+        .arg(d.join("o"))
+        .arg("--cert")
+        .arg(d.join("c.json"))
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("model.system") && err.contains("not for the system"),
+        "{err}"
+    );
+    let o = bin()
+        .args(["run", SYS, "--steps", "0", "--out"])
+        .arg(d.join("o"))
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    std::fs::remove_dir_all(&d).ok();
+}
+
+#[test]
+fn from_a_certificate_writes_the_report_and_summary() {
+    let d = tmp("cert");
+    let c = d.join("in.json");
+    std::fs::write(
+        &c,
+        serde_json::to_string(&use_support::synthetic_certificate(6)).unwrap(),
+    )
+    .unwrap();
+    let out = d.join("out");
+    let o = bin()
+        .args([
+            "run",
+            SYS,
+            "--quiet",
+            "--samples",
+            "3",
+            "--steps",
+            "100",
+            "--out",
+        ])
+        .arg(&out)
+        .arg("--cert")
+        .arg(&c)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    // The synthetic certificate is not checkable (checker not wired here, or rejects it after
+    // merge): either way the run must not report success.
+    assert_eq!(o.status.code(), Some(1), "{stdout}\n{stderr}");
+    assert!(!stderr.contains("[1/"), "--quiet hides progress: {stderr}");
+    for s in [
+        "certified D",
+        "reference DOS",
+        "checker",
+        "timings",
+        "report.html",
+    ] {
+        assert!(stdout.contains(s), "missing {s}: {stdout}");
+    }
+    assert!(!stdout.contains("ACCEPTED"), "{stdout}");
+    for f in [
+        "cert.json",
+        "timings.json",
+        "report/report.html",
+        "report/report.md",
+        "report/figures/dos.png",
+    ] {
+        assert!(out.join(f).exists(), "{f}");
+    }
+    let md = std::fs::read_to_string(out.join("report/report.md")).unwrap();
+    assert!(
+        md.contains("## Timings") && md.contains("| simulate |"),
+        "run passes timings"
+    );
+    let t: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("timings.json")).unwrap()).unwrap();
+    assert!(t["total"].as_f64().unwrap() > 0.0);
+    std::fs::remove_dir_all(&d).ok();
+}
