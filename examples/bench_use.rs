@@ -13,7 +13,11 @@ fn main() {
     let args: Vec<String> = std::env::args().collect();
     if args.len() >= 3 && args[1] == "write-cert" {
         let depth = args.get(3).and_then(|d| d.parse().ok()).unwrap_or(10);
-        let cert = use_support::synthetic_certificate(depth);
+        let cert = if args.get(4).map(|s| s.as_str()) == Some("3d") {
+            use_support::synthetic_certificate_3d(depth)
+        } else {
+            use_support::synthetic_certificate(depth)
+        };
         std::fs::write(&args[2], serde_json::to_string(&cert).unwrap()).unwrap();
         return;
     }

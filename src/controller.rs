@@ -470,14 +470,17 @@ impl Controller {
     /// `ν(x) = (x−x*)ᵀP(x−x*)` in f64.
     pub fn nu(&self, x: &[f64]) -> f64 {
         let n = self.n;
-        let mut s = 0.0;
-        for i in 0..n {
-            let ei = x[i] - self.x_eq[i];
-            for j in 0..n {
-                s += ei * self.p[i * n + j] * (x[j] - self.x_eq[j]);
-            }
-        }
-        s
+        let e: Vec<f64> = x.iter().zip(&self.x_eq).map(|(a, b)| a - b).collect();
+        e.iter()
+            .enumerate()
+            .map(|(i, ei)| {
+                ei * self.p[i * n..(i + 1) * n]
+                    .iter()
+                    .zip(&e)
+                    .map(|(p, ej)| p * ej)
+                    .sum::<f64>()
+            })
+            .sum()
     }
 
     /// `ω(x) = ω̃(x, x)` in f64.

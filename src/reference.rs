@@ -59,11 +59,11 @@ impl ReferenceEstimate {
     pub fn cell_of(&self, x: &[f64]) -> Option<usize> {
         let mut idx = 0;
         let mut stride = 1;
-        for d in 0..self.cells.len() {
-            if !(x[d] >= self.lo[d] && x[d] <= self.hi[d]) {
+        for (d, &v) in x.iter().enumerate().take(self.cells.len()) {
+            if !(v >= self.lo[d] && v <= self.hi[d]) {
                 return None;
             }
-            let i = (((x[d] - self.lo[d]) / self.width(d)) as usize).min(self.cells[d] - 1);
+            let i = (((v - self.lo[d]) / self.width(d)) as usize).min(self.cells[d] - 1);
             idx += i * stride;
             stride *= self.cells[d];
         }
@@ -139,7 +139,12 @@ pub fn estimate<F: Fn(&[f64]) -> bool + Sync>(
         volume_fraction: 0.0,
         max_depth: 0,
     };
-    if est.lo.iter().zip(&est.hi).any(|(a, b)| !(a < b)) {
+    if est
+        .lo
+        .iter()
+        .zip(&est.hi)
+        .any(|(a, b)| a >= b || a.is_nan() || b.is_nan())
+    {
         return Err("the domain X has an empty interior".into());
     }
     let total = est.total_cells();

@@ -458,10 +458,11 @@ fn build_panels(
             .into_iter()
             .filter(|(b, l)| {
                 unproved(l)
-                    && fixed
-                        .iter()
-                        .enumerate()
-                        .all(|(k, v)| b[k + 2][0] <= *v && *v <= b[k + 2][1])
+                    && fixed.iter().enumerate().all(|(k, v)| {
+                        let [lo, hi] = b[k + 2];
+                        // (lo, hi], as `find` picks the lower leaf on a split plane.
+                        (lo < *v || lo == dom[k + 2].lo) && *v <= hi
+                    })
             })
             .map(|(b, l)| {
                 (
@@ -705,6 +706,74 @@ where
     Ok(())
 }
 
+enum Swatch {
+    Fill(RGBColor),
+    Line(RGBAColor, u32),
+}
+
+/// The legend as a strip under the panels (a legend inside would hide part of the sets).
+fn draw_legend<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    panels: &[Panel],
+) -> Result<(), DynErr>
+where
+    DB::ErrorType: 'static,
+{
+    let has = |k: u8| panels.iter().any(|p| p.shade.iter().any(|r| r.4 == k));
+    let mut items: Vec<(Swatch, &str)> = Vec::new();
+    for (k, c, l) in [
+        (1u8, PROVED_D, "proved C4 leaf, ω ≤ ω2 proved (in D)"),
+        (2, PROVED, "proved C4 leaf, partly ω > ω2"),
+        (5, INNER, "proved C1/C2 leaf (in E_c2)"),
+        (3, UNKNOWN, "unknown C4 leaf"),
+        (4, REFUTED, "refuted C4 leaf"),
+    ] {
+        if has(k) {
+            items.push((Swatch::Fill(c), l));
+        }
+    }
+    items.push((
+        Swatch::Line(BLACK.to_rgba(), 3),
+        "neural estimate boundary ω = ω2",
+    ));
+    items.push((Swatch::Line(ELLC.to_rgba(), 3), "ellipsoid E_c2"));
+    items.push((Swatch::Line(ELLC.mix(0.6), 1), "ellipsoid E_c1"));
+    if panels.iter().any(|p| !p.reference.is_empty()) {
+        items.push((
+            Swatch::Line(REFC.to_rgba(), 3),
+            "reference DOS estimate (grid, non-formal)",
+        ));
+    }
+    if panels.iter().any(|p| !p.trajs.is_empty()) {
+        items.push((Swatch::Line(TRAJC.to_rgba(), 1), "closed-loop trajectories"));
+    }
+    let font: TextStyle = ("sans-serif", 15).into_font().into();
+    let (w, _) = area.dim_in_pixel();
+    let (mut x, mut y) = (60i32, 8i32);
+    for (sw, label) in items {
+        let (tw, _) = area.estimate_text_size(label, &font)?;
+        let need = 22 + tw as i32 + 28;
+        if x + need > w as i32 && x > 60 {
+            x = 60;
+            y += 24;
+        }
+        match sw {
+            Swatch::Fill(c) => {
+                area.draw(&Rectangle::new([(x, y + 2), (x + 16, y + 14)], c.filled()))?;
+            }
+            Swatch::Line(c, wd) => {
+                area.draw(&PathElement::new(
+                    vec![(x, y + 8), (x + 16, y + 8)],
+                    ShapeStyle::from(&c).stroke_width(wd),
+                ))?;
+            }
+        }
+        area.draw(&Text::new(label.to_string(), (x + 22, y), font.clone()))?;
+        x += need;
+    }
+    Ok(())
+}
+
 fn draw_dos<DB: DrawingBackend>(
     root: DrawingArea<DB, Shift>,
     panels: &[Panel],
@@ -713,10 +782,15 @@ where
     DB::ErrorType: 'static,
 {
     root.fill(&WHITE)?;
-    let areas = root.split_evenly((1, panels.len().max(1)));
-    for (i, (a, p)) in areas.iter().zip(panels).enumerate() {
-        draw_panel(a, p, i == 0)?;
+    let (_, h) = root.dim_in_pixel();
+    // One narrow panel needs three legend rows, a row of panels one or two.
+    let strip = if panels.len() == 1 { 84 } else { 60 };
+    let (top, bottom) = root.split_vertically(h.saturating_sub(strip));
+    let areas = top.split_evenly((1, panels.len().max(1)));
+    for (a, p) in areas.iter().zip(panels) {
+        draw_panel(a, p, false)?;
     }
+    draw_legend(&bottom, panels)?;
     root.present()?;
     Ok(())
 }
@@ -1301,7 +1375,8 @@ pub fn write_report(
     let panels = build_panels(&ctrl, &indices[0].1, reference.as_ref(), &trajs);
     if !panels.is_empty() {
         let w = 720 * panels.len() as u32;
-        let svg = figure!(figdir, "dos", (w, 680), files, warnings, |root| draw_dos(
+        let hgt = if panels.len() == 1 { 764 } else { 740 };
+        let svg = figure!(figdir, "dos", (w, hgt), files, warnings, |root| draw_dos(
             root, &panels
         ));
         let what = if ctrl.n == 2 {

@@ -317,3 +317,120 @@ pub fn leaf_boxes(p: &Partition) -> Vec<(Vec<[f64; 2]>, Leaf)> {
     rec(&p.nodes, &mut 0, &mut b, &mut out);
     out
 }
+
+/// A 3-D synthetic certificate for the paper's 3-D system: `P = I`, `ω(x) = |x1|+|x2|+|x3|`,
+/// uniform partitions of `depth` levels; witnesses are clipped linear feedback (not proved).
+pub fn synthetic_certificate_3d(depth: usize) -> Certificate {
+    let text = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/examples/paper_3d.json"
+    ))
+    .unwrap();
+    let spec: SystemSpec = serde_json::from_str(&text).unwrap();
+    let k3 = [-3.0, -6.0, -5.0];
+    let (c1, c2, w1, w2): (f64, f64, f64, f64) = (0.004, 0.03, 0.25, 1.2);
+    let mut cert = synthetic_certificate(2);
+    let x_region = spec.domain.clone();
+    cert.model.system = spec;
+    let eye: Vec<Vec<f64>> = (0..3)
+        .map(|i| (0..3).map(|j| if i == j { 1.0 } else { 0.0 }).collect())
+        .collect();
+    cert.model.baseline.p = eye.clone();
+    cert.model.baseline.k = vec![k3.to_vec()];
+    cert.model.network = MlpSpec {
+        layers: vec![
+            LayerSpec {
+                weights: (0..6)
+                    .map(|h| {
+                        let mut w = vec![0.0; 6];
+                        let s = if h % 2 == 0 { 0.5 } else { -0.5 };
+                        w[h / 2] = s;
+                        w[h / 2 + 3] = s;
+                        w
+                    })
+                    .collect(),
+                biases: vec![0.0; 6],
+            },
+            LayerSpec {
+                weights: vec![vec![1.0; 6]],
+                biases: vec![0.0],
+            },
+        ],
+    };
+    let wit = |b: &[[f64; 2]]| {
+        let u: f64 = b
+            .iter()
+            .zip(&k3)
+            .map(|([lo, hi], k)| k * 0.5 * (lo + hi))
+            .sum();
+        vec![u.clamp(-1.0, 1.0)]
+    };
+    let l1 = |b: &[[f64; 2]]| {
+        let mut lo = 0.0;
+        let mut hi = 0.0;
+        for [a, c] in b {
+            lo += if *a <= 0.0 && *c >= 0.0 {
+                0.0
+            } else {
+                a.abs().min(c.abs())
+            };
+            hi += a.abs().max(c.abs());
+        }
+        (lo, hi)
+    };
+    let r2 = c2.sqrt() * 1.01;
+    cert.conditions.c2 = uniform(vec![[-r2, r2]; 3], depth, &|b| {
+        let (lo, hi) = nu_range(b);
+        if lo > c2 || hi < c1 {
+            leaf("excluded")
+        } else {
+            Leaf {
+                u: Some(wit(b)),
+                ..leaf("proved")
+            }
+        }
+    });
+    cert.conditions.c4 = uniform(x_region.clone(), depth, &|b| {
+        let (lo, hi) = l1(b);
+        if lo > w2 || hi < w1 {
+            leaf("excluded")
+        } else if b[0][0] >= 0.25 && b[1][0] >= 0.0 {
+            Leaf {
+                why: Some("synthetic: time limit".into()),
+                ..leaf("unknown")
+            }
+        } else {
+            Leaf {
+                u: Some(wit(b)),
+                d: Some(hi <= w2),
+                ..leaf("proved")
+            }
+        }
+    });
+    cert.conditions.c1 = C1Proof {
+        local_radius: vec![0.06; 3],
+        partition: Partition {
+            region: vec![[-0.07, 0.07]; 3],
+            nodes: vec![Node::Leaf(leaf("local"))],
+        },
+    };
+    cert.conditions.c3 = Partition {
+        region: x_region,
+        nodes: vec![Node::Leaf(leaf("excluded"))],
+    };
+    let th = &mut cert.theorem;
+    th.x_eq = vec![0.0; 3];
+    th.p = eye;
+    th.k = vec![k3.to_vec()];
+    (th.c1, th.c2, th.omega1, th.omega2) = (c1, c2, w1, w2);
+    let s = &mut cert.summary;
+    (s.c1, s.c2, s.omega1, s.omega2) = (c1, c2, w1, w2);
+    let mut v = 0.0;
+    for (b, l) in leaf_boxes(&cert.conditions.c4) {
+        if l.d == Some(true) {
+            v += b.iter().map(|[lo, hi]| hi - lo).product::<f64>();
+        }
+    }
+    cert.summary.certified_volume_fraction = v / 8.0;
+    cert
+}
