@@ -140,3 +140,26 @@ fn command_errors_exit_2() {
     assert!(err.contains("t.json") && err.contains("train"), "{err}");
     std::fs::remove_dir_all(&dir).ok();
 }
+
+#[test]
+fn three_dimensional_report_draws_sections() {
+    let dir = tmp("3d");
+    let cert = synthetic_certificate_3d(9);
+    let opts = ReportOptions {
+        samples: 2,
+        steps: 50,
+        ..Default::default()
+    };
+    let out = write_report(&cert, &dir, &opts).unwrap();
+    assert!(out.warnings.is_empty(), "{:?}", out.warnings);
+    let svg = std::fs::read_to_string(dir.join("figures/dos.svg")).unwrap();
+    for s in ["Section x3 = -0.5", "Section x3 = 0", "Section x3 = 0.5"] {
+        assert!(svg.contains(s), "missing {s}");
+    }
+    let md = std::fs::read_to_string(&out.markdown).unwrap();
+    assert!(md.contains("sections of the state space (x3 fixed)"));
+    assert!(md.contains("synthetic: time limit"));
+    let f = out.reference_fraction.unwrap();
+    assert!(f > 0.3 && f < 0.9, "{f}");
+    std::fs::remove_dir_all(&dir).ok();
+}
