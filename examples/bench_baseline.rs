@@ -12,8 +12,10 @@ fn main() {
         "vol_c1", "vol_c2", "C1 lvs", "C2 lvs"
     );
     for name in ["paper_2d", "paper_3d"] {
-        let sys = System::load(std::path::Path::new(&format!("{root}/examples/{name}.json")))
-            .expect("system");
+        let sys = System::load(std::path::Path::new(&format!(
+            "{root}/examples/{name}.json"
+        )))
+        .expect("system");
         for design in [Design::Sdp, Design::Lqr] {
             let mut s = BaselineSettings::from_system(&sys).expect("settings");
             s.design = design;

@@ -146,7 +146,11 @@ fn families(sys: &System, npts: usize, near: bool) {
         "{}: {} points{}, reference = per-step min over all families at N_traj = {}",
         sys.spec.name,
         pts.len(),
-        if near { " near x* (x* + 0.1(X - x*))" } else { " uniform in X" },
+        if near {
+            " near x* (x* + 0.1(X - x*))"
+        } else {
+            " uniform in X"
+        },
         10 * base.n_traj
     );
     println!("| family | N_traj | RMSE vs reference | mean bias | max error | mean W |");
@@ -200,7 +204,10 @@ fn main() {
     let files: Vec<String> = if args.len() > 1 {
         args[1..].to_vec()
     } else {
-        vec!["examples/paper_2d.json".into(), "examples/paper_3d.json".into()]
+        vec![
+            "examples/paper_2d.json".into(),
+            "examples/paper_3d.json".into(),
+        ]
     };
     for f in &files {
         let sys = System::load(Path::new(f)).unwrap_or_else(|e| panic!("{e}"));

@@ -367,9 +367,8 @@ impl<'a> Simulator<'a> {
                         rng.fill(&mut b.rand[..nr]);
                         for j in 0..m {
                             let (lo, hi) = (self.lo[j], self.hi[j]);
-                            for (u, &r) in b.us[j * len..(j + 1) * len]
-                                .iter_mut()
-                                .zip(&b.rand[..len])
+                            for (u, &r) in
+                                b.us[j * len..(j + 1) * len].iter_mut().zip(&b.rand[..len])
                             {
                                 if step == 0 || r < thresh {
                                     *u = if (r >> (j % 31)) & 1 == 0 { lo } else { hi };
@@ -392,7 +391,12 @@ impl<'a> Simulator<'a> {
                     // (`nu` is +inf for frozen trajectories.)
                     // Only trajectories with index ≡ 1 mod 3 hand over; the others keep exploring
                     // (the per-step minimum takes the best of the three sub-families).
-                    for (fb, &v) in b.feedback[..len].iter_mut().zip(&b.nu[..len]).skip(1).step_by(3) {
+                    for (fb, &v) in b.feedback[..len]
+                        .iter_mut()
+                        .zip(&b.nu[..len])
+                        .skip(1)
+                        .step_by(3)
+                    {
                         *fb |= v <= self.c1;
                     }
                     for j in 0..m {
@@ -400,7 +404,8 @@ impl<'a> Simulator<'a> {
                         b.acc[..len].fill(self.sys.u_eq[j]);
                         for i in 0..n {
                             let kji = self.k[j * n + i];
-                            for (a, &e) in b.acc[..len].iter_mut().zip(&b.e[i * len..(i + 1) * len]) {
+                            for (a, &e) in b.acc[..len].iter_mut().zip(&b.e[i * len..(i + 1) * len])
+                            {
                                 *a += kji * e;
                             }
                         }
@@ -454,7 +459,9 @@ impl<'a> Simulator<'a> {
                 }
                 // Lane-wise minimum (vectorizes; min is exact, so the order does not matter).
                 let mut lanes = [f64::INFINITY; 8];
-                let mut it = b.acc[..len].chunks_exact(8).zip(b.pen[..len].chunks_exact(8));
+                let mut it = b.acc[..len]
+                    .chunks_exact(8)
+                    .zip(b.pen[..len].chunks_exact(8));
                 for (a, p) in &mut it {
                     for k in 0..8 {
                         let v = a[k] + p[k];

@@ -935,6 +935,8 @@ where
         chart
             .configure_mesh()
             .x_label_formatter(&|v| format!("{v:.0}"))
+            // `+ 0.0` turns a rounded −0 into 0 so the axis never shows "-0.0".
+            .y_label_formatter(&|v| format!("{:.1}", (v * 10.0).round() / 10.0 + 0.0))
             .x_desc("step k")
             .y_desc(ctrl.system.spec.inputs[j].as_str())
             .label_style(("sans-serif", 14))

@@ -1,8 +1,8 @@
 //! `dosverify run`: the whole pipeline on one system file — baseline → train → certify → check →
 //! simulate → report — with progress, writing `DIR/baseline.json`, `DIR/model.json`,
 //! `DIR/cert.json`, `DIR/timings.json` and `DIR/report/`, and ending in a short summary.
-//! Guarantees: a stage that is not available fails the run with a message naming it (never a
-//! fake result); the summary's "certified" figure is the certificate's sound lower bound, and
+//! Guarantees: a failing stage stops the run with its message (never a fake result); the
+//! summary's "certified" figure is the certificate's sound lower bound, and
 //! the run exits non-zero unless the independent checker accepted the certificate.
 
 use crate::controller::Controller;
@@ -39,31 +39,22 @@ pub struct RunArgs {
     pub steps: usize,
 }
 
-/// TODO(merge): a stage whose implementation is not in this build. Fails at run time naming the
-/// function it needs; the intended body follows as tokens that are NOT compiled — at merge,
-/// replace the macro call by that body.
-macro_rules! todo_stage {
-    ($stage:literal, $needs:literal, [$($v:expr),*], $($body:tt)*) => {{
-        let _ = ($(&$v,)*);
-        let _ = stringify!($($body)*);
-        return Err(CliError::Failed(format!(
-            "stage `{}` is not wired into `dosverify run` in this build (needs `{}`)",
-            $stage, $needs
-        )));
-    }};
-}
-
 /// Baseline: `K`, `P`, certified `c1`, `c2`. Returns the spec and the JSON written to
-/// `baseline.json`.
-fn stage_baseline(
-    sys: &System,
-    quiet: bool,
-) -> Result<(BaselineSpec, serde_json::Value), CliError> {
-    todo_stage!("baseline", "crate::baseline::compute", [sys, quiet],
-        let settings = crate::baseline::BaselineSettings::from_system(sys)?;
-        let r = crate::baseline::compute(sys, &settings)?;
-        Ok((r.spec.clone(), serde_json::to_value(&r.spec)))
-    )
+/// `baseline.json` (the same file `dosverify baseline -o` writes).
+fn stage_baseline(sys: &System) -> Result<(BaselineSpec, String), CliError> {
+    let settings = crate::baseline::BaselineSettings::from_system(sys)?;
+    let r = crate::baseline::compute(sys, &settings)?;
+    let f = crate::baseline::BaselineFile {
+        format: "dosverify-baseline",
+        tool_version: crate::TOOL_VERSION,
+        system: &sys.spec.name,
+        baseline: &r.spec,
+        c1: &r.c1_proof,
+        c2: &r.c2_proof,
+        report: &r.report,
+    };
+    let text = serde_json::to_string(&f).map_err(|e| CliError::Failed(e.to_string()))?;
+    Ok((r.spec, text))
 }
 
 /// Data generation and training.
@@ -73,27 +64,27 @@ fn stage_train(
     seed: u64,
     quiet: bool,
 ) -> Result<ModelFile, CliError> {
-    todo_stage!("train", "crate::train::train_model", [sys, baseline, seed, quiet],
-        let settings = crate::train::TrainSettings::from_system(sys)?;
-        crate::train::train_model(sys, baseline, &settings, seed, quiet)
-    )
+    let settings = crate::train::TrainSettings::from_system(sys)?;
+    crate::train::train_model(sys, baseline, &settings, seed, quiet)
 }
 
-/// Certification of C1–C4.
+/// Certification of C1–C4 (settings from the system file's `certification` section).
 fn stage_certify(model: &ModelFile, seed: u64, quiet: bool) -> Result<Certificate, CliError> {
-    todo_stage!("certify", "crate::certify::certify", [model, seed, quiet],
-        let (mut cs, bs) = crate::certify::settings_from_model(model, "model.json")?;
-        cs.seed = seed;
-        Ok(crate::certify::certify(model, &cs, &bs, quiet)?.cert)
-    )
+    let (mut cs, bs) = crate::certify::settings_from_model(model, "model.json")?;
+    cs.seed = seed;
+    cs.validate("model.json")?;
+    Ok(crate::certify::certify(model, &cs, &bs, quiet)?.cert)
 }
 
-/// The independent checker: (accepted, first failure or the theorem in words).
+/// The independent checker: (accepted, the theorem in words or the first failure).
 fn stage_check(cert: &Certificate) -> Result<(bool, String), CliError> {
-    todo_stage!("check", "dosverify_check::verify::check", [cert],
-        let r = dosverify_check::verify::check(cert);
-        Ok((r.accepted, r.failure.clone().or(r.theorem.clone()).unwrap_or_default()))
-    )
+    let r = dosverify_check::verify::check(cert);
+    let msg = if r.accepted {
+        r.theorem.clone().unwrap_or_default()
+    } else {
+        r.failure.clone().unwrap_or_default()
+    };
+    Ok((r.accepted, msg))
 }
 
 fn write_json<T: serde::Serialize>(path: &Path, v: &T, pretty: bool) -> Result<(), CliError> {
@@ -179,19 +170,22 @@ pub fn run(args: &RunArgs) -> Result<(), CliError> {
             c
         }
         None => {
-            let (spec, bjson) = pg.stage("baseline", || stage_baseline(&sys, args.quiet))?;
-            write_json(&args.out.join("baseline.json"), &bjson, true)?;
+            let (spec, btext) = pg.stage("baseline", || stage_baseline(&sys))?;
+            let bpath = args.out.join("baseline.json");
+            std::fs::write(&bpath, btext)
+                .map_err(|e| CliError::Failed(format!("cannot write {}: {e}", bpath.display())))?;
             let model = pg.stage("train", || stage_train(&sys, &spec, args.seed, args.quiet))?;
-            write_json(&args.out.join("model.json"), &model, false)?;
+            let mpath = args.out.join("model.json");
+            std::fs::write(&mpath, crate::train::model_to_string(&model))
+                .map_err(|e| CliError::Failed(format!("cannot write {}: {e}", mpath.display())))?;
             let cert = pg.stage("certify", || stage_certify(&model, args.seed, args.quiet))?;
-            write_json(&cert_path, &cert, false)?;
+            crate::certify::write_certificate(&cert, &cert_path)?;
             cert
         }
     };
-    let check = match pg.stage("check", || stage_check(&cert)) {
-        Ok(r) => Ok(r),
-        Err(e) => Err(e.to_string()),
-    };
+    let check: Result<(bool, String), String> = pg
+        .stage("check", || stage_check(&cert))
+        .map_err(|e| e.to_string());
     let ctrl = Controller::from_certificate_named(&cert, &cert_path.display().to_string())?;
     let (trajs, refest) = pg.stage("simulate", || {
         let x0s = simulate::sample_initial_states(&ctrl, args.samples, args.seed, 100_000);

@@ -151,7 +151,10 @@ impl TrainSettings {
             ("lr_final", self.lr_final, self.lr_final > 0.0),
         ] {
             if !v.is_finite() || !lo_ok {
-                return err(name, format!("{v} is not a finite value in the allowed range"));
+                return err(
+                    name,
+                    format!("{v} is not a finite value in the allowed range"),
+                );
             }
         }
         if self.lambda_d + self.lambda_pi <= 0.0 {
@@ -431,15 +434,14 @@ fn batch_grad(
 }
 
 fn full_losses(net: &Mlp, s: &Samples, set: &TrainSettings) -> Losses {
-    let ld: f64 = s
-        .zd
-        .par_iter()
-        .zip(&s.wd)
-        .map(|(z, w)| (net.forward(z) - w).powi(2))
-        .collect::<Vec<_>>()
-        .iter()
-        .sum::<f64>()
-        / s.zd.len() as f64;
+    let ld: f64 =
+        s.zd.par_iter()
+            .zip(&s.wd)
+            .map(|(z, w)| (net.forward(z) - w).powi(2))
+            .collect::<Vec<_>>()
+            .iter()
+            .sum::<f64>()
+            / s.zd.len() as f64;
     let lp: f64 = (0..s.zp.len())
         .into_par_iter()
         .map(|i| {
@@ -461,7 +463,10 @@ fn mse(net: &Mlp, z: &[Vec<f64>], w: &[f64]) -> (f64, f64) {
     let errs: Vec<f64> = z
         .par_iter()
         .zip(w)
-        .map_init(|| net.workspace(), |ws, (z, w)| (net.forward_ws(z, ws) - w).abs())
+        .map_init(
+            || net.workspace(),
+            |ws, (z, w)| (net.forward_ws(z, ws) - w).abs(),
+        )
         .collect();
     let m = errs.iter().map(|e| e * e).sum::<f64>() / errs.len().max(1) as f64;
     (m, errs.iter().copied().fold(0.0, f64::max))
@@ -567,7 +572,10 @@ pub fn train_model(
             .iter()
             .map(|x| {
                 let h = sys.image_hull(x);
-                h.iter().map(|i| i.lo).chain(h.iter().map(|i| i.hi)).collect()
+                h.iter()
+                    .map(|i| i.lo)
+                    .chain(h.iter().map(|i| i.hi))
+                    .collect()
             })
             .collect(),
         xi: pts_p.iter().map(|x| alpha.xi(x)).collect(),
@@ -755,14 +763,13 @@ pub fn settings_from_args(sys: &System, args: &TrainArgs) -> Result<TrainSetting
         s.epochs = v;
     }
     if let Some(f) = &args.family {
-        s.input_family = serde_json::from_value(serde_json::Value::String(f.clone())).map_err(
-            |_| {
+        s.input_family =
+            serde_json::from_value(serde_json::Value::String(f.clone())).map_err(|_| {
                 flag(
                     "--family",
                     format!("\"{f}\" is not one of uniform, bang_bang, hybrid"),
                 )
-            },
-        )?;
+            })?;
     }
     if let Some(h) = &args.hidden {
         let w: Result<Vec<usize>, _> = h.split(',').map(|t| t.trim().parse::<usize>()).collect();
@@ -793,9 +800,8 @@ pub fn run(args: &TrainArgs) -> Result<(), CliError> {
     let settings = settings_from_args(&sys, args)?;
     let baseline = baseline_for_training(&sys)?;
     let model = train_model(&sys, &baseline, &settings, args.seed, args.quiet)?;
-    std::fs::write(&args.output, model_to_string(&model)).map_err(|e| {
-        CliError::Failed(format!("cannot write {}: {e}", args.output.display()))
-    })?;
+    std::fs::write(&args.output, model_to_string(&model))
+        .map_err(|e| CliError::Failed(format!("cannot write {}: {e}", args.output.display())))?;
     if !args.quiet {
         let t = &model.training;
         println!("model      {}", args.output.display());

@@ -53,8 +53,7 @@ fn sample_check(sys: &System, res: &baseline::BaselineResult, per_leaf: usize, s
                 "proved" => {
                     let u: Vec<f64> = (0..sys.m)
                         .map(|i| {
-                            sys.u_eq[i]
-                                + (0..n).map(|j| k[i][j] * (x[j] - x_eq[j])).sum::<f64>()
+                            sys.u_eq[i] + (0..n).map(|j| k[i][j] * (x[j] - x_eq[j])).sum::<f64>()
                         })
                         .collect();
                     for (ui, bi) in u.iter().zip(&sys.input_box) {
@@ -116,11 +115,18 @@ fn paper_2d_levels_are_certified_and_close_to_the_grid() {
     assert!(linalg::is_spd(&res.spec.p));
     // Certified c2 within a few percent of the paper's non-formal grid value.
     let grid = r.c2_grid.min(r.c_domain_cap);
-    assert!(res.spec.c2 >= 0.95 * grid, "c2 {} vs grid {grid}", res.spec.c2);
+    assert!(
+        res.spec.c2 >= 0.95 * grid,
+        "c2 {} vs grid {grid}",
+        res.spec.c2
+    );
     assert!(res.spec.c2 <= r.c_domain_cap);
     assert_eq!(r.c1_leaves.unknown + r.c1_leaves.refuted, 0);
     assert_eq!(r.c2_leaves.unknown + r.c2_leaves.refuted, 0);
-    assert!(r.c1_leaves.local > 0, "no local leaves: the hole around x* is not covered");
+    assert!(
+        r.c1_leaves.local > 0,
+        "no local leaves: the hole around x* is not covered"
+    );
     sample_check(&sys, &res, 4, 7);
 }
 
@@ -190,7 +196,10 @@ fn planted_small_input_bound_proves_less_and_large_levels_fail() {
             ..Budget::default()
         };
         let (_, out) = levels::run_c2(&q, too_big, &prm, &budget).unwrap();
-        assert!(!out.complete(), "C2 claimed at level {too_big} above the grid value");
+        assert!(
+            !out.complete(),
+            "C2 claimed at level {too_big} above the grid value"
+        );
     }
     // And C1 far above the sampled violation level must not be claimed either.
     let c = res.report.c1_sampled * 1.5;
@@ -256,7 +265,8 @@ fn cli_writes_a_baseline_file() {
         design: None,
     };
     baseline::run(&args).unwrap();
-    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
     assert_eq!(v["format"], "dosverify-baseline");
     let spec: dosverify::schema::BaselineSpec =
         serde_json::from_value(v["baseline"].clone()).unwrap();

@@ -12,8 +12,7 @@ use std::sync::OnceLock;
 fn design() -> &'static (Vec<Vec<f64>>, Vec<Vec<f64>>) {
     static D: OnceLock<(Vec<Vec<f64>>, Vec<Vec<f64>>)> = OnceLock::new();
     D.get_or_init(|| {
-        let (p, k, _) =
-            dosverify::baseline::design(&sys2(), &Default::default()).expect("design");
+        let (p, k, _) = dosverify::baseline::design(&sys2(), &Default::default()).expect("design");
         (p, k)
     })
 }

@@ -61,7 +61,10 @@ fn model_file_reads_back_bit_for_bit() {
     let model: ModelFile = serde_json::from_str(&text).unwrap();
     assert_eq!(model.format, "dosverify-model");
     assert_eq!(model.embedding, "hyper-interval");
-    assert_eq!(model.schema_version, dosverify::schema::MODEL_SCHEMA_VERSION);
+    assert_eq!(
+        model.schema_version,
+        dosverify::schema::MODEL_SCHEMA_VERSION
+    );
     assert_eq!(model.system, sys.spec);
     assert_eq!(train::model_to_string(&model), text);
     let net = Mlp::from_spec(&model.network).unwrap();
@@ -175,14 +178,26 @@ fn command_line_errors_exit_2_without_panicking() {
     assert!(err.contains("training.n_pi"), "stderr: {err}");
     // A bad flag value.
     let out = Command::new(exe)
-        .args(["train", "examples/paper_2d.json", "--quiet", "--family", "wild"])
+        .args([
+            "train",
+            "examples/paper_2d.json",
+            "--quiet",
+            "--family",
+            "wild",
+        ])
         .current_dir(env!("CARGO_MANIFEST_DIR"))
         .output()
         .unwrap();
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("--family"));
     let out = Command::new(exe)
-        .args(["train", "examples/paper_2d.json", "--quiet", "--hidden", "20,0"])
+        .args([
+            "train",
+            "examples/paper_2d.json",
+            "--quiet",
+            "--hidden",
+            "20,0",
+        ])
         .current_dir(env!("CARGO_MANIFEST_DIR"))
         .output()
         .unwrap();

@@ -42,7 +42,10 @@ impl<'a> Quad<'a> {
 
     /// `E = B − x*`.
     pub fn err(&self, b: &[Interval]) -> Vec<Interval> {
-        b.iter().zip(&self.sys.x_eq).map(|(bi, x)| *bi - *x).collect()
+        b.iter()
+            .zip(&self.sys.x_eq)
+            .map(|(bi, x)| *bi - *x)
+            .collect()
     }
 
     /// `u* + K(B − x*)` in intervals.
@@ -334,8 +337,7 @@ impl Condition for C1Cond<'_> {
         }
         let cp = pt(&c);
         if q.nu_i(&cp).hi <= self.c1
-            && q
-                .u_lin(&cp)
+            && q.u_lin(&cp)
                 .iter()
                 .zip(&q.sys.input_box)
                 .any(|(a, u)| a.lo > u.hi || a.hi < u.lo)
@@ -820,8 +822,7 @@ pub fn grid_c2(q: &Quad, c1: f64, pts: usize, upts: usize) -> f64 {
                 })
                 .collect();
             let v = q.nu(&x);
-            if v < c1 || v >= f64::from_bits(running.load(std::sync::atomic::Ordering::Relaxed))
-            {
+            if v < c1 || v >= f64::from_bits(running.load(std::sync::atomic::Ordering::Relaxed)) {
                 return (f64::INFINITY, v);
             }
             let mut fx = vec![0.0; n];

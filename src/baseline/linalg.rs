@@ -72,7 +72,11 @@ pub fn pinv_diag_up(p: &[Vec<f64>]) -> Option<Vec<f64>> {
     for i in 0..n {
         let mut y = vec![Interval::ZERO; n];
         for r in 0..n {
-            let mut s = if r == i { Interval::ONE } else { Interval::ZERO };
+            let mut s = if r == i {
+                Interval::ONE
+            } else {
+                Interval::ZERO
+            };
             for k in 0..r {
                 s = s - l[r][k] * y[k];
             }
@@ -254,7 +258,11 @@ mod tests {
 
     #[test]
     fn pinv_diag_encloses_inverse() {
-        let p = vec![vec![2.0, 0.5, 0.1], vec![0.5, 1.0, 0.2], vec![0.1, 0.2, 3.0]];
+        let p = vec![
+            vec![2.0, 0.5, 0.1],
+            vec![0.5, 1.0, 0.2],
+            vec![0.1, 0.2, 3.0],
+        ];
         let m = nalgebra::DMatrix::from_fn(3, 3, |i, j| p[i][j]);
         let inv = m.try_inverse().unwrap();
         let d = pinv_diag_up(&p).unwrap();

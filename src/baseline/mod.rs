@@ -455,7 +455,9 @@ pub fn prove_for(
     })?;
     levels::grow_local_box(&q, kappa, &mut r);
     let t_local = t.elapsed().as_secs_f64();
-    let gp = settings.grid_points.unwrap_or_else(|| default_grid_points(n));
+    let gp = settings
+        .grid_points
+        .unwrap_or_else(|| default_grid_points(n));
 
     // C1: from the sampled hint down.
     let t = Instant::now();
