@@ -367,6 +367,7 @@ const RES: usize = 240;
 fn build_panels(
     ctrl: &Controller,
     c1_index: &PartitionIndex,
+    unproved_boxes: &[crate::schema::UnprovedRegion],
     reference: Option<&ReferenceEstimate>,
     trajs: &[Trajectory],
 ) -> Vec<Panel> {
@@ -474,6 +475,19 @@ fn build_panels(
                 )
             })
             .collect();
+        for r in unproved_boxes {
+            if r.lo.len() != n || r.hi.len() != n {
+                continue;
+            }
+            let crosses = fixed.iter().enumerate().all(|(k, v)| {
+                let (lo, hi) = (r.lo[k + 2], r.hi[k + 2]);
+                (lo < *v || lo == dom[k + 2].lo) && *v <= hi
+            });
+            if crosses {
+                let kind = if r.kind == "refuted" { 4 } else { 3 };
+                unp.push((r.lo[0], r.hi[0], r.lo[1], r.hi[1], kind));
+            }
+        }
         unp.sort_by(|a, b| {
             let va = (a.1 - a.0) * (a.3 - a.2);
             let vb = (b.1 - b.0) * (b.3 - b.2);
@@ -1027,7 +1041,7 @@ pub fn write_report(
     let trajs = match &opts.trajectories {
         Some(t) => t.clone(),
         None => {
-            let x0s = simulate::sample_initial_states(&ctrl, opts.samples, opts.seed, 100_000);
+            let x0s = simulate::sample_for_report(&ctrl, opts.samples, opts.seed, 20_000);
             simulate::simulate_with(&ctrl, &x0s, opts.steps, Policy::Certified, 1e-3)
         }
     };
@@ -1362,6 +1376,83 @@ pub fn write_report(
                 .collect(),
         ));
     }
+    if !cert.unproved.is_empty() {
+        any_unproved = true;
+        let xvol = sys.domain_volume();
+        let ub = |r: &crate::schema::UnprovedRegion| -> Vec<[f64; 2]> {
+            r.lo.iter().zip(&r.hi).map(|(a, c)| [*a, *c]).collect()
+        };
+        b.push(Block::H(
+            3,
+            format!(
+                "Boxes the certifier gave up on: {} (listed in the certificate's `unproved`)",
+                cert.unproved.len()
+            ),
+        ));
+        let mut groups: Vec<(String, usize, f64, f64)> = Vec::new();
+        for r in &cert.unproved {
+            let key = format!("{} {}: {}", r.condition, r.kind, r.why);
+            let v = vol(&ub(r));
+            match groups.iter_mut().find(|g| g.0 == key) {
+                Some(g) => {
+                    g.1 += 1;
+                    g.2 += v;
+                    g.3 = g.3.min(r.forced_level);
+                }
+                None => groups.push((key, 1, v, r.forced_level)),
+            }
+        }
+        groups.sort_by(|a, c| c.2.total_cmp(&a.2).then(a.0.cmp(&c.0)));
+        b.push(Block::Table(
+            [
+                "condition, kind: why",
+                "boxes",
+                "volume (of X)",
+                "lowest forced level",
+            ]
+            .map(String::from)
+            .to_vec(),
+            groups
+                .iter()
+                .map(|(k, c, v, f)| vec![k.clone(), c.to_string(), pct(v / xvol), num(*f)])
+                .collect(),
+        ));
+        let mut largest: Vec<&crate::schema::UnprovedRegion> = cert.unproved.iter().collect();
+        largest.sort_by(|a, c| vol(&ub(c)).total_cmp(&vol(&ub(a))));
+        let shown = largest.len().min(20);
+        b.push(Block::P(format!(
+            "The {shown} largest; each lies outside the certified set at the final levels (the checker verifies this), and `forced level` is the bound that made the level shrink:"
+        )));
+        b.push(Block::Table(
+            [
+                "condition",
+                "box",
+                "volume (of X)",
+                "kind",
+                "forced level",
+                "ω(centre)",
+                "why",
+            ]
+            .map(String::from)
+            .to_vec(),
+            largest[..shown]
+                .iter()
+                .map(|r| {
+                    let bx = ub(r);
+                    let c: Vec<f64> = bx.iter().map(|[a, d]| 0.5 * (a + d)).collect();
+                    vec![
+                        r.condition.clone(),
+                        boxs(&bx),
+                        pct(vol(&bx) / xvol),
+                        r.kind.clone(),
+                        num(r.forced_level),
+                        num(ctrl.omega(&c)),
+                        r.why.clone(),
+                    ]
+                })
+                .collect(),
+        ));
+    }
     if !any_unproved {
         b.push(Block::P(
             "None: every leaf of every condition is proved or excluded.".into(),
@@ -1374,7 +1465,13 @@ pub fn write_report(
 
     // Figures.
     b.push(Block::H(2, "Figures".into()));
-    let panels = build_panels(&ctrl, &indices[0].1, reference.as_ref(), &trajs);
+    let panels = build_panels(
+        &ctrl,
+        &indices[0].1,
+        &cert.unproved,
+        reference.as_ref(),
+        &trajs,
+    );
     if !panels.is_empty() {
         let w = 720 * panels.len() as u32;
         let hgt = if panels.len() == 1 { 764 } else { 740 };
@@ -1440,7 +1537,7 @@ pub fn write_report(
         ));
     } else {
         b.push(Block::P(format!(
-            "{} initial states drawn uniformly in X and kept when the controller has an input there (x ∈ D in f64), {} steps each under the certified switching controller: **{traj_ok} of {} converged** (|x_T − x*| < 1e-3) with every input in U and every state in X. Simulation is evidence, not proof. All steps are in `trajectories.csv`.",
+            "{} initial states drawn uniformly in X and kept when the controller has an input there (x ∈ D in f64; for the figures, half of them from D \\ E_c2 when possible), {} steps each under the certified switching controller: **{traj_ok} of {} converged** (|x_T − x*| < 1e-3) with every input in U and every state in X. Simulation is evidence, not proof. All steps are in `trajectories.csv`.",
             trajs.len(),
             opts.steps,
             trajs.len()

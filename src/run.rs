@@ -188,7 +188,7 @@ pub fn run(args: &RunArgs) -> Result<(), CliError> {
         .map_err(|e| e.to_string());
     let ctrl = Controller::from_certificate_named(&cert, &cert_path.display().to_string())?;
     let (trajs, refest) = pg.stage("simulate", || {
-        let x0s = simulate::sample_initial_states(&ctrl, args.samples, args.seed, 100_000);
+        let x0s = simulate::sample_for_report(&ctrl, args.samples, args.seed, 20_000);
         let trajs = simulate::simulate_with(&ctrl, &x0s, args.steps, Policy::Certified, 1e-3);
         let refest = if ctrl.n <= 3 {
             reference::estimate_for_controller(&ctrl, &ReferenceSettings::default()).ok()

@@ -182,15 +182,53 @@ pub fn sample_initial_states(
     seed: u64,
     max_tries: usize,
 ) -> Vec<Vec<f64>> {
+    sample_where(ctrl, count, seed, 0, max_tries, &|_| true)
+}
+
+/// Like `sample_initial_states`, but from `D \ E_c2` (the part the neural certificate adds to
+/// the ellipsoid), on streams of their own.
+pub fn sample_beyond_ellipsoid(
+    ctrl: &Controller,
+    count: usize,
+    seed: u64,
+    max_tries: usize,
+) -> Vec<Vec<f64>> {
+    sample_where(ctrl, count, seed, 1 << 32, max_tries, &|x| {
+        ctrl.nu(x) > ctrl.c2
+    })
+}
+
+/// Initial states for figures: half from `D \ E_c2` (so the C4 witnesses show), the rest from
+/// all of `D`; if `D \ E_c2` yields nothing, all from `D`.
+pub fn sample_for_report(
+    ctrl: &Controller,
+    count: usize,
+    seed: u64,
+    max_tries: usize,
+) -> Vec<Vec<f64>> {
+    let mut xs = sample_beyond_ellipsoid(ctrl, count / 2, seed, max_tries);
+    let rest = count - xs.len();
+    xs.extend(sample_initial_states(ctrl, rest, seed, max_tries));
+    xs
+}
+
+fn sample_where(
+    ctrl: &Controller,
+    count: usize,
+    seed: u64,
+    stream0: u64,
+    max_tries: usize,
+    pred: &(dyn Fn(&[f64]) -> bool + Sync),
+) -> Vec<Vec<f64>> {
     let dom = &ctrl.system.domain;
     (0..count)
         .into_par_iter()
         .filter_map(|i| {
             let mut rng = ChaCha8Rng::seed_from_u64(seed);
-            rng.set_stream(i as u64 + 1);
+            rng.set_stream(stream0 + i as u64 + 1);
             for _ in 0..max_tries {
                 let x: Vec<f64> = dom.iter().map(|b| rng.gen_range(b.lo..=b.hi)).collect();
-                if ctrl.input(&x).is_ok() {
+                if pred(&x) && ctrl.input(&x).is_ok() {
                     return Some(x);
                 }
             }

@@ -52,6 +52,8 @@ fn writes_every_file_with_the_expected_sections() {
         "## Unproved regions",
         "### C4: ",
         "synthetic: bound too loose",
+        "Boxes the certifier gave up on: 1",
+        "C4 unknown: synthetic: split budget",
         "## Figures",
         "## Closed-loop simulation",
         "## Timings",

@@ -157,3 +157,17 @@ fn command_line_errors_exit_2() {
     assert_eq!(std::fs::read_to_string(&csv).unwrap().lines().count(), 202);
     std::fs::remove_dir_all(&dir).ok();
 }
+
+#[test]
+fn report_sampling_prefers_states_beyond_the_ellipsoid() {
+    let c = ctrl();
+    let beyond = sample_beyond_ellipsoid(&c, 6, 3, 20_000);
+    assert_eq!(beyond.len(), 6);
+    for x in &beyond {
+        assert!(c.nu(x) > c.c2 && c.input(x).is_ok());
+    }
+    let mixed = sample_for_report(&c, 7, 3, 20_000);
+    assert_eq!(mixed.len(), 7);
+    assert_eq!(mixed[..3], beyond[..3]);
+    assert_eq!(mixed[3..], sample_initial_states(&c, 4, 3, 20_000)[..]);
+}

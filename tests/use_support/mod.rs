@@ -283,6 +283,14 @@ pub fn synthetic_certificate(depth: usize) -> Certificate {
             ellipsoid_volume_fraction: std::f64::consts::PI * C2 / 4.0,
             conditions: conds,
         },
+        unproved: vec![UnprovedRegion {
+            condition: "C4".into(),
+            lo: vec![-0.75, 0.5],
+            hi: vec![-0.6875, 0.5625],
+            kind: "unknown".into(),
+            why: "synthetic: split budget".into(),
+            forced_level: 0.81,
+        }],
     }
 }
 
