@@ -30,7 +30,7 @@ pub struct ReportArgs {
     #[arg(long, default_value_t = 8)]
     pub samples: usize,
     /// Steps per trajectory.
-    #[arg(long, default_value_t = 300)]
+    #[arg(long, default_value_t = 1000)]
     pub steps: usize,
     /// Seed of the initial-state sampler.
     #[arg(long, default_value_t = 0)]
@@ -64,7 +64,7 @@ impl Default for ReportOptions {
         ReportOptions {
             cert_name: "certificate".into(),
             samples: 8,
-            steps: 300,
+            steps: 1000,
             seed: 0,
             reference: true,
             timings: None,
@@ -352,7 +352,7 @@ struct Panel {
     xr: (f64, f64),
     yr: (f64, f64),
     /// Raster of leaf kinds: (x0, x1, y0, y1, kind) with 1 = C4 proved in D, 2 = C4 proved,
-    /// 3 = C4 unknown, 4 = C4 refuted, 5 = C1/C2 proved (inside E_c2).
+    /// 3 = C4 unknown, 4 = C4 refuted, 5 = inside E_c2 and in a proved C1/C2 leaf.
     shade: Vec<(f64, f64, f64, f64, u8)>,
     unproved: Vec<(f64, f64, f64, f64, u8)>,
     neural: Vec<Seg>,
@@ -425,7 +425,10 @@ fn build_panels(
                         idx.find(&p, |l| l.t == "proved" || l.t == "local")
                             .is_some()
                     };
-                    if c4 == 0 && (inner(&ctrl.c2_index) || inner(c1_index)) {
+                    if c4 == 0
+                        && ctrl.nu(&p) <= ctrl.c2
+                        && (inner(&ctrl.c2_index) || inner(c1_index))
+                    {
                         5
                     } else {
                         c4
@@ -738,7 +741,7 @@ where
     for (k, c, l) in [
         (1u8, PROVED_D, "proved C4 leaf, ω ≤ ω2 proved (in D)"),
         (2, PROVED, "proved C4 leaf, partly ω > ω2"),
-        (5, INNER, "proved C1/C2 leaf (in E_c2)"),
+        (5, INNER, "E_c2, covered by proved C1/C2 leaves"),
         (3, UNKNOWN, "unknown C4 leaf"),
         (4, REFUTED, "refuted C4 leaf"),
     ] {
@@ -798,7 +801,7 @@ where
     root.fill(&WHITE)?;
     let (_, h) = root.dim_in_pixel();
     // One narrow panel needs three legend rows, a row of panels one or two.
-    let strip = if panels.len() == 1 { 84 } else { 60 };
+    let strip = if panels.len() == 1 { 108 } else { 60 };
     let (top, bottom) = root.split_vertically(h.saturating_sub(strip));
     let areas = top.split_evenly((1, panels.len().max(1)));
     for (a, p) in areas.iter().zip(panels) {
@@ -1474,7 +1477,7 @@ pub fn write_report(
     );
     if !panels.is_empty() {
         let w = 720 * panels.len() as u32;
-        let hgt = if panels.len() == 1 { 764 } else { 740 };
+        let hgt = if panels.len() == 1 { 788 } else { 740 };
         let svg = figure!(figdir, "dos", (w, hgt), files, warnings, |root| draw_dos(
             root, &panels
         ));
@@ -1537,7 +1540,7 @@ pub fn write_report(
         ));
     } else {
         b.push(Block::P(format!(
-            "{} initial states drawn uniformly in X and kept when the controller has an input there (x ∈ D in f64; for the figures, half of them from D \\ E_c2 when possible), {} steps each under the certified switching controller: **{traj_ok} of {} converged** (|x_T − x*| < 1e-3) with every input in U and every state in X. Simulation is evidence, not proof. All steps are in `trajectories.csv`.",
+            "{} initial states drawn uniformly in X and kept when the controller has an input there (x ∈ D in f64; for the figures, half of them from D \\ E_c2 when possible), {} steps each under the certified switching controller: **{traj_ok} of {} converged** (|x_T − x*| < 1e-3) with every input in U and every state in X (`ν↓`: after entering E_c1, ν shrank by the factor 1−κ at every step, as C1 promises). Simulation is evidence, not proof. All steps are in `trajectories.csv`.",
             trajs.len(),
             opts.steps,
             trajs.len()

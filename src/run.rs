@@ -35,7 +35,7 @@ pub struct RunArgs {
     #[arg(long, default_value_t = 8)]
     pub samples: usize,
     /// Steps per trajectory.
-    #[arg(long, default_value_t = 300)]
+    #[arg(long, default_value_t = 1000)]
     pub steps: usize,
 }
 

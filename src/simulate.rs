@@ -24,7 +24,7 @@ pub struct SimulateArgs {
     #[arg(long, default_value_t = 10)]
     pub samples: usize,
     /// Steps per trajectory.
-    #[arg(long, default_value_t = 300)]
+    #[arg(long, default_value_t = 1000)]
     pub steps: usize,
     /// Seed of the initial-state sampler.
     #[arg(long, default_value_t = 0)]
@@ -71,6 +71,9 @@ pub struct Trajectory {
     pub final_distance: f64,
     /// First step at which `ν(x_k) ≤ c1`.
     pub steps_to_ec1: Option<usize>,
+    /// What the theorem promises after that step, seen in f64: `E_c1` was reached and every later
+    /// step had `ν(x_{k+1}) ≤ (1−κ)ν(x_k)` (up to a relative 1e-9 for rounding).
+    pub contracting: bool,
 }
 
 impl Trajectory {
@@ -110,6 +113,7 @@ pub fn simulate_one(
         converged: false,
         final_distance: f64::NAN,
         steps_to_ec1: None,
+        contracting: false,
     };
     let mut y = vec![0.0; ctrl.n];
     for k in 0..steps {
@@ -144,6 +148,13 @@ pub fn simulate_one(
     }
     if t.steps_to_ec1.is_none() && t.error.is_none() && ctrl.nu(&x) <= ctrl.c1 {
         t.steps_to_ec1 = Some(t.inputs.len());
+    }
+    if let (Some(k1), None) = (t.steps_to_ec1, &t.error) {
+        let f = 1.0 - ctrl.kappa;
+        t.contracting = t.states[k1..].windows(2).all(|w| {
+            let (a, b) = (ctrl.nu(&w[0]), ctrl.nu(&w[1]));
+            b <= f * a + 1e-9 * a + 1e-300
+        });
     }
     t.final_distance = dist(&x, &ctrl.x_eq);
     t.converged = t.error.is_none() && t.final_distance < tol;
@@ -304,14 +315,14 @@ pub fn table(trajs: &[Trajectory]) -> String {
     let mut s = String::new();
     let _ = writeln!(
         s,
-        "{:>4}  {:<28} {:>6} {:>6} {:>6} {:>8} {:>11}  {:>3} {:>3} {:>5}",
-        "#", "x0", "lin", "c2", "c4", "→E_c1", "|x_T−x*|", "u∈U", "x∈X", "conv"
+        "{:>4}  {:<28} {:>6} {:>6} {:>6} {:>8} {:>11}  {:>3} {:>3} {:>3} {:>5}",
+        "#", "x0", "lin", "c2", "c4", "→E_c1", "|x_T−x*|", "u∈U", "x∈X", "ν↓", "conv"
     );
     let yn = |b: bool| if b { "yes" } else { "NO" };
     for (i, t) in trajs.iter().enumerate() {
         let _ = writeln!(
             s,
-            "{:>4}  {:<28} {:>6} {:>6} {:>6} {:>8} {:>11.3e}  {:>3} {:>3} {:>5}",
+            "{:>4}  {:<28} {:>6} {:>6} {:>6} {:>8} {:>11.3e}  {:>3} {:>3} {:>3} {:>5}",
             i,
             fmt_vec(&t.states[0]),
             t.mode_count(Mode::Linear),
@@ -323,6 +334,7 @@ pub fn table(trajs: &[Trajectory]) -> String {
             t.final_distance,
             yn(t.inputs_in_u),
             yn(t.states_in_x),
+            yn(t.contracting),
             yn(t.converged)
         );
         if let Some(e) = &t.error {

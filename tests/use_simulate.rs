@@ -19,6 +19,14 @@ fn linear_region_converges_and_counts_modes() {
     assert_eq!(t.inputs.len(), 200);
     assert_eq!(t.mode_count(Mode::Linear), 200);
     assert_eq!(t.steps_to_ec1, Some(0));
+    // `contracting` is the C1 promise seen in f64 (P = I is no Lyapunov matrix here, so it may
+    // fail for the synthetic certificate): compare with an independent evaluation.
+    let f = 1.0 - c.kappa;
+    let want = t
+        .states
+        .windows(2)
+        .all(|w| c.nu(&w[1]) <= f * c.nu(&w[0]) * (1.0 + 1e-9) + 1e-300);
+    assert_eq!(t.contracting, want);
     // ν decreases along the linear closed loop near x*.
     let nus: Vec<f64> = t.states.iter().map(|x| c.nu(x)).collect();
     assert!(nus[50] < nus[0] && nus[200] < 1e-12);
@@ -84,6 +92,7 @@ fn csv_has_one_row_per_state() {
     assert_eq!((last[4], last[5]), ("", ""));
     let tab = table(&trajs);
     assert_eq!(tab.lines().count(), 3);
+    assert!(tab.lines().next().unwrap().contains("ν↓"));
 }
 
 #[test]
