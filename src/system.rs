@@ -221,7 +221,7 @@ impl System {
             ));
         }
         for (i, (x, d)) in x_eq.iter().zip(&domain).enumerate() {
-            if !x.is_finite() || !(d.lo < *x && *x < d.hi) {
+            if !(x.is_finite() && d.lo < *x && *x < d.hi) {
                 return Err(InputError::new(
                     file,
                     format!("equilibrium.x[{i}]"),

@@ -8,9 +8,12 @@ use dosverify::system::System;
 use proptest::prelude::*;
 use std::sync::OnceLock;
 
+/// `(P, K)` as row lists.
+type Design = (Vec<Vec<f64>>, Vec<Vec<f64>>);
+
 /// The default SDP design of the 2-D system (so the local argument has a real margin).
-fn design() -> &'static (Vec<Vec<f64>>, Vec<Vec<f64>>) {
-    static D: OnceLock<(Vec<Vec<f64>>, Vec<Vec<f64>>)> = OnceLock::new();
+fn design() -> &'static Design {
+    static D: OnceLock<Design> = OnceLock::new();
     D.get_or_init(|| {
         let (p, k, _) = dosverify::baseline::design(&sys2(), &Default::default()).expect("design");
         (p, k)
