@@ -164,3 +164,25 @@ fn bad_settings_are_named() {
     let e = certify::settings_from_model(&m, "m.json").unwrap_err();
     assert!(e.to_string().contains("delta_omegaa"), "{e}");
 }
+
+#[test]
+fn ellipsoid_volume_bound_is_a_tight_lower_bound() {
+    use std::f64::consts::PI;
+    // {eᵀPe ≤ c} with P = diag(4, 1), c = 2: semi-axes sqrt(2)/2 and sqrt(2): area π.
+    let v = certify::ellipsoid_volume_lower(&[vec![4.0, 0.0], vec![0.0, 1.0]], 2.0);
+    assert!(v <= PI && v > PI * (1.0 - 1e-12), "{v}");
+    // Unit ball in 3-D scaled: P = I/4 (radius 2 at c = 1): 4/3 π 8.
+    let q = vec![
+        vec![0.25, 0.0, 0.0],
+        vec![0.0, 0.25, 0.0],
+        vec![0.0, 0.0, 0.25],
+    ];
+    let v = certify::ellipsoid_volume_lower(&q, 1.0);
+    let exact = 4.0 / 3.0 * PI * 8.0;
+    assert!(v <= exact && v > exact * (1.0 - 1e-12), "{v} vs {exact}");
+    // Not positive definite: no claim.
+    assert_eq!(
+        certify::ellipsoid_volume_lower(&[vec![1.0, 2.0], vec![2.0, 1.0]], 1.0),
+        0.0
+    );
+}

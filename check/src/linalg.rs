@@ -35,6 +35,31 @@ pub fn cholesky(a: &[I], n: usize) -> Option<Vec<I>> {
     Some(l)
 }
 
+/// Lower bound on the volume of `{e : eᵀPe ≤ c}` = `V_n c^{n/2} / sqrt(det P)`, from an
+/// enclosing Cholesky factor `L` of `P` (`det P = Π L_ii²`) and `V_n = π^{n/2}/Γ(n/2+1)` by the
+/// recursion `V_n = V_{n−2}·2π/n` (with `π` enclosed from below).
+pub fn ellipsoid_volume_lower(l: &[I], n: usize, c: f64) -> f64 {
+    let pi_lo = std::f64::consts::PI; // the f64 nearest π is below π
+    let mut v = if n % 2 == 0 {
+        I::point(1.0)
+    } else {
+        I::point(2.0)
+    };
+    let mut k = if n % 2 == 0 { 2 } else { 3 };
+    while k <= n {
+        v = v * I::point(2.0 * pi_lo) / I::point(k as f64);
+        k += 2;
+    }
+    let sqrt_det = (0..n).fold(I::point(1.0), |d, i| d * l[i * n + i]);
+    let cn = (0..n).fold(I::point(1.0), |a, _| a * I::point(c).sqrt());
+    let r = v * cn / sqrt_det;
+    if r.lo.is_finite() {
+        r.lo.max(0.0)
+    } else {
+        0.0
+    }
+}
+
 /// Upper bounds on `(A⁻¹)_ii = ‖L⁻¹ e_i‖²` from an enclosing Cholesky factor.
 pub fn inv_diag_upper(l: &[I], n: usize) -> Vec<f64> {
     let mut out = vec![0.0; n];

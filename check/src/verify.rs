@@ -1210,13 +1210,19 @@ fn run(
     // (10) leaves
     let mut counts_by_cond = BTreeMap::new();
     let mut dvol = 0.0f64;
+    let mut dvol_out = 0.0f64;
     for (cond, leaves) in &trees {
         let c = run_leaves(&ctx, *cond, leaves)?;
         let mut kinds: BTreeMap<&str, u64> = BTreeMap::new();
         for lb in leaves {
             *kinds.entry(lb.leaf.t.as_str()).or_insert(0) += 1;
             if *cond == Cond::C4 && lb.leaf.d == Some(true) {
-                dvol = add_down(dvol, volume_down(&lb.bx));
+                let vb = volume_down(&lb.bx);
+                dvol = add_down(dvol, vb);
+                // Leaves wholly outside E_c2 add to the ellipsoid's own volume.
+                if ctx.nu(&lb.bx).lo > t.c2 {
+                    dvol_out = add_down(dvol_out, vb);
+                }
             }
         }
         let how: Vec<String> = HOWS
@@ -1335,11 +1341,19 @@ fn run(
             cert.unproved.len()
         ));
     }
-    let frac = div_down(dvol, volume_up(&ctx.dom));
+    // Two sound lower bounds on vol(D): the d-leaves, or E_c2 (E_c2 ⊆ X is checked with C2)
+    // plus the d-leaves wholly outside it; the claim may use the larger.
+    let p_i: Vec<I> = ctx.p.iter().map(|&v| I::point(v)).collect();
+    let e_vol = match linalg::cholesky(&p_i, ctx.n) {
+        Some(l) => linalg::ellipsoid_volume_lower(&l, ctx.n, t.c2),
+        None => 0.0,
+    };
+    let vx = volume_up(&ctx.dom);
+    let frac = div_down(dvol, vx).max(div_down(add_down(e_vol, dvol_out), vx));
     sreq(
         s.certified_volume_fraction <= frac,
         format!(
-            "certified_volume_fraction {} exceeds Σ vol(d-leaves)/vol(X) ≥ {frac}",
+            "certified_volume_fraction {} exceeds the verified lower bound {frac} (d-leaves, or E_c2 plus d-leaves outside it)",
             s.certified_volume_fraction
         ),
     )?;

@@ -36,10 +36,17 @@ fn is_certificate(p: &Path) -> bool {
 
 #[test]
 fn golden_certificates_are_accepted() {
-    for p in json_files(&certs_dir())
+    let certs: Vec<PathBuf> = json_files(&certs_dir())
         .into_iter()
         .filter(|p| is_certificate(p))
-    {
+        .collect();
+    // The two paper systems are bundled: the test must not pass vacuously.
+    assert!(
+        certs.len() >= 2,
+        "expected the golden certificates in certs/, found {}",
+        certs.len()
+    );
+    for p in certs {
         let rep = check_file(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
         assert!(rep.accepted, "{}: REJECTED: {:?}", p.display(), rep.failure);
     }
@@ -47,7 +54,13 @@ fn golden_certificates_are_accepted() {
 
 #[test]
 fn bad_certificates_are_rejected_for_their_reason() {
-    for p in json_files(&certs_dir().join("bad")) {
+    let bad = json_files(&certs_dir().join("bad"));
+    assert!(
+        bad.len() >= 8,
+        "expected the tampered set in certs/bad/, found {}",
+        bad.len()
+    );
+    for p in bad {
         let reason_path = p.with_extension("reason");
         let reason = std::fs::read_to_string(&reason_path)
             .unwrap_or_else(|e| panic!("{}: {e}", reason_path.display()));

@@ -379,6 +379,30 @@ pub fn model_hash(model: &ModelFile) -> String {
     d.iter().map(|b| format!("{b:02x}")).collect()
 }
 
+/// Sound lower bound on `vol{e : eᵀPe ≤ c} = V_n c^{n/2} / sqrt(det P)` (interval Cholesky:
+/// `det P = Π L_ii²`; `V_n` by `V_n = V_{n−2}·2π/n` with the f64 `π`, which is below `π`).
+pub fn ellipsoid_volume_lower(p: &[Vec<f64>], c: f64) -> f64 {
+    let n = p.len();
+    let Some(l) = crate::baseline::linalg::interval_cholesky(&crate::baseline::linalg::to_imat(p))
+    else {
+        return 0.0;
+    };
+    let mut v = Interval::point(if n % 2 == 0 { 1.0 } else { 2.0 });
+    let mut k = if n % 2 == 0 { 2 } else { 3 };
+    while k <= n {
+        v = v * Interval::point(2.0 * std::f64::consts::PI) / Interval::point(k as f64);
+        k += 2;
+    }
+    let sqrt_det = (0..n).fold(Interval::ONE, |d, i| d * l[i][i]);
+    let cn = (0..n).fold(Interval::ONE, |a, _| a * Interval::point(c).sqrt());
+    let r = v * cn / sqrt_det;
+    if r.lo.is_finite() {
+        r.lo.max(0.0)
+    } else {
+        0.0
+    }
+}
+
 /// Volume of the unit ball in `n` dimensions.
 fn unit_ball(n: usize) -> f64 {
     match n {
@@ -558,8 +582,8 @@ pub fn certify(
         )));
     }
     // Mark leaves inside {ω ≤ ω2} for the volume bound.
-    let vol_x = volume_down(&region);
     let mut vol_d = 0.0;
+    let mut vol_d_out = 0.0;
     let part4 = partition_of(
         &region,
         &out4,
@@ -574,6 +598,11 @@ pub fn certify(
             {
                 leaf.d = Some(true);
                 vol_d = round::add_down(vol_d, volume_down(b));
+                let outside = conditions::nu_box(&p, &x_eq, b).lo
+                    > c2 + conditions::SLACK_ABS + conditions::SLACK_REL * c2;
+                if outside {
+                    vol_d_out = round::add_down(vol_d_out, volume_down(b));
+                }
             }
         },
     );
@@ -581,7 +610,13 @@ pub fn certify(
     timings.push(("c4".to_string(), dt));
     rates.push(("c4".to_string(), leaves4 as f64 / dt.max(1e-9)));
     let unproved = trim_unproved(unproved);
-    let certified_fraction = round::down(round::div_down(vol_d, round::up(vol_x)) * (1.0 - 1e-9));
+    // Two sound lower bounds on vol(D): the d-leaves, or E_c2 itself plus the d-leaves wholly
+    // outside it (disjoint from E_c2). The larger is claimed (and re-checked).
+    let vol_x_up = crate::interval::volume_up(&region);
+    let e_vol = ellipsoid_volume_lower(&p, c2);
+    let frac_leaves = round::div_down(vol_d, vol_x_up);
+    let frac_ellipsoid = round::div_down(round::add_down(e_vol, vol_d_out), vol_x_up);
+    let certified_fraction = round::down(frac_leaves.max(frac_ellipsoid) * (1.0 - 1e-9));
 
     // Estimates (not claims).
     let in_d = pts
