@@ -40,12 +40,12 @@ pub fn cholesky(a: &[I], n: usize) -> Option<Vec<I>> {
 /// recursion `V_n = V_{n−2}·2π/n` (with `π` enclosed from below).
 pub fn ellipsoid_volume_lower(l: &[I], n: usize, c: f64) -> f64 {
     let pi_lo = std::f64::consts::PI; // the f64 nearest π is below π
-    let mut v = if n % 2 == 0 {
+    let mut v = if n.is_multiple_of(2) {
         I::point(1.0)
     } else {
         I::point(2.0)
     };
-    let mut k = if n % 2 == 0 { 2 } else { 3 };
+    let mut k = if n.is_multiple_of(2) { 2 } else { 3 };
     while k <= n {
         v = v * I::point(2.0 * pi_lo) / I::point(k as f64);
         k += 2;

@@ -387,8 +387,8 @@ pub fn ellipsoid_volume_lower(p: &[Vec<f64>], c: f64) -> f64 {
     else {
         return 0.0;
     };
-    let mut v = Interval::point(if n % 2 == 0 { 1.0 } else { 2.0 });
-    let mut k = if n % 2 == 0 { 2 } else { 3 };
+    let mut v = Interval::point(if n.is_multiple_of(2) { 1.0 } else { 2.0 });
+    let mut k = if n.is_multiple_of(2) { 2 } else { 3 };
     while k <= n {
         v = v * Interval::point(2.0 * std::f64::consts::PI) / Interval::point(k as f64);
         k += 2;
