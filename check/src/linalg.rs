@@ -130,6 +130,20 @@ mod tests {
     }
 
     #[test]
+    fn ellipsoid_volume_is_a_tight_lower_bound() {
+        use std::f64::consts::PI;
+        // diag(4, 1), c = 2: semi-axes sqrt(2)/2 and sqrt(2), area π.
+        let l = cholesky(&pts(&[4.0, 0.0, 0.0, 1.0]), 2).unwrap();
+        let v = ellipsoid_volume_lower(&l, 2, 2.0);
+        assert!(v <= PI && v > PI * (1.0 - 1e-12), "{v}");
+        // I/4 in 3-D at c = 1: a ball of radius 2.
+        let l = cholesky(&pts(&[0.25, 0.0, 0.0, 0.0, 0.25, 0.0, 0.0, 0.0, 0.25]), 3).unwrap();
+        let exact = 4.0 / 3.0 * PI * 8.0;
+        let v = ellipsoid_volume_lower(&l, 3, 1.0);
+        assert!(v <= exact && v > exact * (1.0 - 1e-12), "{v} vs {exact}");
+    }
+
+    #[test]
     fn cholesky_accepts_pd_rejects_indefinite() {
         let p = pts(&[4.0, 1.0, 1.0, 3.0]);
         let l = cholesky(&p, 2).expect("pd");
