@@ -223,32 +223,6 @@ pub fn grid_points(sys: &System, g: usize) -> Vec<Vec<f64>> {
         .collect()
 }
 
-/// Tensor grid of `U` with up to `per_dim` values per input (ends included), at most ~1000 in all.
-pub fn input_grid(sys: &System, per_dim: usize) -> Vec<Vec<f64>> {
-    let m = sys.m;
-    let mut g = per_dim.max(1);
-    while g > 2 && g.pow(m as u32) > 1000 {
-        g -= 1;
-    }
-    let total = g.pow(m as u32);
-    (0..total)
-        .map(|mut t| {
-            (0..m)
-                .map(|j| {
-                    let k = t % g;
-                    t /= g;
-                    let b = sys.input_box[j];
-                    if g == 1 {
-                        sys.u_eq[j]
-                    } else {
-                        b.lo + (b.hi - b.lo) * k as f64 / (g - 1) as f64
-                    }
-                })
-                .collect()
-        })
-        .collect()
-}
-
 /// The paper's non-formal grid levels (§VI).
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct GridLevels {
@@ -277,7 +251,7 @@ pub fn grid_levels(
     let n = sys.n;
     let pf = data::flat_square(&baseline.p, n).unwrap_or_else(|| vec![0.0; n * n]);
     let pts = grid_points(sys, g);
-    let ug = input_grid(sys, u_per_dim);
+    let ug = crate::baseline::levels::input_grid(&sys.input_box, u_per_dim);
     let om = |x: &[f64], ws: &mut nn::Workspace, z: &mut Vec<f64>| {
         z.clear();
         z.extend_from_slice(x);

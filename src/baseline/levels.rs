@@ -368,8 +368,12 @@ pub struct C2Cond<'a> {
 
 /// Tensor grid of `k` points per input over `U` (k ≥ 2), in lexicographic order.
 pub fn input_grid(u: &[Interval], k: usize) -> Vec<Vec<f64>> {
-    let k = k.max(2);
     let m = u.len();
+    // At most about a thousand candidates, whatever the number of inputs.
+    let mut k = k.max(2);
+    while k > 2 && k.pow(m as u32) > 1000 {
+        k -= 1;
+    }
     let total = k.pow(m as u32);
     (0..total)
         .map(|mut idx| {

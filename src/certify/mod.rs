@@ -158,30 +158,6 @@ fn sample_points(sys: &System, count: usize, seed: u64) -> Vec<Vec<f64>> {
         .collect()
 }
 
-/// The witness candidates: a grid over `U` with `k` points per input (corners included).
-fn input_grid(sys: &System, k: usize) -> Vec<Vec<f64>> {
-    let mut out: Vec<Vec<f64>> = vec![Vec::new()];
-    for b in &sys.input_box {
-        let vals: Vec<f64> = (0..k)
-            .map(|i| {
-                let t = i as f64 / (k - 1) as f64;
-                (b.lo + t * (b.hi - b.lo)).clamp(b.lo, b.hi)
-            })
-            .collect();
-        out = out
-            .into_iter()
-            .flat_map(|p| {
-                vals.iter().map(move |v| {
-                    let mut q = p.clone();
-                    q.push(*v);
-                    q
-                })
-            })
-            .collect();
-    }
-    out
-}
-
 /// Lower end strictly below `m` with the certifier's slack (so the checker sees `ω_lo > level`).
 fn strictly_below(m: f64) -> f64 {
     let s = m - 2.0 * (conditions::SLACK_ABS + conditions::SLACK_REL * m.abs());
@@ -507,7 +483,7 @@ pub fn certify(
     rates.push(("c3".to_string(), leaves3 as f64 / dt.max(1e-9)));
 
     // ω2 hint: the smallest sampled ω in the band where no grid input decreases ω by 2δω.
-    let grid = input_grid(&sys, settings.u_grid);
+    let grid = baseline::levels::input_grid(&sys.input_box, settings.u_grid);
     let mut omega2_sampled = f64::INFINITY;
     let mut y = vec![0.0; n];
     for (x, &w) in pts.iter().zip(&omegas) {
