@@ -513,7 +513,16 @@ pub fn certify(
     let mut omega2 = omega2_target;
     let mut out4 = None;
     let mut leaves4 = 0u64;
-    for pass in 0..settings.passes {
+    let mut last_clean = false;
+    let mut lowered_omega1 = false;
+    // A collapse of the band (ω1 lowered) earns the passes of a fresh level search.
+    let mut pass_limit = settings.passes;
+    let mut pass = 0;
+    while pass < pass_limit {
+        if lowered_omega1 && pass_limit == settings.passes {
+            pass_limit += settings.passes;
+        }
+        lowered_omega1 = false;
         let c4 = C4 {
             net: &net,
             sys: &sys,
@@ -541,19 +550,29 @@ pub fn certify(
         leaves4 += out.stats.leaves();
         let fails = record_failures(&net, &out, "C4", &mut unproved);
         let clean = fails.is_infinite();
+        last_clean = clean;
         if !clean {
             omega2 = omega2.min(strictly_below(fails));
+            if omega2 < omega1 {
+                lowered_omega1 = true;
+                // The band collapses: lower ω1 with it. C3 stays valid for a smaller ω1 (its
+                // leaves are excluded above the old ω1 or inside E_c2), and the next pass
+                // proves C4 on the level set {ω = ω2} at the new, lower level.
+                omega1 = omega2;
+            }
         }
         out4 = Some(out);
+        pass += 1;
         if clean {
             break;
         }
     }
     let out4 = out4.expect("at least one pass");
-    if omega2 < omega1 {
+    if !last_clean && lowered_omega1 {
+        // The last pass lowered ω1 after it ran: its "below ω1" leaves are no longer valid.
         return Err(CliError::Failed(format!(
-            "C4 failed below ω1 = {omega1:.6}: a box with ω as low as {omega2:.6} could not be proved; \
-             no band above ω1 is certified ({} unproved boxes)",
+            "C4 could not be proved on any band: the level fell to {omega2:.6} and the last search still failed \
+             ({} unproved boxes)",
             unproved.iter().filter(|u| u.condition == "C4").count()
         )));
     }
