@@ -353,12 +353,23 @@ pub fn to_partition<W>(
     region: &[Interval],
     out: &Outcome<W>,
 ) -> Partition {
+    to_partition_with(region, out, |w| cond.witness_to_json(w), |_, _, _| {})
+}
+
+/// As `to_partition`, with the witness encoding given directly and a hook that may annotate each
+/// leaf from its box and verdict (the certifier sets C4's `d` flag this way).
+pub fn to_partition_with<W>(
+    region: &[Interval],
+    out: &Outcome<W>,
+    witness: impl Fn(&W) -> Vec<f64>,
+    mut tag: impl FnMut(&[Interval], &Verdict<W>, &mut Leaf),
+) -> Partition {
     let nodes = out
         .partition_nodes
         .iter()
         .map(|n| match n {
             BnbNode::Split(d) => Node::Split(*d),
-            BnbNode::Leaf { verdict, .. } => {
+            BnbNode::Leaf { lo, hi, verdict } => {
                 let mut l = Leaf {
                     t: verdict.kind().to_string(),
                     u: None,
@@ -369,11 +380,11 @@ pub fn to_partition<W>(
                 };
                 match verdict {
                     Verdict::Proved {
-                        witness,
+                        witness: w,
                         method,
                         in_d,
                     } => {
-                        l.u = witness.as_ref().map(|w| cond.witness_to_json(w));
+                        l.u = w.as_ref().map(&witness);
                         l.m = Some(method.to_string());
                         l.d = *in_d;
                     }
@@ -384,6 +395,12 @@ pub fn to_partition<W>(
                     }
                     _ => {}
                 }
+                let b: Vec<Interval> = lo
+                    .iter()
+                    .zip(hi)
+                    .map(|(a, b)| Interval::new(*a, *b))
+                    .collect();
+                tag(&b, verdict, &mut l);
                 Node::Leaf(l)
             }
         })

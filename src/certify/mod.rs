@@ -13,7 +13,7 @@ use crate::bnb::{self, BnbNode, Budget, Outcome, Verdict};
 use crate::error::{CliError, InputError};
 use crate::interval::{round, volume_down, Interval};
 use crate::schema::{
-    Certificate, ConditionSummary, Conditions, Leaf, ModelFile, Node, Partition, Summary, Theorem,
+    Certificate, ConditionSummary, Conditions, ModelFile, Node, Partition, Summary, Theorem,
     CERT_SCHEMA_VERSION,
 };
 use crate::system::System;
@@ -187,57 +187,6 @@ fn progress(quiet: bool, msg: &str) -> Option<indicatif::ProgressBar> {
     );
     pb.set_message(msg.to_string());
     Some(pb)
-}
-
-/// Convert a search outcome to a partition; `tag` may rewrite a leaf (e.g. set `d`).
-fn partition_of<W>(
-    region: &[Interval],
-    out: &Outcome<W>,
-    witness: impl Fn(&W) -> Vec<f64>,
-    mut tag: impl FnMut(&[Interval], &Verdict<W>, &mut Leaf),
-) -> Partition {
-    let nodes = out
-        .partition_nodes
-        .iter()
-        .map(|n| match n {
-            BnbNode::Split(d) => Node::Split(*d),
-            BnbNode::Leaf { lo, hi, verdict } => {
-                let mut l = Leaf {
-                    t: verdict.kind().to_string(),
-                    u: None,
-                    d: None,
-                    m: None,
-                    why: None,
-                    x: None,
-                };
-                match verdict {
-                    Verdict::Proved {
-                        witness: w, method, ..
-                    } => {
-                        l.u = w.as_ref().map(&witness);
-                        l.m = Some(method.to_string());
-                    }
-                    Verdict::Unknown(why) => l.why = Some(why.clone()),
-                    Verdict::Refuted { point, why } => {
-                        l.why = Some(why.clone());
-                        l.x = Some(point.clone());
-                    }
-                    _ => {}
-                }
-                let b: Vec<Interval> = lo
-                    .iter()
-                    .zip(hi)
-                    .map(|(a, b)| Interval::new(*a, *b))
-                    .collect();
-                tag(&b, verdict, &mut l);
-                Node::Leaf(l)
-            }
-        })
-        .collect();
-    Partition {
-        region: region.iter().map(|x| [x.lo, x.hi]).collect(),
-        nodes,
-    }
 }
 
 fn failures<W>(out: &Outcome<W>) -> Vec<(Vec<Interval>, &Verdict<W>)> {
@@ -477,7 +426,7 @@ pub fn certify(
         }
     }
     let out3 = out3.expect("at least one pass");
-    let part3 = partition_of(&region, &out3, |_: &()| Vec::new(), |_, _, _| {});
+    let part3 = bnb::to_partition_with(&region, &out3, |_: &()| Vec::new(), |_, _, _| {});
     let dt = t.elapsed().as_secs_f64();
     timings.push(("c3".to_string(), dt));
     rates.push(("c3".to_string(), leaves3 as f64 / dt.max(1e-9)));
@@ -579,7 +528,7 @@ pub fn certify(
     // Mark leaves inside {ω ≤ ω2} for the volume bound.
     let mut vol_d = 0.0;
     let mut vol_d_out = 0.0;
-    let part4 = partition_of(
+    let part4 = bnb::to_partition_with(
         &region,
         &out4,
         |u: &Vec<f64>| u.clone(),
