@@ -73,6 +73,29 @@ pub fn parse_json<T: serde::de::DeserializeOwned>(text: &str, file: &str) -> Res
     })
 }
 
+/// Parse an optional settings section (`"training"`, `"baseline"`, `"certification"`) of a
+/// system file: absent means defaults; an unknown or ill-typed key is an error naming
+/// `section.key`.
+pub fn parse_section<T: serde::de::DeserializeOwned + Default>(
+    value: Option<&serde_json::Value>,
+    file: &str,
+    section: &str,
+) -> Result<T, InputError> {
+    match value {
+        None => Ok(T::default()),
+        Some(v) => serde_json::from_value(v.clone()).map_err(|e| {
+            let msg = e.to_string();
+            let key = field_from_serde(&msg);
+            let field = if key.is_empty() {
+                section.to_string()
+            } else {
+                format!("{section}.{key}")
+            };
+            InputError::new(file, field, msg)
+        }),
+    }
+}
+
 fn field_from_serde(msg: &str) -> String {
     // serde messages look like "unknown field `foo`, expected ..." or "missing field `bar`".
     for key in ["unknown field `", "missing field `"] {

@@ -104,22 +104,7 @@ impl Default for TrainSettings {
 impl TrainSettings {
     /// Read the `"training"` section of a system file (absent: defaults).
     pub fn from_system(sys: &System) -> Result<TrainSettings, InputError> {
-        match &sys.spec.training {
-            None => Ok(TrainSettings::default()),
-            Some(v) => serde_json::from_value(v.clone()).map_err(|e| {
-                let msg = e.to_string();
-                let field = ["unknown field `", "missing field `"]
-                    .iter()
-                    .find_map(|k| {
-                        let i = msg.find(k)?;
-                        let rest = &msg[i + k.len()..];
-                        Some(rest[..rest.find('`')?].to_string())
-                    })
-                    .map(|f| format!("training.{f}"))
-                    .unwrap_or_else(|| "training".into());
-                InputError::new(&sys.file, field, msg)
-            }),
-        }
+        crate::error::parse_section(sys.spec.training.as_ref(), &sys.file, "training")
     }
 
     /// Hidden widths after defaults.

@@ -119,21 +119,8 @@ impl BaselineSettings {
 
     /// Parse the `"baseline"` section of a system description; `file` is used in messages.
     pub fn from_spec(spec: &SystemSpec, file: &str) -> Result<Self, InputError> {
-        let s = match &spec.baseline {
-            None => BaselineSettings::default(),
-            Some(v) => serde_json::from_value(v.clone()).map_err(|e| {
-                let msg = e.to_string();
-                let field = ["unknown field `", "missing field `"]
-                    .iter()
-                    .find_map(|k| {
-                        let i = msg.find(k)?;
-                        let rest = &msg[i + k.len()..];
-                        Some(rest[..rest.find('`')?].to_string())
-                    })
-                    .map_or("baseline".to_string(), |f| format!("baseline.{f}"));
-                InputError::new(file, field, msg)
-            })?,
-        };
+        let s: BaselineSettings =
+            crate::error::parse_section(spec.baseline.as_ref(), file, "baseline")?;
         s.validate(file)?;
         Ok(s)
     }

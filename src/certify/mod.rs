@@ -665,11 +665,8 @@ pub fn settings_from_model(
     model: &ModelFile,
     file: &str,
 ) -> Result<(CertifySettings, BaselineSettings), InputError> {
-    let cs: CertifySettings = match &model.system.certification {
-        Some(v) => serde_json::from_value(v.clone())
-            .map_err(|e| InputError::new(file, "system.certification", e.to_string()))?,
-        None => CertifySettings::default(),
-    };
+    let cs: CertifySettings =
+        crate::error::parse_section(model.system.certification.as_ref(), file, "certification")?;
     let bs = BaselineSettings::from_spec(&model.system, file)?;
     Ok((cs, bs))
 }
