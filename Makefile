@@ -8,6 +8,9 @@ deps:
 demo: deps
 	cargo run --release -- run examples/paper_2d.json --out out/paper_2d
 
-# All tests (optimized test profile), formatting and lints.
+# All tests (optimized test profile). The property tests draw from a fixed seed so a run is
+# reproducible; `make test PROPTEST_RNG_SEED=<n>` explores other cases.
+PROPTEST_RNG_SEED ?= 20261213
+export PROPTEST_RNG_SEED
 test: deps
 	cargo test --workspace

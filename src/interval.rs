@@ -2,7 +2,8 @@
 //! on. Guarantee: for every operation, the exact real result for any arguments inside the operand
 //! intervals lies inside the returned interval (basic operations are rounded to nearest and then
 //! widened one ulp outward; libm functions are widened by `LIBM_ULPS`). An empty or NaN result is
-//! represented as the entire line `[-inf, inf]`, never as a silently narrow interval.
+//! represented as the entire line `[-inf, inf]`, never as a silently narrow interval; the tapes
+//! read the entire line as "possibly undefined" and keep it through every later operation.
 
 use serde::{Deserialize, Serialize};
 use std::f64::consts::{FRAC_PI_2, PI};
@@ -192,6 +193,11 @@ impl Interval {
     #[inline]
     pub fn is_point(&self) -> bool {
         self.lo == self.hi
+    }
+    /// The entire line: also the mark of a possibly undefined value (see the module note).
+    #[inline]
+    pub fn is_entire(&self) -> bool {
+        self.lo == f64::NEG_INFINITY && self.hi == f64::INFINITY
     }
     #[inline]
     pub fn is_finite(&self) -> bool {

@@ -2,7 +2,9 @@
 //! evaluated in `f64` (single points and allocation-free batches), in outward-rounded intervals,
 //! and with forward-mode derivatives in both. Guarantee: interval evaluation encloses the real
 //! value at every point of the argument box, and interval derivatives enclose every (generalized)
-//! derivative there, so they are usable in mean-value forms.
+//! derivative there, so they are usable in mean-value forms. A sub-expression that may be
+//! undefined somewhere in the box (e.g. `log` of a box reaching 0) makes every value depending on
+//! it the entire line, even through `sin`, `max` or `0·x`: no claim rests on undefined points.
 
 use crate::expr::{BinOp, Expr, Func};
 use crate::interval::Interval;
@@ -34,6 +36,43 @@ pub enum Op {
     Max(u32, u32),
 }
 
+impl Op {
+    /// The slots this instruction reads.
+    #[inline]
+    fn operands(&self) -> [Option<u32>; 2] {
+        match *self {
+            Op::Const(_) | Op::Var(_) => [None, None],
+            Op::Add(a, b)
+            | Op::Sub(a, b)
+            | Op::Mul(a, b)
+            | Op::Div(a, b)
+            | Op::Pow(a, b)
+            | Op::Min(a, b)
+            | Op::Max(a, b) => [Some(a), Some(b)],
+            Op::Neg(a)
+            | Op::Sqr(a)
+            | Op::PowI(a, _)
+            | Op::Sin(a)
+            | Op::Cos(a)
+            | Op::Tan(a)
+            | Op::Exp(a)
+            | Op::Log(a)
+            | Op::Sqrt(a)
+            | Op::Tanh(a)
+            | Op::Abs(a) => [Some(a), None],
+        }
+    }
+
+    /// Whether an operand is (possibly) undefined, in which case so is the result.
+    #[inline]
+    fn reads_undefined<T: Scalar>(&self, slots: &[T]) -> bool {
+        self.operands()
+            .iter()
+            .flatten()
+            .any(|&a| slots[a as usize].undefined())
+    }
+}
+
 /// Arithmetic the tape can run on: `f64` and `Interval`.
 pub trait Scalar:
     Copy
@@ -61,6 +100,15 @@ pub trait Scalar:
     fn abs_deriv(self) -> Self;
     /// Weights `(wa, wb)` of the derivatives of `min(a, b)` (generalized where they tie).
     fn min_weights(a: Self, b: Self) -> (Self, Self);
+    /// Whether the tape must propagate "undefined" explicitly. Intervals mark a possibly
+    /// undefined value (a domain violation somewhere in the box) as the entire line, and some
+    /// operations would otherwise turn that into a finite claim (`sin`, `max`, `0·x`, `x^0`).
+    /// `f64` needs no check: NaN already propagates through every tape operation.
+    const STRICT: bool;
+    /// `self` is (possibly) undefined.
+    fn undefined(&self) -> bool;
+    /// The "undefined" value.
+    fn poison() -> Self;
 }
 
 impl Scalar for f64 {
@@ -136,6 +184,15 @@ impl Scalar for f64 {
         } else {
             (0.0, 1.0)
         }
+    }
+    const STRICT: bool = false;
+    #[inline]
+    fn undefined(&self) -> bool {
+        self.is_nan()
+    }
+    #[inline]
+    fn poison() -> f64 {
+        f64::NAN
     }
 }
 
@@ -217,6 +274,15 @@ impl Scalar for Interval {
             let w = Interval::new(0.0, 1.0);
             (w, w)
         }
+    }
+    const STRICT: bool = true;
+    #[inline]
+    fn undefined(&self) -> bool {
+        self.is_entire()
+    }
+    #[inline]
+    fn poison() -> Interval {
+        Interval::ENTIRE
     }
 }
 
@@ -386,6 +452,11 @@ impl Tape {
                 Op::Min(a, b) => s[a as usize].min(s[b as usize]),
                 Op::Max(a, b) => s[a as usize].max(s[b as usize]),
             };
+            let v = if T::STRICT && op.reads_undefined(s) {
+                T::poison()
+            } else {
+                v
+            };
             scratch.push(v);
         }
         for (o, &i) in out.iter_mut().zip(&self.outputs) {
@@ -522,6 +593,12 @@ impl Tape {
                     (v[x as usize].max(v[y as usize]), wa, Some(x), wb, Some(y))
                 }
             };
+            if T::STRICT && (val.undefined() || op.reads_undefined(v)) {
+                // An undefined value has no derivative to enclose.
+                gk.fill(T::poison());
+                v.push(T::poison());
+                continue;
+            }
             if let Some(a) = a {
                 let gaa = ga(a);
                 for j in 0..nv {
@@ -630,6 +707,39 @@ mod tests {
         let p = BTreeMap::new();
         let exprs: Vec<Expr> = srcs.iter().map(|s| parse(s, &vars, &p).unwrap()).collect();
         Tape::compile(&exprs, 2)
+    }
+
+    #[test]
+    fn undefined_subexpressions_stay_undefined() {
+        // Each is undefined somewhere in the box; a finite enclosure would be a claim about
+        // points where the function does not exist (found by the sampling test in CI).
+        let b = [Interval::new(-1.0, 1.0), Interval::ZERO];
+        for src in [
+            "max(1, -max(log(-0.66), x))",
+            "sin(log(x))",
+            "0*sqrt(x)",
+            "sqrt(x)^0",
+            "tanh(1/x)",
+            "min(abs(log(x)), 2)",
+        ] {
+            let t = tape(&[src]);
+            let mut s = Vec::new();
+            let mut out = [Interval::ZERO];
+            t.eval(&b, &mut s, &mut out);
+            assert!(out[0].is_entire(), "{src}: {:?}", out[0]);
+            let mut gs = GradScratch::new();
+            let mut jac = [Interval::ZERO; 2];
+            t.eval_grad(&b, &mut gs, &mut out, &mut jac);
+            assert!(
+                out[0].is_entire() && jac.iter().all(|j| j.is_entire()),
+                "{src}"
+            );
+        }
+        let t = tape(&["max(1, -x) + sin(x)"]);
+        let mut s = Vec::new();
+        let mut out = [Interval::ZERO];
+        t.eval(&b, &mut s, &mut out);
+        assert!(out[0].is_finite());
     }
 
     #[test]

@@ -94,9 +94,11 @@ proptest! {
             let mut v = [0.0];
             let mut j = [0.0; NV];
             tape.eval_grad(&x, &mut fgs, &mut v, &mut j);
-            if v[0].is_finite() {
-                prop_assert!(val[0].contains(v[0]));
+            if !v[0].is_finite() {
+                // Undefined (or overflowing) at this point: there is no derivative to enclose.
+                continue;
             }
+            prop_assert!(val[0].contains(v[0]));
             for k in 0..NV {
                 if j[k].is_finite() {
                     prop_assert!(jac[k].contains(j[k]), "d/dx{k} at {x:?} = {} not in {:?}", j[k], jac[k]);

@@ -27,6 +27,15 @@ pub trait Scalar: Copy {
     fn sqr(self) -> Self {
         self.powi(2)
     }
+    /// Possibly undefined (the value is the whole line: some point of the box violated a
+    /// domain, or the box itself is unbounded).
+    fn undefined(&self) -> bool;
+    /// The undefined value of the same shape.
+    fn poison(self) -> Self;
+}
+
+fn whole(x: &I) -> bool {
+    x.lo == f64::NEG_INFINITY && x.hi == f64::INFINITY
 }
 
 impl Scalar for I {
@@ -76,6 +85,12 @@ impl Scalar for I {
     }
     fn sqr(self) -> I {
         I::sqr(self)
+    }
+    fn undefined(&self) -> bool {
+        whole(self)
+    }
+    fn poison(self) -> I {
+        I::ENTIRE
     }
 }
 
@@ -219,17 +234,40 @@ impl Scalar for Dual {
         let g = self.v * I::point(2.0);
         self.chain(self.v.sqr(), g)
     }
+    fn undefined(&self) -> bool {
+        whole(&self.v)
+    }
+    fn poison(self) -> Dual {
+        Dual {
+            v: I::ENTIRE,
+            d: [I::ENTIRE; MAXD],
+            nd: MAXD,
+        }
+    }
 }
 
-/// Evaluate `e` with `vars[i]` for `Var(i)` (states first, then inputs).
+/// Evaluate `e` with `vars[i]` for `Var(i)` (states first, then inputs). Strict: once a
+/// sub-expression is possibly undefined, so is everything computed from it, even where an
+/// operation would map the whole line to a bounded set (`sin`, `max`, `0·x`, `x^0`).
 pub fn eval<T: Scalar>(e: &Expr, vars: &[T]) -> T {
+    let strict1 = |x: T, f: &dyn Fn(T) -> T| if x.undefined() { x.poison() } else { f(x) };
+    let strict2 = |x: T, y: T, f: &dyn Fn(T, T) -> T| {
+        if x.undefined() || y.undefined() {
+            x.poison()
+        } else {
+            f(x, y)
+        }
+    };
     match e {
         Expr::Num(v) => T::cst(*v),
         Expr::Var(i) => vars[*i],
-        Expr::Neg(a) => eval(a, vars).neg(),
+        Expr::Neg(a) => strict1(eval(a, vars), &|x| x.neg()),
         Expr::Bin(op, a, b) => {
             let x = eval(a, vars);
             let y = eval(b, vars);
+            if x.undefined() || y.undefined() {
+                return x.poison();
+            }
             match op {
                 BinOp::Add => x.add(y),
                 BinOp::Sub => x.sub(y),
@@ -239,17 +277,23 @@ pub fn eval<T: Scalar>(e: &Expr, vars: &[T]) -> T {
         }
         Expr::PowI(a, k) => {
             let x = eval(a, vars);
-            if *k == 2 {
+            if x.undefined() {
+                x.poison()
+            } else if *k == 2 {
                 x.sqr()
             } else {
                 x.powi(*k)
             }
         }
-        Expr::Pow(a, b) => eval(a, vars).pow(eval(b, vars)),
+        Expr::Pow(a, b) => strict2(eval(a, vars), eval(b, vars), &|x, y| x.pow(y)),
         Expr::Call(f, args) => match f {
-            Func::Min => eval(&args[0], vars).min2(eval(&args[1], vars)),
-            Func::Max => eval(&args[0], vars).max2(eval(&args[1], vars)),
-            _ => eval(&args[0], vars).unary(*f),
+            Func::Min => strict2(eval(&args[0], vars), eval(&args[1], vars), &|x, y| {
+                x.min2(y)
+            }),
+            Func::Max => strict2(eval(&args[0], vars), eval(&args[1], vars), &|x, y| {
+                x.max2(y)
+            }),
+            _ => strict1(eval(&args[0], vars), &|x| x.unary(*f)),
         },
     }
 }
@@ -358,6 +402,34 @@ mod tests {
             .map(|s| parse(s, &vars, &BTreeMap::new()).unwrap())
             .collect();
         Dynamics { n: 2, m: 1, exprs }
+    }
+
+    #[test]
+    fn undefined_subexpressions_stay_undefined() {
+        // Each is undefined somewhere in the box, so no finite claim may come out, even where
+        // the outer operation maps the whole line to a bounded set.
+        let b = [I::new(-1.0, 1.0), I::new(0.0, 0.0)];
+        for src in [
+            "max(1, -max(log(-0.66), x1))",
+            "sin(log(x1))",
+            "0*sqrt(x1)",
+            "sqrt(x1)^0",
+            "tanh(1/x1)",
+            "min(abs(log(x1)), 2)",
+        ] {
+            let d = dyn2(&[src, "x2"]);
+            let mut out = [I::ZERO; 2];
+            d.eval_box(&b, &[I::ZERO], &mut out);
+            assert!(whole(&out[0]), "{src}: {:?}", out[0]);
+            let mut img = FixedUImage::new(2);
+            d.image_fixed_u(&b, &[0.0], &mut img);
+            assert!(whole(&img.z[0]) && whole(&img.jac[0]), "{src}");
+        }
+        // Defined everywhere on the box: still a finite enclosure.
+        let d = dyn2(&["max(1, -x1) + sin(x1)", "x2"]);
+        let mut out = [I::ZERO; 2];
+        d.eval_box(&b, &[I::ZERO], &mut out);
+        assert!(out[0].lo.is_finite() && out[0].hi.is_finite());
     }
 
     #[test]
