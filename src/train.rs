@@ -50,12 +50,23 @@ pub struct TrainSettings {
     pub mean_dwell: f64,
     /// `"nu"` (`α = scale·ν`, the baseline's P) or `"euclidean"` (`α = scale·|x−x*|²`).
     pub alpha: String,
-    /// `None`: `ALPHA_AUTO_PEAK / max` of the unscaled `α` over the corners of `X`.
+    /// `None`: `alpha_peak / max` of the unscaled `α` over the corners of `X`.
     pub alpha_scale: Option<f64>,
+    /// The value `α` reaches at the farthest corner of `X` when `alpha_scale` is automatic.
+    pub alpha_peak: f64,
     /// Hidden widths; `None`: `[20, 20]` for n ≤ 2, `[30, 30]` otherwise.
     pub hidden: Option<Vec<usize>>,
     pub lambda_d: f64,
     pub lambda_pi: f64,
+    /// Weight of the one-step decrease term (not in the paper; 0 disables it): at points `x`
+    /// with `ω(x) < DEC_CAP` (`n_pi` fresh uniform points in `X` at every refresh), the hinge
+    /// `max(0, min_j ω(f(x,u_j)) − ω(x) + dec_margin·ξ(x)·(1 − ω(x)))²` over the grid inputs `u_j`
+    /// with `f(x,u_j) ∈ X`. The paper's set-valued residual constrains `ω̃` on the box `F{x}`,
+    /// not `ω` at the points of it, so nothing else makes `ω` decrease along some input, which
+    /// is what condition C4 needs.
+    pub lambda_dec: f64,
+    /// Fraction of the exact value function's decrease `ξ(x)(1 − W)` the term asks for.
+    pub dec_margin: f64,
     /// Maximum number of epochs (passes over the collocation points).
     pub epochs: usize,
     /// Collocation points per mini-batch; data points are spread evenly over the batches.
@@ -86,9 +97,12 @@ impl Default for TrainSettings {
             mean_dwell: 5.0,
             alpha: "nu".into(),
             alpha_scale: None,
+            alpha_peak: ALPHA_AUTO_PEAK,
             hidden: None,
             lambda_d: 0.1,
             lambda_pi: 1.0,
+            lambda_dec: 1.0,
+            dec_margin: 0.5,
             epochs: 300,
             batch_size: 100,
             lr: 1e-2,
@@ -137,6 +151,9 @@ impl TrainSettings {
             ("mean_dwell", self.mean_dwell, self.mean_dwell >= 1.0),
             ("lambda_d", self.lambda_d, self.lambda_d >= 0.0),
             ("lambda_pi", self.lambda_pi, self.lambda_pi >= 0.0),
+            ("lambda_dec", self.lambda_dec, self.lambda_dec >= 0.0),
+            ("alpha_peak", self.alpha_peak, self.alpha_peak > 0.0),
+            ("dec_margin", self.dec_margin, self.dec_margin >= 0.0),
             ("lr", self.lr, self.lr > 0.0),
             ("lr_final", self.lr_final, self.lr_final > 0.0),
         ] {
@@ -329,12 +346,75 @@ struct Samples {
     xi: Vec<f64>,
 }
 
+/// The decrease term's target at one point `x`: the embedded grid successor with the smallest
+/// `ω` at the last refresh, and the margin asked for (both fixed between refreshes).
+struct DecTarget {
+    zx: Vec<f64>,
+    zy: Vec<f64>,
+    margin: f64,
+}
+
+/// Points with `ω(x)` at or above this are treated as outside the domain of stabilization: the
+/// decrease term leaves them alone (there `W = 1` and nothing can decrease).
+const DEC_CAP: f64 = 0.99;
+
+/// Epochs between refreshes of the decrease targets (the arg-min over grid inputs).
+const DEC_REFRESH: usize = 10;
+
 /// Losses at the current parameters.
 #[derive(Clone, Copy, Debug, Default, Serialize)]
 pub struct Losses {
     pub data: f64,
     pub physics: f64,
+    /// Mean squared decrease hinge over the collocation points (0 when the term is off).
+    pub decrease: f64,
     pub total: f64,
+}
+
+/// Decrease targets for the current network at `pts` (deterministic: one independent task per
+/// point); points at or above `DEC_CAP` or without a successor in `X` get none.
+fn dec_targets(
+    sys: &System,
+    net: &Mlp,
+    alpha: &Alpha,
+    pts: &[Vec<f64>],
+    ug: &[Vec<f64>],
+    margin: f64,
+) -> Vec<DecTarget> {
+    let n = sys.n;
+    let all: Vec<Option<DecTarget>> = pts
+        .par_iter()
+        .map_init(
+            || (net.workspace(), vec![0.0; 2 * n], vec![0.0; n]),
+            |(ws, z, y), x| {
+                z[..n].copy_from_slice(x);
+                z[n..].copy_from_slice(x);
+                let wx = net.forward_ws(z, ws);
+                if !(wx < DEC_CAP) {
+                    return None;
+                }
+                let mut best: Option<(f64, Vec<f64>)> = None;
+                for u in ug {
+                    sys.step(x, u, y);
+                    if !sys.in_domain(y) {
+                        continue;
+                    }
+                    z[..n].copy_from_slice(y);
+                    z[n..].copy_from_slice(y);
+                    let w = net.forward_ws(z, ws);
+                    if best.as_ref().is_none_or(|(bw, _)| w < *bw) {
+                        best = Some((w, z.clone()));
+                    }
+                }
+                best.map(|(_, zy)| DecTarget {
+                    zx: x.iter().chain(x).copied().collect(),
+                    zy,
+                    margin: margin * alpha.xi(x) * (1.0 - wx).max(0.0),
+                })
+            },
+        )
+        .collect();
+    all.into_iter().flatten().collect()
 }
 
 /// Samples per gradient work unit: fixed so the floating-point summation order (and so the
@@ -345,59 +425,78 @@ const UNIT: usize = 32;
 enum Item {
     D(usize),
     P(usize),
+    /// A decrease target.
+    H(usize),
 }
 
-/// Gradient of `λ_d·mean_d + λ_pi·mean_pi` over the given items (deterministic reduction).
+/// Per-sample weights of the loss terms in one mini-batch.
+#[derive(Clone, Copy)]
+struct Weights {
+    data: f64,
+    physics: f64,
+    decrease: f64,
+}
+
+/// Gradient of `λ_d·mean_d + λ_pi·mean_pi + λ_dec·mean_dec` over the given items
+/// (deterministic reduction).
 fn batch_grad(
     net: &Mlp,
     s: &Samples,
+    dec: &[DecTarget],
     items: &[Item],
-    wd: f64,
-    wp: f64,
+    w: Weights,
     grad: &mut [f64],
-) -> (f64, f64) {
-    let parts: Vec<(Vec<f64>, f64, f64)> = items
+) {
+    let parts: Vec<Vec<f64>> = items
         .par_chunks(UNIT)
         .map_init(
-            || (net.workspace(), net.workspace()),
-            |(ws, wf), chunk| {
+            || (net.workspace(), net.workspace(), net.workspace()),
+            |(ws, wf, wy), chunk| {
                 let mut g = vec![0.0; net.num_params()];
-                let (mut ld, mut lp) = (0.0, 0.0);
                 for it in chunk {
                     match *it {
                         Item::D(i) => {
                             let r = net.forward_ws(&s.zd[i], ws) - s.wd[i];
-                            ld += r * r;
-                            net.backward(wd * 2.0 * r, ws, &mut g);
+                            net.backward(w.data * 2.0 * r, ws, &mut g);
                         }
                         Item::P(i) => {
                             let a = net.forward_ws(&s.zp[i], ws);
                             let bf = net.forward_ws(&s.zf[i], wf);
                             let xi = s.xi[i];
                             let r = a - bf - xi * (1.0 - bf);
-                            lp += r * r;
-                            net.backward(wp * 2.0 * r, ws, &mut g);
-                            net.backward(-wp * 2.0 * r * (1.0 - xi), wf, &mut g);
+                            net.backward(w.physics * 2.0 * r, ws, &mut g);
+                            net.backward(-w.physics * 2.0 * r * (1.0 - xi), wf, &mut g);
+                        }
+                        Item::H(i) => {
+                            let t = &dec[i];
+                            let a = net.forward_ws(&t.zx, ws);
+                            let h = net.forward_ws(&t.zy, wy) - a + t.margin;
+                            if h > 0.0 {
+                                net.backward(-w.decrease * 2.0 * h, ws, &mut g);
+                                net.backward(w.decrease * 2.0 * h, wy, &mut g);
+                            }
                         }
                     }
                 }
-                (g, ld, lp)
+                g
             },
         )
         .collect();
     grad.fill(0.0);
-    let (mut ld, mut lp) = (0.0, 0.0);
-    for (g, a, b) in parts {
+    for g in parts {
         for (x, y) in grad.iter_mut().zip(&g) {
             *x += y;
         }
-        ld += a;
-        lp += b;
     }
-    (ld, lp)
 }
 
-fn full_losses(net: &Mlp, s: &Samples, set: &TrainSettings) -> Losses {
+fn full_losses(
+    net: &Mlp,
+    s: &Samples,
+    dec: &[DecTarget],
+    n_dec: usize,
+    set: &TrainSettings,
+) -> Losses {
     let ld: f64 =
         s.zd.par_iter()
             .zip(&s.wd)
@@ -416,10 +515,22 @@ fn full_losses(net: &Mlp, s: &Samples, set: &TrainSettings) -> Losses {
         .iter()
         .sum::<f64>()
         / s.zp.len() as f64;
+    let lh: f64 = dec
+        .par_iter()
+        .map(|t| {
+            (net.forward(&t.zy) - net.forward(&t.zx) + t.margin)
+                .max(0.0)
+                .powi(2)
+        })
+        .collect::<Vec<_>>()
+        .iter()
+        .sum::<f64>()
+        / n_dec.max(1) as f64;
     Losses {
         data: ld,
         physics: lp,
-        total: set.lambda_d * ld + set.lambda_pi * lp,
+        decrease: lh,
+        total: set.lambda_d * ld + set.lambda_pi * lp + set.lambda_dec * lh,
     }
 }
 
@@ -487,7 +598,7 @@ pub fn train_model(
                     "cannot scale α automatically (max over the corners of X is {worst})"
                 )));
             }
-            ALPHA_AUTO_PEAK / worst
+            settings.alpha_peak / worst
         }
     };
     let alpha_spec = AlphaSpec {
@@ -593,31 +704,51 @@ pub fn train_model(
     let mut stop = "max_epochs";
     let pb = bar(settings.epochs as u64, "train", quiet);
     let mut epochs_run = 0;
+    let ug = crate::baseline::levels::input_grid(&sys.input_box, settings.u_grid);
+    // The decrease term starts once the fit has a shape (a random network's arg-min inputs mean
+    // nothing) and its targets follow the network every DEC_REFRESH epochs.
+    let dec_start = settings.epochs / 5;
+    let mut dec: Vec<DecTarget> = Vec::new();
+    let mut perm_h: Vec<usize> = Vec::new();
+    // Fresh points at every refresh: over a run the term sees many times n_pi points.
+    let dec_points =
+        |k: usize| data::sample_domain(sys, settings.n_pi, derive_seed(seed, 100 + k as u64), 5);
     for epoch in 0..settings.epochs {
+        if settings.lambda_dec > 0.0 && epoch >= dec_start && (epoch - dec_start) % DEC_REFRESH == 0
+        {
+            let k = (epoch - dec_start) / DEC_REFRESH;
+            dec = dec_targets(sys, &net, &alpha, &dec_points(k), &ug, settings.dec_margin);
+            perm_h = (0..dec.len()).collect();
+            if epoch == dec_start {
+                // Keep only networks trained with the term (the held-out error alone would
+                // prefer an earlier one).
+                best = (f64::INFINITY, net.clone(), epoch);
+            }
+        }
         let frac = epoch as f64 / settings.epochs as f64;
         let lr = settings.lr_final
             + 0.5 * (settings.lr - settings.lr_final) * (1.0 + (std::f64::consts::PI * frac).cos());
         shuffle(&mut perm_d, &mut rng);
         shuffle(&mut perm_p, &mut rng);
+        shuffle(&mut perm_h, &mut rng);
         for bi in 0..nb {
             let (d0, d1) = (bi * n_d / nb, (bi + 1) * n_d / nb);
             let (p0, p1) = (bi * settings.n_pi / nb, (bi + 1) * settings.n_pi / nb);
+            let (h0, h1) = (bi * dec.len() / nb, (bi + 1) * dec.len() / nb);
             let items: Vec<Item> = perm_d[d0..d1]
                 .iter()
                 .map(|&i| Item::D(i))
                 .chain(perm_p[p0..p1].iter().map(|&i| Item::P(i)))
+                .chain(perm_h[h0..h1].iter().map(|&i| Item::H(i)))
                 .collect();
-            let wdd = if d1 > d0 {
-                settings.lambda_d / (d1 - d0) as f64
-            } else {
-                0.0
+            let per = |lambda: f64, k: usize| if k > 0 { lambda / k as f64 } else { 0.0 };
+            let w = Weights {
+                data: per(settings.lambda_d, d1 - d0),
+                physics: per(settings.lambda_pi, p1 - p0),
+                // Normalized by the points sampled, so points without a target count as 0.
+                decrease: per(settings.lambda_dec, (p1 - p0).max(1)),
             };
-            let wpp = if p1 > p0 {
-                settings.lambda_pi / (p1 - p0) as f64
-            } else {
-                0.0
-            };
-            batch_grad(&net, &samples, &items, wdd, wpp, &mut grad);
+            batch_grad(&net, &samples, &dec, &items, w, &mut grad);
             opt.step(net.params_mut(), &grad, lr);
         }
         epochs_run = epoch + 1;
@@ -639,7 +770,10 @@ pub fn train_model(
     pb.finish_and_clear();
     let net = best.1;
     let t_train = t1.elapsed().as_secs_f64();
-    let losses = full_losses(&net, &samples, settings);
+    // Report the decrease hinge (also when the term is off) against the kept network's own
+    // targets at the collocation points: how far ω is from decreasing along a grid input.
+    let dec = dec_targets(sys, &net, &alpha, &pts_p, &ug, settings.dec_margin);
+    let losses = full_losses(&net, &samples, &dec, settings.n_pi, settings);
     let (h_mse, h_max) = mse(&net, &zh, wh);
     let t2 = Instant::now();
     let levels = grid_levels(sys, &net, baseline, g, settings.u_grid);

@@ -159,6 +159,15 @@ fn bad_settings_are_named() {
         .unwrap_err()
         .to_string()
         .contains("max_depth_c4"));
+    let cs = CertifySettings {
+        volume_depth: 40,
+        ..CertifySettings::default()
+    };
+    assert!(cs
+        .validate("m.json")
+        .unwrap_err()
+        .to_string()
+        .contains("certification.volume_depth"));
     let mut m = model();
     m.system.certification = Some(serde_json::json!({"delta_omegaa": 1e-4}));
     let e = certify::settings_from_model(&m, "m.json").unwrap_err();
@@ -185,4 +194,32 @@ fn ellipsoid_volume_bound_is_a_tight_lower_bound() {
         certify::ellipsoid_volume_lower(&[vec![1.0, 2.0], vec![2.0, 1.0]], 1.0),
         0.0
     );
+}
+
+#[test]
+fn volume_refinement_tightens_the_certified_volume() {
+    // Bisecting the boxes that straddle ω2 is not needed for the proof, only for the volume
+    // bound: without it the certified fraction must be lower, and both certificates must check.
+    let m = model();
+    let (cs, bs) = settings();
+    let coarse = CertifySettings {
+        volume_depth: 0,
+        ..cs.clone()
+    };
+    let fine = certify::certify(&m, &cs, &bs, true).expect("certify").cert;
+    let rough = certify::certify(&m, &coarse, &bs, true)
+        .expect("certify")
+        .cert;
+    for c in [&fine, &rough] {
+        let rep = dosverify_check::verify::check(c);
+        assert!(rep.accepted, "checker rejected: {:?}", rep.failure);
+    }
+    let (f, r) = (
+        fine.summary.certified_volume_fraction,
+        rough.summary.certified_volume_fraction,
+    );
+    assert!(cs.volume_depth > 0);
+    assert!(f > r + 0.005, "refined {f} vs coarse {r}");
+    // The refined bound approaches the Monte Carlo estimate of the same set.
+    assert!(f > fine.summary.estimated_volume_fraction - 0.02);
 }

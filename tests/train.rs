@@ -116,6 +116,40 @@ fn trained_model_is_near_zero_at_equilibrium_and_fits_held_out_data() {
 }
 
 #[test]
+fn decrease_term_makes_omega_decrease_along_some_input() {
+    // The same data and seed with and without the decrease term: with it, the measured hinge
+    // `max(0, min_u ω(f(x,u)) − ω(x) + margin)²` at the collocation points must be smaller.
+    let sys = paper_2d();
+    let base = TrainSettings {
+        n_s: 30,
+        n_traj: 300,
+        n_d: 1000,
+        n_pi: 2000,
+        n_holdout: 200,
+        epochs: 150,
+        grid: Some(21),
+        record_times: false,
+        ..TrainSettings::default()
+    };
+    let bl = train::baseline_for_training(&sys).unwrap();
+    let hinge = |lambda_dec: f64| {
+        let s = TrainSettings {
+            lambda_dec,
+            ..base.clone()
+        };
+        let m = train::train_model(&sys, &bl, &s, 3, true).unwrap();
+        m.training["losses"]["decrease"].as_f64().unwrap()
+    };
+    let (off, on) = (hinge(0.0), hinge(1.0));
+    eprintln!("decrease hinge: off {off:.3e}, on {on:.3e}");
+    assert!(off.is_finite() && on.is_finite());
+    assert!(
+        on < 0.85 * off,
+        "decrease hinge with the term {on:.3e} vs without {off:.3e}"
+    );
+}
+
+#[test]
 fn bad_training_sections_name_the_field() {
     let mut sys = paper_2d();
     sys.spec.training = Some(serde_json::json!({"n_traj": 10, "n_trajj": 5}));
@@ -124,6 +158,9 @@ fn bad_training_sections_name_the_field() {
     sys.spec.training = Some(serde_json::json!({"n_traj": 0}));
     let s = TrainSettings::from_system(&sys).unwrap();
     assert_eq!(s.validate("f").unwrap_err().field, "training.n_traj");
+    sys.spec.training = Some(serde_json::json!({"lambda_dec": -1.0}));
+    let s = TrainSettings::from_system(&sys).unwrap();
+    assert_eq!(s.validate("f").unwrap_err().field, "training.lambda_dec");
     let s = TrainSettings {
         hidden: Some(vec![20, 0]),
         ..TrainSettings::default()

@@ -101,6 +101,10 @@ pub struct C4<'a> {
     pub refute_depth: usize,
     /// Depth from which an LP (HiGHS) proposes a witness when the sampled candidates fail.
     pub lp_depth: usize,
+    /// Boxes straddling the level `ω2` are bisected down to this depth before they are proved:
+    /// not needed for the proof, but the certified lower bound on `vol(D)` only counts boxes
+    /// wholly below `ω2`, so the boundary layer it loses thins with the depth.
+    pub volume_depth: usize,
 }
 
 impl C4<'_> {
@@ -180,6 +184,9 @@ impl Condition for C4<'_> {
         let w = xs.omega;
         if below(w.hi, self.omega1) || above(w.lo, self.omega2) {
             return Verdict::Excluded;
+        }
+        if depth < self.volume_depth && w.hi > self.omega2 {
+            return Verdict::Split(widest_dim(b));
         }
         // Rank candidate inputs by the sampled change at the centre and the corners.
         let c: Vec<f64> = b.iter().map(|i| 0.5 * (i.lo + i.hi)).collect();

@@ -50,6 +50,8 @@ pub struct CertifySettings {
     pub refute_depth: usize,
     /// Depth from which an LP (HiGHS) proposes witnesses for boxes the grid candidates miss.
     pub lp_depth: usize,
+    /// Depth to which C4 bisects boxes straddling `ω2`, for a tight certified volume (0: off).
+    pub volume_depth: usize,
     /// Points for level sampling and the Monte Carlo volume estimate.
     pub samples: usize,
     pub seed: u64,
@@ -72,6 +74,7 @@ impl Default for CertifySettings {
             tries: 3,
             refute_depth: 14,
             lp_depth: 16,
+            volume_depth: 18,
             samples: 40_000,
             seed: 0,
             time_limit_s: None,
@@ -102,6 +105,9 @@ impl CertifySettings {
         }
         if self.max_depth_c4 == 0 || self.max_depth_c4 > 60 {
             return field("max_depth_c4", "must be in 1..=60");
+        }
+        if self.volume_depth > self.max_depth_c4 {
+            return field("volume_depth", "must not exceed max_depth_c4");
         }
         if self.u_grid < 2 {
             return field("u_grid", "must be at least 2");
@@ -426,7 +432,7 @@ pub fn certify(
         }
     }
     let out3 = out3.expect("at least one pass");
-    let part3 = bnb::to_partition_with(&region, &out3, |_: &()| Vec::new(), |_, _, _| {});
+    let mut part3 = bnb::to_partition_with(&region, &out3, |_: &()| Vec::new(), |_, _, _| {});
     let dt = t.elapsed().as_secs_f64();
     timings.push(("c3".to_string(), dt));
     rates.push(("c3".to_string(), leaves3 as f64 / dt.max(1e-9)));
@@ -482,6 +488,7 @@ pub fn certify(
             tries: settings.tries,
             refute_depth: settings.refute_depth,
             lp_depth: settings.lp_depth,
+            volume_depth: settings.volume_depth,
         };
         let pb = progress(
             quiet,
@@ -516,14 +523,44 @@ pub fn certify(
             break;
         }
     }
-    let out4 = out4.expect("at least one pass");
+    let mut out4 = out4.expect("at least one pass");
     if !last_clean && lowered_omega1 {
-        // The last pass lowered ω1 after it ran: its "below ω1" leaves are no longer valid.
-        return Err(CliError::Failed(format!(
-            "C4 could not be proved on any band: the level fell to {omega2:.6} and the last search still failed \
-             ({} unproved boxes)",
-            unproved.iter().filter(|u| u.condition == "C4").count()
-        )));
+        // No band could be proved (the last pass lowered ω1 after it ran, so its "below ω1"
+        // leaves are void). Fall back to the empty band below the least value of ω on X: C3 and
+        // C4 hold vacuously, D = E_c2 (C1 and C2 are proved), and the certificate stays valid.
+        // The failures stay listed as unproved and the summary shows the levels' collapse.
+        let floor = strictly_below(net.bounds(&region).lo);
+        omega1 = floor;
+        omega2 = floor;
+        let c3 = C3 {
+            net: &net,
+            p: &p,
+            x_eq: &x_eq,
+            c2,
+            omega1,
+        };
+        let out = bnb::solve(&c3, &region, &budget(settings.max_depth_c3, settings), None);
+        part3 = bnb::to_partition_with(&region, &out, |_: &()| Vec::new(), |_, _, _| {});
+        let c4 = C4 {
+            net: &net,
+            sys: &sys,
+            omega1,
+            omega2,
+            delta_omega: settings.delta_omega,
+            candidates: grid.clone(),
+            tries: settings.tries,
+            refute_depth: settings.refute_depth,
+            lp_depth: settings.lp_depth,
+            volume_depth: settings.volume_depth,
+        };
+        out4 = bnb::solve(&c4, &region, &budget(settings.max_depth_c4, settings), None);
+        if !quiet {
+            eprintln!(
+                "warning: C4 could not be proved on any band ({} unproved boxes); the certificate \
+                 falls back to D = E_c2 (ω1 = ω2 = {floor:.6}, below ω on all of X)",
+                unproved.iter().filter(|u| u.condition == "C4").count()
+            );
+        }
     }
     // Mark leaves inside {ω ≤ ω2} for the volume bound.
     let mut vol_d = 0.0;
@@ -649,6 +686,9 @@ pub struct CertifyArgs {
     /// Depth limit of the C4 bisection tree.
     #[arg(long)]
     pub max_depth: Option<usize>,
+    /// Depth to which C4 bisects boxes straddling ω2 (tightens the certified volume; 0: off).
+    #[arg(long)]
+    pub volume_depth: Option<usize>,
     /// Seed for level sampling and the Monte Carlo estimate.
     #[arg(long)]
     pub seed: Option<u64>,
@@ -751,6 +791,9 @@ pub fn run(args: &CertifyArgs) -> Result<(), CliError> {
     }
     if let Some(d) = args.max_depth {
         cs.max_depth_c4 = d;
+    }
+    if let Some(d) = args.volume_depth {
+        cs.volume_depth = d;
     }
     if let Some(s) = args.seed {
         cs.seed = s;
