@@ -390,7 +390,7 @@ fn dec_targets(
                 z[..n].copy_from_slice(x);
                 z[n..].copy_from_slice(x);
                 let wx = net.forward_ws(z, ws);
-                if !(wx < DEC_CAP) {
+                if wx.is_nan() || wx >= DEC_CAP {
                     return None;
                 }
                 let mut best: Option<(f64, Vec<f64>)> = None;
@@ -714,7 +714,9 @@ pub fn train_model(
     let dec_points =
         |k: usize| data::sample_domain(sys, settings.n_pi, derive_seed(seed, 100 + k as u64), 5);
     for epoch in 0..settings.epochs {
-        if settings.lambda_dec > 0.0 && epoch >= dec_start && (epoch - dec_start) % DEC_REFRESH == 0
+        if settings.lambda_dec > 0.0
+            && epoch >= dec_start
+            && (epoch - dec_start).is_multiple_of(DEC_REFRESH)
         {
             let k = (epoch - dec_start) / DEC_REFRESH;
             dec = dec_targets(sys, &net, &alpha, &dec_points(k), &ug, settings.dec_margin);
