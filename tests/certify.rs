@@ -160,7 +160,7 @@ fn bad_settings_are_named() {
         .to_string()
         .contains("max_depth_c4"));
     let cs = CertifySettings {
-        volume_depth: 40,
+        volume_depth: Some(40),
         ..CertifySettings::default()
     };
     assert!(cs
@@ -203,7 +203,7 @@ fn volume_refinement_tightens_the_certified_volume() {
     let m = model();
     let (cs, bs) = settings();
     let coarse = CertifySettings {
-        volume_depth: 0,
+        volume_depth: Some(0),
         ..cs.clone()
     };
     let fine = certify::certify(&m, &cs, &bs, true).expect("certify").cert;
@@ -218,7 +218,7 @@ fn volume_refinement_tightens_the_certified_volume() {
         fine.summary.certified_volume_fraction,
         rough.summary.certified_volume_fraction,
     );
-    assert!(cs.volume_depth > 0);
+    assert_ne!(cs.volume_depth, Some(0));
     assert!(f > r + 0.005, "refined {f} vs coarse {r}");
     // The refined bound approaches the Monte Carlo estimate of the same set.
     assert!(f > fine.summary.estimated_volume_fraction - 0.02);

@@ -50,8 +50,10 @@ pub struct CertifySettings {
     pub refute_depth: usize,
     /// Depth from which an LP (HiGHS) proposes witnesses for boxes the grid candidates miss.
     pub lp_depth: usize,
-    /// Depth to which C4 bisects boxes straddling `ω2`, for a tight certified volume (0: off).
-    pub volume_depth: usize,
+    /// Depth to which C4 bisects boxes straddling `ω2`, for a tight certified volume (0: off;
+    /// `None`: `3(n + 4)`, i.e. 18 in 2-D, 21 in 3-D, capped at `max_depth_c4`). The
+    /// certificate records the resolved value.
+    pub volume_depth: Option<usize>,
     /// Points for level sampling and the Monte Carlo volume estimate.
     pub samples: usize,
     pub seed: u64,
@@ -74,7 +76,7 @@ impl Default for CertifySettings {
             tries: 3,
             refute_depth: 14,
             lp_depth: 16,
-            volume_depth: 18,
+            volume_depth: None,
             samples: 40_000,
             seed: 0,
             time_limit_s: None,
@@ -106,7 +108,7 @@ impl CertifySettings {
         if self.max_depth_c4 == 0 || self.max_depth_c4 > 60 {
             return field("max_depth_c4", "must be in 1..=60");
         }
-        if self.volume_depth > self.max_depth_c4 {
+        if self.volume_depth.is_some_and(|d| d > self.max_depth_c4) {
             return field("volume_depth", "must not exceed max_depth_c4");
         }
         if self.u_grid < 2 {
@@ -355,6 +357,13 @@ pub fn certify(
     let mut rates = Vec::new();
     let sys = System::from_spec(model.system.clone(), "model.system")?;
     let n = sys.n;
+    let mut settings = settings.clone();
+    settings.volume_depth = Some(
+        settings
+            .volume_depth
+            .unwrap_or((3 * (n + 4)).min(settings.max_depth_c4)),
+    );
+    let settings = &settings;
     let net =
         StateNet::new(&model.network, n).map_err(|e| InputError::new("model", "network", e))?;
     let p = model.baseline.p.clone();
@@ -488,7 +497,7 @@ pub fn certify(
             tries: settings.tries,
             refute_depth: settings.refute_depth,
             lp_depth: settings.lp_depth,
-            volume_depth: settings.volume_depth,
+            volume_depth: settings.volume_depth.unwrap_or(0),
         };
         let pb = progress(
             quiet,
@@ -551,7 +560,7 @@ pub fn certify(
             tries: settings.tries,
             refute_depth: settings.refute_depth,
             lp_depth: settings.lp_depth,
-            volume_depth: settings.volume_depth,
+            volume_depth: settings.volume_depth.unwrap_or(0),
         };
         out4 = bnb::solve(&c4, &region, &budget(settings.max_depth_c4, settings), None);
         if !quiet {
@@ -793,7 +802,7 @@ pub fn run(args: &CertifyArgs) -> Result<(), CliError> {
         cs.max_depth_c4 = d;
     }
     if let Some(d) = args.volume_depth {
-        cs.volume_depth = d;
+        cs.volume_depth = Some(d);
     }
     if let Some(s) = args.seed {
         cs.seed = s;
