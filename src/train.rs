@@ -710,7 +710,9 @@ pub fn train_model(
     let dec_start = settings.epochs / 5;
     let mut dec: Vec<DecTarget> = Vec::new();
     let mut perm_h: Vec<usize> = Vec::new();
-    // Fresh points at every refresh: over a run the term sees many times n_pi points.
+    // Fresh points at every refresh: over a run the term sees many times n_pi points. (Also
+    // re-visiting, jittered, the points that violated the hinge was tried: over four seeds on
+    // the 3-D system it certified less, not more.)
     let dec_points =
         |k: usize| data::sample_domain(sys, settings.n_pi, derive_seed(seed, 100 + k as u64), 5);
     for epoch in 0..settings.epochs {

@@ -200,7 +200,14 @@ impl Condition for C4<'_> {
         scored.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
         let target = -self.delta_omega;
         let mut best_gap = f64::INFINITY;
-        for &(h, k) in scored.iter().take(self.tries) {
+        // Deep boxes are the hard ones, and few: there every candidate that decreases ω at the
+        // centre gets a full bound, not only the best `tries`.
+        let tries = if depth >= self.lp_depth {
+            scored.len()
+        } else {
+            self.tries
+        };
+        for &(h, k) in scored.iter().take(tries) {
             if h > target {
                 break;
             }

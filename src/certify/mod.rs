@@ -237,14 +237,16 @@ fn record_failures<W>(
     least
 }
 
-/// Keep the `MAX_LISTED` most level-limiting boxes per condition (refuted first), in a
+/// Keep, per condition, the `MAX_LISTED / 2` most level-limiting boxes (lowest forced level, of
+/// any kind: these are the ones that set the certified level), then fill up to `MAX_LISTED` with
+/// the most level-limiting refuted boxes, then with the rest; listed by forced level, in a
 /// deterministic order.
 fn trim_unproved(mut list: Vec<Unproved>) -> Vec<Unproved> {
-    list.sort_by(|a, b| {
+    let key = |a: &Unproved, b: &Unproved| {
         a.condition
             .cmp(&b.condition)
-            .then((b.kind == "refuted").cmp(&(a.kind == "refuted")))
             .then(a.forced_level.total_cmp(&b.forced_level))
+            .then((b.kind == "refuted").cmp(&(a.kind == "refuted")))
             .then(
                 a.lo.iter()
                     .zip(&b.lo)
@@ -252,15 +254,22 @@ fn trim_unproved(mut list: Vec<Unproved>) -> Vec<Unproved> {
                     .find(|o| o.is_ne())
                     .unwrap_or(std::cmp::Ordering::Equal),
             )
-    });
+    };
+    list.sort_by(key);
     let mut out = Vec::new();
-    let mut per: BTreeMap<String, usize> = BTreeMap::new();
+    let mut by_cond: BTreeMap<String, Vec<Unproved>> = BTreeMap::new();
     for u in list {
-        let c = per.entry(u.condition.clone()).or_insert(0);
-        *c += 1;
-        if *c <= MAX_LISTED {
-            out.push(u);
-        }
+        by_cond.entry(u.condition.clone()).or_default().push(u);
+    }
+    for (_, all) in by_cond {
+        let (head, rest) = all.split_at(all.len().min(MAX_LISTED / 2));
+        let mut keep: Vec<Unproved> = head.to_vec();
+        let room = MAX_LISTED - keep.len();
+        let (refuted, other): (Vec<&Unproved>, Vec<&Unproved>) =
+            rest.iter().partition(|u| u.kind == "refuted");
+        keep.extend(refuted.into_iter().chain(other).take(room).cloned());
+        keep.sort_by(key);
+        out.extend(keep);
     }
     out
 }
