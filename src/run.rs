@@ -25,6 +25,11 @@ pub struct RunArgs {
     /// Seed of every random choice (data, training, sampling, simulation).
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// Train and certify with this many training seeds (seed, seed+1, ...) and keep the model
+    /// whose certified volume is largest. The certified level is sensitive to small defects of
+    /// the learned ω, which vary with the seed; each extra seed costs one train + certify.
+    #[arg(long, default_value_t = 1)]
+    pub seeds: u64,
     /// No progress output (the summary is still printed).
     #[arg(long)]
     pub quiet: bool,
@@ -140,6 +145,9 @@ pub fn run(args: &RunArgs) -> Result<(), CliError> {
     if args.steps == 0 {
         return Err(InputError::new("command line", "--steps", "must be at least 1").into());
     }
+    if args.seeds == 0 || args.seeds > 1000 {
+        return Err(InputError::new("command line", "--seeds", "must be in 1..=1000").into());
+    }
     std::fs::create_dir_all(&args.out)
         .map_err(|e| CliError::Failed(format!("cannot create {}: {e}", args.out.display())))?;
     let given = match &args.cert {
@@ -159,7 +167,11 @@ pub fn run(args: &RunArgs) -> Result<(), CliError> {
     };
     let mut pg = Progress {
         quiet: args.quiet,
-        total: if given.is_some() { 3 } else { 6 },
+        total: if given.is_some() {
+            3
+        } else {
+            4 + 2 * args.seeds as usize
+        },
         k: 0,
         timings: Vec::new(),
     };
@@ -174,11 +186,40 @@ pub fn run(args: &RunArgs) -> Result<(), CliError> {
             let bpath = args.out.join("baseline.json");
             std::fs::write(&bpath, btext)
                 .map_err(|e| CliError::Failed(format!("cannot write {}: {e}", bpath.display())))?;
-            let model = pg.stage("train", || stage_train(&sys, &spec, args.seed, args.quiet))?;
+            let mut best: Option<(ModelFile, Certificate)> = None;
+            for k in 0..args.seeds {
+                let seed = args.seed + k;
+                let tag = |stage: &str| {
+                    if args.seeds > 1 {
+                        format!("{stage} (seed {seed})")
+                    } else {
+                        stage.to_string()
+                    }
+                };
+                let model =
+                    pg.stage(&tag("train"), || stage_train(&sys, &spec, seed, args.quiet))?;
+                // Certification sampling keeps the run's seed: only the model varies.
+                let cert = pg.stage(&tag("certify"), || {
+                    stage_certify(&model, args.seed, args.quiet)
+                })?;
+                if args.seeds > 1 && !args.quiet {
+                    eprintln!(
+                        "      seed {seed}: certified D {:.2} % of X (ω2 = {})",
+                        100.0 * cert.summary.certified_volume_fraction,
+                        report::num(cert.summary.omega2)
+                    );
+                }
+                let better = best.as_ref().is_none_or(|(_, b)| {
+                    cert.summary.certified_volume_fraction > b.summary.certified_volume_fraction
+                });
+                if better {
+                    best = Some((model, cert));
+                }
+            }
+            let (model, cert) = best.expect("at least one seed");
             let mpath = args.out.join("model.json");
             std::fs::write(&mpath, crate::train::model_to_string(&model))
                 .map_err(|e| CliError::Failed(format!("cannot write {}: {e}", mpath.display())))?;
-            let cert = pg.stage("certify", || stage_certify(&model, args.seed, args.quiet))?;
             crate::certify::write_certificate(&cert, &cert_path)?;
             cert
         }

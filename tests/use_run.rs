@@ -51,6 +51,61 @@ fn bad_inputs_exit_2() {
         .output()
         .unwrap();
     assert_eq!(o.status.code(), Some(2));
+    let o = bin()
+        .args(["run", SYS, "--seeds", "0", "--out"])
+        .arg(d.join("o"))
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--seeds"));
+    std::fs::remove_dir_all(&d).ok();
+}
+
+#[test]
+fn several_seeds_keep_the_largest_certified_volume() {
+    // A cheap variant of the 2-D system (small data and training), two training seeds: the
+    // written certificate must be the better of the two reported, and it must check.
+    let d = tmp("seeds");
+    let mut sys: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(SYS).unwrap()).unwrap();
+    sys["training"] = serde_json::json!({
+        "n_traj": 200, "n_d": 600, "n_pi": 1200, "n_holdout": 100, "epochs": 60,
+        "grid": 21, "record_times": false
+    });
+    let f = d.join("sys.json");
+    std::fs::write(&f, serde_json::to_string(&sys).unwrap()).unwrap();
+    let out = d.join("out");
+    let o = bin()
+        .args(["run"])
+        .arg(&f)
+        .args(["--seeds", "2", "--samples", "2", "--steps", "200", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(0), "{stdout}\n{stderr}");
+    let reported: Vec<f64> = stderr
+        .lines()
+        .filter_map(|l| l.trim().strip_prefix("seed "))
+        .map(|l| {
+            let v = l.split("certified D ").nth(1).unwrap();
+            v.split(' ').next().unwrap().parse::<f64>().unwrap()
+        })
+        .collect();
+    assert_eq!(reported.len(), 2, "{stderr}");
+    let cert: dosverify::schema::Certificate =
+        serde_json::from_str(&std::fs::read_to_string(out.join("cert.json")).unwrap()).unwrap();
+    let best = reported.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+    let got = 100.0 * cert.summary.certified_volume_fraction;
+    assert!(
+        (got - best).abs() < 0.006,
+        "kept {got} %, best reported {best} %"
+    );
+    let model: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("model.json")).unwrap()).unwrap();
+    assert_eq!(cert.model.training["seed"], model["training"]["seed"]);
+    assert!(stdout.contains("ACCEPTED"), "{stdout}");
     std::fs::remove_dir_all(&d).ok();
 }
 
