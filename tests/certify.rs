@@ -223,3 +223,29 @@ fn volume_refinement_tightens_the_certified_volume() {
     // The refined bound approaches the Monte Carlo estimate of the same set.
     assert!(f > fine.summary.estimated_volume_fraction - 0.02);
 }
+
+#[test]
+fn a_model_without_any_provable_band_falls_back_to_the_ellipsoid() {
+    // A fixed 2-D model (tests/data, trained with `alpha_peak` ≈ 1): every band it offers is
+    // refuted or unprovable, and the failures keep pushing ω2 below ω1. The certificate must
+    // still be written and checkable, claim nothing beyond E_c2, and list the failures.
+    let text = std::fs::read_to_string(Path::new("tests/data/collapse_2d.model.json")).unwrap();
+    let m: ModelFile = serde_json::from_str(&text).unwrap();
+    let (cs, bs) = certify::settings_from_model(&m, "collapse_2d.model.json").unwrap();
+    let out = certify::certify(&m, &cs, &bs, true).expect("a certificate, not an error");
+    let cert = out.cert;
+    let rep = dosverify_check::verify::check(&cert);
+    assert!(rep.accepted, "checker rejected: {:?}", rep.failure);
+    let s = &cert.summary;
+    assert_eq!(s.omega1, s.omega2, "the band is empty");
+    let net = dosverify::certify::net::StateNet::new(&cert.model.network, 2).unwrap();
+    for i in 0..50 {
+        for j in 0..50 {
+            let x = [-1.0 + 2.0 * i as f64 / 49.0, -1.0 + 2.0 * j as f64 / 49.0];
+            assert!(net.eval(&x) > s.omega2, "ω2 is below ω everywhere on X");
+        }
+    }
+    assert!(s.certified_volume_fraction <= s.ellipsoid_volume_fraction);
+    assert!(s.certified_volume_fraction > 0.99 * s.ellipsoid_volume_fraction);
+    assert!(cert.unproved.iter().any(|u| u.condition == "C4"));
+}
