@@ -150,24 +150,25 @@ fn bad_settings_are_named() {
     };
     let e = cs.validate("m.json").unwrap_err();
     assert!(e.to_string().contains("certification.delta_omega"), "{e}");
-    let cs = CertifySettings {
-        max_depth_c4: 0,
-        ..CertifySettings::default()
-    };
-    assert!(cs
-        .validate("m.json")
-        .unwrap_err()
-        .to_string()
-        .contains("max_depth_c4"));
-    let cs = CertifySettings {
-        volume_depth: Some(40),
-        ..CertifySettings::default()
-    };
-    assert!(cs
-        .validate("m.json")
-        .unwrap_err()
-        .to_string()
-        .contains("certification.volume_depth"));
+    for (cs, field) in [
+        (
+            CertifySettings {
+                max_depth_c4: 0,
+                ..CertifySettings::default()
+            },
+            "certification.max_depth_c4",
+        ),
+        (
+            CertifySettings {
+                volume_depth: Some(40),
+                ..CertifySettings::default()
+            },
+            "certification.volume_depth",
+        ),
+    ] {
+        let e = cs.validate("m.json").unwrap_err().to_string();
+        assert!(e.contains(field), "{e}");
+    }
     let mut m = model();
     m.system.certification = Some(serde_json::json!({"delta_omegaa": 1e-4}));
     let e = certify::settings_from_model(&m, "m.json").unwrap_err();

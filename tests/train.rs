@@ -85,20 +85,25 @@ fn model_file_reads_back_bit_for_bit() {
     assert!(t.get("times").is_none());
 }
 
-#[test]
-fn trained_model_is_near_zero_at_equilibrium_and_fits_held_out_data() {
-    let sys = paper_2d();
-    let s = TrainSettings {
+/// Reduced data and training, enough for a meaningful 2-D fit in a few seconds.
+fn medium(epochs: usize, grid: usize) -> TrainSettings {
+    TrainSettings {
         n_s: 30,
         n_traj: 300,
         n_d: 1000,
         n_pi: 2000,
         n_holdout: 200,
-        epochs: 200,
-        grid: Some(41),
+        epochs,
+        grid: Some(grid),
         record_times: false,
         ..TrainSettings::default()
-    };
+    }
+}
+
+#[test]
+fn trained_model_is_near_zero_at_equilibrium_and_fits_held_out_data() {
+    let sys = paper_2d();
+    let s = medium(200, 41);
     let bl = train::baseline_for_training(&sys).unwrap();
     let model = train::train_model(&sys, &bl, &s, 1, true).unwrap();
     let net = Mlp::from_spec(&model.network).unwrap();
@@ -120,17 +125,7 @@ fn decrease_term_makes_omega_decrease_along_some_input() {
     // The same data and seed with and without the decrease term: with it, the measured hinge
     // `max(0, min_u ω(f(x,u)) − ω(x) + margin)²` at the collocation points must be smaller.
     let sys = paper_2d();
-    let base = TrainSettings {
-        n_s: 30,
-        n_traj: 300,
-        n_d: 1000,
-        n_pi: 2000,
-        n_holdout: 200,
-        epochs: 150,
-        grid: Some(21),
-        record_times: false,
-        ..TrainSettings::default()
-    };
+    let base = medium(150, 21);
     let bl = train::baseline_for_training(&sys).unwrap();
     let hinge = |lambda_dec: f64| {
         let s = TrainSettings {

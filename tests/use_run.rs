@@ -45,19 +45,15 @@ fn bad_inputs_exit_2() {
         err.contains("model.system") && err.contains("not for the system"),
         "{err}"
     );
-    let o = bin()
-        .args(["run", SYS, "--steps", "0", "--out"])
-        .arg(d.join("o"))
-        .output()
-        .unwrap();
-    assert_eq!(o.status.code(), Some(2));
-    let o = bin()
-        .args(["run", SYS, "--seeds", "0", "--out"])
-        .arg(d.join("o"))
-        .output()
-        .unwrap();
-    assert_eq!(o.status.code(), Some(2));
-    assert!(String::from_utf8_lossy(&o.stderr).contains("--seeds"));
+    for flag in ["--steps", "--seeds"] {
+        let o = bin()
+            .args(["run", SYS, flag, "0", "--out"])
+            .arg(d.join("o"))
+            .output()
+            .unwrap();
+        assert_eq!(o.status.code(), Some(2), "{flag} 0");
+        assert!(String::from_utf8_lossy(&o.stderr).contains(flag), "{flag}");
+    }
     std::fs::remove_dir_all(&d).ok();
 }
 

@@ -3,7 +3,9 @@
 //! every point of the argument box; `eval::<Dual>` additionally encloses, in `d`, every slope
 //! `(g(x) − g(c))/(x − c)` (per coordinate, in the mean-value sense) for `x, c` in the box, which is
 //! what mean-value forms and the C1 Jacobian need. Non-smooth `abs min max` get the hull of their
-//! one-sided derivatives, which is still a valid slope enclosure.
+//! one-sided derivatives, which is still a valid slope enclosure. Strict: the whole line marks a
+//! possibly undefined value (a domain violation somewhere in the box) and stays the whole line
+//! through every later operation, so no finite claim rests on points where `f` is undefined.
 
 use crate::expr::{BinOp, Expr, Func};
 use crate::interval::I;

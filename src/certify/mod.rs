@@ -420,14 +420,15 @@ pub fn certify(
     let mut omega1 = omega1_target;
     let mut out3 = None;
     let mut leaves3 = 0u64;
+    let c3_at = |omega1: f64| C3 {
+        net: &net,
+        p: &p,
+        x_eq: &x_eq,
+        c2,
+        omega1,
+    };
     for pass in 0..settings.passes {
-        let c3 = C3 {
-            net: &net,
-            p: &p,
-            x_eq: &x_eq,
-            c2,
-            omega1,
-        };
+        let c3 = c3_at(omega1);
         let pb = progress(quiet, &format!("C3 pass {} (ω ≤ ω1 ⇒ ν ≤ c2)", pass + 1));
         let out = bnb::solve(
             &c3,
@@ -482,6 +483,18 @@ pub fn certify(
     let omega2_target = omega2_target.max(omega1);
 
     // C4, with the same shrink-and-repeat scheme as C3.
+    let c4_at = |omega1: f64, omega2: f64| C4 {
+        net: &net,
+        sys: &sys,
+        omega1,
+        omega2,
+        delta_omega: settings.delta_omega,
+        candidates: grid.clone(),
+        tries: settings.tries,
+        refute_depth: settings.refute_depth,
+        lp_depth: settings.lp_depth,
+        volume_depth: settings.volume_depth.unwrap_or(0),
+    };
     let t = Instant::now();
     let mut omega2 = omega2_target;
     let mut out4 = None;
@@ -496,18 +509,7 @@ pub fn certify(
             pass_limit += settings.passes;
         }
         lowered_omega1 = false;
-        let c4 = C4 {
-            net: &net,
-            sys: &sys,
-            omega1,
-            omega2,
-            delta_omega: settings.delta_omega,
-            candidates: grid.clone(),
-            tries: settings.tries,
-            refute_depth: settings.refute_depth,
-            lp_depth: settings.lp_depth,
-            volume_depth: settings.volume_depth.unwrap_or(0),
-        };
+        let c4 = c4_at(omega1, omega2);
         let pb = progress(
             quiet,
             &format!("C4 pass {} (ω decreases on ω1 ≤ ω ≤ ω2)", pass + 1),
@@ -550,27 +552,10 @@ pub fn certify(
         let floor = strictly_below(net.bounds(&region).lo);
         omega1 = floor;
         omega2 = floor;
-        let c3 = C3 {
-            net: &net,
-            p: &p,
-            x_eq: &x_eq,
-            c2,
-            omega1,
-        };
+        let c3 = c3_at(omega1);
         let out = bnb::solve(&c3, &region, &budget(settings.max_depth_c3, settings), None);
         part3 = bnb::to_partition_with(&region, &out, |_: &()| Vec::new(), |_, _, _| {});
-        let c4 = C4 {
-            net: &net,
-            sys: &sys,
-            omega1,
-            omega2,
-            delta_omega: settings.delta_omega,
-            candidates: grid.clone(),
-            tries: settings.tries,
-            refute_depth: settings.refute_depth,
-            lp_depth: settings.lp_depth,
-            volume_depth: settings.volume_depth.unwrap_or(0),
-        };
+        let c4 = c4_at(omega1, omega2);
         out4 = bnb::solve(&c4, &region, &budget(settings.max_depth_c4, settings), None);
         if !quiet {
             eprintln!(
