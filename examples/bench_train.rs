@@ -28,25 +28,11 @@ fn alpha_for(sys: &System, bl: &dosverify::schema::BaselineSpec) -> Alpha {
         &sys.x_eq,
     )
     .unwrap();
-    let n = sys.n;
-    let worst = (0..1usize << n)
-        .map(|c| {
-            let x: Vec<f64> = (0..n)
-                .map(|i| {
-                    if c >> i & 1 == 1 {
-                        sys.domain[i].hi
-                    } else {
-                        sys.domain[i].lo
-                    }
-                })
-                .collect();
-            unit.eval(&x)
-        })
-        .fold(0.0, f64::max);
+    let scale = train::auto_alpha_scale(sys, &unit, train::ALPHA_AUTO_PEAK).unwrap();
     Alpha::new(
         &AlphaSpec {
             kind: "nu".into(),
-            scale: train::ALPHA_AUTO_PEAK / worst,
+            scale,
         },
         bl,
         &sys.x_eq,

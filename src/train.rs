@@ -26,6 +26,33 @@ use std::time::Instant;
 /// the paper) by saturating W̃, which shrinks the decrease margins `ξ(1 − ω(f))` left for C4.
 pub const ALPHA_AUTO_PEAK: f64 = 4.0;
 
+/// The automatic `α` scale: `peak` over the largest value of the unscaled `α` (`unit`) at the
+/// corners of `X`, so that `α` reaches `peak` at the farthest corner.
+pub fn auto_alpha_scale(sys: &System, unit: &Alpha, peak: f64) -> Result<f64, String> {
+    let n = sys.n;
+    let worst = (0..1usize << n)
+        .map(|c| {
+            let x: Vec<f64> = (0..n)
+                .map(|i| {
+                    if c >> i & 1 == 1 {
+                        sys.domain[i].hi
+                    } else {
+                        sys.domain[i].lo
+                    }
+                })
+                .collect();
+            unit.eval(&x)
+        })
+        .fold(0.0, f64::max);
+    if worst.is_finite() && worst > 0.0 {
+        Ok(peak / worst)
+    } else {
+        Err(format!(
+            "cannot scale α automatically (max over the corners of X is {worst})"
+        ))
+    }
+}
+
 /// Training settings. `Default` is the paper's setting (§VI); the system file's optional
 /// `"training"` section overrides fields, command-line flags override the file.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -577,29 +604,7 @@ pub fn train_model(
         .map_err(|e| InputError::new(&sys.file, "training.alpha", e))?;
     let scale = match settings.alpha_scale {
         Some(s) => s,
-        None => {
-            let corners = 1usize << n;
-            let worst = (0..corners)
-                .map(|c| {
-                    let x: Vec<f64> = (0..n)
-                        .map(|i| {
-                            if c >> i & 1 == 1 {
-                                sys.domain[i].hi
-                            } else {
-                                sys.domain[i].lo
-                            }
-                        })
-                        .collect();
-                    a1.eval(&x)
-                })
-                .fold(0.0, f64::max);
-            if !(worst.is_finite() && worst > 0.0) {
-                return Err(CliError::Failed(format!(
-                    "cannot scale α automatically (max over the corners of X is {worst})"
-                )));
-            }
-            settings.alpha_peak / worst
-        }
+        None => auto_alpha_scale(sys, &a1, settings.alpha_peak).map_err(CliError::Failed)?,
     };
     let alpha_spec = AlphaSpec {
         kind: settings.alpha.clone(),
