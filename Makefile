@@ -1,4 +1,5 @@
-# The two set-up-free commands of the README.
+# The two set-up-free commands of the README. Both build on the release profile, so the heavy
+# dependencies (HiGHS, from source) are compiled once and shared by `make demo` and `make test`.
 .PHONY: demo test deps
 
 deps:
@@ -8,9 +9,10 @@ deps:
 demo: deps
 	cargo run --release -- run examples/paper_2d.json --out out/paper_2d
 
-# All tests (optimized test profile). The property tests draw from a fixed seed so a run is
-# reproducible; `make test PROPTEST_RNG_SEED=<n>` explores other cases.
+# All tests, on the release profile (the dependency builds of `make demo`). The property tests
+# draw from a fixed seed so a run is reproducible; `make test PROPTEST_RNG_SEED=<n>` explores
+# other cases.
 PROPTEST_RNG_SEED ?= 20261213
 export PROPTEST_RNG_SEED
 test: deps
-	cargo test --workspace
+	cargo test --release --workspace

@@ -1,24 +1,42 @@
 #!/usr/bin/env bash
-# Install the system packages the build needs (HiGHS is built from source by highs-sys:
-# it needs cmake, a C++ compiler and libclang for bindgen). Runs apt-get only when something is
-# missing and we are root; otherwise says exactly what to install.
+# The system packages the build needs, decided per Debian package (`dpkg -s`), never by file
+# globs (a glob once took libclang-cpp for libclang and skipped libclang-dev).
+#   HiGHS (highs-sys builds it from source): cmake, g++, libclang-dev (bindgen).
+#   Clarabel's PSD cone (sdp-openblas, linked to the system library): libopenblas-dev,
+#   libgfortran-12-dev, pkg-config.
+# `scripts/deps.sh` installs what is missing (apt-get, as root) and prints what it installs;
+# `scripts/deps.sh --check` only lists what is missing and exits 1 if anything is.
 set -euo pipefail
+packages=(cmake g++ libclang-dev pkg-config libopenblas-dev libgfortran-12-dev)
+
 missing=()
-command -v cmake >/dev/null 2>&1 || missing+=(cmake)
-command -v c++ >/dev/null 2>&1 || missing+=(g++)
-if ! ls /usr/lib/llvm-*/lib/libclang*.so* >/dev/null 2>&1 && ! ls /usr/lib/x86_64-linux-gnu/libclang*.so* >/dev/null 2>&1; then
-  missing+=(libclang-dev)
+for p in "${packages[@]}"; do
+  # `dpkg -s` also succeeds for removed-but-configured packages: require "install ok installed".
+  if [ "$(dpkg-query -W -f='${Status}' "$p" 2>/dev/null || true)" != "install ok installed" ]; then
+    missing+=("$p")
+  fi
+done
+
+if [ "${1:-}" = "--check" ]; then
+  if [ ${#missing[@]} -ne 0 ]; then
+    echo "deps: missing system packages: ${missing[*]}" >&2
+    exit 1
+  fi
+  echo "deps: all ${#packages[@]} system packages present (${packages[*]})"
+  exit 0
 fi
+
 if [ ${#missing[@]} -eq 0 ]; then
   exit 0
 fi
 if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then
-  echo "installing: ${missing[*]}" >&2
+  echo "deps: installing ${missing[*]}" >&2
   export DEBIAN_FRONTEND=noninteractive
   apt-get update -qq
-  apt-get install -y -qq "${missing[@]}" >/dev/null
+  apt-get install -y -qq --no-install-recommends "${missing[@]}" >/dev/null
+  echo "deps: installed ${missing[*]}" >&2
 else
-  echo "missing system packages: ${missing[*]}" >&2
+  echo "deps: missing system packages: ${missing[*]}" >&2
   echo "install them first, e.g.: sudo apt-get install -y ${missing[*]}" >&2
   exit 1
 fi
