@@ -12,6 +12,27 @@ use crate::schema::{Leaf, Node, Partition};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
+/// Which sound bound proved a leaf (written as the certificate's hint `m`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Method {
+    /// Natural interval extension / interval bound propagation.
+    Ibp,
+    /// Mean-value form with interval gradients.
+    MeanValue,
+    /// CROWN backward linear bounds (through the composed graph for C4).
+    Crown,
+}
+
+impl Method {
+    pub fn name(self) -> &'static str {
+        match self {
+            Method::Ibp => "ibp",
+            Method::MeanValue => "mean_value",
+            Method::Crown => "crown",
+        }
+    }
+}
+
 /// What a condition says about one box.
 #[derive(Clone, Debug, PartialEq)]
 pub enum Verdict<W> {
@@ -22,10 +43,8 @@ pub enum Verdict<W> {
     /// The condition holds on the whole box.
     Proved {
         witness: Option<W>,
-        /// Bound method hint: `"ibp"`, `"mean_value"`, `"crown"`.
-        method: &'static str,
-        /// C4 only: the box lies in `{ω ≤ ω2}`.
-        in_d: Option<bool>,
+        /// The bound that proved it (a hint written to the certificate).
+        method: Method,
     },
     /// Cannot decide: bisect along the given dimension (or the widest one).
     Split(Option<usize>),
@@ -265,7 +284,7 @@ pub fn solve<C: Condition>(
     };
     let nodes = rec(&ctx, region.to_vec(), 0);
     let elapsed = ctx.start.elapsed();
-    let mut stats = stats_of(region, &nodes);
+    let mut stats = stats_of(&nodes);
     stats.elapsed = elapsed;
     stats.leaves_per_sec = stats.leaves() as f64 / elapsed.as_secs_f64().max(1e-9);
     let stop = if ctx.timed_out.load(Ordering::Relaxed) {
@@ -287,9 +306,8 @@ pub fn solve<C: Condition>(
     }
 }
 
-/// Counts, volumes and depth of a preorder node list (region needed for depth bookkeeping only
-/// through the leaves' own boxes).
-fn stats_of<W>(_region: &[Interval], nodes: &[BnbNode<W>]) -> Stats {
+/// Counts, volumes and depth of a preorder node list.
+fn stats_of<W>(nodes: &[BnbNode<W>]) -> Stats {
     let mut s = Stats::default();
     // Depth by a stack of pending children counts.
     let mut stack: Vec<u8> = Vec::new();
@@ -379,14 +397,9 @@ pub fn to_partition_with<W>(
                     x: None,
                 };
                 match verdict {
-                    Verdict::Proved {
-                        witness: w,
-                        method,
-                        in_d,
-                    } => {
+                    Verdict::Proved { witness: w, method } => {
                         l.u = w.as_ref().map(&witness);
-                        l.m = Some(method.to_string());
-                        l.d = *in_d;
+                        l.m = Some(method.name().to_string());
                     }
                     Verdict::Unknown(why) => l.why = Some(why.clone()),
                     Verdict::Refuted { point, why } => {
@@ -411,53 +424,10 @@ pub fn to_partition_with<W>(
     }
 }
 
-/// Walk a partition's preorder tree and call `visit(box, leaf)` for every leaf, rebuilding the
-/// boxes by the SCHEMA.md bisection rule. Errors if a split point is not strictly inside or the
-/// node list is not consumed exactly.
-pub fn for_each_leaf(
-    p: &Partition,
-    mut visit: impl FnMut(&[Interval], &Leaf),
-) -> Result<(), String> {
-    let region: Vec<Interval> = p
-        .region
-        .iter()
-        .map(|[l, h]| Interval::new(*l, *h))
-        .collect();
-    let mut stack: Vec<Vec<Interval>> = vec![region];
-    let mut i = 0;
-    while let Some(b) = stack.pop() {
-        let Some(node) = p.nodes.get(i) else {
-            return Err("node list ends before the tree is complete".into());
-        };
-        i += 1;
-        match node {
-            Node::Split(d) => {
-                let d = *d;
-                if d >= b.len() {
-                    return Err(format!("node {}: split dimension {d} out of range", i - 1));
-                }
-                let Some(m) = split_point(b[d].lo, b[d].hi) else {
-                    return Err(format!("node {}: box too small to split", i - 1));
-                };
-                let mut lo_box = b.clone();
-                let mut hi_box = b;
-                lo_box[d].hi = m;
-                hi_box[d].lo = m;
-                stack.push(hi_box);
-                stack.push(lo_box);
-            }
-            Node::Leaf(l) => visit(&b, l),
-        }
-    }
-    if i != p.nodes.len() {
-        return Err(format!("{} nodes left after the tree", p.nodes.len() - i));
-    }
-    Ok(())
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::partition::for_each_leaf;
 
     /// Proves `x² + y² ≥ 0.25` outside the disc, excludes boxes inside radius 0.5.
     struct Ring;
@@ -470,8 +440,7 @@ mod tests {
             } else if r.lo > 0.25 {
                 Verdict::Proved {
                     witness: Some(vec![b[0].lo]),
-                    method: "ibp",
-                    in_d: None,
+                    method: Method::Ibp,
                 }
             } else {
                 Verdict::Split(None)
@@ -549,27 +518,5 @@ mod tests {
         let a = solve(&Ring, &region(), &budget, None);
         assert_eq!(a.stop, StopReason::TimeLimit);
         assert_eq!(a.stats.leaves(), 1);
-    }
-
-    #[test]
-    fn malformed_partitions_are_rejected() {
-        let p = Partition {
-            region: vec![[0.0, 1.0]],
-            nodes: vec![Node::Split(0)],
-        };
-        assert!(for_each_leaf(&p, |_, _| {}).is_err());
-        let l = Leaf {
-            t: "excluded".into(),
-            u: None,
-            d: None,
-            m: None,
-            why: None,
-            x: None,
-        };
-        let p = Partition {
-            region: vec![[0.0, 1.0]],
-            nodes: vec![Node::Leaf(l.clone()), Node::Leaf(l)],
-        };
-        assert!(for_each_leaf(&p, |_, _| {}).is_err());
     }
 }

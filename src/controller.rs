@@ -9,8 +9,10 @@
 //! rule and is NOT certified.
 
 use crate::error::InputError;
-use crate::interval::Interval;
-use crate::schema::{Certificate, Leaf, MlpSpec, Node, Partition};
+use crate::nn::Mlp;
+use crate::partition::PartitionIndex;
+use crate::quadratic::{LinearFeedback, Quadratic};
+use crate::schema::{Certificate, Leaf, Node};
 use crate::system::System;
 use serde_json::json;
 use std::fmt;
@@ -84,247 +86,6 @@ impl fmt::Display for ControlError {
 
 impl std::error::Error for ControlError {}
 
-/// A dense ReLU MLP evaluated in f64 (ReLU after every layer but the last).
-#[derive(Clone, Debug)]
-pub struct Mlp {
-    /// Per layer: (out, in, row-major weights, biases).
-    layers: Vec<(usize, usize, Vec<f64>, Vec<f64>)>,
-}
-
-impl Mlp {
-    pub fn from_spec(spec: &MlpSpec, input_dim: usize, file: &str) -> Result<Mlp, InputError> {
-        let field = "model.network.layers";
-        if spec.layers.is_empty() {
-            return Err(InputError::new(file, field, "the network has no layers"));
-        }
-        let mut layers = Vec::with_capacity(spec.layers.len());
-        let mut din = input_dim;
-        for (l, layer) in spec.layers.iter().enumerate() {
-            let dout = layer.weights.len();
-            if dout == 0 || layer.biases.len() != dout {
-                return Err(InputError::new(
-                    file,
-                    format!("{field}[{l}]"),
-                    format!("{} weight rows but {} biases", dout, layer.biases.len()),
-                ));
-            }
-            let mut w = Vec::with_capacity(dout * din);
-            for (i, row) in layer.weights.iter().enumerate() {
-                if row.len() != din {
-                    return Err(InputError::new(
-                        file,
-                        format!("{field}[{l}].weights[{i}]"),
-                        format!("has {} entries, expected {din}", row.len()),
-                    ));
-                }
-                w.extend_from_slice(row);
-            }
-            if w.iter().chain(&layer.biases).any(|v| !v.is_finite()) {
-                return Err(InputError::new(
-                    file,
-                    format!("{field}[{l}]"),
-                    "weights and biases must be finite",
-                ));
-            }
-            layers.push((dout, din, w, layer.biases.clone()));
-            din = dout;
-        }
-        if din != 1 {
-            return Err(InputError::new(
-                file,
-                field,
-                format!("the last layer has {din} outputs, expected 1"),
-            ));
-        }
-        Ok(Mlp { layers })
-    }
-
-    /// The scalar output at `input`.
-    pub fn eval(&self, input: &[f64]) -> f64 {
-        let mut cur = input.to_vec();
-        let last = self.layers.len() - 1;
-        for (l, (dout, din, w, b)) in self.layers.iter().enumerate() {
-            let mut next = b.clone();
-            for (i, nx) in next.iter_mut().enumerate().take(*dout) {
-                let row = &w[i * din..(i + 1) * din];
-                *nx += row.iter().zip(&cur).map(|(a, c)| a * c).sum::<f64>();
-                if l != last {
-                    *nx = nx.max(0.0);
-                }
-            }
-            cur = next;
-        }
-        cur[0]
-    }
-}
-
-/// A bisection tree (SCHEMA.md "Partitions") with `end[i]`, one past the last node of the subtree
-/// rooted at node `i`, so that point location descends in O(depth).
-#[derive(Clone, Debug)]
-pub struct PartitionIndex {
-    pub region: Vec<[f64; 2]>,
-    nodes: Vec<Node>,
-    end: Vec<usize>,
-}
-
-impl PartitionIndex {
-    /// Validate the tree (dimensions, strict splits, exact consumption of `nodes`).
-    pub fn new(p: &Partition, n: usize, file: &str, field: &str) -> Result<Self, InputError> {
-        let err = |f: String, msg: String| InputError::new(file, f, msg);
-        if p.region.len() != n {
-            return Err(err(
-                format!("{field}.region"),
-                format!("has {} entries, expected {n}", p.region.len()),
-            ));
-        }
-        for (i, [lo, hi]) in p.region.iter().enumerate() {
-            if !(lo.is_finite() && hi.is_finite() && lo <= hi) {
-                return Err(err(
-                    format!("{field}.region[{i}]"),
-                    format!("[{lo}, {hi}] is not a finite interval"),
-                ));
-            }
-        }
-        let len = p.nodes.len();
-        let mut end = vec![0usize; len];
-        let mut bx = p.region.clone();
-        // (split node, dimension, saved interval, upper half started)
-        let mut stack: Vec<(usize, usize, [f64; 2], bool)> = Vec::new();
-        let mut pos = 0usize;
-        'outer: loop {
-            if pos >= len {
-                return Err(err(
-                    format!("{field}.nodes"),
-                    format!("ends after {len} nodes before the tree is complete"),
-                ));
-            }
-            match &p.nodes[pos] {
-                Node::Split(d) => {
-                    let d = *d;
-                    if d >= n {
-                        return Err(err(
-                            format!("{field}.nodes[{pos}]"),
-                            format!("splits dimension {d} but there are {n}"),
-                        ));
-                    }
-                    let [lo, hi] = bx[d];
-                    let mid = 0.5 * (lo + hi);
-                    if !(lo < mid && mid < hi) {
-                        return Err(err(
-                            format!("{field}.nodes[{pos}]"),
-                            format!("cannot split [{lo}, {hi}] at its midpoint"),
-                        ));
-                    }
-                    stack.push((pos, d, bx[d], false));
-                    bx[d] = [lo, mid];
-                    pos += 1;
-                }
-                Node::Leaf(_) => {
-                    end[pos] = pos + 1;
-                    pos += 1;
-                    loop {
-                        match stack.last_mut() {
-                            None => break 'outer,
-                            Some(top) => {
-                                let (idx, d, saved, upper) = *top;
-                                if !upper {
-                                    top.3 = true;
-                                    bx[d] = [0.5 * (saved[0] + saved[1]), saved[1]];
-                                    break;
-                                }
-                                end[idx] = pos;
-                                bx[d] = saved;
-                                stack.pop();
-                            }
-                        }
-                    }
-                }
-            }
-        }
-        if pos != len {
-            return Err(err(
-                format!("{field}.nodes"),
-                format!("the tree ends at node {pos} but there are {len} nodes"),
-            ));
-        }
-        Ok(PartitionIndex {
-            region: p.region.clone(),
-            nodes: p.nodes.clone(),
-            end,
-        })
-    }
-
-    /// The first leaf (lower halves first) whose closed box contains `x` and satisfies `pred`,
-    /// with its node index and box. Both children are visited only when `x` lies on a split.
-    pub fn find<F: Fn(&Leaf) -> bool>(
-        &self,
-        x: &[f64],
-        pred: F,
-    ) -> Option<(usize, &Leaf, Vec<[f64; 2]>)> {
-        if x.len() != self.region.len()
-            || !x
-                .iter()
-                .zip(&self.region)
-                .all(|(v, [lo, hi])| *lo <= *v && *v <= *hi)
-        {
-            return None;
-        }
-        let mut stack = vec![(0usize, self.region.clone())];
-        while let Some((pos, bx)) = stack.pop() {
-            match &self.nodes[pos] {
-                Node::Leaf(l) => {
-                    if pred(l) {
-                        return Some((pos, l, bx));
-                    }
-                }
-                Node::Split(d) => {
-                    let d = *d;
-                    let [lo, hi] = bx[d];
-                    let mid = 0.5 * (lo + hi);
-                    if x[d] >= mid {
-                        let mut b = bx.clone();
-                        b[d] = [mid, hi];
-                        stack.push((self.end[pos + 1], b));
-                    }
-                    if x[d] <= mid {
-                        let mut b = bx;
-                        b[d] = [lo, mid];
-                        stack.push((pos + 1, b));
-                    }
-                }
-            }
-        }
-        None
-    }
-
-    /// All leaves with their boxes, in preorder.
-    pub fn leaves(&self) -> Vec<(Vec<[f64; 2]>, &Leaf)> {
-        let mut out = Vec::new();
-        let mut stack = vec![(0usize, self.region.clone())];
-        while let Some((pos, bx)) = stack.pop() {
-            match &self.nodes[pos] {
-                Node::Leaf(l) => out.push((bx, l)),
-                Node::Split(d) => {
-                    let d = *d;
-                    let [lo, hi] = bx[d];
-                    let mid = 0.5 * (lo + hi);
-                    let mut up = bx.clone();
-                    up[d] = [mid, hi];
-                    let mut low = bx;
-                    low[d] = [lo, mid];
-                    stack.push((self.end[pos + 1], up));
-                    stack.push((pos + 1, low));
-                }
-            }
-        }
-        out
-    }
-
-    pub fn node_count(&self) -> usize {
-        self.nodes.len()
-    }
-}
-
 fn is_witness(l: &Leaf) -> bool {
     l.t == "proved" && l.u.is_some()
 }
@@ -338,10 +99,10 @@ pub struct Controller {
     pub m: usize,
     pub x_eq: Vec<f64>,
     pub u_eq: Vec<f64>,
-    /// `P`, n×n row-major.
-    pub p: Vec<f64>,
-    /// `K`, m×n row-major.
-    pub k: Vec<f64>,
+    /// `ν(x) = (x−x*)ᵀP(x−x*)`.
+    pub nu: Quadratic,
+    /// `u* + K(x−x*)`.
+    pub feedback: LinearFeedback,
     pub c1: f64,
     pub c2: f64,
     pub kappa: f64,
@@ -360,7 +121,7 @@ fn matrix(
     c: usize,
     file: &str,
     field: &str,
-) -> Result<Vec<f64>, InputError> {
+) -> Result<(), InputError> {
     if rows.len() != r || rows.iter().any(|row| row.len() != c) {
         return Err(InputError::new(
             file,
@@ -368,11 +129,10 @@ fn matrix(
             format!("must be a {r}×{c} matrix"),
         ));
     }
-    let flat: Vec<f64> = rows.iter().flatten().copied().collect();
-    if flat.iter().any(|v| !v.is_finite()) {
+    if rows.iter().flatten().any(|v| !v.is_finite()) {
         return Err(InputError::new(file, field, "entries must be finite"));
     }
-    Ok(flat)
+    Ok(())
 }
 
 impl Controller {
@@ -407,8 +167,8 @@ impl Controller {
                 format!("has {} entries, expected {m}", th.u_eq.len()),
             ));
         }
-        let p = matrix(&th.p, n, n, file, "theorem.p")?;
-        let k = matrix(&th.k, m, n, file, "theorem.k")?;
+        matrix(&th.p, n, n, file, "theorem.p")?;
+        matrix(&th.k, m, n, file, "theorem.k")?;
         for (name, v) in [
             ("c1", th.c1),
             ("c2", th.c2),
@@ -423,11 +183,19 @@ impl Controller {
                 ));
             }
         }
-        let net = Mlp::from_spec(&cert.model.network, 2 * n, file)?;
+        let net = Mlp::from_spec(&cert.model.network)
+            .map_err(|e| InputError::new(file, "model.network", e))?;
+        if net.input_dim() != 2 * n {
+            return Err(InputError::new(
+                file,
+                "model.network.layers[0]",
+                format!("has {} inputs, expected 2n = {}", net.input_dim(), 2 * n),
+            ));
+        }
         let c2_index = PartitionIndex::new(&cert.conditions.c2, n, file, "conditions.c2")?;
         let c4_index = PartitionIndex::new(&cert.conditions.c4, n, file, "conditions.c4")?;
         for (idx, name) in [(&c2_index, "conditions.c2"), (&c4_index, "conditions.c4")] {
-            for (i, node) in idx.nodes.iter().enumerate() {
+            for (i, node) in idx.nodes().iter().enumerate() {
                 if let Node::Leaf(l) = node {
                     if l.t == "proved" {
                         match &l.u {
@@ -452,8 +220,8 @@ impl Controller {
             m,
             x_eq: th.x_eq.clone(),
             u_eq: th.u_eq.clone(),
-            p,
-            k,
+            nu: Quadratic::at_point(&th.p, &th.x_eq),
+            feedback: LinearFeedback::new(&th.k, &th.x_eq, &th.u_eq),
             c1: th.c1,
             c2: th.c2,
             kappa: th.kappa,
@@ -469,38 +237,17 @@ impl Controller {
 
     /// `ν(x) = (x−x*)ᵀP(x−x*)` in f64.
     pub fn nu(&self, x: &[f64]) -> f64 {
-        let n = self.n;
-        let e: Vec<f64> = x.iter().zip(&self.x_eq).map(|(a, b)| a - b).collect();
-        e.iter()
-            .enumerate()
-            .map(|(i, ei)| {
-                ei * self.p[i * n..(i + 1) * n]
-                    .iter()
-                    .zip(&e)
-                    .map(|(p, ej)| p * ej)
-                    .sum::<f64>()
-            })
-            .sum()
+        self.nu.eval(x)
     }
 
     /// `ω(x) = ω̃(x, x)` in f64.
     pub fn omega(&self, x: &[f64]) -> f64 {
-        let mut inp = Vec::with_capacity(2 * self.n);
-        inp.extend_from_slice(x);
-        inp.extend_from_slice(x);
-        self.net.eval(&inp)
+        self.net.omega(x)
     }
 
     /// `u* + K(x−x*)`.
     pub fn linear_input(&self, x: &[f64]) -> Vec<f64> {
-        (0..self.m)
-            .map(|i| {
-                self.u_eq[i]
-                    + (0..self.n)
-                        .map(|j| self.k[i * self.n + j] * (x[j] - self.x_eq[j]))
-                        .sum::<f64>()
-            })
-            .collect()
+        self.feedback.eval(x)
     }
 
     /// Whether `x` is in the certified set `D` (f64 evaluation of ν and ω).
@@ -559,25 +306,12 @@ impl Controller {
     /// dimension of `U` (corners included), preferring inputs that keep `f(x,u)` in `X`.
     pub fn greedy_input(&self, x: &[f64], grid: usize) -> Vec<f64> {
         let g = grid.max(2);
-        let total = g
-            .checked_pow(self.m as u32)
-            .unwrap_or(usize::MAX)
-            .min(1 << 20);
+        let total = crate::grid::count(g, self.m).min(1 << 20);
         let mut best: Option<(bool, f64, Vec<f64>)> = None;
         let mut u = vec![0.0; self.m];
         let mut y = vec![0.0; self.n];
         for idx in 0..total {
-            let mut r = idx;
-            for (j, uj) in u.iter_mut().enumerate() {
-                let b: Interval = self.system.input_box[j];
-                let t = (r % g) as f64 / (g - 1) as f64;
-                r /= g;
-                *uj = if t >= 1.0 {
-                    b.hi
-                } else {
-                    b.lo + t * (b.hi - b.lo)
-                };
-            }
+            crate::grid::point_into(&self.system.input_box, g, idx, &mut u);
             self.system.step(x, &u, &mut y);
             let inside = self.system.in_domain(&y);
             let w = self.omega(&y);
@@ -609,9 +343,6 @@ impl Controller {
                 })
                 .collect()
         };
-        let rows = |v: &[f64], r: usize, c: usize| -> Vec<Vec<f64>> {
-            (0..r).map(|i| v[i * c..(i + 1) * c].to_vec()).collect()
-        };
         json!({
             "format": "dosverify-controller",
             "rule": "with e = x - x_eq and nu = e'Pe: if nu <= c1 then u = u_eq + K e; \
@@ -621,8 +352,8 @@ impl Controller {
                      certified set. Boxes are closed; on a shared face any containing box works.",
             "x_eq": self.x_eq,
             "u_eq": self.u_eq,
-            "P": rows(&self.p, self.n, self.n),
-            "K": rows(&self.k, self.m, self.n),
+            "P": self.nu.p,
+            "K": self.feedback.k,
             "c1": self.c1,
             "c2": self.c2,
             "omega1": self.omega1,

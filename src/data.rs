@@ -14,6 +14,7 @@
 //! the batch arithmetic finite. If all trajectories of a point are frozen at some step, that
 //! step's minimum is `+∞` and `W̃ = 1` (outside the DOS estimate).
 
+use crate::quadratic::Quadratic;
 use crate::schema::{AlphaSpec, BaselineSpec};
 use crate::system::{BatchScratch, System};
 use rand::{Rng, SeedableRng};
@@ -80,13 +81,11 @@ impl Default for DataSettings {
 }
 
 /// The running cost `α(x) = scale · (x−x*)ᵀ M (x−x*)` with `M = P` (`"nu"`) or `M = I`
-/// (`"euclidean"`).
+/// (`"euclidean"`), held as the quadratic form with matrix `scale·M`.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Alpha {
     pub spec: AlphaSpec,
-    x_eq: Vec<f64>,
-    /// `scale · M`, n×n row-major.
-    m: Vec<f64>,
+    pub form: Quadratic,
 }
 
 impl Alpha {
@@ -98,13 +97,25 @@ impl Alpha {
                 spec.scale
             ));
         }
-        let m = match spec.kind.as_str() {
+        let m: Vec<Vec<f64>> = match spec.kind.as_str() {
             "nu" => {
-                let p = flat_square(&baseline.p, n).ok_or("baseline P is not n×n")?;
-                p.iter().map(|v| spec.scale * v).collect()
+                let p = &baseline.p;
+                if p.len() != n
+                    || p.iter()
+                        .any(|r| r.len() != n || r.iter().any(|v| !v.is_finite()))
+                {
+                    return Err("baseline P is not a finite n×n matrix".into());
+                }
+                p.iter()
+                    .map(|r| r.iter().map(|v| spec.scale * v).collect())
+                    .collect()
             }
-            "euclidean" => (0..n * n)
-                .map(|k| if k / n == k % n { spec.scale } else { 0.0 })
+            "euclidean" => (0..n)
+                .map(|i| {
+                    (0..n)
+                        .map(|j| if i == j { spec.scale } else { 0.0 })
+                        .collect()
+                })
                 .collect(),
             other => {
                 return Err(format!(
@@ -114,41 +125,18 @@ impl Alpha {
         };
         Ok(Alpha {
             spec: spec.clone(),
-            x_eq: x_eq.to_vec(),
-            m,
+            form: Quadratic::at_point(&m, x_eq),
         })
     }
 
     pub fn eval(&self, x: &[f64]) -> f64 {
-        quad(&self.m, &self.x_eq, x)
+        self.form.eval(x)
     }
 
     /// `ξ(x) = 1 − exp(−α(x))`.
     pub fn xi(&self, x: &[f64]) -> f64 {
         -(-self.eval(x)).exp_m1()
     }
-}
-
-/// `n×n` row-major copy of a nested matrix, if it has that shape and finite entries.
-pub fn flat_square(p: &[Vec<f64>], n: usize) -> Option<Vec<f64>> {
-    if p.len() != n || p.iter().any(|r| r.len() != n) {
-        return None;
-    }
-    let v: Vec<f64> = p.iter().flatten().copied().collect();
-    v.iter().all(|x| x.is_finite()).then_some(v)
-}
-
-/// `(x−c)ᵀ M (x−c)`.
-pub fn quad(m: &[f64], c: &[f64], x: &[f64]) -> f64 {
-    let n = c.len();
-    let mut s = 0.0;
-    for i in 0..n {
-        let ei = x[i] - c[i];
-        for j in 0..n {
-            s += m[i * n + j] * ei * (x[j] - c[j]);
-        }
-    }
-    s
 }
 
 /// `W̃ = 1 − exp(−Σ profile)` (`+∞` sums give 1).
@@ -232,11 +220,11 @@ pub fn min_alpha_profile(
 pub struct Simulator<'a> {
     sys: &'a System,
     settings: &'a DataSettings,
-    alpha_m: Vec<f64>,
+    alpha: Quadratic,
     /// `1/scale` when `α = scale·ν` (then ν is read off α).
     nu_per_alpha: Option<f64>,
-    /// `P` (for the hybrid hand-over test) and its level `c1`.
-    nu_p: Vec<f64>,
+    /// `ν` (for the hybrid hand-over test) and its level `c1`.
+    nu: Quadratic,
     c1: f64,
     /// m×n gain.
     k: Vec<f64>,
@@ -267,7 +255,11 @@ impl<'a> Simulator<'a> {
         settings: &'a DataSettings,
     ) -> Self {
         let n = sys.n;
-        let nu_p = flat_square(&baseline.p, n).unwrap_or_else(|| vec![0.0; n * n]);
+        let nu = if baseline.p.len() == n && baseline.p.iter().all(|r| r.len() == n) {
+            Quadratic::at_point(&baseline.p, &sys.x_eq)
+        } else {
+            Quadratic::at_point(&vec![vec![0.0; n]; n], &sys.x_eq)
+        };
         let k: Vec<f64> = baseline.k.iter().flatten().copied().collect();
         let k = if k.len() == sys.m * n {
             k
@@ -277,9 +269,9 @@ impl<'a> Simulator<'a> {
         Simulator {
             sys,
             settings,
-            alpha_m: alpha.m.clone(),
+            alpha: alpha.form.clone(),
             nu_per_alpha: (alpha.spec.kind == "nu").then(|| 1.0 / alpha.spec.scale),
-            nu_p,
+            nu,
             c1: baseline.c1,
             k,
             lo: sys.input_box.iter().map(|b| b.lo).collect(),
@@ -303,39 +295,17 @@ impl<'a> Simulator<'a> {
         }
     }
 
-    /// Quadratic form `(x−x*)ᵀ M (x−x*)` of every trajectory of the chunk into `out` (uses
-    /// `b.e` computed by `deviations`).
-    fn quad_batch(m: &[f64], n: usize, len: usize, e: &[f64], out: &mut [f64]) {
-        out[..len].fill(0.0);
-        for i in 0..n {
-            for j in i..n {
-                let c = if i == j {
-                    m[i * n + i]
-                } else {
-                    m[i * n + j] + m[j * n + i]
-                };
-                if c == 0.0 {
-                    continue;
-                }
-                let (ei, ej) = (&e[i * len..(i + 1) * len], &e[j * len..(j + 1) * len]);
-                for ((o, a), b) in out[..len].iter_mut().zip(ei).zip(ej) {
-                    *o += c * a * b;
-                }
-            }
-        }
-    }
-
     /// Fill `prof[k] = min_j α(φ_j(k))`.
     pub fn profile(&self, x0: &[f64], rng: &mut ChaCha8Rng, b: &mut Buffers, prof: &mut [f64]) {
         let (n, m) = (self.sys.n, self.sys.m);
         let ns = self.settings.n_s;
         let x_eq = &self.sys.x_eq;
-        prof[0] = quad(&self.alpha_m, x_eq, x0);
+        prof[0] = self.alpha.eval(x0);
         for p in prof[1..].iter_mut() {
             *p = f64::INFINITY;
         }
         let hybrid = self.settings.family == InputFamily::Hybrid;
-        let nu0 = quad(&self.nu_p, x_eq, x0);
+        let nu0 = self.nu.eval(x0);
         // Bang-bang: switch with probability 1/mean_dwell at each step (geometric dwell
         // times); the corner comes from the low bits of the same 32-bit draw.
         let p_switch = 1.0 / self.settings.mean_dwell.max(1.0);
@@ -458,7 +428,7 @@ impl<'a> Simulator<'a> {
                         *e = v - c;
                     }
                 }
-                Self::quad_batch(&self.alpha_m, n, len, &b.e, &mut b.acc);
+                self.alpha.eval_batch(&b.e, len, &mut b.acc);
                 if hybrid {
                     match self.nu_per_alpha {
                         // α = scale·ν: reuse it (rounding differences are irrelevant here).
@@ -467,7 +437,7 @@ impl<'a> Simulator<'a> {
                                 *v = a * f;
                             }
                         }
-                        None => Self::quad_batch(&self.nu_p, n, len, &b.e, &mut b.nu),
+                        None => self.nu.eval_batch(&b.e, len, &mut b.nu),
                     }
                     for (v, &p) in b.nu[..len].iter_mut().zip(&b.pen[..len]) {
                         *v += p;

@@ -1,5 +1,6 @@
 //! Tiny dense ReLU MLP in `f64` with hand-written forward and backward passes, and the Adam
-//! optimizer. Guarantees: `forward` computes exactly the function the `MlpSpec` describes
+//! optimizer: the one f64 network of the tool (loading and validating a spec, `ω(x) = ω̃(x, x)`,
+//! training). Guarantees: `forward` computes exactly the function the `MlpSpec` describes
 //! (ReLU after every layer but the last, affine output); `to_spec`/`from_spec` round-trip the
 //! parameters bit for bit; `backward` is the exact gradient (checked against finite differences
 //! in the tests). Nothing here is used for a proof: the certifier re-reads the spec.
@@ -101,6 +102,12 @@ impl Mlp {
         }
     }
 
+    /// Whether `ws` has this network's layer widths (workspaces may be shared across networks).
+    fn fits(&self, ws: &Workspace) -> bool {
+        ws.acts.len() == self.widths.len()
+            && ws.acts.iter().zip(&self.widths).all(|(a, &w)| a.len() == w)
+    }
+
     /// Output at `z` (allocates a workspace; use `forward_ws` in loops).
     pub fn forward(&self, z: &[f64]) -> f64 {
         self.forward_ws(z, &mut self.workspace())
@@ -109,10 +116,35 @@ impl Mlp {
     /// Output at `z`, keeping the activations in `ws` for a following `backward`.
     pub fn forward_ws(&self, z: &[f64], ws: &mut Workspace) -> f64 {
         assert_eq!(z.len(), self.widths[0], "network input dimension");
-        if ws.acts.len() != self.widths.len() {
+        if !self.fits(ws) {
             *ws = self.workspace();
         }
         ws.acts[0].copy_from_slice(z);
+        self.forward_from_input(ws)
+    }
+
+    /// `ω(x) = ω̃(x, x)`: the network at the hyper-interval embedding of the singleton `{x}`
+    /// (the one f64 evaluation of the value function in the tool; input dimension `2n`).
+    pub fn omega_ws(&self, x: &[f64], ws: &mut Workspace) -> f64 {
+        let n = x.len();
+        assert_eq!(2 * n, self.widths[0], "network input dimension");
+        if !self.fits(ws) {
+            *ws = self.workspace();
+        }
+        ws.acts[0][..n].copy_from_slice(x);
+        ws.acts[0][n..].copy_from_slice(x);
+        self.forward_from_input(ws)
+    }
+
+    /// `ω(x)` with a per-thread workspace (no allocation after the first call on a thread).
+    pub fn omega(&self, x: &[f64]) -> f64 {
+        thread_local! {
+            static WS: std::cell::RefCell<Workspace> = std::cell::RefCell::new(Workspace::default());
+        }
+        WS.with(|w| self.omega_ws(x, &mut w.borrow_mut()))
+    }
+
+    fn forward_from_input(&self, ws: &mut Workspace) -> f64 {
         let nl = self.widths.len() - 1;
         for l in 0..nl {
             let (fin, fout) = (self.widths[l], self.widths[l + 1]);
@@ -248,12 +280,6 @@ impl Mlp {
     }
 }
 
-/// `ω(x) = ω̃(x, x)`: the network at the hyper-interval embedding of the singleton `{x}`.
-pub fn omega(net: &Mlp, x: &[f64]) -> f64 {
-    let z: Vec<f64> = x.iter().chain(x).copied().collect();
-    net.forward(&z)
-}
-
 /// Standard normal by Box–Muller (deterministic given the RNG stream).
 fn normal<R: Rng>(rng: &mut R) -> f64 {
     let u1: f64 = 1.0 - rng.gen::<f64>(); // (0, 1]
@@ -355,7 +381,7 @@ mod tests {
                 .map(|i| spec.layers[1].weights[0][i] * h[i])
                 .sum::<f64>();
         assert!((net.forward(&z) - y).abs() < 1e-15);
-        assert_eq!(omega(&net, &[0.5]), net.forward(&[0.5, 0.5]));
+        assert_eq!(net.omega(&[0.5]), net.forward(&[0.5, 0.5]));
     }
 
     /// Finite-difference check of the backward pass on a loss that mixes two evaluations (as the

@@ -6,8 +6,9 @@
 //! evidence. Timings appear only when given (certificates carry none, so they stay
 //! byte-identical across runs). Output is deterministic for a given certificate and seed.
 
-use crate::controller::{Controller, PartitionIndex};
+use crate::controller::Controller;
 use crate::error::{CliError, InputError};
+use crate::partition::PartitionIndex;
 use crate::reference::{self, ReferenceEstimate, ReferenceSettings};
 use crate::schema::{Certificate, Leaf, Partition};
 use crate::simulate::{self, Policy, Trajectory};
@@ -1449,7 +1450,11 @@ pub fn write_report(
                         pct(vol(&bx) / xvol),
                         r.kind.clone(),
                         num(r.forced_level),
-                        num(ctrl.omega(&c)),
+                        if c.len() == ctrl.n {
+                            num(ctrl.omega(&c))
+                        } else {
+                            "(wrong dimension)".into()
+                        },
                         r.why.clone(),
                     ]
                 })

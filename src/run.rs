@@ -5,6 +5,7 @@
 //! summary's "certified" figure is the certificate's sound lower bound, and
 //! the run exits non-zero unless the independent checker accepted the certificate.
 
+use crate::baseline::BaselineResult;
 use crate::controller::Controller;
 use crate::error::{CliError, InputError};
 use crate::reference::{self, ReferenceSettings};
@@ -44,22 +45,14 @@ pub struct RunArgs {
     pub steps: usize,
 }
 
-/// Baseline: `K`, `P`, certified `c1`, `c2`. Returns the spec and the JSON written to
+/// Baseline: `K`, `P`, certified `c1`, `c2`. Returns the result and the JSON written to
 /// `baseline.json` (the same file `dosverify baseline -o` writes).
-fn stage_baseline(sys: &System) -> Result<(BaselineSpec, String), CliError> {
+fn stage_baseline(sys: &System) -> Result<(BaselineResult, String), CliError> {
     let settings = crate::baseline::BaselineSettings::from_system(sys)?;
     let r = crate::baseline::compute(sys, &settings)?;
-    let f = crate::baseline::BaselineFile {
-        format: "dosverify-baseline",
-        tool_version: crate::TOOL_VERSION,
-        system: &sys.spec.name,
-        baseline: &r.spec,
-        c1: &r.c1_proof,
-        c2: &r.c2_proof,
-        report: &r.report,
-    };
-    let text = serde_json::to_string(&f).map_err(|e| CliError::Failed(e.to_string()))?;
-    Ok((r.spec, text))
+    let text = serde_json::to_string(&r.file(&sys.spec.name))
+        .map_err(|e| CliError::Failed(e.to_string()))?;
+    Ok((r, text))
 }
 
 /// Data generation and training.
@@ -73,12 +66,19 @@ fn stage_train(
     crate::train::train_model(sys, baseline, &settings, seed, quiet)
 }
 
-/// Certification of C1–C4 (settings from the system file's `certification` section).
-fn stage_certify(model: &ModelFile, seed: u64, quiet: bool) -> Result<Certificate, CliError> {
-    let (mut cs, bs) = crate::certify::settings_from_model(model, "model.json")?;
+/// Certification (settings from the system file's `certification` section), reusing the
+/// baseline stage's proofs of C1 and C2.
+fn stage_certify(
+    model: &ModelFile,
+    baseline: &BaselineResult,
+    seed: u64,
+    quiet: bool,
+) -> Result<Certificate, CliError> {
+    let (mut cs, bs) = crate::settings::from_model(model, "model.json")?;
     cs.seed = seed;
     cs.validate("model.json")?;
-    Ok(crate::certify::certify(model, &cs, &bs, quiet)?.cert)
+    let ell = Some(&baseline.proof);
+    Ok(crate::certify::certify_with(model, &cs, &bs, ell, quiet)?.cert)
 }
 
 /// The independent checker: (accepted, the theorem in words or the first failure).
@@ -182,7 +182,7 @@ pub fn run(args: &RunArgs) -> Result<(), CliError> {
             c
         }
         None => {
-            let (spec, btext) = pg.stage("baseline", || stage_baseline(&sys))?;
+            let (base, btext) = pg.stage("baseline", || stage_baseline(&sys))?;
             let bpath = args.out.join("baseline.json");
             std::fs::write(&bpath, btext)
                 .map_err(|e| CliError::Failed(format!("cannot write {}: {e}", bpath.display())))?;
@@ -196,11 +196,12 @@ pub fn run(args: &RunArgs) -> Result<(), CliError> {
                         stage.to_string()
                     }
                 };
-                let model =
-                    pg.stage(&tag("train"), || stage_train(&sys, &spec, seed, args.quiet))?;
+                let model = pg.stage(&tag("train"), || {
+                    stage_train(&sys, &base.spec, seed, args.quiet)
+                })?;
                 // Certification sampling keeps the run's seed: only the model varies.
                 let cert = pg.stage(&tag("certify"), || {
-                    stage_certify(&model, args.seed, args.quiet)
+                    stage_certify(&model, &base, args.seed, args.quiet)
                 })?;
                 if args.seeds > 1 && !args.quiet {
                     eprintln!(

@@ -8,7 +8,7 @@
 
 use crate::data::{self, Alpha, DataSettings, InputFamily};
 use crate::error::{CliError, InputError};
-use crate::nn::{self, Adam, Mlp};
+use crate::nn::{Adam, Mlp};
 use crate::schema::{AlphaSpec, BaselineSpec, ModelFile, MODEL_SCHEMA_VERSION};
 use crate::system::System;
 use indicatif::{ProgressBar, ProgressStyle};
@@ -236,20 +236,7 @@ pub fn default_grid(n: usize) -> usize {
 
 /// The full tensor grid of `X` with `g` points per dimension (ends included).
 pub fn grid_points(sys: &System, g: usize) -> Vec<Vec<f64>> {
-    let n = sys.n;
-    let total = g.pow(n as u32);
-    (0..total)
-        .map(|mut t| {
-            (0..n)
-                .map(|i| {
-                    let k = t % g;
-                    t /= g;
-                    let d = sys.domain[i];
-                    d.lo + (d.hi - d.lo) * k as f64 / (g - 1) as f64
-                })
-                .collect()
-        })
-        .collect()
+    crate::grid::points(&sys.domain, g)
 }
 
 /// The paper's non-formal grid levels (§VI).
@@ -278,20 +265,14 @@ pub fn grid_levels(
     u_per_dim: usize,
 ) -> GridLevels {
     let n = sys.n;
-    let pf = data::flat_square(&baseline.p, n).unwrap_or_else(|| vec![0.0; n * n]);
+    let nu = crate::quadratic::Quadratic::at_point(&baseline.p, &sys.x_eq);
     let pts = grid_points(sys, g);
-    let ug = crate::baseline::levels::input_grid(&sys.input_box, u_per_dim);
-    let om = |x: &[f64], ws: &mut nn::Workspace, z: &mut Vec<f64>| {
-        z.clear();
-        z.extend_from_slice(x);
-        z.extend_from_slice(x);
-        net.forward_ws(z, ws)
-    };
+    let ug = crate::grid::input_grid(&sys.input_box, u_per_dim);
     let vals: Vec<(f64, f64)> = pts
         .par_iter()
         .map_init(
-            || (net.workspace(), Vec::new()),
-            |(ws, z), x| (om(x, ws, z), data::quad(&pf, &sys.x_eq, x)),
+            || net.workspace(),
+            |ws, x| (net.omega_ws(x, ws), nu.eval(x)),
         )
         .collect();
     let bad_min = vals
@@ -309,12 +290,12 @@ pub fn grid_levels(
     let dec: Vec<bool> = idx
         .par_iter()
         .map_init(
-            || (net.workspace(), Vec::new(), vec![0.0; n]),
-            |(ws, z, f), &i| {
+            || (net.workspace(), vec![0.0; n]),
+            |(ws, f), &i| {
                 let w = vals[i].0;
                 ug.iter().any(|u| {
                     sys.step(&pts[i], u, f);
-                    sys.in_domain(f) && om(f, ws, z) < w
+                    sys.in_domain(f) && net.omega_ws(f, ws) < w
                 })
             },
         )
@@ -709,7 +690,7 @@ pub fn train_model(
     let mut stop = "max_epochs";
     let pb = bar(settings.epochs as u64, "train", quiet);
     let mut epochs_run = 0;
-    let ug = crate::baseline::levels::input_grid(&sys.input_box, settings.u_grid);
+    let ug = crate::grid::input_grid(&sys.input_box, settings.u_grid);
     // The decrease term starts once the fit has a shape (a random network's arg-min inputs mean
     // nothing) and its targets follow the network every DEC_REFRESH epochs.
     let dec_start = settings.epochs / 5;
@@ -787,7 +768,7 @@ pub fn train_model(
     let t2 = Instant::now();
     let levels = grid_levels(sys, &net, baseline, g, settings.u_grid);
     let t_grid = t2.elapsed().as_secs_f64();
-    let omega_eq = nn::omega(&net, &sys.x_eq);
+    let omega_eq = net.omega(&sys.x_eq);
 
     let mut meta = serde_json::json!({
         "seed": seed,

@@ -2,9 +2,13 @@
 //! re-checks of every leaf against sampled points, a planted system where large levels must
 //! fail, determinism, and bad inputs.
 
-use dosverify::baseline::{self, levels, linalg, BaselineSettings, Design};
-use dosverify::bnb::{self, Budget};
+use dosverify::baseline::{self, BaselineSettings, Design};
+use dosverify::bnb::Budget;
+use dosverify::certify::quadratic as levels;
 use dosverify::interval::Interval;
+use dosverify::linalg;
+use dosverify::partition::for_each_leaf;
+use dosverify::quadratic::Quadratic;
 use dosverify::schema::SystemSpec;
 use dosverify::system::System;
 use rand::{Rng, SeedableRng};
@@ -36,13 +40,13 @@ fn sample_check(sys: &System, res: &baseline::BaselineResult, per_leaf: usize, s
     let mut fx = vec![0.0; n];
     let kappa = res.spec.kappa;
     let c1 = res.spec.c1;
-    let r = &res.c1_proof.local_radius;
+    let r = &res.proof.c1_proof.local_radius;
     let mut leaves = 0;
-    bnb::for_each_leaf(&res.c1_proof.partition, |b, leaf| {
+    for_each_leaf(&res.proof.c1_proof.partition, |b, leaf| {
         leaves += 1;
         for _ in 0..per_leaf {
             let x: Vec<f64> = b.iter().map(|i| rng.gen_range(i.lo..=i.hi)).collect();
-            let v = linalg::nu(p, x_eq, &x);
+            let v = Quadratic::at_point(p, x_eq).eval(&x);
             match leaf.t.as_str() {
                 "excluded" => assert!(v > c1 * (1.0 - 1e-9), "excluded leaf has nu {v} <= c1"),
                 "local" => {
@@ -60,7 +64,7 @@ fn sample_check(sys: &System, res: &baseline::BaselineResult, per_leaf: usize, s
                         assert!(bi.lo - 1e-12 <= *ui && *ui <= bi.hi + 1e-12);
                     }
                     sys.step(&x, &u, &mut fx);
-                    let h = linalg::nu(p, x_eq, &fx) - (1.0 - kappa) * v;
+                    let h = Quadratic::at_point(p, x_eq).eval(&fx) - (1.0 - kappa) * v;
                     assert!(h <= 1e-12, "C1 proved leaf violated: h1 = {h} at {x:?}");
                 }
                 t => panic!("unexpected C1 leaf kind {t}"),
@@ -70,10 +74,10 @@ fn sample_check(sys: &System, res: &baseline::BaselineResult, per_leaf: usize, s
     .unwrap();
     assert!(leaves > 1);
     let (c2, dnu) = (res.spec.c2, res.spec.delta_nu);
-    bnb::for_each_leaf(&res.c2_proof, |b, leaf| {
+    for_each_leaf(&res.proof.c2_proof, |b, leaf| {
         for _ in 0..per_leaf {
             let x: Vec<f64> = b.iter().map(|i| rng.gen_range(i.lo..=i.hi)).collect();
-            let v = linalg::nu(p, x_eq, &x);
+            let v = Quadratic::at_point(p, x_eq).eval(&x);
             match leaf.t.as_str() {
                 "excluded" => assert!(v > c2 * (1.0 - 1e-9) || v < c1 * (1.0 + 1e-9)),
                 "proved" => {
@@ -83,7 +87,7 @@ fn sample_check(sys: &System, res: &baseline::BaselineResult, per_leaf: usize, s
                     }
                     sys.step(&x, u, &mut fx);
                     assert!(sys.in_domain(&fx), "f(x,u) leaves X at {x:?}");
-                    let d = linalg::nu(p, x_eq, &fx) - v;
+                    let d = Quadratic::at_point(p, x_eq).eval(&fx) - v;
                     assert!(d <= -dnu + 1e-12, "C2 decrease {d} > -delta_nu at {x:?}");
                 }
                 t => panic!("unexpected C2 leaf kind {t}"),
@@ -94,7 +98,10 @@ fn sample_check(sys: &System, res: &baseline::BaselineResult, per_leaf: usize, s
     // Regions: inside X, containing bbox(E_c) computed independently in f64.
     let pm = nalgebra::DMatrix::from_fn(n, n, |i, j| p[i][j]);
     let pinv = pm.try_inverse().unwrap();
-    for (part, c) in [(&res.c1_proof.partition, c1), (&res.c2_proof, c2)] {
+    for (part, c) in [
+        (&res.proof.c1_proof.partition, c1),
+        (&res.proof.c2_proof, c2),
+    ] {
         for j in 0..n {
             let rad = (c * pinv[(j, j)]).sqrt();
             let [lo, hi] = part.region[j];
@@ -155,8 +162,8 @@ fn prove_for_is_deterministic_across_thread_counts() {
         .unwrap();
     let b = pool.install(|| baseline::prove_for(&sys, &a.spec.p, &a.spec.k, &s).unwrap());
     assert_eq!(a.spec, b.spec);
-    assert_eq!(a.c1_proof, b.c1_proof);
-    assert_eq!(a.c2_proof, b.c2_proof);
+    assert_eq!(a.proof.c1_proof, b.proof.c1_proof);
+    assert_eq!(a.proof.c2_proof, b.proof.c2_proof);
 }
 
 #[test]
@@ -169,7 +176,7 @@ fn planted_small_input_bound_proves_less_and_large_levels_fail() {
     assert!(res.spec.c1 > 0.0 && res.spec.c2 >= res.spec.c1);
     sample_check(&sys, &res, 4, 9);
     let vol = |r: &baseline::BaselineResult| {
-        linalg::ellipsoid_volume_fraction(&r.spec.p, r.spec.c2, &sys.domain)
+        Quadratic::at_point(&r.spec.p, &sys.x_eq).volume_fraction(r.spec.c2, &sys.domain)
     };
     assert!(
         vol(&res) < 0.5 * vol(&normal),
@@ -178,11 +185,7 @@ fn planted_small_input_bound_proves_less_and_large_levels_fail() {
         vol(&normal)
     );
     // Asking C2 for a level far above what the grid allows must not be claimed.
-    let q = levels::Quad {
-        sys: &sys,
-        p: &res.spec.p,
-        k: &res.spec.k,
-    };
+    let q = levels::Quad::new(&sys, &res.spec.p, &res.spec.k);
     let too_big = (res.report.c2_grid * 1.3).min(res.report.c_domain_cap);
     if too_big > res.report.c2_grid * 1.05 {
         let prm = levels::C2Params {
@@ -207,7 +210,7 @@ fn planted_small_input_bound_proves_less_and_large_levels_fail() {
         &q,
         c,
         s.kappa,
-        &res.c1_proof.local_radius,
+        &res.proof.c1_proof.local_radius,
         &Budget {
             max_depth: 20,
             ..Budget::default()
@@ -258,13 +261,13 @@ fn bad_inputs_give_clear_errors() {
 #[test]
 fn cli_writes_a_baseline_file() {
     let out = std::env::temp_dir().join(format!("dosverify_baseline_{}.json", std::process::id()));
-    let args = baseline::BaselineArgs {
+    let args = dosverify::cli::BaselineArgs {
         file: format!("{}/examples/paper_2d.json", env!("CARGO_MANIFEST_DIR")).into(),
         output: Some(out.clone()),
         json: true,
         design: None,
     };
-    baseline::run(&args).unwrap();
+    dosverify::cli::run_baseline(&args).unwrap();
     let v: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
     assert_eq!(v["format"], "dosverify-baseline");

@@ -2,8 +2,9 @@
 //! (natural and mean-value forms) enclose every sampled value, and the local-box argument of
 //! C1 implies the sampled decrease.
 
-use dosverify::baseline::{levels, linalg};
+use dosverify::certify::quadratic as levels;
 use dosverify::interval::Interval;
+use dosverify::quadratic::Quadratic;
 use dosverify::system::System;
 use proptest::prelude::*;
 use std::sync::OnceLock;
@@ -48,8 +49,8 @@ proptest! {
         let b = mk_box((cx, cy), (wx, wy));
         let x = [b[0].lo + tx * (b[0].hi - b[0].lo), b[1].lo + ty * (b[1].hi - b[1].lo)];
         let x_eq = [0.1, -0.2];
-        let v = linalg::nu(&p, &x_eq, &x);
-        let e = linalg::nu_interval(&p, &x_eq, &b);
+        let v = Quadratic::at_point(&p, &x_eq).eval(&x);
+        let e = Quadratic::at_point(&p, &x_eq).bound(&b);
         prop_assert!(e.lo <= v * (1.0 + 1e-12) + 1e-15 && v <= e.hi * (1.0 + 1e-12) + 1e-15);
     }
 
@@ -61,7 +62,7 @@ proptest! {
         let sys = sys2();
         let p: Vec<Vec<f64>> = P.iter().map(|r| r.to_vec()).collect();
         let k: Vec<Vec<f64>> = K.iter().map(|r| r.to_vec()).collect();
-        let q = levels::Quad { sys: &sys, p: &p, k: &k };
+        let q = levels::Quad::new(&sys, &p, &k);
         let b = mk_box((cx, cy), (wx, wy));
         let x = [b[0].lo + tx * (b[0].hi - b[0].lo), b[1].lo + ty * (b[1].hi - b[1].lo)];
         let mut fx = [0.0; 2];
@@ -87,7 +88,7 @@ proptest! {
                                           ty in -1.0f64..1.0) {
         let sys = sys2();
         let (p, k) = design();
-        let q = levels::Quad { sys: &sys, p, k };
+        let q = levels::Quad::new(&sys, p, k);
         let r = [s, s];
         let kappa = 0.005;
         if q.local_ok(&r, kappa) {
@@ -104,7 +105,7 @@ proptest! {
 fn local_box_passes_small_and_fails_large() {
     let sys = sys2();
     let (p, k) = design();
-    let q = levels::Quad { sys: &sys, p, k };
+    let q = levels::Quad::new(&sys, p, k);
     assert!(q.local_ok(&[0.02, 0.02], 0.005));
     assert!(!q.local_ok(&[0.5, 0.5], 0.005));
 }
@@ -114,11 +115,7 @@ fn local_box_fails_when_too_large() {
     let sys = sys2();
     let p: Vec<Vec<f64>> = P.iter().map(|r| r.to_vec()).collect();
     let k: Vec<Vec<f64>> = K.iter().map(|r| r.to_vec()).collect();
-    let q = levels::Quad {
-        sys: &sys,
-        p: &p,
-        k: &k,
-    };
+    let q = levels::Quad::new(&sys, &p, &k);
     // Inputs would leave U = [-0.5, 0.5] (|K|·r = 2.8·0.9 > 0.5).
     assert!(!q.local_ok(&[0.9, 0.9], 0.005));
     // A decay margin that the linearization does not have.

@@ -16,7 +16,7 @@ fn model() -> ModelFile {
 
 fn settings() -> (CertifySettings, BaselineSettings) {
     let m = model();
-    certify::settings_from_model(&m, "certs/paper_2d.model.json").expect("settings")
+    dosverify::settings::from_model(&m, "certs/paper_2d.model.json").expect("settings")
 }
 
 fn run_with_threads(m: &ModelFile, threads: usize) -> Vec<u8> {
@@ -96,7 +96,7 @@ fn planted_bump_shrinks_omega2() {
     'outer: for i in 0..200 {
         for j in 0..200 {
             let x = [-1.0 + 2.0 * i as f64 / 199.0, -1.0 + 2.0 * j as f64 / 199.0];
-            let nu = dosverify::certify::conditions::nu_point(p, &[0.0, 0.0], &x);
+            let nu = dosverify::quadratic::Quadratic::at_point(p, &[0.0, 0.0]).eval(&x);
             let w = net.eval(&x);
             let interior = x[0].abs() < 0.6 && x[1].abs() < 0.6;
             if interior
@@ -171,15 +171,18 @@ fn bad_settings_are_named() {
     }
     let mut m = model();
     m.system.certification = Some(serde_json::json!({"delta_omegaa": 1e-4}));
-    let e = certify::settings_from_model(&m, "m.json").unwrap_err();
+    let e = dosverify::settings::from_model(&m, "m.json").unwrap_err();
     assert!(e.to_string().contains("delta_omegaa"), "{e}");
 }
 
 #[test]
 fn ellipsoid_volume_bound_is_a_tight_lower_bound() {
     use std::f64::consts::PI;
+    let vol = |p: &[Vec<f64>], c: f64| {
+        dosverify::quadratic::Quadratic::at_point(p, &vec![0.0; p.len()]).volume_lower(c)
+    };
     // {eᵀPe ≤ c} with P = diag(4, 1), c = 2: semi-axes sqrt(2)/2 and sqrt(2): area π.
-    let v = certify::ellipsoid_volume_lower(&[vec![4.0, 0.0], vec![0.0, 1.0]], 2.0);
+    let v = vol(&[vec![4.0, 0.0], vec![0.0, 1.0]], 2.0);
     assert!(v <= PI && v > PI * (1.0 - 1e-12), "{v}");
     // Unit ball in 3-D scaled: P = I/4 (radius 2 at c = 1): 4/3 π 8.
     let q = vec![
@@ -187,14 +190,11 @@ fn ellipsoid_volume_bound_is_a_tight_lower_bound() {
         vec![0.0, 0.25, 0.0],
         vec![0.0, 0.0, 0.25],
     ];
-    let v = certify::ellipsoid_volume_lower(&q, 1.0);
+    let v = vol(&q, 1.0);
     let exact = 4.0 / 3.0 * PI * 8.0;
     assert!(v <= exact && v > exact * (1.0 - 1e-12), "{v} vs {exact}");
     // Not positive definite: no claim.
-    assert_eq!(
-        certify::ellipsoid_volume_lower(&[vec![1.0, 2.0], vec![2.0, 1.0]], 1.0),
-        0.0
-    );
+    assert_eq!(vol(&[vec![1.0, 2.0], vec![2.0, 1.0]], 1.0), 0.0);
 }
 
 #[test]
@@ -232,7 +232,7 @@ fn a_model_without_any_provable_band_falls_back_to_the_ellipsoid() {
     // still be written and checkable, claim nothing beyond E_c2, and list the failures.
     let text = std::fs::read_to_string(Path::new("tests/data/collapse_2d.model.json")).unwrap();
     let m: ModelFile = serde_json::from_str(&text).unwrap();
-    let (cs, bs) = certify::settings_from_model(&m, "collapse_2d.model.json").unwrap();
+    let (cs, bs) = dosverify::settings::from_model(&m, "collapse_2d.model.json").unwrap();
     let out = certify::certify(&m, &cs, &bs, true).expect("a certificate, not an error");
     let cert = out.cert;
     let rep = dosverify_check::verify::check(&cert);

@@ -2,7 +2,7 @@
 //! round trip, settings validation with named fields, and model quality on the paper's 2-D system.
 
 use dosverify::data::InputFamily;
-use dosverify::nn::{omega, Mlp};
+use dosverify::nn::Mlp;
 use dosverify::schema::ModelFile;
 use dosverify::system::System;
 use dosverify::train::{self, TrainSettings};
@@ -108,9 +108,9 @@ fn trained_model_is_near_zero_at_equilibrium_and_fits_held_out_data() {
     let model = train::train_model(&sys, &bl, &s, 1, true).unwrap();
     let net = Mlp::from_spec(&model.network).unwrap();
     let rmse = model.training["holdout"]["rmse"].as_f64().unwrap();
-    let at_eq = omega(&net, &sys.x_eq);
+    let at_eq = net.omega(&sys.x_eq);
     // Points the paper's figure shows outside the DOS: x1 and x2 of the same sign, far out.
-    let far = omega(&net, &[0.95, 0.95]);
+    let far = net.omega(&[0.95, 0.95]);
     assert!(rmse < 0.06, "held-out RMSE {rmse}");
     assert!(at_eq.abs() < 0.05, "omega(x*) = {at_eq}");
     assert!(far > 0.9, "omega(0.95, 0.95) = {far}");

@@ -3,7 +3,8 @@
 
 mod use_support;
 
-use dosverify::controller::{ControlError, Controller, Mode, PartitionIndex};
+use dosverify::controller::{ControlError, Controller, Mode};
+use dosverify::partition::PartitionIndex;
 use dosverify::schema::{Leaf, Node, Partition};
 use use_support::*;
 

@@ -1,237 +1,28 @@
-//! Quadratic Lyapunov baseline: a linear gain `K` and `ν(x) = (x−x*)ᵀP(x−x*)` designed by an LMI
-//! SDP (own log-barrier interior point, see `sdp.rs`) or LQR, then certified levels `c1` (condition C1: the linear feedback works on
-//! `E_c1`, with a local box around `x*` and no hole) and `c2` (condition C2: some constant input
-//! decreases `ν` by `δν` on each leaf box of the annulus `c1 ≤ ν ≤ c2`), and the paper's
-//! non-formal grid `c2` for comparison. Guarantees: the design is only a hint; `prove_for`
-//! re-verifies `P ≻ 0` (bitwise symmetric, interval Cholesky), `f(x*,u*) = x*` exactly, and
-//! returns partitions whose every leaf satisfies its SCHEMA.md rule; it is deterministic (same
-//! inputs, same levels and partitions, any thread count) unless a time limit is set.
+//! Quadratic Lyapunov baseline: the design of a linear gain `K` and `ν(x) = (x−x*)ᵀP(x−x*)`
+//! (an LMI SDP, see `sdp.rs`, or LQR), after which the certifier (`certify::quadratic`) proves
+//! the levels `c1` (C1) and `c2` (C2) it reports. Guarantees: the design is only a hint; every
+//! level reported here was proved by `certify::quadratic::prove_ellipsoids`, which re-verifies
+//! `P ≻ 0` and every leaf in interval arithmetic.
 
-// `!(x > 0.0)` is deliberate throughout: a NaN must fail every test. Index loops mirror the
-// matrix formulas of SCHEMA.md.
-#![allow(clippy::neg_cmp_op_on_partial_ord, clippy::needless_range_loop)]
+// `!(x > 0.0)` is deliberate throughout: a NaN must fail every test.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
 
-pub mod levels;
-pub mod linalg;
 pub mod lqr;
 pub mod sdp;
 
-use crate::bnb::{self, Budget, Outcome};
-use crate::error::{CliError, InputError};
-use crate::interval::Interval;
-use crate::schema::{BaselineSpec, C1Proof, Partition, SystemSpec};
+pub use crate::settings::{BaselineSettings, Design};
+
+use crate::certify::levels::Attempt;
+pub use crate::certify::quadratic::LeafCounts;
+use crate::certify::quadratic::{self, EllipsoidProof};
+use crate::error::CliError;
+use crate::linalg;
+use crate::quadratic::Quadratic;
+use crate::schema::{BaselineSpec, C1Proof, Partition};
 use crate::system::System;
-use levels::{Attempt, C2Params, Quad};
 use nalgebra::DMatrix;
-use serde::{Deserialize, Serialize};
-use std::path::PathBuf;
-use std::time::{Duration, Instant};
-
-pub use linalg::{nu, nu_interval};
-
-/// How `K` and `P` are designed.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
-#[serde(rename_all = "lowercase")]
-pub enum Design {
-    /// LMI synthesis by SDP (log-barrier interior point), maximizing log det of the ellipsoid.
-    Sdp,
-    /// Discrete LQR (Riccati iteration), `P` scaled so that `E_1` is the input-feasible level.
-    Lqr,
-}
-
-impl Design {
-    pub fn name(&self) -> &'static str {
-        match self {
-            Design::Sdp => "sdp",
-            Design::Lqr => "lqr",
-        }
-    }
-}
-
-/// Settings of the baseline, read from the system file's optional `"baseline"` section.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct BaselineSettings {
-    pub design: Design,
-    /// Certified decay margin of C1: `ν(f) ≤ (1−κ)ν` on `E_c1`.
-    pub kappa: f64,
-    /// Decay margin asked of the linearization in the SDP (must exceed `kappa`; the gap pays
-    /// for the nonlinearity in the local argument).
-    pub kappa_design: f64,
-    /// Certified decrease of C2: `ν(f(x,u)) ≤ ν(x) − δν`; absolute if given, else
-    /// `delta_nu_rel · c1` (the linear feedback decreases ν by about `κ·c1` at the inner edge
-    /// of the annulus, so δν must stay well below that).
-    pub delta_nu: Option<f64>,
-    pub delta_nu_rel: f64,
-    /// Bisection depth limit of C1 and C2 (default `10·n` and `12·n`).
-    pub max_depth_c1: Option<usize>,
-    pub max_depth_c2: Option<usize>,
-    /// Relative back-off of each level search below its sampled hint (the non-formal grid
-    /// levels), and the first step of the descending search when that fails.
-    pub level_backoff: f64,
-    /// Back-off of the `c1` search below its sampled hint: near the largest provable `c1` the
-    /// C1 partition needs many tiny boxes (the decay margin vanishes there), and the annulus
-    /// it gives up is covered by C2 anyway.
-    pub c1_backoff: f64,
-    /// LQR weights `Q = q·I`, `R = r·I`.
-    pub lqr_q: f64,
-    pub lqr_r: f64,
-    /// Non-formal grid `c2`: points per state dimension (default: about 250 000 points in all)
-    /// and per input dimension.
-    pub grid_points: Option<usize>,
-    pub grid_inputs: usize,
-    /// Candidate witness inputs per input dimension (tensor grid of `U`) and the denser grid
-    /// used only to give up early.
-    pub witness_grid: usize,
-    pub dense_grid: usize,
-    /// Wall-clock limit per branch-and-bound run, seconds (breaks run-to-run identity).
-    pub time_limit_s: Option<f64>,
-}
-
-impl Default for BaselineSettings {
-    fn default() -> Self {
-        BaselineSettings {
-            design: Design::Sdp,
-            kappa: 0.005,
-            kappa_design: 0.03,
-            delta_nu: None,
-            delta_nu_rel: 1e-3,
-            max_depth_c1: None,
-            max_depth_c2: None,
-            level_backoff: 0.02,
-            c1_backoff: 0.3,
-            lqr_q: 1.0,
-            lqr_r: 1.0,
-            grid_points: None,
-            grid_inputs: 101,
-            witness_grid: 11,
-            dense_grid: 201,
-            time_limit_s: None,
-        }
-    }
-}
-
-impl BaselineSettings {
-    /// Parse the `"baseline"` section of a system (defaults when absent).
-    pub fn from_system(sys: &System) -> Result<Self, InputError> {
-        Self::from_spec(&sys.spec, &sys.file)
-    }
-
-    /// Parse the `"baseline"` section of a system description; `file` is used in messages.
-    pub fn from_spec(spec: &SystemSpec, file: &str) -> Result<Self, InputError> {
-        let s: BaselineSettings =
-            crate::error::parse_section(spec.baseline.as_ref(), file, "baseline")?;
-        s.validate(file)?;
-        Ok(s)
-    }
-
-    /// Check ranges; errors name the field.
-    pub fn validate(&self, file: &str) -> Result<(), InputError> {
-        let err = |f: &str, m: String| Err(InputError::new(file, format!("baseline.{f}"), m));
-        if !(self.kappa > 0.0 && self.kappa < 1.0) {
-            return err("kappa", format!("{} must lie in (0, 1)", self.kappa));
-        }
-        if !(self.kappa_design > self.kappa && self.kappa_design < 1.0) {
-            return err(
-                "kappa_design",
-                format!(
-                    "{} must lie in (kappa, 1) = ({}, 1)",
-                    self.kappa_design, self.kappa
-                ),
-            );
-        }
-        if let Some(d) = self.delta_nu {
-            if !(d > 0.0 && d.is_finite()) {
-                return err("delta_nu", format!("{d} must be positive"));
-            }
-        }
-        if !(self.delta_nu_rel > 0.0 && self.delta_nu_rel < 1.0) {
-            return err(
-                "delta_nu_rel",
-                format!("{} must lie in (0, 1)", self.delta_nu_rel),
-            );
-        }
-        for (f, v) in [
-            ("max_depth_c1", self.max_depth_c1),
-            ("max_depth_c2", self.max_depth_c2),
-        ] {
-            if let Some(d) = v {
-                if d == 0 || d > 200 {
-                    return err(f, format!("{d} must lie in 1..=200"));
-                }
-            }
-        }
-        if !(self.level_backoff > 0.0 && self.level_backoff < 0.5) {
-            return err(
-                "level_backoff",
-                format!("{} must lie in (0, 0.5)", self.level_backoff),
-            );
-        }
-        if !(self.c1_backoff > 0.0 && self.c1_backoff < 1.0) {
-            return err(
-                "c1_backoff",
-                format!("{} must lie in (0, 1)", self.c1_backoff),
-            );
-        }
-        for (f, v) in [("lqr_q", self.lqr_q), ("lqr_r", self.lqr_r)] {
-            if !(v > 0.0 && v.is_finite()) {
-                return err(f, format!("{v} must be positive"));
-            }
-        }
-        if let Some(g) = self.grid_points {
-            if !(2..=100_000).contains(&g) {
-                return err("grid_points", format!("{g} must lie in 2..=100000"));
-            }
-        }
-        for (f, v) in [
-            ("grid_inputs", self.grid_inputs),
-            ("witness_grid", self.witness_grid),
-            ("dense_grid", self.dense_grid),
-        ] {
-            if !(2..=100_000).contains(&v) {
-                return err(f, format!("{v} must lie in 2..=100000"));
-            }
-        }
-        if let Some(t) = self.time_limit_s {
-            if !(t > 0.0 && t.is_finite()) {
-                return err("time_limit_s", format!("{t} must be positive"));
-            }
-        }
-        Ok(())
-    }
-
-    fn budget(&self, depth: usize) -> Budget {
-        Budget {
-            max_depth: depth,
-            time_limit: self.time_limit_s.map(Duration::from_secs_f64),
-            stop_on_failure: true,
-        }
-    }
-}
-
-/// Leaf counts of a partition.
-#[derive(Clone, Debug, Default, PartialEq, Serialize)]
-pub struct LeafCounts {
-    pub proved: u64,
-    pub excluded: u64,
-    pub local: u64,
-    pub unknown: u64,
-    pub refuted: u64,
-    pub max_depth: usize,
-}
-
-impl LeafCounts {
-    fn of(s: &bnb::Stats) -> Self {
-        LeafCounts {
-            proved: s.proved,
-            excluded: s.excluded,
-            local: s.local,
-            unknown: s.unknown,
-            refuted: s.refuted,
-            max_depth: s.max_depth_reached,
-        }
-    }
-}
+use serde::Serialize;
+use std::time::Instant;
 
 /// What the baseline found and how long it took (informational).
 #[derive(Clone, Debug, Default, Serialize)]
@@ -272,8 +63,8 @@ pub struct BaselineReport {
 #[derive(Clone, Debug)]
 pub struct BaselineResult {
     pub spec: BaselineSpec,
-    pub c1_proof: C1Proof,
-    pub c2_proof: Partition,
+    /// The proofs of C1 and C2 (reused by the certifier in `dosverify run`).
+    pub proof: EllipsoidProof,
     pub report: BaselineReport,
 }
 
@@ -369,7 +160,7 @@ pub fn design(sys: &System, settings: &BaselineSettings) -> Result<DesignHint, C
     Ok((p, k, status))
 }
 
-/// Design (SDP or LQR) and then `prove_for`.
+/// Design (SDP or LQR) and then the proofs of C1 and C2.
 pub fn compute(sys: &System, settings: &BaselineSettings) -> Result<BaselineResult, CliError> {
     let t = Instant::now();
     let (p, k, status) = design(sys, settings)?;
@@ -381,16 +172,7 @@ pub fn compute(sys: &System, settings: &BaselineSettings) -> Result<BaselineResu
     Ok(r)
 }
 
-fn default_grid_points(n: usize) -> usize {
-    match n {
-        1 => 10_001,
-        2 => 501,
-        3 => 63,
-        _ => ((250_000f64).powf(1.0 / n as f64).floor() as usize).max(3),
-    }
-}
-
-/// Re-prove C1 and C2 for the given `P`, `K` (deterministic: same inputs, same result).
+/// Prove C1 and C2 for the given `P`, `K` (deterministic: same inputs, same result).
 pub fn prove_for(
     sys: &System,
     p: &[Vec<f64>],
@@ -399,149 +181,37 @@ pub fn prove_for(
 ) -> Result<BaselineResult, CliError> {
     settings.validate(&sys.file)?;
     let t0 = Instant::now();
-    let n = sys.n;
-    let fail = |m: String| CliError::Failed(format!("{}: {m}", sys.file));
-    if p.len() != n || p.iter().any(|r| r.len() != n) {
-        return Err(fail(format!("P must be {n}×{n}")));
-    }
-    if k.len() != sys.m || k.iter().any(|r| r.len() != n) {
-        return Err(fail(format!("K must be {}×{n}", sys.m)));
-    }
-    if !linalg::is_spd(p) {
-        return Err(fail(
-            "P is not bitwise symmetric and provably positive definite".into(),
-        ));
-    }
-    if !k.iter().flatten().all(|v| v.is_finite()) {
-        return Err(fail("K has non-finite entries".into()));
-    }
-    // f(x*, u*) = x* exactly in interval arithmetic (the local argument relies on it).
-    let xi: Vec<Interval> = sys.x_eq.iter().map(|&v| Interval::point(v)).collect();
-    let ui: Vec<Interval> = sys.u_eq.iter().map(|&v| Interval::point(v)).collect();
-    let mut fe = vec![Interval::ZERO; n];
-    sys.step_interval(&xi, &ui, &mut fe);
-    if fe.iter().zip(&xi).any(|(a, b)| a != b) {
-        return Err(fail(
-            "f(x*, u*) = x* does not hold exactly in interval arithmetic, so C1 cannot be proved"
-                .into(),
-        ));
-    }
-    let q = Quad { sys, p, k };
-    let kappa = settings.kappa;
-    let c_dom = levels::c_domain_cap(&q);
-    let c_in = levels::c_input_cap(&q);
-    let c_hi = c_dom.min(c_in);
-    if !(c_hi > 0.0) {
-        return Err(fail(format!(
-            "no level fits: bbox(E_c) ⊆ X needs c ≤ {c_dom:.3e}, inputs in U need c ≤ {c_in:.3e}"
-        )));
-    }
-    let t = Instant::now();
-    let (mut r, c_l) = levels::local_radius(&q, kappa, c_hi).ok_or_else(|| {
-        fail(format!(
-            "the C1 local argument fails for every local box: the closed loop has no decay \
-             margin kappa = {kappa} that survives the nonlinearity (try a smaller kappa or a \
-             larger kappa_design)"
-        ))
-    })?;
-    levels::grow_local_box(&q, kappa, &mut r);
-    let t_local = t.elapsed().as_secs_f64();
-    let gp = settings
-        .grid_points
-        .unwrap_or_else(|| default_grid_points(n));
-
-    // C1: from the sampled hint down.
-    let t = Instant::now();
-    let c1_hint = levels::sampled_c1(&q, kappa, c_hi, gp);
-    let d1 = settings.max_depth_c1.unwrap_or(10 * n).min(200);
-    let b1 = settings.budget(d1);
-    let mut c1_attempts = Vec::new();
-    let found = levels::level_search(
-        c_l,
-        c1_hint * (1.0 - settings.c1_backoff),
-        settings.level_backoff,
-        |c| levels::run_c1(&q, c, kappa, &r, &b1).map(|(_, o)| o),
-        &mut c1_attempts,
-    );
-    let Some((c1, out1)) = found else {
-        return Err(fail(format!(
-            "C1 could not be proved even at the local level c = {c_l:.3e}"
-        )));
-    };
-    let reg1 = levels::region_in_domain(&q, c1).expect("proved level has a region");
-    let cond1 = levels::C1Cond::new(&q, c1, kappa, &r);
-    let c1_partition = bnb::to_partition(&cond1, &reg1, &out1);
-    let t_c1 = t.elapsed().as_secs_f64();
-
-    // The paper's non-formal grid c2 (also the hint of the C2 search).
-    let t = Instant::now();
-    let c2_grid = levels::grid_c2(&q, c1, gp, settings.grid_inputs);
-    let t_grid = t.elapsed().as_secs_f64();
-
-    // C2: from the grid hint (capped by bbox(E_c2) ⊆ X) down to c1.
-    let t = Instant::now();
-    let d2 = settings.max_depth_c2.unwrap_or(12 * n).min(200);
-    let b2 = settings.budget(d2);
-    let delta_nu = settings.delta_nu.unwrap_or(settings.delta_nu_rel * c1);
-    let prm = C2Params {
-        c1,
-        delta_nu,
-        witness_grid: settings.witness_grid,
-        dense_grid: settings.dense_grid,
-    };
-    let mut c2_attempts = Vec::new();
-    let c2_hi = (c2_grid * (1.0 - settings.level_backoff)).min(c_dom);
-    let found = levels::level_search(
-        c1,
-        c2_hi.max(c1),
-        settings.level_backoff,
-        |c| levels::run_c2(&q, c, &prm, &b2).map(|(_, o)| o),
-        &mut c2_attempts,
-    );
-    let Some((c2, out2)) = found else {
-        return Err(fail(format!(
-            "C2 could not be proved even on the level set nu = c1 = {c1:.6e} (try a smaller \
-             delta_nu than {delta_nu})"
-        )));
-    };
-    let reg2 = levels::region_in_domain(&q, c2).expect("proved level has a region");
-    let cond2 = levels::C2Cond::new(
-        &q,
-        c1,
-        c2,
-        delta_nu,
-        settings.witness_grid,
-        settings.dense_grid,
-    );
-    let c2_partition = bnb::to_partition(&cond2, &reg2, &out2);
-    let t_c2 = t.elapsed().as_secs_f64();
-
-    let vf = |c: f64| linalg::ellipsoid_volume_fraction(p, c, &sys.domain);
+    let proof = quadratic::prove_ellipsoids(sys, p, k, settings, None)
+        .map_err(|e| CliError::Failed(format!("{}: {e}", sys.file)))?;
+    let f = &proof.facts;
+    let c2_grid = f.c2_grid.unwrap_or(f64::NAN);
+    let nu = Quadratic::at_point(p, &sys.x_eq);
+    let vf = |c: f64| nu.volume_fraction(c, &sys.domain);
     let report = BaselineReport {
         design: settings.design.name().into(),
         design_status: "given".into(),
-        local_radius: r.clone(),
-        local_level: c_l,
-        c_input_cap: c_in,
-        c_domain_cap: c_dom,
-        c1_sampled: c1_hint,
-        c1,
-        c2,
+        local_radius: f.local_radius.clone(),
+        local_level: f.local_level,
+        c_input_cap: f.c_input_cap,
+        c_domain_cap: f.c_domain_cap,
+        c1_sampled: f.c1_sampled.unwrap_or(f64::NAN),
+        c1: proof.c1,
+        c2: proof.c2,
         c2_grid,
-        kappa,
-        delta_nu,
-        volume_fraction_c1: vf(c1),
-        volume_fraction_c2: vf(c2),
-        volume_fraction_c2_grid: vf(c2_grid.min(c_dom)),
-        c1_leaves: LeafCounts::of(&out1.stats),
-        c2_leaves: LeafCounts::of(&out2.stats),
-        c1_attempts,
-        c2_attempts,
+        kappa: proof.kappa,
+        delta_nu: proof.delta_nu,
+        volume_fraction_c1: vf(proof.c1),
+        volume_fraction_c2: vf(proof.c2),
+        volume_fraction_c2_grid: vf(c2_grid.min(f.c_domain_cap)),
+        c1_leaves: f.c1_leaves.clone(),
+        c2_leaves: f.c2_leaves.clone(),
+        c1_attempts: f.c1_attempts.clone(),
+        c2_attempts: f.c2_attempts.clone(),
         seconds_design: 0.0,
-        seconds_local: t_local,
-        seconds_c1: t_c1,
-        seconds_c2: t_c2,
-        seconds_grid: t_grid,
+        seconds_local: f.seconds_local,
+        seconds_c1: f.seconds_c1,
+        seconds_c2: f.seconds_c2,
+        seconds_grid: f.seconds_grid,
         seconds_total: t0.elapsed().as_secs_f64(),
     };
     Ok(BaselineResult {
@@ -549,17 +219,13 @@ pub fn prove_for(
             design: settings.design.name().into(),
             p: p.to_vec(),
             k: k.to_vec(),
-            c1,
-            kappa,
-            c2,
-            delta_nu,
-            c2_grid: Some(c2_grid),
+            c1: proof.c1,
+            kappa: proof.kappa,
+            c2: proof.c2,
+            delta_nu: proof.delta_nu,
+            c2_grid: f.c2_grid,
         },
-        c1_proof: C1Proof {
-            local_radius: r,
-            partition: c1_partition,
-        },
-        c2_proof: c2_partition,
+        proof,
         report,
     })
 }
@@ -577,106 +243,17 @@ pub struct BaselineFile<'a> {
     pub report: &'a BaselineReport,
 }
 
-#[derive(clap::Args, Debug)]
-pub struct BaselineArgs {
-    /// System description (JSON).
-    pub file: PathBuf,
-    /// Write the baseline (spec, proofs, report) as JSON.
-    #[arg(short = 'o', long = "output")]
-    pub output: Option<PathBuf>,
-    /// Machine-readable report on stdout.
-    #[arg(long)]
-    pub json: bool,
-    /// Override the design of the system file's `baseline` section.
-    #[arg(long, value_enum)]
-    pub design: Option<Design>,
-}
-
-fn fmt_rows(m: &[Vec<f64>]) -> String {
-    let r: Vec<String> = m
-        .iter()
-        .map(|row| {
-            let v: Vec<String> = row.iter().map(|x| format!("{x:.6}")).collect();
-            format!("[{}]", v.join(", "))
-        })
-        .collect();
-    format!("[{}]", r.join(", "))
-}
-
-pub fn run(args: &BaselineArgs) -> Result<(), CliError> {
-    let sys = System::load(&args.file)?;
-    let mut settings = BaselineSettings::from_system(&sys)?;
-    if let Some(d) = args.design {
-        settings.design = d;
-    }
-    let res = compute(&sys, &settings)?;
-    let rep = &res.report;
-    if let Some(path) = &args.output {
-        let f = BaselineFile {
+impl BaselineResult {
+    /// The file `dosverify baseline -o` (and `dosverify run`) writes.
+    pub fn file<'a>(&'a self, system_name: &'a str) -> BaselineFile<'a> {
+        BaselineFile {
             format: "dosverify-baseline",
             tool_version: crate::TOOL_VERSION,
-            system: &sys.spec.name,
-            baseline: &res.spec,
-            c1: &res.c1_proof,
-            c2: &res.c2_proof,
-            report: rep,
-        };
-        let text = serde_json::to_string(&f).map_err(|e| CliError::Failed(e.to_string()))?;
-        std::fs::write(path, text)
-            .map_err(|e| CliError::Failed(format!("cannot write {}: {e}", path.display())))?;
+            system: system_name,
+            baseline: &self.spec,
+            c1: &self.proof.c1_proof,
+            c2: &self.proof.c2_proof,
+            report: &self.report,
+        }
     }
-    if args.json {
-        let v = serde_json::json!({"baseline": res.spec, "report": rep});
-        println!("{}", serde_json::to_string_pretty(&v).expect("json"));
-        return Ok(());
-    }
-    println!("system     {}  ({})", sys.spec.name, sys.file);
-    println!("design     {}  ({})", rep.design, rep.design_status);
-    println!("K = {}", fmt_rows(&res.spec.k));
-    println!("P = {}", fmt_rows(&res.spec.p));
-    println!(
-        "local box  x* ± {:?}  (level {:.6})",
-        rep.local_radius, rep.local_level
-    );
-    println!(
-        "c1 = {:.6}  (kappa = {}, certified; caps: inputs {:.6}, domain {:.6})",
-        rep.c1, rep.kappa, rep.c_input_cap, rep.c_domain_cap
-    );
-    println!(
-        "c2 = {:.6}  (delta_nu = {}, certified)   grid c2 = {:.6} (non-formal)",
-        rep.c2, rep.delta_nu, rep.c2_grid
-    );
-    println!(
-        "vol/vol(X) E_c1 {:.4}  E_c2 {:.4}  E_c2(grid, capped to X) {:.4}",
-        rep.volume_fraction_c1, rep.volume_fraction_c2, rep.volume_fraction_c2_grid
-    );
-    let lc = |l: &LeafCounts| {
-        format!(
-            "{} proved, {} excluded, {} local, max depth {}",
-            l.proved, l.excluded, l.local, l.max_depth
-        )
-    };
-    println!(
-        "C1 leaves  {}   ({} attempts)",
-        lc(&rep.c1_leaves),
-        rep.c1_attempts.len()
-    );
-    println!(
-        "C2 leaves  {}   ({} attempts)",
-        lc(&rep.c2_leaves),
-        rep.c2_attempts.len()
-    );
-    println!(
-        "time       design {:.3}s  local {:.3}s  c1 {:.3}s  c2 {:.3}s  grid {:.3}s  total {:.3}s",
-        rep.seconds_design,
-        rep.seconds_local,
-        rep.seconds_c1,
-        rep.seconds_c2,
-        rep.seconds_grid,
-        rep.seconds_total
-    );
-    Ok(())
 }
-
-/// The outcome type of the level searches (re-exported for the certifier).
-pub type LevelOutcome = Outcome<Vec<f64>>;

@@ -5,6 +5,7 @@
 //! (all arithmetic outward-rounded; the first layer's folding `W[:, :n] + W[:, n:]` is kept as an
 //! interval matrix so that no rounding of the weights is ever trusted).
 
+use crate::bnb::Method;
 use crate::interval::{round, Interval};
 use crate::schema::MlpSpec;
 use crate::system::System;
@@ -15,7 +16,6 @@ struct Dense {
     nin: usize,
     nout: usize,
     w: Vec<Interval>,
-    wf: Vec<f64>,
     b: Vec<f64>,
 }
 
@@ -24,6 +24,8 @@ struct Dense {
 pub struct StateNet {
     n: usize,
     layers: Vec<Dense>,
+    /// The f64 network (hints: sampling, witness ranking).
+    mlp: crate::nn::Mlp,
 }
 
 /// Per-layer pre-activation bounds of the hidden layers (from IBP) and the output enclosure.
@@ -34,65 +36,49 @@ pub struct Ibp {
 }
 
 impl StateNet {
-    /// Fold the embedding into the first layer. Errors on inconsistent shapes or non-finite
-    /// weights.
+    /// Fold the embedding into the first layer. The spec is validated by `nn::Mlp::from_spec`
+    /// (shapes chain, finite values, scalar output); the input must be `2n`.
     pub fn new(spec: &MlpSpec, n: usize) -> Result<StateNet, String> {
-        if spec.layers.is_empty() {
-            return Err("network has no layers".into());
+        let mlp = crate::nn::Mlp::from_spec(spec)?;
+        if mlp.input_dim() != 2 * n {
+            return Err(format!(
+                "the network has {} inputs, expected 2n = {}",
+                mlp.input_dim(),
+                2 * n
+            ));
         }
-        let mut layers = Vec::new();
-        let mut nin = 2 * n;
-        for (l, layer) in spec.layers.iter().enumerate() {
-            let nout = layer.biases.len();
-            if nout == 0 {
-                return Err(format!("layer {l} has no outputs"));
-            }
-            if layer.weights.len() != nout {
-                return Err(format!(
-                    "layer {l}: {} weight rows for {nout} biases",
-                    layer.weights.len()
-                ));
-            }
-            let mut w = Vec::with_capacity(nout * nin);
-            let mut wf = Vec::with_capacity(nout * nin);
-            for (i, row) in layer.weights.iter().enumerate() {
-                if row.len() != nin {
-                    return Err(format!(
-                        "layer {l} row {i}: {} inputs, expected {nin}",
-                        row.len()
-                    ));
-                }
-                if row.iter().any(|v| !v.is_finite()) {
-                    return Err(format!("layer {l} row {i}: non-finite weight"));
-                }
-                if l == 0 {
-                    for j in 0..n {
-                        let s = Interval::point(row[j]) + Interval::point(row[n + j]);
-                        w.push(s);
-                        wf.push(row[j] + row[n + j]);
-                    }
+        let layers = spec
+            .layers
+            .iter()
+            .enumerate()
+            .map(|(l, layer)| {
+                let w: Vec<Interval> = if l == 0 {
+                    // The folding W[:, :n] + W[:, n:] stays an interval: no rounding is trusted.
+                    layer
+                        .weights
+                        .iter()
+                        .flat_map(|row| {
+                            (0..n)
+                                .map(move |j| Interval::point(row[j]) + Interval::point(row[n + j]))
+                        })
+                        .collect()
                 } else {
-                    w.extend(row.iter().map(|&v| Interval::point(v)));
-                    wf.extend_from_slice(row);
+                    layer
+                        .weights
+                        .iter()
+                        .flatten()
+                        .map(|&v| Interval::point(v))
+                        .collect()
+                };
+                Dense {
+                    nin: if l == 0 { n } else { layer.weights[0].len() },
+                    nout: layer.biases.len(),
+                    w,
+                    b: layer.biases.clone(),
                 }
-            }
-            if layer.biases.iter().any(|v| !v.is_finite()) {
-                return Err(format!("layer {l}: non-finite bias"));
-            }
-            let nin_eff = if l == 0 { n } else { nin };
-            layers.push(Dense {
-                nin: nin_eff,
-                nout,
-                w,
-                wf,
-                b: layer.biases.clone(),
-            });
-            nin = nout;
-        }
-        if layers.last().map(|d| d.nout) != Some(1) {
-            return Err("the last layer must have one output".into());
-        }
-        Ok(StateNet { n, layers })
+            })
+            .collect();
+        Ok(StateNet { n, layers, mlp })
     }
 
     pub fn n(&self) -> usize {
@@ -101,22 +87,7 @@ impl StateNet {
 
     /// `ω(x)` in f64 (a hint: sampling, witness choice, plots).
     pub fn eval(&self, x: &[f64]) -> f64 {
-        let mut a: Vec<f64> = x.to_vec();
-        let last = self.layers.len() - 1;
-        for (l, d) in self.layers.iter().enumerate() {
-            let mut z = d.b.clone();
-            for (i, zi) in z.iter_mut().enumerate() {
-                let row = &d.wf[i * d.nin..(i + 1) * d.nin];
-                *zi += row.iter().zip(&a).map(|(w, v)| w * v).sum::<f64>();
-            }
-            if l < last {
-                for v in z.iter_mut() {
-                    *v = v.max(0.0);
-                }
-            }
-            a = z;
-        }
-        a[0]
+        self.mlp.omega(x)
     }
 
     /// Interval bound propagation over the box `b`.
@@ -282,7 +253,7 @@ pub struct StepBound {
     /// Upper bound of `h` over the box.
     pub sup: f64,
     /// Which bound gave `sup`.
-    pub method: &'static str,
+    pub method: Method,
     /// Upper bound of `h` at the box centre.
     pub centre: Interval,
     /// The part of the mean-value bound due to the spread over the box.
@@ -384,13 +355,13 @@ pub fn step_bound_with(
         None => f64::INFINITY,
     };
     let (mut sup, mut method) = if mv.hi <= ibp_sup {
-        (mv.hi, "mean_value")
+        (mv.hi, Method::MeanValue)
     } else {
-        (ibp_sup, "ibp")
+        (ibp_sup, Method::Ibp)
     };
     if crown < sup {
         sup = crown;
-        method = "crown";
+        method = Method::Crown;
     }
     StepBound {
         image: fx,
@@ -556,7 +527,7 @@ mod tests {
                 let h = net.eval(&y) - net.eval(&x);
                 assert!(
                     h <= sb.sup + 1e-12,
-                    "h = {h} > sup {} ({})",
+                    "h = {h} > sup {} ({:?})",
                     sb.sup,
                     sb.method
                 );
@@ -573,8 +544,8 @@ mod tests {
                 );
                 assert!(sb.image[0].contains(y[0]) && sb.image[1].contains(y[1]));
             }
-            mv_wins += usize::from(sb.method == "mean_value");
-            crown_wins += usize::from(sb.method == "crown");
+            mv_wins += usize::from(sb.method == Method::MeanValue);
+            crown_wins += usize::from(sb.method == Method::Crown);
         }
         // The mean-value form must actually be exercised (it wins on the small boxes).
         assert!(

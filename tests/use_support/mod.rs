@@ -345,6 +345,10 @@ pub fn synthetic_certificate_3d(depth: usize) -> Certificate {
         .collect();
     cert.model.baseline.p = eye.clone();
     cert.model.baseline.k = vec![k3.to_vec()];
+    for r in &mut cert.unproved {
+        r.lo.push(-0.1);
+        r.hi.push(0.1);
+    }
     cert.model.network = MlpSpec {
         layers: vec![
             LayerSpec {

@@ -1,27 +1,27 @@
-//! Proofs of conditions C1 and C2 (DESIGN.md) for a given `P`, `K`: the local box of C1 (LMI
-//! margin `β` test of SCHEMA.md), the C1 and C2 branch-and-bound conditions, the level searches
-//! for `c1` and `c2`, and the paper's non-formal grid `c2`. Guarantee: a leaf judged `proved`,
-//! `excluded` or `local` satisfies exactly the SCHEMA.md rule of its kind, evaluated in
-//! outward-rounded interval arithmetic with a small extra safety slack (so that a checker
-//! rounding slightly differently still accepts it); samples only choose witnesses and split
-//! dimensions or make the search give up early ("unknown"), they never prove anything.
+//! Conditions C1 and C2 of the theorem (DESIGN.md), the ν-side of the certificate: the local
+//! box of C1 (the LMI margin `β` test of SCHEMA.md), the C1 and C2 branch-and-bound conditions,
+//! the caps and hints of their levels, and the paper's non-formal grid `c2`. Guarantee: a leaf
+//! judged `proved`, `excluded` or `local` satisfies exactly the SCHEMA.md rule of its kind,
+//! evaluated in outward-rounded interval arithmetic with the slack of `slack.rs` (so that a
+//! checker rounding slightly differently still accepts it); samples only choose witnesses and
+//! split dimensions or make the search give up early ("unknown"), they never prove anything.
 
-use super::linalg::{self, scale, IMat};
-use crate::bnb::{self, Budget, Condition, Outcome, Verdict};
+use super::levels::{level_search, Attempt};
+use super::slack;
+use crate::bnb::{self, Budget, Condition, Method, Outcome, Verdict};
+use crate::grid;
 use crate::interval::{round, Interval};
+use crate::linalg::{self, scale, IMat};
+use crate::quadratic::{LinearFeedback, Quadratic};
+use crate::settings::BaselineSettings;
 use crate::system::System;
 use rayon::prelude::*;
 
-/// Relative safety slack on every level / bound comparison (the checker may round differently).
-pub const SLACK: f64 = 1e-9;
-/// Relative widening of the region beyond the sound bounding box of `E_c`.
-pub const REGION_PAD: f64 = 1e-9;
-
-/// Shared data of the C1/C2 proofs.
+/// Shared data of the C1/C2 proofs: the system, `ν` and the linear feedback.
 pub struct Quad<'a> {
     pub sys: &'a System,
-    pub p: &'a [Vec<f64>],
-    pub k: &'a [Vec<f64>],
+    pub nu: Quadratic,
+    pub fb: LinearFeedback,
 }
 
 fn pt(x: &[f64]) -> Vec<Interval> {
@@ -36,69 +36,45 @@ fn centre(b: &[Interval]) -> Vec<f64> {
 }
 
 impl<'a> Quad<'a> {
+    /// `ν` centred at the equilibrium `x*` of `sys`, feedback `u* + K(x − x*)`.
+    pub fn new(sys: &'a System, p: &[Vec<f64>], k: &[Vec<f64>]) -> Quad<'a> {
+        Quad {
+            sys,
+            nu: Quadratic::at_point(p, &sys.x_eq),
+            fb: LinearFeedback::new(k, &sys.x_eq, &sys.u_eq),
+        }
+    }
+
     pub fn n(&self) -> usize {
         self.sys.n
     }
 
-    /// `E = B − x*`.
+    /// `E = B − x̂`.
     pub fn err(&self, b: &[Interval]) -> Vec<Interval> {
-        b.iter()
-            .zip(&self.sys.x_eq)
-            .map(|(bi, x)| *bi - *x)
-            .collect()
+        self.nu.err(b)
     }
 
     /// `u* + K(B − x*)` in intervals.
     pub fn u_lin(&self, b: &[Interval]) -> Vec<Interval> {
-        let e = self.err(b);
-        self.k
-            .iter()
-            .zip(&self.sys.u_eq)
-            .map(|(row, &u0)| {
-                let mut s = Interval::point(u0);
-                for (kj, ej) in row.iter().zip(&e) {
-                    s = s + scale(*kj, *ej);
-                }
-                s
-            })
-            .collect()
+        self.fb.bound(b)
     }
 
     /// `u* + K(x − x*)` in f64.
     pub fn u_lin_f64(&self, x: &[f64]) -> Vec<f64> {
-        self.k
-            .iter()
-            .zip(&self.sys.u_eq)
-            .map(|(row, &u0)| {
-                u0 + row
-                    .iter()
-                    .zip(x.iter().zip(&self.sys.x_eq))
-                    .map(|(k, (a, b))| k * (a - b))
-                    .sum::<f64>()
-            })
-            .collect()
+        self.fb.eval(x)
     }
 
     pub fn nu(&self, x: &[f64]) -> f64 {
-        linalg::nu(self.p, &self.sys.x_eq, x)
+        self.nu.eval(x)
     }
 
     pub fn nu_i(&self, b: &[Interval]) -> Interval {
-        linalg::nu_interval(self.p, &self.sys.x_eq, b)
+        self.nu.bound(b)
     }
 
     /// `2P·v` for an interval vector.
     fn two_p(&self, v: &[Interval]) -> Vec<Interval> {
-        self.p
-            .iter()
-            .map(|row| {
-                let mut s = Interval::ZERO;
-                for (pij, vj) in row.iter().zip(v) {
-                    s = s + scale(2.0 * pij, *vj);
-                }
-                s
-            })
-            .collect()
+        self.nu.two_p(v)
     }
 
     /// Closed-loop interval Jacobian `J_x + J_u·K` over `(B, u*+K(B−x*))`, and `f` over it.
@@ -112,7 +88,7 @@ impl<'a> Quad<'a> {
             for j in 0..n {
                 let mut s = jx[i * n + j];
                 for l in 0..m {
-                    s = s + scale(self.k[l][j], ju[i * m + l]);
+                    s = s + scale(self.fb.k[l][j], ju[i * m + l]);
                 }
                 mm[i][j] = s;
             }
@@ -226,14 +202,14 @@ impl<'a> Quad<'a> {
             return false;
         }
         let delta = linalg::frobenius_up(&rad);
-        let pi = linalg::to_imat(self.p);
+        let pi = linalg::to_imat(&self.nu.p);
         let aci = linalg::to_imat(&ac);
         let pac = linalg::imat_mul(&pi, &aci);
         let beta = round::add_up(
             round::mul_up(round::mul_up(2.0, linalg::frobenius_up(&pac)), delta),
             round::mul_up(linalg::frobenius_up(&pi), round::mul_up(delta, delta)),
         );
-        let beta = round::mul_up(beta, 1.0 + SLACK) + 1e-300;
+        let beta = round::mul_up(beta, 1.0 + slack::NU) + 1e-300;
         let actpac = linalg::imat_mul(&linalg::imat_transpose(&aci), &pac);
         let omk = Interval::ONE - kappa;
         let mut s = vec![vec![Interval::ZERO; n]; n];
@@ -266,7 +242,7 @@ impl<'a> C1Cond<'a> {
             .iter()
             .zip(r)
             .map(|(&x, &ri)| {
-                let s = ri * (1.0 - 1e-12);
+                let s = ri * (1.0 - slack::LOCAL_INNER);
                 Interval::new(x - s, x + s)
             })
             .collect();
@@ -299,7 +275,7 @@ impl Condition for C1Cond<'_> {
     fn assess(&self, b: &[Interval], _depth: usize) -> Verdict<Vec<f64>> {
         let q = self.q;
         let nu = q.nu_i(b);
-        if nu.lo > self.c1 * (1.0 + SLACK) {
+        if nu.lo > self.c1 * (1.0 + slack::NU) {
             return Verdict::Excluded;
         }
         if b.iter().zip(&self.local_inner).all(|(a, l)| a.subset_of(l)) {
@@ -313,13 +289,16 @@ impl Condition for C1Cond<'_> {
             .all(|(a, u)| a.subset_of(u));
         if u_ok {
             let (nat, mv, grad) = q.h1_sup(b, self.kappa);
-            let target = -SLACK * self.c1;
+            let target = -slack::NU * self.c1;
             if mv <= target || nat <= target {
-                let method = if mv <= nat { "mean_value" } else { "ibp" };
+                let method = if mv <= nat {
+                    Method::MeanValue
+                } else {
+                    Method::Ibp
+                };
                 return Verdict::Proved {
                     witness: None,
                     method,
-                    in_d: None,
                 };
             }
             // Proved violation at the centre (all in intervals at the point).
@@ -366,33 +345,6 @@ pub struct C2Cond<'a> {
     pub dense: Vec<Vec<f64>>,
 }
 
-/// Tensor grid of `k` points per input over `U` (k ≥ 2), in lexicographic order.
-pub fn input_grid(u: &[Interval], k: usize) -> Vec<Vec<f64>> {
-    let m = u.len();
-    // At most about a thousand candidates, whatever the number of inputs.
-    let mut k = k.max(2);
-    while k > 2 && k.pow(m as u32) > 1000 {
-        k -= 1;
-    }
-    let total = k.pow(m as u32);
-    (0..total)
-        .map(|mut idx| {
-            (0..m)
-                .map(|j| {
-                    let i = idx % k;
-                    idx /= k;
-                    let t = i as f64 / (k - 1) as f64;
-                    if i == k - 1 {
-                        u[j].hi
-                    } else {
-                        u[j].lo + t * (u[j].hi - u[j].lo)
-                    }
-                })
-                .collect()
-        })
-        .collect()
-}
-
 impl<'a> C2Cond<'a> {
     pub fn new(
         q: &'a Quad<'a>,
@@ -402,9 +354,9 @@ impl<'a> C2Cond<'a> {
         witness_grid: usize,
         dense_grid: usize,
     ) -> Self {
-        let mut candidates = input_grid(&q.sys.input_box, witness_grid);
+        let mut candidates = grid::input_grid(&q.sys.input_box, witness_grid);
         candidates.push(q.sys.u_eq.clone());
-        let dense = input_grid(&q.sys.input_box, dense_grid);
+        let dense = grid::input_grid(&q.sys.input_box, dense_grid);
         C2Cond {
             q,
             c1,
@@ -472,7 +424,7 @@ impl Condition for C2Cond<'_> {
     fn assess(&self, b: &[Interval], _depth: usize) -> Verdict<Vec<f64>> {
         let q = self.q;
         let nu = q.nu_i(b);
-        if nu.lo > self.c2 * (1.0 + SLACK) || nu.hi < self.c1 * (1.0 - SLACK) {
+        if nu.lo > self.c2 * (1.0 + slack::NU) || nu.hi < self.c1 * (1.0 - slack::NU) {
             return Verdict::Excluded;
         }
         let xs = Self::samples(b);
@@ -496,17 +448,20 @@ impl Condition for C2Cond<'_> {
                 best_u = pick(i).clone();
             }
         }
-        let target = -self.delta_nu - SLACK * self.c2.max(self.delta_nu);
+        let target = -self.delta_nu - slack::NU * self.c2.max(self.delta_nu);
         let mut grad_for_split = None;
         if best.is_finite() {
             let (f, nat, mv, grad) = q.h2_sup(b, &best_u);
             let in_x = f.iter().zip(&q.sys.domain).all(|(a, d)| a.subset_of(d));
             if in_x && (mv <= target || nat <= target) {
-                let method = if mv <= nat { "mean_value" } else { "ibp" };
+                let method = if mv <= nat {
+                    Method::MeanValue
+                } else {
+                    Method::Ibp
+                };
                 return Verdict::Proved {
                     witness: Some(best_u),
                     method,
-                    in_d: None,
                 };
             }
             grad_for_split = Some(grad);
@@ -542,7 +497,7 @@ impl Condition for C2Cond<'_> {
 
 /// Largest `c` (f64 hint) with `bbox(E_c) ⊆ X`, slightly reduced; 0 if `P` is not SPD.
 pub fn c_domain_cap(q: &Quad) -> f64 {
-    let Some(d) = linalg::pinv_diag_up(q.p) else {
+    let Some(d) = linalg::pinv_diag_up(&q.nu.p) else {
         return 0.0;
     };
     let mut c = f64::INFINITY;
@@ -563,7 +518,7 @@ pub fn c_domain_cap(q: &Quad) -> f64 {
 
 /// The C1/C2 region for level `c`: padded sound `bbox(E_c)`, if it lies inside `X`.
 pub fn region_in_domain(q: &Quad, c: f64) -> Option<Vec<Interval>> {
-    let r = linalg::ellipsoid_bbox(q.p, &q.sys.x_eq, c, REGION_PAD)?;
+    let r = q.nu.bbox(c, slack::REGION_PAD)?;
     r.iter()
         .zip(&q.sys.domain)
         .all(|(a, d)| a.subset_of(d))
@@ -573,12 +528,12 @@ pub fn region_in_domain(q: &Quad, c: f64) -> Option<Vec<Interval>> {
 /// Largest `c` (f64 hint) such that `u*+K e ∈ U` on `E_c`: `min_i ū_i² / (K_i P⁻¹ K_iᵀ)`.
 pub fn c_input_cap(q: &Quad) -> f64 {
     let n = q.n();
-    let pm = nalgebra::DMatrix::from_fn(n, n, |i, j| q.p[i][j]);
+    let pm = nalgebra::DMatrix::from_fn(n, n, |i, j| q.nu.p[i][j]);
     let Some(pinv) = pm.try_inverse() else {
         return 0.0;
     };
     let mut c = f64::INFINITY;
-    for ((row, &u0), ub) in q.k.iter().zip(&q.sys.u_eq).zip(&q.sys.input_box) {
+    for ((row, &u0), ub) in q.fb.k.iter().zip(&q.sys.u_eq).zip(&q.sys.input_box) {
         let kv = nalgebra::DVector::from_column_slice(row);
         let s = (kv.transpose() * &pinv * &kv)[(0, 0)];
         let ubar = (u0 - ub.lo).min(ub.hi - u0);
@@ -592,7 +547,7 @@ pub fn c_input_cap(q: &Quad) -> f64 {
 /// The local box of C1: `r_i = sqrt(c_L·(P⁻¹)_ii)` for the largest `c_L` (bisection in log
 /// scale, 40 steps) that passes `local_ok`. Returns `(r, c_L)` or `None`.
 pub fn local_radius(q: &Quad, kappa: f64, c_hi: f64) -> Option<(Vec<f64>, f64)> {
-    let d = linalg::pinv_diag_up(q.p)?;
+    let d = linalg::pinv_diag_up(&q.nu.p)?;
     let r_of = |c: f64| -> Vec<f64> { d.iter().map(|v| (c * v).sqrt()).collect() };
     if !(c_hi > 0.0) {
         return None;
@@ -676,14 +631,8 @@ pub fn sampled_c1(q: &Quad, kappa: f64, c_hi: f64, pts: usize) -> f64 {
     let dom = &q.sys.domain;
     (0..total)
         .into_par_iter()
-        .map(|mut idx| {
-            let x: Vec<f64> = (0..n)
-                .map(|j| {
-                    let i = idx % pts;
-                    idx /= pts;
-                    dom[j].lo + (dom[j].hi - dom[j].lo) * i as f64 / (pts - 1) as f64
-                })
-                .collect();
+        .map(|idx| {
+            let x = grid::point(dom, pts, idx);
             let v = q.nu(&x);
             if !(v <= c_hi) {
                 return f64::INFINITY;
@@ -702,61 +651,6 @@ pub fn sampled_c1(q: &Quad, kappa: f64, c_hi: f64, pts: usize) -> f64 {
             }
         })
         .reduce(|| c_hi, f64::min)
-}
-
-/// One attempt of a level search.
-#[derive(Clone, Debug, serde::Serialize)]
-pub struct Attempt {
-    pub level: f64,
-    pub proved: bool,
-    pub leaves: u64,
-    pub seconds: f64,
-}
-
-/// Search a large level in `[lo, hi]` for which `run(level)` is complete: first `hi`, then
-/// descending `hi·(1 − step·2^k)` for `k = 0, 1, ...` while above `lo`, then `lo`. Failing
-/// attempts are cheap (`stop_on_failure`), so the first success is taken: the result is within
-/// a factor `1 − step·2^k` of the largest provable level below `hi` for the `k` reached.
-pub fn level_search<W>(
-    lo: f64,
-    hi: f64,
-    step: f64,
-    mut run: impl FnMut(f64) -> Option<Outcome<W>>,
-    attempts: &mut Vec<Attempt>,
-) -> Option<(f64, Outcome<W>)> {
-    let mut try_level = |c: f64, attempts: &mut Vec<Attempt>| {
-        let t = std::time::Instant::now();
-        let out = run(c);
-        let ok = out.as_ref().is_some_and(|o| o.complete());
-        attempts.push(Attempt {
-            level: c,
-            proved: ok,
-            leaves: out.as_ref().map_or(0, |o| o.stats.leaves()),
-            seconds: t.elapsed().as_secs_f64(),
-        });
-        if ok {
-            out
-        } else {
-            None
-        }
-    };
-    if hi > lo {
-        if let Some(o) = try_level(hi, attempts) {
-            return Some((hi, o));
-        }
-        let mut f = step;
-        while f < 1.0 {
-            let c = hi * (1.0 - f);
-            if c <= lo {
-                break;
-            }
-            if let Some(o) = try_level(c, attempts) {
-                return Some((c, o));
-            }
-            f *= 2.0;
-        }
-    }
-    try_level(lo, attempts).map(|o| (lo, o))
 }
 
 /// Run C1 at level `c` (None if the region does not fit in `X`).
@@ -810,21 +704,15 @@ pub fn grid_c2(q: &Quad, c1: f64, pts: usize, upts: usize) -> f64 {
     let n = q.n();
     let pts = pts.max(2);
     let total = pts.pow(n as u32);
-    let us = input_grid(&q.sys.input_box, upts);
+    let us = grid::input_grid(&q.sys.input_box, upts);
     let dom = &q.sys.domain;
     // Running minimum of the bad levels (non-negative f64 order = bit order): points above it
     // cannot lower the result, so skipping them leaves it unchanged (and deterministic).
     let running = std::sync::atomic::AtomicU64::new(f64::INFINITY.to_bits());
     let (bad, top) = (0..total)
         .into_par_iter()
-        .map(|mut idx| {
-            let x: Vec<f64> = (0..n)
-                .map(|j| {
-                    let i = idx % pts;
-                    idx /= pts;
-                    dom[j].lo + (dom[j].hi - dom[j].lo) * i as f64 / (pts - 1) as f64
-                })
-                .collect();
+        .map(|idx| {
+            let x = grid::point(dom, pts, idx);
             let v = q.nu(&x);
             if v < c1 || v >= f64::from_bits(running.load(std::sync::atomic::Ordering::Relaxed)) {
                 return (f64::INFINITY, v);
@@ -848,4 +736,241 @@ pub fn grid_c2(q: &Quad, c1: f64, pts: usize, upts: usize) -> f64 {
     } else {
         top
     }
+}
+
+/// Leaf counts of a partition.
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
+pub struct LeafCounts {
+    pub proved: u64,
+    pub excluded: u64,
+    pub local: u64,
+    pub unknown: u64,
+    pub refuted: u64,
+    pub max_depth: usize,
+}
+
+impl LeafCounts {
+    pub fn of(s: &bnb::Stats) -> Self {
+        LeafCounts {
+            proved: s.proved,
+            excluded: s.excluded,
+            local: s.local,
+            unknown: s.unknown,
+            refuted: s.refuted,
+            max_depth: s.max_depth_reached,
+        }
+    }
+}
+
+/// What the C1/C2 proofs established, with run facts (informational).
+#[derive(Clone, Debug)]
+pub struct EllipsoidProof {
+    /// The `P` and `K` it is for.
+    pub p: Vec<Vec<f64>>,
+    pub k: Vec<Vec<f64>>,
+    pub c1: f64,
+    pub c2: f64,
+    pub kappa: f64,
+    pub delta_nu: f64,
+    pub c1_proof: crate::schema::C1Proof,
+    pub c2_proof: crate::schema::Partition,
+    pub facts: EllipsoidFacts,
+}
+
+/// Run facts of the C1/C2 proofs (not part of any claim).
+#[derive(Clone, Debug, Default, serde::Serialize)]
+pub struct EllipsoidFacts {
+    pub local_radius: Vec<f64>,
+    /// The level `c_L` that shaped the local box (`r_i = sqrt(c_L (P⁻¹)_ii)`).
+    pub local_level: f64,
+    /// Upper limits of the searches: inputs feasible for `K` on `E_c`, and `bbox(E_c) ⊆ X`.
+    pub c_input_cap: f64,
+    pub c_domain_cap: f64,
+    /// Sampling hint for `c1` (smallest sampled violation level, not a claim; computed when no
+    /// start levels were given).
+    pub c1_sampled: Option<f64>,
+    /// The paper's non-formal grid level (computed when no start levels were given).
+    pub c2_grid: Option<f64>,
+    pub c1_leaves: LeafCounts,
+    pub c2_leaves: LeafCounts,
+    pub c1_attempts: Vec<Attempt>,
+    pub c2_attempts: Vec<Attempt>,
+    pub seconds_local: f64,
+    pub seconds_c1: f64,
+    pub seconds_c2: f64,
+    pub seconds_grid: f64,
+}
+
+fn default_grid_points(n: usize) -> usize {
+    match n {
+        1 => 10_001,
+        2 => 501,
+        3 => 63,
+        _ => ((250_000f64).powf(1.0 / n as f64).floor() as usize).max(3),
+    }
+}
+
+/// Prove C1 and C2 for the given `P`, `K`: the largest levels `c1`, `c2` whose
+/// branch-and-bound proofs close, searched from their sampled hints down, or from `start` (the
+/// levels of an earlier proof, e.g. a model's) when given (deterministic: same inputs, same
+/// result, any thread count, unless a time limit is set). Errors name what failed.
+pub fn prove_ellipsoids(
+    sys: &System,
+    p: &[Vec<f64>],
+    k: &[Vec<f64>],
+    settings: &BaselineSettings,
+    start: Option<(f64, f64)>,
+) -> Result<EllipsoidProof, String> {
+    let n = sys.n;
+    if p.len() != n || p.iter().any(|r| r.len() != n) {
+        return Err(format!("P must be {n}×{n}"));
+    }
+    if k.len() != sys.m || k.iter().any(|r| r.len() != n) {
+        return Err(format!("K must be {}×{n}", sys.m));
+    }
+    if !linalg::is_spd(p) {
+        return Err("P is not bitwise symmetric and provably positive definite".into());
+    }
+    if !k.iter().flatten().all(|v| v.is_finite()) {
+        return Err("K has non-finite entries".into());
+    }
+    // f(x*, u*) = x* exactly in interval arithmetic (the local argument relies on it).
+    let xi: Vec<Interval> = sys.x_eq.iter().map(|&v| Interval::point(v)).collect();
+    let ui: Vec<Interval> = sys.u_eq.iter().map(|&v| Interval::point(v)).collect();
+    let mut fe = vec![Interval::ZERO; n];
+    sys.step_interval(&xi, &ui, &mut fe);
+    if fe.iter().zip(&xi).any(|(a, b)| a != b) {
+        return Err(
+            "f(x*, u*) = x* does not hold exactly in interval arithmetic, so C1 cannot be proved"
+                .into(),
+        );
+    }
+    let q = Quad::new(sys, p, k);
+    let kappa = settings.kappa;
+    let c_dom = c_domain_cap(&q);
+    let c_in = c_input_cap(&q);
+    let c_hi = c_dom.min(c_in);
+    if !(c_hi > 0.0) {
+        return Err(format!(
+            "no level fits: bbox(E_c) ⊆ X needs c ≤ {c_dom:.3e}, inputs in U need c ≤ {c_in:.3e}"
+        ));
+    }
+    let t = std::time::Instant::now();
+    let (mut r, c_l) = local_radius(&q, kappa, c_hi).ok_or_else(|| {
+        format!(
+            "the C1 local argument fails for every local box: the closed loop has no decay \
+             margin kappa = {kappa} that survives the nonlinearity (try a smaller kappa or a \
+             larger kappa_design)"
+        )
+    })?;
+    grow_local_box(&q, kappa, &mut r);
+    let seconds_local = t.elapsed().as_secs_f64();
+    let gp = settings
+        .grid_points
+        .unwrap_or_else(|| default_grid_points(n));
+
+    // C1: from the sampled hint (or the start level) down.
+    let t = std::time::Instant::now();
+    let c1_hint = start.is_none().then(|| sampled_c1(&q, kappa, c_hi, gp));
+    let d1 = settings.max_depth_c1.unwrap_or(10 * n).min(200);
+    let b1 = settings.budget(d1);
+    let mut c1_attempts = Vec::new();
+    let c1_hi = match start {
+        Some((c1, _)) => c1.min(c_hi),
+        None => c1_hint.unwrap_or(c_hi) * (1.0 - settings.c1_backoff),
+    };
+    let found = level_search(
+        c_l,
+        c1_hi,
+        settings.level_backoff,
+        |c| run_c1(&q, c, kappa, &r, &b1).map(|(_, o)| o),
+        &mut c1_attempts,
+    );
+    let Some((c1, out1)) = found else {
+        return Err(format!(
+            "C1 could not be proved even at the local level c = {c_l:.3e}"
+        ));
+    };
+    let reg1 = region_in_domain(&q, c1).expect("proved level has a region");
+    let cond1 = C1Cond::new(&q, c1, kappa, &r);
+    let c1_partition = bnb::to_partition(&cond1, &reg1, &out1);
+    let seconds_c1 = t.elapsed().as_secs_f64();
+
+    // The paper's non-formal grid c2 (also the hint of the C2 search).
+    let t = std::time::Instant::now();
+    let c2_grid = start
+        .is_none()
+        .then(|| grid_c2(&q, c1, gp, settings.grid_inputs));
+    let seconds_grid = t.elapsed().as_secs_f64();
+
+    // C2: from the grid hint (capped by bbox(E_c2) ⊆ X) down to c1.
+    let t = std::time::Instant::now();
+    let d2 = settings.max_depth_c2.unwrap_or(12 * n).min(200);
+    let b2 = settings.budget(d2);
+    let delta_nu = settings.delta_nu.unwrap_or(settings.delta_nu_rel * c1);
+    let prm = C2Params {
+        c1,
+        delta_nu,
+        witness_grid: settings.witness_grid,
+        dense_grid: settings.dense_grid,
+    };
+    let mut c2_attempts = Vec::new();
+    let c2_hi = match (start, c2_grid) {
+        (Some((_, c2)), _) => c2.min(c_dom),
+        (None, Some(g)) => (g * (1.0 - settings.level_backoff)).min(c_dom),
+        (None, None) => c_dom,
+    };
+    let found = level_search(
+        c1,
+        c2_hi.max(c1),
+        settings.level_backoff,
+        |c| run_c2(&q, c, &prm, &b2).map(|(_, o)| o),
+        &mut c2_attempts,
+    );
+    let Some((c2, out2)) = found else {
+        return Err(format!(
+            "C2 could not be proved even on the level set nu = c1 = {c1:.6e} (try a smaller \
+             delta_nu than {delta_nu})"
+        ));
+    };
+    let reg2 = region_in_domain(&q, c2).expect("proved level has a region");
+    let cond2 = C2Cond::new(
+        &q,
+        c1,
+        c2,
+        delta_nu,
+        settings.witness_grid,
+        settings.dense_grid,
+    );
+    let c2_partition = bnb::to_partition(&cond2, &reg2, &out2);
+    let seconds_c2 = t.elapsed().as_secs_f64();
+    Ok(EllipsoidProof {
+        p: p.to_vec(),
+        k: k.to_vec(),
+        c1,
+        c2,
+        kappa,
+        delta_nu,
+        c1_proof: crate::schema::C1Proof {
+            local_radius: r.clone(),
+            partition: c1_partition,
+        },
+        c2_proof: c2_partition,
+        facts: EllipsoidFacts {
+            local_radius: r,
+            local_level: c_l,
+            c_input_cap: c_in,
+            c_domain_cap: c_dom,
+            c1_sampled: c1_hint,
+            c2_grid,
+            c1_leaves: LeafCounts::of(&out1.stats),
+            c2_leaves: LeafCounts::of(&out2.stats),
+            c1_attempts,
+            c2_attempts,
+            seconds_local,
+            seconds_c1,
+            seconds_c2,
+            seconds_grid,
+        },
+    })
 }

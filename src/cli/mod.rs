@@ -1,5 +1,12 @@
 //! Command-line interface: the subcommands of the pipeline and their exit codes (0 success,
-//! 1 failure while running, 2 bad input). Each stage owns its argument struct.
+//! 1 failure while running, 2 bad input). The glue of `baseline` and `certify` lives in this
+//! module's files (so the library modules never import each other upwards); `train`,
+//! `simulate`, `report` and `run` own their argument structs.
+
+mod baseline;
+mod certify;
+pub use baseline::{run as run_baseline, BaselineArgs};
+pub use certify::{print_outcome, run as run_certify, CertifyArgs};
 
 use crate::error::CliError;
 use crate::system::{self, System};
@@ -22,11 +29,11 @@ pub enum Command {
     /// Validate a system file and print dimensions, equilibrium residual and linearization.
     System(SystemArgs),
     /// Quadratic Lyapunov baseline (K, P by SDP or LQR) with certified levels c1, c2.
-    Baseline(crate::baseline::BaselineArgs),
+    Baseline(baseline::BaselineArgs),
     /// Generate value-function data and train the neural value function.
     Train(crate::train::TrainArgs),
     /// Prove conditions C1–C4 for a trained model and write a certificate.
-    Certify(crate::certify::CertifyArgs),
+    Certify(certify::CertifyArgs),
     /// Re-verify a certificate with the independent checker.
     Check(CheckArgs),
     /// Simulate the certified closed loop.
@@ -173,9 +180,9 @@ fn run_check(args: &CheckArgs) -> Result<(), CliError> {
 pub fn dispatch(cli: &Cli) -> Result<(), CliError> {
     match &cli.command {
         Command::System(a) => run_system(a),
-        Command::Baseline(a) => crate::baseline::run(a),
+        Command::Baseline(a) => baseline::run(a),
         Command::Train(a) => crate::train::run(a),
-        Command::Certify(a) => crate::certify::run(a),
+        Command::Certify(a) => certify::run(a),
         Command::Check(a) => run_check(a),
         Command::Simulate(a) => crate::simulate::run(a),
         Command::Report(a) => crate::report::run(a),

@@ -6,57 +6,16 @@
 //! input in `U` works at the reported point, proved with intervals.
 
 use super::net::{step_bound_with, BoxSide, StateNet};
-use crate::bnb::{widest_dim, Condition, Verdict};
+use super::slack::{self, above, below};
+use crate::bnb::{widest_dim, Condition, Method, Verdict};
 use crate::interval::Interval;
+use crate::quadratic::Quadratic;
 use crate::system::System;
-
-/// Relative slack kept between a proved bound and its threshold, so that an independent
-/// re-computation that is slightly looser still passes.
-pub const SLACK_REL: f64 = 1e-7;
-/// Absolute slack for level tests.
-pub const SLACK_ABS: f64 = 1e-9;
-
-/// `ν(B)` by the formula of SCHEMA.md.
-pub fn nu_box(p: &[Vec<f64>], x_eq: &[f64], b: &[Interval]) -> Interval {
-    let n = x_eq.len();
-    let e: Vec<Interval> = b.iter().zip(x_eq).map(|(bi, x)| *bi - *x).collect();
-    let mut s = Interval::ZERO;
-    for i in 0..n {
-        s = s + e[i].sqr() * p[i][i];
-    }
-    for i in 0..n {
-        for j in i + 1..n {
-            s = s + (e[i] * e[j]) * (Interval::point(p[i][j]) * 2.0);
-        }
-    }
-    s
-}
-
-/// `ν(x)` in f64 (hint).
-pub fn nu_point(p: &[Vec<f64>], x_eq: &[f64], x: &[f64]) -> f64 {
-    let n = x.len();
-    let mut s = 0.0;
-    for i in 0..n {
-        for j in 0..n {
-            s += (x[i] - x_eq[i]) * p[i][j] * (x[j] - x_eq[j]);
-        }
-    }
-    s
-}
-
-fn above(v: f64, level: f64) -> bool {
-    v > level + SLACK_ABS + SLACK_REL * level.abs()
-}
-
-fn below(v: f64, level: f64) -> bool {
-    v < level - SLACK_ABS - SLACK_REL * level.abs()
-}
 
 /// C3: every box either has `ω > ω1` (excluded) or `ν ≤ c2` (proved).
 pub struct C3<'a> {
     pub net: &'a StateNet,
-    pub p: &'a [Vec<f64>],
-    pub x_eq: &'a [f64],
+    pub nu: &'a Quadratic,
     pub c2: f64,
     pub omega1: f64,
 }
@@ -65,12 +24,11 @@ impl Condition for C3<'_> {
     type Witness = ();
 
     fn assess(&self, b: &[Interval], _depth: usize) -> Verdict<()> {
-        let nu = nu_box(self.p, self.x_eq, b);
-        if nu.hi <= self.c2 - SLACK_ABS - SLACK_REL * self.c2 {
+        let nu = self.nu.bound(b);
+        if slack::at_most(nu.hi, self.c2) {
             return Verdict::Proved {
                 witness: None,
-                method: "ibp",
-                in_d: None,
+                method: Method::Ibp,
             };
         }
         let w = self.net.bounds(b);
@@ -199,7 +157,6 @@ impl Condition for C4<'_> {
             .collect();
         scored.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
         let target = -self.delta_omega;
-        let mut best_gap = f64::INFINITY;
         // Deep boxes are the hard ones, and few: there every candidate that decreases ω at the
         // centre gets a full bound, not only the best `tries`.
         let tries = if depth >= self.lp_depth {
@@ -216,15 +173,13 @@ impl Condition for C4<'_> {
             if !self.image_in_domain(&sb.image) {
                 continue;
             }
-            let margin = SLACK_REL * target.abs() + 0.02 * sb.spread;
+            let margin = slack::LEVEL_REL * target.abs() + 0.02 * sb.spread;
             if sb.sup + margin <= target {
                 return Verdict::Proved {
                     witness: Some(u.clone()),
                     method: sb.method,
-                    in_d: None,
                 };
             }
-            best_gap = best_gap.min(sb.sup - target);
         }
         // Hard box: ask the LP for a candidate around the best sampled input.
         if depth >= self.lp_depth {
@@ -234,12 +189,11 @@ impl Condition for C4<'_> {
                 .unwrap_or_else(|| self.sys.u_eq.clone());
             if let Some(u) = super::lp::lp_witness(self.net, self.sys, &c, &u0, 0.25) {
                 let sb = step_bound_with(self.net, self.sys, b, &xs, &u);
-                let margin = SLACK_REL * target.abs() + 0.02 * sb.spread;
+                let margin = slack::LEVEL_REL * target.abs() + 0.02 * sb.spread;
                 if self.image_in_domain(&sb.image) && sb.sup + margin <= target {
                     return Verdict::Proved {
                         witness: Some(u),
                         method: sb.method,
-                        in_d: None,
                     };
                 }
             }
@@ -255,7 +209,6 @@ impl Condition for C4<'_> {
                 ),
             };
         }
-        let _ = best_gap;
         Verdict::Split(widest_dim(b))
     }
 

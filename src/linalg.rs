@@ -1,7 +1,9 @@
-//! Sound small dense linear algebra for the quadratic baseline: interval Cholesky (positive
-//! definiteness), upper bounds on `(P⁻¹)_ii`, Frobenius norms, the enclosure `ν(B)` of SCHEMA.md
-//! and the bounding box of an ellipsoid `E_c`. Guarantee: every `Some`/`true` answer holds for the
-//! exact real matrices (outward-rounded arithmetic throughout); `None`/`false` means "not shown".
+//! Sound small dense interval linear algebra: interval Cholesky (positive definiteness), upper
+//! bounds on `(P⁻¹)_ii` and on `vᵀP⁻¹v`, Frobenius norms, products. Guarantee: every
+//! `Some`/`true` answer holds for the exact real matrices (outward-rounded arithmetic throughout);
+//! `None`/`false` means "not shown".
+// Index loops mirror the matrix formulas.
+#![allow(clippy::needless_range_loop)]
 
 use crate::interval::{round, Interval};
 
@@ -94,6 +96,23 @@ pub fn pinv_diag_up(p: &[Vec<f64>]) -> Option<Vec<f64>> {
     Some(out)
 }
 
+/// Upper bound on `vᵀP⁻¹v` for a point vector `v`: with `P = LLᵀ`, `vᵀP⁻¹v = |L⁻¹v|²`
+/// (interval forward substitution). `None` if `P` fails interval Cholesky.
+pub fn inv_quad_form_up(p: &[Vec<f64>], v: &[f64]) -> Option<f64> {
+    let l = interval_cholesky(&to_imat(p))?;
+    let n = p.len();
+    let mut y = vec![Interval::ZERO; n];
+    for r in 0..n {
+        let mut s = Interval::point(v[r]);
+        for k in 0..r {
+            s = s - l[r][k] * y[k];
+        }
+        y[r] = s / l[r][r];
+    }
+    let sum = y.iter().fold(Interval::ZERO, |a, v| a + v.sqr());
+    sum.is_finite().then_some(sum.hi)
+}
+
 /// Upper bound on the Frobenius norm of an interval matrix (largest magnitudes).
 pub fn frobenius_up(a: &IMat) -> f64 {
     let mut s = 0.0;
@@ -131,28 +150,6 @@ pub fn imat_transpose(a: &IMat) -> IMat {
         .collect()
 }
 
-/// `ν(x) = (x−x*)ᵀP(x−x*)` in f64 (a hint, not a bound).
-pub fn nu(p: &[Vec<f64>], x_eq: &[f64], x: &[f64]) -> f64 {
-    let n = x_eq.len();
-    let mut s = 0.0;
-    for i in 0..n {
-        let ei = x[i] - x_eq[i];
-        let mut r = 0.0;
-        for j in 0..n {
-            r += p[i][j] * (x[j] - x_eq[j]);
-        }
-        s += ei * r;
-    }
-    s
-}
-
-/// The enclosure of SCHEMA.md: `Σ_i P_ii·sqr(E_i) + Σ_{i<j} (2P_ij)·(E_i·E_j)`, `E = B − x*`,
-/// summed in this order (diagonal terms, then pairs `(i, j)` lexicographically).
-pub fn nu_interval(p: &[Vec<f64>], x_eq: &[f64], b: &[Interval]) -> Interval {
-    let e: Vec<Interval> = b.iter().zip(x_eq).map(|(bi, xi)| *bi - *xi).collect();
-    nu_of_e(p, &e)
-}
-
 /// `a·x` for a point `a` (the same result as `Interval::point(a) * x`, with two products
 /// instead of four).
 #[inline]
@@ -163,68 +160,6 @@ pub fn scale(a: f64, x: Interval) -> Interval {
         Interval::new(round::mul_down(a, x.lo), round::mul_up(a, x.hi))
     } else {
         Interval::new(round::mul_down(a, x.hi), round::mul_up(a, x.lo))
-    }
-}
-
-/// `ν` enclosure from the error box `E = B − x*` (same formula as `nu_interval`).
-pub fn nu_of_e(p: &[Vec<f64>], e: &[Interval]) -> Interval {
-    let n = e.len();
-    let mut s = Interval::ZERO;
-    for i in 0..n {
-        s = s + scale(p[i][i], e[i].sqr());
-    }
-    for i in 0..n {
-        for j in i + 1..n {
-            s = s + scale(2.0 * p[i][j], e[i] * e[j]);
-        }
-    }
-    s
-}
-
-/// Sound bounding box of `E_c = {ν ≤ c}`: `x*_i ± sqrt(c·(P⁻¹)_ii)` with the radius rounded up,
-/// then widened by the relative `pad` (so that a checker rounding differently still finds the
-/// box large enough). `None` if `P` fails interval Cholesky.
-pub fn ellipsoid_bbox(p: &[Vec<f64>], x_eq: &[f64], c: f64, pad: f64) -> Option<Vec<Interval>> {
-    let d = pinv_diag_up(p)?;
-    Some(
-        x_eq.iter()
-            .zip(&d)
-            .map(|(&x, &dii)| {
-                let r = round::sqrt_up(round::mul_up(c.max(0.0), dii));
-                let r = round::mul_up(r, 1.0 + pad);
-                Interval::new(round::sub_down(x, r), round::add_up(x, r))
-            })
-            .collect(),
-    )
-}
-
-/// Volume of `E_c` as a fraction of the volume of `dom` (f64 estimate, not a claim):
-/// `vol(E_c) = V_n c^{n/2} / sqrt(det P)` with `V_n` the unit-ball volume.
-pub fn ellipsoid_volume_fraction(p: &[Vec<f64>], c: f64, dom: &[Interval]) -> f64 {
-    let n = p.len();
-    let m = nalgebra::DMatrix::from_fn(n, n, |i, j| p[i][j]);
-    let det = m.determinant();
-    if !(det > 0.0) || !(c > 0.0) {
-        return 0.0;
-    }
-    let vn = std::f64::consts::PI.powf(n as f64 / 2.0) / gamma_half_plus_one(n);
-    let vol = vn * c.powf(n as f64 / 2.0) / det.sqrt();
-    vol / dom.iter().map(|d| d.hi - d.lo).product::<f64>()
-}
-
-/// `Γ(n/2 + 1)`.
-fn gamma_half_plus_one(n: usize) -> f64 {
-    // Γ(k+1) = k! for integer k; Γ(k + 3/2) = (k+1/2)(k-1/2)...(1/2)·sqrt(pi).
-    if n.is_multiple_of(2) {
-        (1..=n / 2).map(|k| k as f64).product()
-    } else {
-        let mut g = std::f64::consts::PI.sqrt() / 2.0; // Γ(3/2)
-        let mut x = 1.5;
-        while x < n as f64 / 2.0 + 1.0 - 0.25 {
-            g *= x;
-            x += 1.0;
-        }
-        g
     }
 }
 
@@ -273,39 +208,17 @@ mod tests {
     }
 
     #[test]
-    fn bbox_contains_sampled_ellipsoid_points() {
-        let p = vec![vec![2.0, 0.7], vec![0.7, 1.0]];
-        let x_eq = [0.1, -0.2];
-        let b = ellipsoid_bbox(&p, &x_eq, 0.5, 0.0).unwrap();
-        for k in 0..1000 {
-            let t = k as f64 * 0.00628318;
-            // Boundary points of the ellipsoid via P^{-1/2}: use the Cholesky of P.
-            let l11 = 2f64.sqrt();
-            let l21 = 0.7 / l11;
-            let l22 = (1.0 - l21 * l21).sqrt();
-            let (y1, y2) = (0.5f64.sqrt() * t.cos(), 0.5f64.sqrt() * t.sin());
-            // Solve Lᵀ e = y.
-            let e2 = y2 / l22;
-            let e1 = (y1 - l21 * e2) / l11;
-            let x = [x_eq[0] + e1, x_eq[1] + e2];
-            assert!((nu(&p, &x_eq, &x) - 0.5).abs() < 1e-12);
-            assert!(b[0].contains(x[0]) && b[1].contains(x[1]));
-        }
-    }
-
-    #[test]
-    fn volume_fraction_of_disc() {
-        let p = vec![vec![1.0, 0.0], vec![0.0, 1.0]];
-        let dom = [Interval::new(-1.0, 1.0), Interval::new(-1.0, 1.0)];
-        let f = ellipsoid_volume_fraction(&p, 1.0, &dom);
-        assert!((f - std::f64::consts::PI / 4.0).abs() < 1e-12);
-        let p3 = vec![
-            vec![1.0, 0.0, 0.0],
-            vec![0.0, 1.0, 0.0],
-            vec![0.0, 0.0, 1.0],
-        ];
-        let dom3 = [Interval::new(-1.0, 1.0); 3];
-        let f = ellipsoid_volume_fraction(&p3, 1.0, &dom3);
-        assert!((f - std::f64::consts::PI / 6.0).abs() < 1e-12);
+    fn inverse_quadratic_form_encloses() {
+        let p = vec![vec![2.0, 0.5], vec![0.5, 1.0]];
+        let m = nalgebra::DMatrix::from_fn(2, 2, |i, j| p[i][j]);
+        let inv = m.try_inverse().unwrap();
+        let v = [0.3, -1.7];
+        let exact = v[0] * (inv[(0, 0)] * v[0] + inv[(0, 1)] * v[1])
+            + v[1] * (inv[(1, 0)] * v[0] + inv[(1, 1)] * v[1]);
+        let up = inv_quad_form_up(&p, &v).unwrap();
+        assert!(
+            up >= exact && up <= exact * (1.0 + 1e-12),
+            "{up} vs {exact}"
+        );
     }
 }

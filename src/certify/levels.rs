@@ -1,0 +1,123 @@
+//! Level searches, the one home of how a certified level is found: the shrink-and-search loop
+//! (run the proof at a target level; every failing leaf forces the level strictly below the bound
+//! that failed; repeat at the shrunk level, so the final tree is clean and the failures are
+//! listed apart), and the descending search of the ellipsoid levels. Guarantee: a returned level
+//! comes with the outcome of a complete proof at exactly that level, unless `clean` says
+//! otherwise; the searches are deterministic.
+
+use crate::bnb::Outcome;
+
+/// One attempt of a level search.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct Attempt {
+    pub level: f64,
+    pub proved: bool,
+    pub leaves: u64,
+    pub seconds: f64,
+}
+
+/// Search a large level in `[lo, hi]` for which `run(level)` is complete: first `hi`, then
+/// descending `hi·(1 − step·2^k)` for `k = 0, 1, ...` while above `lo`, then `lo`. Failing
+/// attempts are cheap (`stop_on_failure`), so the first success is taken: the result is within
+/// a factor `1 − step·2^k` of the largest provable level below `hi` for the `k` reached.
+pub fn level_search<W>(
+    lo: f64,
+    hi: f64,
+    step: f64,
+    mut run: impl FnMut(f64) -> Option<Outcome<W>>,
+    attempts: &mut Vec<Attempt>,
+) -> Option<(f64, Outcome<W>)> {
+    let mut try_level = |c: f64, attempts: &mut Vec<Attempt>| {
+        let t = std::time::Instant::now();
+        let out = run(c);
+        let ok = out.as_ref().is_some_and(|o| o.complete());
+        attempts.push(Attempt {
+            level: c,
+            proved: ok,
+            leaves: out.as_ref().map_or(0, |o| o.stats.leaves()),
+            seconds: t.elapsed().as_secs_f64(),
+        });
+        if ok {
+            out
+        } else {
+            None
+        }
+    };
+    if hi > lo {
+        if let Some(o) = try_level(hi, attempts) {
+            return Some((hi, o));
+        }
+        let mut f = step;
+        while f < 1.0 {
+            let c = hi * (1.0 - f);
+            if c <= lo {
+                break;
+            }
+            if let Some(o) = try_level(c, attempts) {
+                return Some((c, o));
+            }
+            f *= 2.0;
+        }
+    }
+    try_level(lo, attempts).map(|o| (lo, o))
+}
+
+/// The result of one pass of a shrink search.
+pub struct Pass<W> {
+    pub out: Outcome<W>,
+    /// The least bound of the failing leaves (the level must go strictly below it); `+∞` when
+    /// the pass is clean.
+    pub forced: f64,
+}
+
+/// The result of a shrink search.
+pub struct Shrunk<W> {
+    /// The level of the last pass.
+    pub level: f64,
+    /// The outcome of the last pass (clean iff `clean`).
+    pub out: Outcome<W>,
+    pub clean: bool,
+    /// Leaves over all passes, and the number of passes run.
+    pub leaves: u64,
+    pub passes: usize,
+}
+
+/// Shrink-and-search: pass `k` runs `run(k, level)`; a failing pass moves the level to
+/// `min(level, shrink(forced))` and runs again, up to `passes` passes. After a failing pass that
+/// is not the last, `extend(new_level)` may grant `passes` more, once (e.g. when a band collapses
+/// and a fresh search begins).
+pub fn shrink_search<W>(
+    target: f64,
+    passes: usize,
+    shrink: impl Fn(f64) -> f64,
+    mut run: impl FnMut(usize, f64) -> Pass<W>,
+    mut extend: impl FnMut(f64) -> bool,
+) -> Shrunk<W> {
+    let mut level = target;
+    let mut limit = passes;
+    let mut extended = false;
+    let mut leaves = 0;
+    let mut k = 0;
+    loop {
+        let p = run(k, level);
+        k += 1;
+        leaves += p.out.stats.leaves();
+        let clean = p.forced.is_infinite();
+        if !clean {
+            level = level.min(shrink(p.forced));
+            if k < limit && !extended && extend(level) {
+                extended = true;
+                limit += passes;
+            }
+        }
+        if clean || k >= limit {
+            return Shrunk {
+                level,
+                out: p.out,
+                clean,
+                leaves,
+                passes: k,
+            };
+        }
+    }
+}

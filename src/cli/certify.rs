@@ -1,0 +1,133 @@
+//! `dosverify certify`: read a model, prove the theorem's conditions, write the certificate and
+//! print what was proved and what was not.
+
+use crate::certify::{write_certificate, CertifyOutcome};
+use crate::error::{CliError, InputError};
+use crate::schema::ModelFile;
+use std::path::PathBuf;
+
+#[derive(clap::Args, Debug)]
+pub struct CertifyArgs {
+    /// Model file written by `dosverify train`.
+    pub file: PathBuf,
+    /// Where to write the certificate.
+    #[arg(short = 'o', long, default_value = "cert.json")]
+    pub output: PathBuf,
+    /// Required decrease of ω per step (overrides the model's certification settings).
+    #[arg(long)]
+    pub delta_omega: Option<f64>,
+    /// Depth limit of the C4 bisection tree.
+    #[arg(long)]
+    pub max_depth: Option<usize>,
+    /// Depth to which C4 bisects boxes straddling ω2 (tightens the certified volume; 0: off).
+    #[arg(long)]
+    pub volume_depth: Option<usize>,
+    /// Seed for level sampling and the Monte Carlo estimate.
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// No progress output.
+    #[arg(long)]
+    pub quiet: bool,
+    /// Also write run facts (timings, unproved boxes) to this JSON file.
+    #[arg(long)]
+    pub facts: Option<PathBuf>,
+}
+
+/// Print the outcome for a person.
+pub fn print_outcome(out: &CertifyOutcome, path: &std::path::Path) {
+    let s = &out.cert.summary;
+    let th = &out.cert.theorem;
+    println!("certificate  {}", path.display());
+    println!(
+        "levels       c1 = {:.6}  c2 = {:.6}  ω1 = {:.6}  ω2 = {:.6}  (κ = {}, δν = {:.1e}, δω = {:.1e})",
+        th.c1, th.c2, th.omega1, th.omega2, th.kappa, th.delta_nu, th.delta_omega
+    );
+    for (name, c) in &s.conditions {
+        println!(
+            "{:<4} {:<8} proved {:>7}  excluded {:>7}  unknown {:>5}  refuted {:>5}  level {:.6} (target {:.6})",
+            name.to_uppercase(),
+            c.status,
+            c.proved,
+            c.excluded,
+            c.unknown,
+            c.refuted,
+            c.certified_level,
+            c.target_level
+        );
+    }
+    println!(
+        "volume       certified D ≥ {:.2}% of X (sound lower bound), estimated {:.2}%, ellipsoid E_c2 {:.2}%",
+        100.0 * s.certified_volume_fraction,
+        100.0 * s.estimated_volume_fraction,
+        100.0 * s.ellipsoid_volume_fraction
+    );
+    let t: Vec<String> = out
+        .timings
+        .iter()
+        .map(|(k, v)| format!("{k} {v:.2}s"))
+        .collect();
+    println!("time         {}", t.join(", "));
+    let r: Vec<String> = out
+        .rates
+        .iter()
+        .map(|(k, v)| format!("{k} {v:.0} leaves/s"))
+        .collect();
+    println!("rate         {}", r.join(", "));
+    if out.unproved.is_empty() {
+        println!("unproved     none");
+    } else {
+        println!(
+            "unproved     {} boxes (the levels were shrunk below them):",
+            out.unproved.len()
+        );
+        for u in out.unproved.iter().take(20) {
+            let b: Vec<String> =
+                u.lo.iter()
+                    .zip(&u.hi)
+                    .map(|(a, b)| format!("[{a:.4}, {b:.4}]"))
+                    .collect();
+            println!(
+                "  {} {} {}  ω ≥ {:.6}: {}",
+                u.condition,
+                u.kind,
+                b.join("×"),
+                u.forced_level,
+                u.why
+            );
+        }
+        if out.unproved.len() > 20 {
+            println!("  ... {} more (see --facts)", out.unproved.len() - 20);
+        }
+    }
+}
+
+pub fn run(args: &CertifyArgs) -> Result<(), CliError> {
+    let file = args.file.display().to_string();
+    let model: ModelFile = crate::error::read_json(&args.file)?;
+    if model.format != "dosverify-model" {
+        return Err(InputError::new(&file, "format", "not a dosverify model file").into());
+    }
+    let (mut cs, bs) = crate::settings::from_model(&model, &file)?;
+    if let Some(d) = args.delta_omega {
+        cs.delta_omega = d;
+    }
+    if let Some(d) = args.max_depth {
+        cs.max_depth_c4 = d;
+    }
+    if let Some(d) = args.volume_depth {
+        cs.volume_depth = Some(d);
+    }
+    if let Some(s) = args.seed {
+        cs.seed = s;
+    }
+    cs.validate(&file)?;
+    let out = crate::certify::certify(&model, &cs, &bs, args.quiet)?;
+    write_certificate(&out.cert, &args.output)?;
+    print_outcome(&out, &args.output);
+    if let Some(f) = &args.facts {
+        let v = serde_json::json!({"timings": out.timings, "rates": out.rates, "unproved": out.unproved});
+        std::fs::write(f, serde_json::to_string_pretty(&v).expect("json"))
+            .map_err(|e| CliError::Failed(format!("cannot write {}: {e}", f.display())))?;
+    }
+    Ok(())
+}

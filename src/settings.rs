@@ -1,0 +1,308 @@
+//! The optional settings sections of a system file — `"baseline"` (the design of `K`, `P` and
+//! the proofs of C1/C2) and `"certification"` (C3, C4 and the extension) — with their defaults
+//! and validation, in one place below both the baseline and the certifier. Guarantee: a settings
+//! value that passed `validate` is usable; every error names the file and `section.key`.
+
+use crate::bnb::Budget;
+use crate::error::InputError;
+use crate::schema::{ModelFile, SystemSpec};
+use serde::{Deserialize, Serialize};
+
+/// How `K` and `P` are designed.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum Design {
+    /// LMI synthesis by SDP (log-barrier interior point), maximizing log det of the ellipsoid.
+    Sdp,
+    /// Discrete LQR (Riccati iteration), `P` scaled so that `E_1` is the input-feasible level.
+    Lqr,
+}
+
+impl Design {
+    pub fn name(&self) -> &'static str {
+        match self {
+            Design::Sdp => "sdp",
+            Design::Lqr => "lqr",
+        }
+    }
+}
+
+/// Settings of the baseline, read from the system file's optional `"baseline"` section.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct BaselineSettings {
+    pub design: Design,
+    /// Certified decay margin of C1: `ν(f) ≤ (1−κ)ν` on `E_c1`.
+    pub kappa: f64,
+    /// Decay margin asked of the linearization in the SDP (must exceed `kappa`; the gap pays
+    /// for the nonlinearity in the local argument).
+    pub kappa_design: f64,
+    /// Certified decrease of C2: `ν(f(x,u)) ≤ ν(x) − δν`; absolute if given, else
+    /// `delta_nu_rel · c1` (the linear feedback decreases ν by about `κ·c1` at the inner edge
+    /// of the annulus, so δν must stay well below that).
+    pub delta_nu: Option<f64>,
+    pub delta_nu_rel: f64,
+    /// Bisection depth limit of C1 and C2 (default `10·n` and `12·n`).
+    pub max_depth_c1: Option<usize>,
+    pub max_depth_c2: Option<usize>,
+    /// Relative back-off of each level search below its sampled hint (the non-formal grid
+    /// levels), and the first step of the descending search when that fails.
+    pub level_backoff: f64,
+    /// Back-off of the `c1` search below its sampled hint: near the largest provable `c1` the
+    /// C1 partition needs many tiny boxes (the decay margin vanishes there), and the annulus
+    /// it gives up is covered by C2 anyway.
+    pub c1_backoff: f64,
+    /// LQR weights `Q = q·I`, `R = r·I`.
+    pub lqr_q: f64,
+    pub lqr_r: f64,
+    /// Non-formal grid `c2`: points per state dimension (default: about 250 000 points in all)
+    /// and per input dimension.
+    pub grid_points: Option<usize>,
+    pub grid_inputs: usize,
+    /// Candidate witness inputs per input dimension (tensor grid of `U`) and the denser grid
+    /// used only to give up early.
+    pub witness_grid: usize,
+    pub dense_grid: usize,
+    /// Wall-clock limit per branch-and-bound run, seconds (breaks run-to-run identity).
+    pub time_limit_s: Option<f64>,
+}
+
+impl Default for BaselineSettings {
+    fn default() -> Self {
+        BaselineSettings {
+            design: Design::Sdp,
+            kappa: 0.005,
+            kappa_design: 0.03,
+            delta_nu: None,
+            delta_nu_rel: 1e-3,
+            max_depth_c1: None,
+            max_depth_c2: None,
+            level_backoff: 0.02,
+            c1_backoff: 0.3,
+            lqr_q: 1.0,
+            lqr_r: 1.0,
+            grid_points: None,
+            grid_inputs: 101,
+            witness_grid: 11,
+            dense_grid: 201,
+            time_limit_s: None,
+        }
+    }
+}
+
+impl BaselineSettings {
+    /// Parse the `"baseline"` section of a system (defaults when absent).
+    pub fn from_system(sys: &crate::system::System) -> Result<Self, InputError> {
+        Self::from_spec(&sys.spec, &sys.file)
+    }
+
+    /// Parse the `"baseline"` section of a system description; `file` is used in messages.
+    pub fn from_spec(spec: &SystemSpec, file: &str) -> Result<Self, InputError> {
+        let s: BaselineSettings =
+            crate::error::parse_section(spec.baseline.as_ref(), file, "baseline")?;
+        s.validate(file)?;
+        Ok(s)
+    }
+
+    /// Check ranges; errors name the field.
+    pub fn validate(&self, file: &str) -> Result<(), InputError> {
+        let err = |f: &str, m: String| Err(InputError::new(file, format!("baseline.{f}"), m));
+        if !(self.kappa > 0.0 && self.kappa < 1.0) {
+            return err("kappa", format!("{} must lie in (0, 1)", self.kappa));
+        }
+        if !(self.kappa_design > self.kappa && self.kappa_design < 1.0) {
+            return err(
+                "kappa_design",
+                format!(
+                    "{} must lie in (kappa, 1) = ({}, 1)",
+                    self.kappa_design, self.kappa
+                ),
+            );
+        }
+        if let Some(d) = self.delta_nu {
+            if !(d > 0.0 && d.is_finite()) {
+                return err("delta_nu", format!("{d} must be positive"));
+            }
+        }
+        if !(self.delta_nu_rel > 0.0 && self.delta_nu_rel < 1.0) {
+            return err(
+                "delta_nu_rel",
+                format!("{} must lie in (0, 1)", self.delta_nu_rel),
+            );
+        }
+        for (f, v) in [
+            ("max_depth_c1", self.max_depth_c1),
+            ("max_depth_c2", self.max_depth_c2),
+        ] {
+            if let Some(d) = v {
+                if d == 0 || d > 200 {
+                    return err(f, format!("{d} must lie in 1..=200"));
+                }
+            }
+        }
+        if !(self.level_backoff > 0.0 && self.level_backoff < 0.5) {
+            return err(
+                "level_backoff",
+                format!("{} must lie in (0, 0.5)", self.level_backoff),
+            );
+        }
+        if !(self.c1_backoff > 0.0 && self.c1_backoff < 1.0) {
+            return err(
+                "c1_backoff",
+                format!("{} must lie in (0, 1)", self.c1_backoff),
+            );
+        }
+        for (f, v) in [("lqr_q", self.lqr_q), ("lqr_r", self.lqr_r)] {
+            if !(v > 0.0 && v.is_finite()) {
+                return err(f, format!("{v} must be positive"));
+            }
+        }
+        if let Some(g) = self.grid_points {
+            if !(2..=100_000).contains(&g) {
+                return err("grid_points", format!("{g} must lie in 2..=100000"));
+            }
+        }
+        for (f, v) in [
+            ("grid_inputs", self.grid_inputs),
+            ("witness_grid", self.witness_grid),
+            ("dense_grid", self.dense_grid),
+        ] {
+            if !(2..=100_000).contains(&v) {
+                return err(f, format!("{v} must lie in 2..=100000"));
+            }
+        }
+        if let Some(t) = self.time_limit_s {
+            if !(t > 0.0 && t.is_finite()) {
+                return err("time_limit_s", format!("{t} must be positive"));
+            }
+        }
+        Ok(())
+    }
+
+    /// The budget of one C1/C2 level attempt (pass/fail only: stops at the first failure).
+    pub fn budget(&self, depth: usize) -> Budget {
+        Budget {
+            max_depth: depth,
+            time_limit: self.time_limit_s.map(std::time::Duration::from_secs_f64),
+            stop_on_failure: true,
+        }
+    }
+}
+
+/// Settings of `dosverify certify` (the `"certification"` section of the system file; flags
+/// override).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CertifySettings {
+    /// Required decrease of `ω` per step on the band (C4).
+    pub delta_omega: f64,
+    /// Fixed `ω1` (otherwise chosen by sampling, then proved).
+    pub omega1: Option<f64>,
+    /// Fixed target `ω2` (otherwise chosen by sampling, then proved or shrunk).
+    pub omega2: Option<f64>,
+    /// Fraction of the sampled level that is targeted (the rest is room for the proof).
+    pub level_backoff: f64,
+    /// Depth limits of the bisection trees (deterministic budgets).
+    pub max_depth_c3: usize,
+    pub max_depth_c4: usize,
+    /// Grid points per input for witness candidates.
+    pub u_grid: usize,
+    /// Candidates bounded per box.
+    pub tries: usize,
+    /// Depth from which failing box centres are tested for proved counterexamples.
+    pub refute_depth: usize,
+    /// Depth from which an LP (HiGHS) proposes witnesses for boxes the grid candidates miss.
+    pub lp_depth: usize,
+    /// Depth to which C4 bisects boxes straddling `ω2`, for a tight certified volume (0: off;
+    /// `None`: `3(n + 4)`, i.e. 18 in 2-D, 21 in 3-D, capped at `max_depth_c4`). The
+    /// certificate records the resolved value.
+    pub volume_depth: Option<usize>,
+    /// Points for level sampling and the Monte Carlo volume estimate.
+    pub samples: usize,
+    pub seed: u64,
+    /// Wall-clock limit per condition in seconds (breaks run-to-run identity when hit).
+    pub time_limit_s: Option<f64>,
+    /// Searches per level (each failing pass shrinks the level and searches again).
+    pub passes: usize,
+}
+
+impl Default for CertifySettings {
+    fn default() -> Self {
+        CertifySettings {
+            delta_omega: 1e-4,
+            omega1: None,
+            omega2: None,
+            level_backoff: 0.98,
+            max_depth_c3: 26,
+            max_depth_c4: 26,
+            u_grid: 11,
+            tries: 3,
+            refute_depth: 14,
+            lp_depth: 16,
+            volume_depth: None,
+            samples: 40_000,
+            seed: 0,
+            time_limit_s: None,
+            passes: 3,
+        }
+    }
+}
+
+impl CertifySettings {
+    /// Reject settings that cannot work, naming the field.
+    pub fn validate(&self, file: &str) -> Result<(), InputError> {
+        let field = |f: &str, m: &str| Err(InputError::new(file, format!("certification.{f}"), m));
+        if !(self.delta_omega.is_finite() && self.delta_omega > 0.0) {
+            return field("delta_omega", "must be a positive finite number");
+        }
+        for (name, v) in [("omega1", self.omega1), ("omega2", self.omega2)] {
+            if let Some(v) = v {
+                if !v.is_finite() {
+                    return field(name, "must be finite");
+                }
+            }
+        }
+        if !(self.level_backoff > 0.0 && self.level_backoff <= 1.0) {
+            return field("level_backoff", "must be in (0, 1]");
+        }
+        if self.max_depth_c3 == 0 || self.max_depth_c3 > 60 {
+            return field("max_depth_c3", "must be in 1..=60");
+        }
+        if self.max_depth_c4 == 0 || self.max_depth_c4 > 60 {
+            return field("max_depth_c4", "must be in 1..=60");
+        }
+        if self.volume_depth.is_some_and(|d| d > self.max_depth_c4) {
+            return field("volume_depth", "must not exceed max_depth_c4");
+        }
+        if self.u_grid < 2 {
+            return field("u_grid", "must be at least 2");
+        }
+        if self.tries == 0 {
+            return field("tries", "must be at least 1");
+        }
+        if self.passes == 0 || self.passes > 10 {
+            return field("passes", "must be in 1..=10");
+        }
+        if self.samples < 100 {
+            return field("samples", "must be at least 100");
+        }
+        if let Some(t) = self.time_limit_s {
+            if !(t.is_finite() && t > 0.0) {
+                return field("time_limit_s", "must be a positive number of seconds");
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Both sections of a model's embedded system file (errors name `file`).
+pub fn from_model(
+    model: &ModelFile,
+    file: &str,
+) -> Result<(CertifySettings, BaselineSettings), InputError> {
+    let cs: CertifySettings =
+        crate::error::parse_section(model.system.certification.as_ref(), file, "certification")?;
+    cs.validate(file)?;
+    let bs = BaselineSettings::from_spec(&model.system, file)?;
+    Ok((cs, bs))
+}
