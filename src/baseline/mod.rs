@@ -13,6 +13,7 @@
 
 pub mod levels;
 pub mod linalg;
+pub mod lmi;
 pub mod lqr;
 pub mod sdp;
 
