@@ -9,9 +9,9 @@
 //! * inputs, for each `i`: `[[ū_i², Y_i], [Y_iᵀ, Q]] ⪰ 0`, i.e. `|K_i e| ≤ ū_i` on the ellipsoid
 //!   `E = {eᵀQ⁻¹e ≤ 1}`;
 //! * state box: `Q_jj ≤ r_j²`, i.e. `bbox(E) ⊆ ∏[−r_j, r_j]`;
-//! * strict positivity: `Q ⪰ ε·diag(r_j²)` with `ε = 1e-6` (`E` contains the box shrunk by
-//!   `√ε = 1e-3`). Without it `Q = 0` would be feasible and an infeasible problem would not be
-//!   reported as such.
+//! * strict positivity: `Q ⪰ ε·diag(r_j²)` with `ε = 1e-6` (`E` contains the box's inscribed
+//!   ellipsoid shrunk by `√ε = 1e-3`). Without it `Q = 0` would be feasible and an infeasible
+//!   problem would not be reported as such.
 //!
 //! With `m = 0` (an autonomous system: `B_v` has no columns) only `Q`, the Lyapunov inequality
 //! `A_vᵀPA_v ⪯ (1−κ)P` in its `Q`-form, the box and positivity remain.
@@ -24,7 +24,17 @@
 //! Scaling: Clarabel sees the problem in normalised coordinates `e = D ẽ`, `u = U ũ` with
 //! `D = diag(r)`, `U = diag(ū)`, where the box is the unit cube and the input bounds are 1:
 //! `Q̃ = D⁻¹QD⁻¹`, `Ỹ = U⁻¹YD⁻¹`, `Ã = D⁻¹AD`, `B̃ = D⁻¹BU`. Every LMI is congruent to its
-//! normalised form (so feasibility is unchanged) and all data are O(1) for any box width.
+//! normalised form (so feasibility is unchanged) and all data are O(1) for any box width: the
+//! normalised problem, hence Clarabel's path, is the same whatever the units.
+//!
+//! Infeasibility is decided by a phase-1 problem when needed (see [`solve_gain`]). Clarabel runs
+//! with its default settings except `verbose = false`: the normalisation makes tuning
+//! unnecessary, and its default chordal decomposition matters (without it the 64-vertex 2-D
+//! problem ends in `NumericalError`).
+//!
+//! Accuracy: the answer is an interior-point optimum, so the active constraints hold only to
+//! Clarabel's tolerance (margins around `−1e-9` relative, see [`margins`]); callers that need
+//! strict feasibility design with a margin (`kappa_design > kappa`) and re-prove.
 
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{
@@ -46,8 +56,8 @@ pub enum LmiStatus {
     Solved,
     /// Solved to Clarabel's reduced accuracy (gaps ≤ 5e-5, residuals ≤ 1e-4).
     AlmostSolved,
-    /// Clarabel found a certificate of primal infeasibility (full or reduced accuracy): no `Q`,
-    /// `Y` satisfy the constraints.
+    /// No `Q`, `Y` satisfy the constraints (with `Q̃ ⪰ εI`): Clarabel's certificate of primal
+    /// infeasibility, or the phase-1 optimum `t* < ε` (see [`solve_gain`]).
     Infeasible,
     /// Numerical trouble or lack of progress.
     NumericalError,
@@ -101,6 +111,7 @@ pub struct LmiSolution {
     /// `log det Q` (`LogDet`) or `t` of `Q ⪰ t·diag(r_j²)` (`ShapedBox`), from the solver's
     /// primal cost; NaN when there is no solution.
     pub objective: f64,
+    /// Clarabel iterations, summed over the solves (the phase-1 solve included when it ran).
     pub iterations: u32,
     /// Seconds, including building the problem.
     pub solve_time: f64,
@@ -691,6 +702,61 @@ mod tests {
     }
 
     #[test]
+    fn equivariant_under_state_and_input_scaling() {
+        // x = S x', u = σ u': A' = S⁻¹AS, B' = S⁻¹Bσ, r' = r/s, ū' = ū/σ, so the optimum is
+        // Q' = S⁻¹QS⁻¹, Y' = σ⁻¹YS⁻¹. Boxes from 0.2 to 100 wide, inputs from 0.01 to 100.
+        let a = mat(2, 2, &[1.0, 0.1, 0.1, 1.1]);
+        let b = mat(2, 1, &[0.0, 0.1]);
+        let base = solve_gain(&GainProblem {
+            vertices: &[(a.clone(), b.clone())],
+            kappa: 0.03,
+            ubar: &[0.5],
+            rbox: &[1.0, 1.0],
+            objective: Objective::LogDet,
+        });
+        assert_eq!(base.status, LmiStatus::Solved);
+        let mut c = 0;
+        for (s1, s2, sigma) in [
+            (10.0, 10.0, 1.0),
+            (0.02, 0.02, 1.0),
+            (0.02, 10.0, 0.01),
+            (10.0, 0.02, 100.0),
+        ] {
+            let sm = mat(2, 2, &[s1, 0.0, 0.0, s2]);
+            let si = mat(2, 2, &[1.0 / s1, 0.0, 0.0, 1.0 / s2]);
+            let v = [(&si * &a * &sm, &si * &b * sigma)];
+            let (rbox, ubar) = ([1.0 / s1, 1.0 / s2], [0.5 / sigma]);
+            let p = GainProblem {
+                vertices: &v,
+                kappa: 0.03,
+                ubar: &ubar,
+                rbox: &rbox,
+                objective: Objective::LogDet,
+            };
+            let s = solve_gain(&p);
+            assert_eq!(s.status, LmiStatus::Solved, "{s1} {s2} {sigma}");
+            c += assert_feasible(&p, &s);
+            let q_back = &sm * &s.q * &sm;
+            let y_back = &s.y * &sm * sigma;
+            let qn = base.q.norm();
+            assert!(
+                (&q_back - &base.q).norm() <= 1e-6 * qn,
+                "{q_back} vs {}",
+                base.q
+            );
+            assert!(
+                (&y_back - &base.y).norm() <= 1e-6 * qn,
+                "{y_back} vs {}",
+                base.y
+            );
+            let ld = s.objective + 2.0 * (s1 * s2).ln();
+            assert!((ld - base.objective).abs() <= 1e-7 * base.objective.abs());
+            c += 3;
+        }
+        assert_eq!(c, 4 * (5 + 3));
+    }
+
+    #[test]
     fn several_vertices_hold_on_the_hull() {
         // A_21 ∈ [0.1, 0.16]: two vertices; the LMI is affine in A, so the midpoint holds too.
         let b = mat(2, 1, &[0.0, 0.1]);
@@ -724,7 +790,8 @@ mod tests {
 
     #[test]
     fn infeasible_problems_are_a_status() {
-        let cases: Vec<(Vec<(DMatrix<f64>, DMatrix<f64>)>, f64, Vec<f64>)> = vec![
+        type Case = (Vec<(DMatrix<f64>, DMatrix<f64>)>, f64, Vec<f64>);
+        let cases: Vec<Case> = vec![
             // x+ = 3x, no input authority.
             (
                 vec![(mat(1, 1, &[3.0]), mat(1, 1, &[0.0]))],
