@@ -7,6 +7,7 @@
 // `!(x > 0.0)` is deliberate throughout: a NaN must fail every test.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
+pub mod lmi;
 pub mod lqr;
 pub mod sdp;
 
