@@ -7,7 +7,7 @@ use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 
 /// Current certificate schema version (see `certs/SCHEMA.md`).
-pub const CERT_SCHEMA_VERSION: u32 = 1;
+pub const CERT_SCHEMA_VERSION: u32 = 2;
 /// Current model file schema version.
 pub const MODEL_SCHEMA_VERSION: u32 = 1;
 
@@ -15,14 +15,19 @@ pub const MODEL_SCHEMA_VERSION: u32 = 1;
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SystemSpec {
+    /// Optional in files (the tool fills in the file's stem).
+    #[serde(default)]
     pub name: String,
     pub states: Vec<String>,
+    /// Empty (or absent) for an autonomous system `x+ = f(x)`.
+    #[serde(default)]
     pub inputs: Vec<String>,
     #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
     pub params: BTreeMap<String, f64>,
     /// One expression per state: the components of `f(x, u)`.
     pub dynamics: Vec<String>,
-    /// `U` as one `[lo, hi]` per input.
+    /// `U` as one `[lo, hi]` per input (absent or empty exactly when there are no inputs).
+    #[serde(default)]
     pub input_box: Vec<[f64; 2]>,
     /// `X` as one `[lo, hi]` per state.
     pub domain: Vec<[f64; 2]>,
@@ -137,8 +142,8 @@ pub struct UnprovedRegion {
     pub condition: String,
     pub lo: Vec<f64>,
     pub hi: Vec<f64>,
-    /// `"unknown"` or `"refuted"`.
-    pub kind: String,
+    /// `unknown` or `refuted`.
+    pub kind: LeafKind,
     pub why: String,
     /// For C3/C4: the lower bound of ω on the box; the level was shrunk strictly below it.
     pub forced_level: f64,
@@ -159,6 +164,24 @@ pub struct Theorem {
     pub omega1: f64,
     pub omega2: f64,
     pub delta_omega: f64,
+    /// The box `B̂` holding the equilibrium `x̂` of the local closed loop (a point box when
+    /// `f(x*, u*) = x*` holds exactly).
+    pub centre: Vec<[f64; 2]>,
+    /// How `x̂ ∈ B̂` is established.
+    pub fixed_point: FixedPoint,
+    /// The largest layer of a C5 `reach` leaf (0 without an extension).
+    pub extension_layers: u32,
+}
+
+/// The proof that the centre box holds the equilibrium (SCHEMA.md, "The equilibrium and the
+/// centre box").
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "method", rename_all = "snake_case", deny_unknown_fields)]
+pub enum FixedPoint {
+    /// `f(x*, u*) = x*` exactly in interval arithmetic; the centre is the point box.
+    Exact,
+    /// The Krawczyk test on the centre box with the preconditioner `y` (a hint).
+    Krawczyk { y: Vec<Vec<f64>> },
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -168,6 +191,9 @@ pub struct Conditions {
     pub c2: Partition,
     pub c3: Partition,
     pub c4: Partition,
+    /// The backward-reachable extension (absent when not computed).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub c5: Option<Partition>,
 }
 
 /// C1's proof: a local box `x* + [−r, r]` where the interval closed-loop Jacobian `𝐌` satisfies
@@ -178,7 +204,19 @@ pub struct Conditions {
 #[serde(deny_unknown_fields)]
 pub struct C1Proof {
     pub local_radius: Vec<f64>,
+    /// How the matrix argument on the local box is verified.
+    pub local_method: LocalMethod,
     pub partition: Partition,
+}
+
+/// The two forms of C1's matrix argument (SCHEMA.md, "C1").
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum LocalMethod {
+    /// `(1−κ)P − A_cᵀPA_c − βI ≻ 0` with the margin `β` of the Jacobian's radius.
+    Margin,
+    /// `(1−κ)P − A_vᵀPA_v ≻ 0` at every vertex of the interval Jacobian.
+    Vertices,
 }
 
 /// A binary space partition of `region` by midpoint bisection, in preorder: a `Split(d)` node
@@ -200,20 +238,80 @@ pub enum Node {
     Leaf(Leaf),
 }
 
+/// The kind of a partition leaf (SCHEMA.md, "Leaf kinds" and "C5").
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum LeafKind {
+    Excluded,
+    Local,
+    Proved,
+    Unknown,
+    Refuted,
+    /// C5: the leaf lies in `D`.
+    InD,
+    /// C5: a witness maps the leaf into `D` or a lower layer.
+    Reach,
+    /// C5: not certified.
+    None,
+}
+
+impl LeafKind {
+    /// The name written to files.
+    pub fn name(self) -> &'static str {
+        match self {
+            LeafKind::Excluded => "excluded",
+            LeafKind::Local => "local",
+            LeafKind::Proved => "proved",
+            LeafKind::Unknown => "unknown",
+            LeafKind::Refuted => "refuted",
+            LeafKind::InD => "in_d",
+            LeafKind::Reach => "reach",
+            LeafKind::None => "none",
+        }
+    }
+}
+
+impl std::fmt::Display for LeafKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// The bound that proved a leaf (a hint; SCHEMA.md "Leaf kinds").
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Method {
+    Ibp,
+    MeanValue,
+    Crown,
+}
+
+impl Method {
+    pub fn name(self) -> &'static str {
+        match self {
+            Method::Ibp => "ibp",
+            Method::MeanValue => "mean_value",
+            Method::Crown => "crown",
+        }
+    }
+}
+
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Leaf {
-    /// `"excluded"`, `"local"`, `"proved"`, `"unknown"`, `"refuted"` (see SCHEMA.md).
-    pub t: String,
+    pub t: LeafKind,
     /// Witness input (C2 and C4 `proved` leaves): constant `u ∈ U` on the whole leaf.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub u: Option<Vec<f64>>,
     /// C4 only: the leaf lies in `D = {ω ≤ ω2} ∪ E_c2` (counted in `certified_volume_fraction`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub d: Option<bool>,
-    /// Bound-method hint for `proved` leaves: `"ibp"`, `"mean_value"` or `"crown"`.
+    /// Bound-method hint for `proved` leaves.
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub m: Option<String>,
+    pub m: Option<Method>,
+    /// C5 `reach` leaves: the layer `k ≥ 1`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub k: Option<u32>,
     /// For `unknown` / `refuted` leaves: why (free text, informational).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub why: Option<String>,
@@ -229,13 +327,32 @@ pub struct Summary {
     pub omega2: f64,
     pub c1: f64,
     pub c2: f64,
-    /// Sound lower bound on vol(D)/vol(X) from C4 leaves marked `d` (each inside D).
+    /// Sound lower bound on vol(D)/vol(X) (C4 leaves marked `d`, or E_c2 plus those outside it).
+    pub omega_volume_fraction: f64,
+    /// Sound lower bound on vol(D⁺)/vol(X) (D's bounds, or the C5 leaves in D⁺).
     pub certified_volume_fraction: f64,
-    /// Monte Carlo estimate of vol(D)/vol(X) (not a claim).
+    /// Monte Carlo estimate of vol(D⁺)/vol(X) (not a claim).
     pub estimated_volume_fraction: f64,
     /// vol(E_c2)/vol(X) (analytic, not a claim).
     pub ellipsoid_volume_fraction: f64,
     pub conditions: BTreeMap<String, ConditionSummary>,
+    /// The extension's layers (informational).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub extension: Option<ExtensionSummary>,
+}
+
+/// Informational facts of the extension C5.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ExtensionSummary {
+    /// The number of layers (the largest `k`).
+    pub layers: u32,
+    /// `reach` leaves per layer (`[0]` is layer 1).
+    pub reach_per_layer: Vec<u64>,
+    /// vol(reach leaves)/vol(X), downward rounded (not a separate claim).
+    pub reach_volume_fraction: f64,
+    /// Why the extension stopped (`"no frontier box joined"`, `"layer limit"`, `"time limit"`, …).
+    pub stop: String,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
