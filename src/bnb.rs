@@ -8,30 +8,10 @@
 //! `Condition` that judged it.
 
 use crate::interval::{self, Interval};
-use crate::schema::{Leaf, Node, Partition};
+pub use crate::schema::Method;
+use crate::schema::{Leaf, LeafKind, Node, Partition};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::{Duration, Instant};
-
-/// Which sound bound proved a leaf (written as the certificate's hint `m`).
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Method {
-    /// Natural interval extension / interval bound propagation.
-    Ibp,
-    /// Mean-value form with interval gradients.
-    MeanValue,
-    /// CROWN backward linear bounds (through the composed graph for C4).
-    Crown,
-}
-
-impl Method {
-    pub fn name(self) -> &'static str {
-        match self {
-            Method::Ibp => "ibp",
-            Method::MeanValue => "mean_value",
-            Method::Crown => "crown",
-        }
-    }
-}
 
 /// What a condition says about one box.
 #[derive(Clone, Debug, PartialEq)]
@@ -55,16 +35,16 @@ pub enum Verdict<W> {
 }
 
 impl<W> Verdict<W> {
-    /// The leaf kind written to certificates (`"split"` for `Split`).
-    pub fn kind(&self) -> &'static str {
-        match self {
-            Verdict::Excluded => "excluded",
-            Verdict::Local => "local",
-            Verdict::Proved { .. } => "proved",
-            Verdict::Split(_) => "split",
-            Verdict::Unknown(_) => "unknown",
-            Verdict::Refuted { .. } => "refuted",
-        }
+    /// The leaf kind written to certificates (`None` for `Split`, which is not a leaf).
+    pub fn kind(&self) -> Option<LeafKind> {
+        Some(match self {
+            Verdict::Excluded => LeafKind::Excluded,
+            Verdict::Local => LeafKind::Local,
+            Verdict::Proved { .. } => LeafKind::Proved,
+            Verdict::Split(_) => return None,
+            Verdict::Unknown(_) => LeafKind::Unknown,
+            Verdict::Refuted { .. } => LeafKind::Refuted,
+        })
     }
     /// Whether this leaf is a failure (unknown or refuted).
     pub fn is_failure(&self) -> bool {
@@ -389,17 +369,18 @@ pub fn to_partition_with<W>(
             BnbNode::Split(d) => Node::Split(*d),
             BnbNode::Leaf { lo, hi, verdict } => {
                 let mut l = Leaf {
-                    t: verdict.kind().to_string(),
+                    t: verdict.kind().expect("leaves never carry Split"),
                     u: None,
                     d: None,
                     m: None,
+                    k: None,
                     why: None,
                     x: None,
                 };
                 match verdict {
                     Verdict::Proved { witness: w, method } => {
                         l.u = w.as_ref().map(&witness);
-                        l.m = Some(method.name().to_string());
+                        l.m = Some(*method);
                     }
                     Verdict::Unknown(why) => l.why = Some(why.clone()),
                     Verdict::Refuted { point, why } => {

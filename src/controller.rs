@@ -12,7 +12,7 @@ use crate::error::InputError;
 use crate::nn::Mlp;
 use crate::partition::PartitionIndex;
 use crate::quadratic::{LinearFeedback, Quadratic};
-use crate::schema::{Certificate, Leaf, Node};
+use crate::schema::{Certificate, Leaf, LeafKind, Node};
 use crate::system::System;
 use serde_json::json;
 use std::fmt;
@@ -87,7 +87,7 @@ impl fmt::Display for ControlError {
 impl std::error::Error for ControlError {}
 
 fn is_witness(l: &Leaf) -> bool {
-    l.t == "proved" && l.u.is_some()
+    l.t == LeafKind::Proved && l.u.is_some()
 }
 
 /// The certified switching controller (plus the uncertified greedy rule).
@@ -197,7 +197,7 @@ impl Controller {
         for (idx, name) in [(&c2_index, "conditions.c2"), (&c4_index, "conditions.c4")] {
             for (i, node) in idx.nodes().iter().enumerate() {
                 if let Node::Leaf(l) = node {
-                    if l.t == "proved" {
+                    if l.t == LeafKind::Proved {
                         match &l.u {
                             Some(u) if u.len() == m && u.iter().all(|v| v.is_finite()) => {}
                             _ => {

@@ -10,7 +10,7 @@ use crate::controller::Controller;
 use crate::error::{CliError, InputError};
 use crate::partition::PartitionIndex;
 use crate::reference::{self, ReferenceEstimate, ReferenceSettings};
-use crate::schema::{Certificate, Leaf, Partition};
+use crate::schema::{Certificate, Leaf, LeafKind, Partition};
 use crate::simulate::{self, Policy, Trajectory};
 use plotters::coord::Shift;
 use plotters::prelude::*;
@@ -284,12 +284,12 @@ fn kind_volumes(idx: &PartitionIndex) -> Vec<(String, usize, f64)> {
     let mut acc: Vec<(String, usize, f64)> = Vec::new();
     for (b, l) in idx.leaves() {
         let v = vol(&b) / total;
-        match acc.iter_mut().find(|(k, _, _)| *k == l.t) {
+        match acc.iter_mut().find(|(k, _, _)| k == l.t.name()) {
             Some(e) => {
                 e.1 += 1;
                 e.2 += v;
             }
-            None => acc.push((l.t.clone(), 1, v)),
+            None => acc.push((l.t.name().to_string(), 1, v)),
         }
     }
     acc.sort_by(|a, b| a.0.cmp(&b.0));
@@ -297,7 +297,7 @@ fn kind_volumes(idx: &PartitionIndex) -> Vec<(String, usize, f64)> {
 }
 
 fn unproved(l: &Leaf) -> bool {
-    l.t == "unknown" || l.t == "refuted"
+    l.t == LeafKind::Unknown || l.t == LeafKind::Refuted
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -413,17 +413,17 @@ fn build_panels(
                     let x = xr.0 + (i as f64 + 0.5) * hx;
                     let p = point(x, y);
                     let c4 = match ctrl.c4_index.find(&p, |_| true) {
-                        Some((_, l, _)) => match l.t.as_str() {
-                            "proved" if l.d == Some(true) => 1,
-                            "proved" => 2,
-                            "unknown" => 3,
-                            "refuted" => 4,
+                        Some((_, l, _)) => match l.t {
+                            LeafKind::Proved if l.d == Some(true) => 1,
+                            LeafKind::Proved => 2,
+                            LeafKind::Unknown => 3,
+                            LeafKind::Refuted => 4,
                             _ => 0,
                         },
                         None => 0,
                     };
                     let inner = |idx: &PartitionIndex| {
-                        idx.find(&p, |l| l.t == "proved" || l.t == "local")
+                        idx.find(&p, |l| l.t == LeafKind::Proved || l.t == LeafKind::Local)
                             .is_some()
                     };
                     if c4 == 0
@@ -475,7 +475,7 @@ fn build_panels(
                     b[0][1],
                     b[1][0],
                     b[1][1],
-                    if l.t == "refuted" { 4 } else { 3 },
+                    if l.t == LeafKind::Refuted { 4 } else { 3 },
                 )
             })
             .collect();
@@ -488,7 +488,7 @@ fn build_panels(
                 (lo < *v || lo == dom[k + 2].lo) && *v <= hi
             });
             if crosses {
-                let kind = if r.kind == "refuted" { 4 } else { 3 };
+                let kind = if r.kind == LeafKind::Refuted { 4 } else { 3 };
                 unp.push((r.lo[0], r.hi[0], r.lo[1], r.hi[1], kind));
             }
         }
@@ -1370,7 +1370,7 @@ pub fn write_report(
                     vec![
                         boxs(bx),
                         pct(vol(bx) / xvol),
-                        l.t.clone(),
+                        l.t.name().to_string(),
                         num(ctrl.nu(&c)),
                         num(ctrl.omega(&c)),
                         l.why.clone().unwrap_or_default(),
@@ -1448,7 +1448,7 @@ pub fn write_report(
                         r.condition.clone(),
                         boxs(&bx),
                         pct(vol(&bx) / xvol),
-                        r.kind.clone(),
+                        r.kind.name().to_string(),
                         num(r.forced_level),
                         if c.len() == ctrl.n {
                             num(ctrl.omega(&c))

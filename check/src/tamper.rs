@@ -33,7 +33,7 @@ fn c4_proved(c: &Certificate) -> Vec<(usize, usize)> {
     leaf_nodes(nodes)
         .into_iter()
         .enumerate()
-        .filter(|(_, ni)| matches!(&nodes[*ni], Node::Leaf(l) if l.t == "proved"))
+        .filter(|(_, ni)| matches!(&nodes[*ni], Node::Leaf(l) if l.t == crate::schema::LeafKind::Proved))
         .collect()
 }
 

@@ -618,12 +618,8 @@ impl Ctx {
     fn check_leaf(&self, cond: Cond, lb: &LeafBox, sc: &mut Scratch) -> Result<How, String> {
         let b = &lb.bx;
         let leaf = lb.leaf;
-        let t = leaf.t.as_str();
-        if let Some(m) = &leaf.m {
-            if !matches!(m.as_str(), "ibp" | "mean_value" | "crown") {
-                return Err(format!("unknown bound-method hint m = \"{m}\""));
-            }
-        }
+        let t = leaf.t.name();
+
         if leaf.d.is_some() && cond != Cond::C4 {
             return Err("the `d` flag is only allowed on C4 leaves".into());
         }
@@ -1215,7 +1211,7 @@ fn run(
         let c = run_leaves(&ctx, *cond, leaves)?;
         let mut kinds: BTreeMap<&str, u64> = BTreeMap::new();
         for lb in leaves {
-            *kinds.entry(lb.leaf.t.as_str()).or_insert(0) += 1;
+            *kinds.entry(lb.leaf.t.name()).or_insert(0) += 1;
             if *cond == Cond::C4 && lb.leaf.d == Some(true) {
                 let vb = volume_down(&lb.bx);
                 dvol = add_down(dvol, vb);
@@ -1306,7 +1302,7 @@ fn run(
             "C4" => Cond::C4,
             c => return Err(format!("unproved[{i}]: unknown condition \"{c}\"")),
         };
-        if !matches!(r.kind.as_str(), "unknown" | "refuted") {
+        if !matches!(r.kind.name(), "unknown" | "refuted") {
             return Err(format!(
                 "unproved[{i}]: kind \"{}\" is not unknown/refuted",
                 r.kind

@@ -6,7 +6,7 @@
 use crate::bnb::{BnbNode, Outcome, Verdict};
 use crate::error::CliError;
 use crate::interval::Interval;
-use crate::schema::{Certificate, ConditionSummary, ModelFile, Node, Partition};
+use crate::schema::{Certificate, ConditionSummary, LeafKind, ModelFile, Node, Partition};
 use sha2::{Digest, Sha256};
 use std::collections::BTreeMap;
 
@@ -49,7 +49,7 @@ pub fn record_failures<W>(
             condition: condition.into(),
             lo: b.iter().map(|i| i.lo).collect(),
             hi: b.iter().map(|i| i.hi).collect(),
-            kind: v.kind().into(),
+            kind: v.kind().expect("a failure is a leaf"),
             why: why_of(v),
             forced_level: lo,
         });
@@ -66,7 +66,7 @@ pub fn trim_unproved(mut list: Vec<Unproved>) -> Vec<Unproved> {
         a.condition
             .cmp(&b.condition)
             .then(a.forced_level.total_cmp(&b.forced_level))
-            .then((b.kind == "refuted").cmp(&(a.kind == "refuted")))
+            .then((b.kind == LeafKind::Refuted).cmp(&(a.kind == LeafKind::Refuted)))
             .then(
                 a.lo.iter()
                     .zip(&b.lo)
@@ -86,7 +86,7 @@ pub fn trim_unproved(mut list: Vec<Unproved>) -> Vec<Unproved> {
         let mut keep: Vec<Unproved> = head.to_vec();
         let room = MAX_LISTED - keep.len();
         let (refuted, other): (Vec<&Unproved>, Vec<&Unproved>) =
-            rest.iter().partition(|u| u.kind == "refuted");
+            rest.iter().partition(|u| u.kind == LeafKind::Refuted);
         keep.extend(refuted.into_iter().chain(other).take(room).cloned());
         keep.sort_by(key);
         out.extend(keep);
@@ -103,32 +103,37 @@ fn why_of<W>(v: &Verdict<W>) -> String {
 }
 
 /// Counts per leaf kind in a partition.
-pub fn leaf_counts(p: &Partition) -> BTreeMap<String, u64> {
+pub fn leaf_counts(p: &Partition) -> BTreeMap<LeafKind, u64> {
     let mut m = BTreeMap::new();
     for n in &p.nodes {
         if let Node::Leaf(l) = n {
-            *m.entry(l.t.clone()).or_insert(0) += 1;
+            *m.entry(l.t).or_insert(0) += 1;
         }
     }
     m
 }
 
+/// The summary of one condition, counted from its partition (SCHEMA.md "Summary": `proved`
+/// counts `proved`, `local`, `in_d` and `reach` leaves, `excluded` also counts C5's `none`).
 pub fn condition_summary(p: &Partition, target: f64, certified: f64) -> ConditionSummary {
     let c = leaf_counts(p);
-    let get = |k: &str| c.get(k).copied().unwrap_or(0);
-    let status = if get("refuted") > 0 {
+    let get = |k: LeafKind| c.get(&k).copied().unwrap_or(0);
+    let status = if get(LeafKind::Refuted) > 0 {
         "refuted"
-    } else if get("unknown") > 0 {
+    } else if get(LeafKind::Unknown) > 0 {
         "partial"
     } else {
         "proved"
     };
     ConditionSummary {
         status: status.into(),
-        proved: get("proved") + get("local"),
-        excluded: get("excluded"),
-        unknown: get("unknown"),
-        refuted: get("refuted"),
+        proved: get(LeafKind::Proved)
+            + get(LeafKind::Local)
+            + get(LeafKind::InD)
+            + get(LeafKind::Reach),
+        excluded: get(LeafKind::Excluded) + get(LeafKind::None),
+        unknown: get(LeafKind::Unknown),
+        refuted: get(LeafKind::Refuted),
         target_level: target,
         certified_level: certified,
     }

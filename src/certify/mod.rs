@@ -22,7 +22,8 @@ use crate::error::{CliError, InputError};
 use crate::interval::{round, volume_down, Interval};
 use crate::quadratic::Quadratic;
 use crate::schema::{
-    Certificate, Conditions, ModelFile, Partition, Summary, Theorem, CERT_SCHEMA_VERSION,
+    Certificate, Conditions, FixedPoint, ModelFile, Partition, Summary, Theorem,
+    CERT_SCHEMA_VERSION,
 };
 use crate::settings::BaselineSettings;
 use crate::system::System;
@@ -469,12 +470,16 @@ impl<'a> Problem<'a> {
                 omega1,
                 omega2,
                 delta_omega: self.settings.delta_omega,
+                centre: self.nu.centre.iter().map(|c| [c.lo, c.hi]).collect(),
+                fixed_point: FixedPoint::Exact,
+                extension_layers: 0,
             },
             conditions: Conditions {
                 c1: ell.c1_proof,
                 c2: ell.c2_proof,
                 c3: part3,
                 c4: part4,
+                c5: None,
             },
             unproved: unproved.clone(),
             summary: Summary {
@@ -482,10 +487,12 @@ impl<'a> Problem<'a> {
                 omega2,
                 c1,
                 c2,
+                omega_volume_fraction: certified_fraction,
                 certified_volume_fraction: certified_fraction,
                 estimated_volume_fraction: estimated,
                 ellipsoid_volume_fraction: ellipsoid,
                 conditions: conds,
+                extension: None,
             },
         };
         CertifyOutcome {

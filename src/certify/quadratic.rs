@@ -13,6 +13,7 @@ use crate::grid;
 use crate::interval::{round, Interval};
 use crate::linalg::{self, scale, IMat};
 use crate::quadratic::{LinearFeedback, Quadratic};
+use crate::schema::LocalMethod;
 use crate::settings::BaselineSettings;
 use crate::system::System;
 use rayon::prelude::*;
@@ -170,59 +171,111 @@ impl<'a> Quad<'a> {
             .collect()
     }
 
-    /// The SCHEMA.md local argument on `L = x* + [−r, r]`: `L ⊆ X`, `u*+K(L−x*) ⊆ U`, and
-    /// `(1−κ)P − A_cᵀPA_c − βI` passes interval Cholesky (with `β` inflated by the slack).
+    /// Whether the SCHEMA.md local argument holds on `L = x* + [−r, r]` (see `local_method`).
     pub fn local_ok(&self, r: &[f64], kappa: f64) -> bool {
+        self.local_method(r, kappa).is_some()
+    }
+
+    /// The SCHEMA.md local argument on `L = x* + [−r, r]`: `L ⊆ X`, the centre box inside `L`,
+    /// and `MᵀPM ⪯ (1−κ)P` for every `M` in the interval closed-loop Jacobian 𝐌 over `L`, by the
+    /// margin form (`(1−κ)P − A_cᵀPA_c − βI` passes interval Cholesky) or, when that fails, the
+    /// vertex form (`(1−κ)P − A_vᵀPA_v` at every vertex of 𝐌). Both keep a slack so that the
+    /// checker's own rounding also passes. Returns the form that holds.
+    pub fn local_method(&self, r: &[f64], kappa: f64) -> Option<LocalMethod> {
         if r.iter().any(|&v| !(v > 0.0) || !v.is_finite()) {
-            return false;
+            return None;
         }
         let l = self.local_box(r);
         if !l.iter().zip(&self.sys.domain).all(|(a, d)| a.subset_of(d)) {
-            return false;
+            return None;
         }
-        if !self
-            .u_lin(&l)
-            .iter()
-            .zip(&self.sys.input_box)
-            .all(|(a, u)| a.subset_of(u))
-        {
-            return false;
+        if !self.nu.centre.iter().zip(&l).all(|(c, a)| c.subset_of(a)) {
+            return None;
         }
-        let n = self.n();
         let (_, mm) = self.closed_loop_jac(&l);
-        let ac: Vec<Vec<f64>> = mm
-            .iter()
-            .map(|r| r.iter().map(|v| v.mid()).collect())
-            .collect();
-        let rad: IMat = mm
-            .iter()
-            .map(|r| r.iter().map(|v| Interval::point(v.rad())).collect())
-            .collect();
-        if !ac.iter().flatten().all(|v| v.is_finite()) {
-            return false;
+        if !mm.iter().flatten().all(|v| v.is_finite()) {
+            return None;
         }
-        let delta = linalg::frobenius_up(&rad);
         let pi = linalg::to_imat(&self.nu.p);
-        let aci = linalg::to_imat(&ac);
-        let pac = linalg::imat_mul(&pi, &aci);
-        let beta = round::add_up(
-            round::mul_up(round::mul_up(2.0, linalg::frobenius_up(&pac)), delta),
-            round::mul_up(linalg::frobenius_up(&pi), round::mul_up(delta, delta)),
-        );
-        let beta = round::mul_up(beta, 1.0 + slack::NU) + 1e-300;
-        let actpac = linalg::imat_mul(&linalg::imat_transpose(&aci), &pac);
-        let omk = Interval::ONE - kappa;
-        let mut s = vec![vec![Interval::ZERO; n]; n];
-        for i in 0..n {
-            for j in 0..n {
-                s[i][j] = omk * pi[i][j] - actpac[i][j];
-                if i == j {
-                    s[i][j] = s[i][j] - beta;
-                }
+        if margin_form(&pi, &mm, kappa) {
+            return Some(LocalMethod::Margin);
+        }
+        vertex_form(&pi, &mm, kappa).then_some(LocalMethod::Vertices)
+    }
+}
+
+/// The most vertices the vertex form enumerates (the checker's limit).
+pub const MAX_VERTEX_ENTRIES: usize = 12;
+
+/// `(1−κ)P − AᵀPA − σI` passes interval Cholesky, `A` an interval matrix.
+fn contracts(pi: &IMat, a: &IMat, kappa: f64, sigma: f64) -> bool {
+    let n = pi.len();
+    let pa = linalg::imat_mul(pi, a);
+    let apa = linalg::imat_mul(&linalg::imat_transpose(a), &pa);
+    let omk = Interval::ONE - kappa;
+    let mut s = vec![vec![Interval::ZERO; n]; n];
+    for i in 0..n {
+        for j in 0..n {
+            s[i][j] = omk * pi[i][j] - apa[i][j];
+            if i == j {
+                s[i][j] = s[i][j] - sigma;
             }
         }
-        linalg::interval_cholesky(&s).is_some()
     }
+    linalg::interval_cholesky(&s).is_some()
+}
+
+/// The margin form of SCHEMA.md: `A_c = mid(𝐌)`, `δ ≥ ‖rad(𝐌)‖_F`,
+/// `β = 2‖P·A_c‖_F·δ + ‖P‖_F·δ²` (inflated by the slack).
+fn margin_form(pi: &IMat, mm: &IMat, kappa: f64) -> bool {
+    let ac: Vec<Vec<f64>> = mm
+        .iter()
+        .map(|r| r.iter().map(|v| v.mid()).collect())
+        .collect();
+    let rad: IMat = mm
+        .iter()
+        .map(|r| r.iter().map(|v| Interval::point(v.rad())).collect())
+        .collect();
+    if !ac.iter().flatten().all(|v| v.is_finite()) {
+        return false;
+    }
+    let delta = linalg::frobenius_up(&rad);
+    let aci = linalg::to_imat(&ac);
+    let pac = linalg::imat_mul(pi, &aci);
+    let beta = round::add_up(
+        round::mul_up(round::mul_up(2.0, linalg::frobenius_up(&pac)), delta),
+        round::mul_up(linalg::frobenius_up(pi), round::mul_up(delta, delta)),
+    );
+    let beta = round::mul_up(beta, 1.0 + slack::NU) + 1e-300;
+    contracts(pi, &aci, kappa, beta)
+}
+
+/// The vertex form: every vertex `A_v` of 𝐌 (entries of nonzero width at either end) has
+/// `(1−κ)P − A_vᵀPA_v ≻ 0` with a relative slack; `false` beyond `MAX_VERTEX_ENTRIES`.
+fn vertex_form(pi: &IMat, mm: &IMat, kappa: f64) -> bool {
+    let n = pi.len();
+    let varying: Vec<(usize, usize)> = (0..n)
+        .flat_map(|i| (0..n).map(move |j| (i, j)))
+        .filter(|&(i, j)| mm[i][j].lo < mm[i][j].hi)
+        .collect();
+    if varying.len() > MAX_VERTEX_ENTRIES {
+        return false;
+    }
+    let sigma = slack::NU * linalg::frobenius_up(pi) + 1e-300;
+    let mut a: IMat = mm
+        .iter()
+        .map(|r| r.iter().map(|v| Interval::point(v.lo)).collect())
+        .collect();
+    for mask in 0..(1usize << varying.len()) {
+        for (b, &(i, j)) in varying.iter().enumerate() {
+            let v = mm[i][j];
+            a[i][j] = Interval::point(if mask >> b & 1 == 1 { v.hi } else { v.lo });
+        }
+        if !contracts(pi, &a, kappa, sigma) {
+            return false;
+        }
+    }
+    true
 }
 
 /// Condition C1 at level `c1` (SCHEMA.md leaf rules).
@@ -281,52 +334,34 @@ impl Condition for C1Cond<'_> {
         if b.iter().zip(&self.local_inner).all(|(a, l)| a.subset_of(l)) {
             return Verdict::Local;
         }
+        // Inputs are in U on all of E_c1 by the ellipsoidal bound (checked with the level), so
+        // a leaf only needs the contraction.
         let c = centre(b);
-        let u_ok = q
-            .u_lin(b)
-            .iter()
-            .zip(&q.sys.input_box)
-            .all(|(a, u)| a.subset_of(u));
-        if u_ok {
-            let (nat, mv, grad) = q.h1_sup(b, self.kappa);
-            let target = -slack::NU * self.c1;
-            if mv <= target || nat <= target {
-                let method = if mv <= nat {
-                    Method::MeanValue
-                } else {
-                    Method::Ibp
-                };
-                return Verdict::Proved {
-                    witness: None,
-                    method,
-                };
-            }
-            // Proved violation at the centre (all in intervals at the point).
-            let cp = pt(&c);
-            if q.nu_i(&cp).hi <= self.c1 {
-                let h = q.h1_natural(&cp, Interval::ONE - self.kappa);
-                if h.lo > 0.0 {
-                    return Verdict::Refuted {
-                        point: c,
-                        why: "nu(f(x, u*+Ke)) > (1-kappa) nu(x) at this point".into(),
-                    };
-                }
-            }
-            return Verdict::Split(split_by_grad(b, &grad));
-        }
-        let cp = pt(&c);
-        if q.nu_i(&cp).hi <= self.c1
-            && q.u_lin(&cp)
-                .iter()
-                .zip(&q.sys.input_box)
-                .any(|(a, u)| a.lo > u.hi || a.hi < u.lo)
-        {
-            return Verdict::Refuted {
-                point: c,
-                why: "u*+K(x-x*) outside U at this point".into(),
+        let (nat, mv, grad) = q.h1_sup(b, self.kappa);
+        let target = -slack::NU * self.c1;
+        if mv <= target || nat <= target {
+            let method = if mv <= nat {
+                Method::MeanValue
+            } else {
+                Method::Ibp
+            };
+            return Verdict::Proved {
+                witness: None,
+                method,
             };
         }
-        Verdict::Split(None)
+        // Proved violation at the centre (all in intervals at the point).
+        let cp = pt(&c);
+        if q.nu_i(&cp).hi <= self.c1 {
+            let h = q.h1_natural(&cp, Interval::ONE - self.kappa);
+            if h.lo > 0.0 {
+                return Verdict::Refuted {
+                    point: c,
+                    why: "nu(f(x, u*+Ke)) > (1-kappa) nu(x) at this point".into(),
+                };
+            }
+        }
+        Verdict::Split(split_by_grad(b, &grad))
     }
     fn witness_to_json(&self, w: &Vec<f64>) -> Vec<f64> {
         w.clone()
@@ -525,23 +560,52 @@ pub fn region_in_domain(q: &Quad, c: f64) -> Option<Vec<Interval>> {
         .then_some(r)
 }
 
-/// Largest `c` (f64 hint) such that `u*+K e ∈ U` on `E_c`: `min_i ū_i² / (K_i P⁻¹ K_iᵀ)`.
+/// The ellipsoidal input bound of SCHEMA.md at level `c`: for every input `i`,
+/// `[a_i − ρ_i, b_i + ρ_i] ⊆ U_i` with `[a_i, b_i] ⊇ u*_i + K_i(B̂ − x*)` and
+/// `ρ_i ≥ sqrt(c·K_iP⁻¹K_iᵀ)`, so `u* + K(x − x*) ∈ U` on all of `E_c` (Cauchy–Schwarz).
+pub fn input_bound_ok(q: &Quad, c: f64) -> bool {
+    let centre_u = q.fb.bound(&q.nu.centre);
+    q.fb.k
+        .iter()
+        .zip(&centre_u)
+        .zip(&q.sys.input_box)
+        .all(|((row, ab), ub)| {
+            let Some(qi) = linalg::inv_quad_form_up(&q.nu.p, row) else {
+                return false;
+            };
+            // The certifier's slack: ρ is taken a little larger than the checker's.
+            let rho = round::mul_up(round::sqrt_up(round::mul_up(c, qi)), 1.0 + slack::NU);
+            round::sub_down(ab.lo, rho) >= ub.lo && round::add_up(ab.hi, rho) <= ub.hi
+        })
+}
+
+/// The largest level `c` (up to a relative hair) with `input_bound_ok`, `+∞` without inputs.
 pub fn c_input_cap(q: &Quad) -> f64 {
-    let n = q.n();
-    let pm = nalgebra::DMatrix::from_fn(n, n, |i, j| q.nu.p[i][j]);
-    let Some(pinv) = pm.try_inverse() else {
-        return 0.0;
-    };
+    let centre_u = q.fb.bound(&q.nu.centre);
     let mut c = f64::INFINITY;
-    for ((row, &u0), ub) in q.fb.k.iter().zip(&q.sys.u_eq).zip(&q.sys.input_box) {
-        let kv = nalgebra::DVector::from_column_slice(row);
-        let s = (kv.transpose() * &pinv * &kv)[(0, 0)];
-        let ubar = (u0 - ub.lo).min(ub.hi - u0);
-        if s > 0.0 {
-            c = c.min(ubar * ubar / s);
+    for ((row, ab), ub) in q.fb.k.iter().zip(&centre_u).zip(&q.sys.input_box) {
+        let Some(qi) = linalg::inv_quad_form_up(&q.nu.p, row) else {
+            return 0.0;
+        };
+        let room = round::sub_down(ab.lo, ub.lo).min(round::sub_down(ub.hi, ab.hi));
+        if !(room > 0.0) {
+            return 0.0;
+        }
+        if qi > 0.0 {
+            c = c.min(round::div_down(round::mul_down(room, room), qi));
         }
     }
-    c
+    if c.is_infinite() {
+        return c;
+    }
+    let mut c = c * (1.0 - 1e-6);
+    for _ in 0..60 {
+        if input_bound_ok(q, c) {
+            return c;
+        }
+        c *= 1.0 - 1e-6;
+    }
+    0.0
 }
 
 /// The local box of C1: `r_i = sqrt(c_L·(P⁻¹)_ii)` for the largest `c_L` (bisection in log
@@ -952,6 +1016,9 @@ pub fn prove_ellipsoids(
         kappa,
         delta_nu,
         c1_proof: crate::schema::C1Proof {
+            local_method: q
+                .local_method(&r, kappa)
+                .ok_or("the local argument no longer holds on the grown local box")?,
             local_radius: r.clone(),
             partition: c1_partition,
         },
