@@ -12,7 +12,9 @@ use serde::{Deserialize, Serialize};
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "lowercase")]
 pub enum Design {
-    /// LMI synthesis by SDP (log-barrier interior point), maximizing log det of the ellipsoid.
+    /// Every candidate (LMI syntheses and LQR weightings), the one that certifies most is kept.
+    Auto,
+    /// LMI synthesis by SDP (Clarabel) on the linearization, maximizing log det of the ellipsoid.
     Sdp,
     /// Discrete LQR (Riccati iteration), `P` scaled so that `E_1` is the input-feasible level.
     Lqr,
@@ -21,6 +23,7 @@ pub enum Design {
 impl Design {
     pub fn name(&self) -> &'static str {
         match self {
+            Design::Auto => "auto",
             Design::Sdp => "sdp",
             Design::Lqr => "lqr",
         }
@@ -65,12 +68,17 @@ pub struct BaselineSettings {
     pub dense_grid: usize,
     /// Wall-clock limit per branch-and-bound run, seconds (breaks run-to-run identity).
     pub time_limit_s: Option<f64>,
+    /// How many of the best candidates (by the cheap sampled measure) get the full C1/C2 proof.
+    pub full_candidates: usize,
+    /// Search `c1` beyond the local box by branch-and-bound (default: `c1` is the largest level
+    /// whose ellipsoid lies in the local box, so C1 is the matrix argument alone).
+    pub c1_search: bool,
 }
 
 impl Default for BaselineSettings {
     fn default() -> Self {
         BaselineSettings {
-            design: Design::Sdp,
+            design: Design::Auto,
             kappa: 0.005,
             kappa_design: 0.03,
             delta_nu: None,
@@ -86,6 +94,8 @@ impl Default for BaselineSettings {
             witness_grid: 11,
             dense_grid: 201,
             time_limit_s: None,
+            full_candidates: 2,
+            c1_search: false,
         }
     }
 }
@@ -175,6 +185,12 @@ impl BaselineSettings {
             if !(t > 0.0 && t.is_finite()) {
                 return err("time_limit_s", format!("{t} must be positive"));
             }
+        }
+        if !(1..=32).contains(&self.full_candidates) {
+            return err(
+                "full_candidates",
+                format!("{} must lie in 1..=32", self.full_candidates),
+            );
         }
         Ok(())
     }

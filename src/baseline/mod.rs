@@ -7,9 +7,9 @@
 // `!(x > 0.0)` is deliberate throughout: a NaN must fail every test.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
+pub mod design;
 pub mod lmi;
 pub mod lqr;
-pub mod sdp;
 
 pub use crate::settings::{BaselineSettings, Design};
 
@@ -21,7 +21,6 @@ use crate::linalg;
 use crate::quadratic::Quadratic;
 use crate::schema::{BaselineSpec, C1Proof, Partition};
 use crate::system::System;
-use nalgebra::DMatrix;
 use serde::Serialize;
 use std::time::Instant;
 
@@ -58,6 +57,8 @@ pub struct BaselineReport {
     pub seconds_c2: f64,
     pub seconds_grid: f64,
     pub seconds_total: f64,
+    /// The candidate designs and how they compared.
+    pub candidates: Vec<CandidateReport>,
 }
 
 /// The baseline with its proofs.
@@ -69,27 +70,122 @@ pub struct BaselineResult {
     pub report: BaselineReport,
 }
 
-fn rows(m: &DMatrix<f64>) -> Vec<Vec<f64>> {
-    (0..m.nrows())
-        .map(|i| (0..m.ncols()).map(|j| m[(i, j)]).collect())
-        .collect()
+/// One candidate's line of the comparison (informational).
+#[derive(Clone, Debug, Serialize)]
+pub struct CandidateReport {
+    pub name: String,
+    pub status: String,
+    /// The cheap measure: `vol(E_c)/vol(X)` at the sampled (non-formal) grid level `c`.
+    pub sampled_volume_fraction: Option<f64>,
+    /// The full proofs (for the best candidates by the cheap measure): certified `c1`, `c2` and
+    /// `vol(E_c2)/vol(X)`, or why the proof failed.
+    pub c1: Option<f64>,
+    pub c2: Option<f64>,
+    pub certified_volume_fraction: Option<f64>,
+    pub error: Option<String>,
+    pub seconds: f64,
 }
 
-fn ubar(sys: &System) -> Vec<f64> {
-    sys.u_eq
+/// The cheap measure of a candidate: the volume of the ellipsoid at the paper's non-formal grid
+/// level on a coarse grid (about 20 000 points), starting from the local level.
+fn sampled_volume(sys: &System, p: &[Vec<f64>], k: &[Vec<f64>], kappa: f64) -> Option<f64> {
+    let q = quadratic::Quad::new(sys, p, k);
+    if !linalg::is_spd(p) {
+        return None;
+    }
+    let c_dom = quadratic::c_domain_cap(&q);
+    let c_hi = c_dom.min(quadratic::c_input_cap(&q));
+    let (_, c_l) = quadratic::local_radius(&q, kappa, c_hi)?;
+    let pts = ((20_000f64).powf(1.0 / sys.n as f64).floor() as usize).max(3);
+    let c2 = quadratic::grid_c2(&q, c_l, pts, 11).min(c_dom);
+    Some(q.nu.volume_fraction(c2.max(c_l), &sys.domain))
+}
+
+/// Design candidates, rank them by the cheap sampled measure, prove C1 and C2 for the best
+/// `full_candidates`, and keep the one whose certified `E_c2` is largest (ties: the earlier).
+pub fn compute(sys: &System, settings: &BaselineSettings) -> Result<BaselineResult, CliError> {
+    settings.validate(&sys.file)?;
+    let t0 = Instant::now();
+    check_designable(sys)?;
+    let cands = design::candidates(sys, settings);
+    let seconds_design = t0.elapsed().as_secs_f64();
+    let mut reports: Vec<CandidateReport> = cands
         .iter()
-        .zip(&sys.input_box)
-        .map(|(u, b)| (u - b.lo).min(b.hi - u))
-        .collect()
+        .map(|c| {
+            let t = Instant::now();
+            let v = (!c.p.is_empty())
+                .then(|| sampled_volume(sys, &c.p, &c.k, settings.kappa))
+                .flatten();
+            CandidateReport {
+                name: c.name.clone(),
+                status: c.status.clone(),
+                sampled_volume_fraction: v,
+                c1: None,
+                c2: None,
+                certified_volume_fraction: None,
+                error: None,
+                seconds: c.seconds + t.elapsed().as_secs_f64(),
+            }
+        })
+        .collect();
+    let mut order: Vec<usize> = (0..cands.len())
+        .filter(|&i| reports[i].sampled_volume_fraction.is_some())
+        .collect();
+    order.sort_by(|&a, &b| {
+        let (va, vb) = (
+            reports[a].sampled_volume_fraction.unwrap_or(0.0),
+            reports[b].sampled_volume_fraction.unwrap_or(0.0),
+        );
+        vb.total_cmp(&va).then(a.cmp(&b))
+    });
+    let mut best: Option<(usize, BaselineResult, f64)> = None;
+    for &i in order.iter().take(settings.full_candidates) {
+        let c = &cands[i];
+        let t = Instant::now();
+        match prove_for(sys, &c.p, &c.k, settings) {
+            Ok(r) => {
+                let v = r.report.volume_fraction_c2;
+                reports[i].c1 = Some(r.spec.c1);
+                reports[i].c2 = Some(r.spec.c2);
+                reports[i].certified_volume_fraction = Some(v);
+                if best.as_ref().is_none_or(|(j, _, bv)| v > *bv || (v == *bv && i < *j)) {
+                    best = Some((i, r, v));
+                }
+            }
+            Err(e) => reports[i].error = Some(e.to_string()),
+        }
+        reports[i].seconds += t.elapsed().as_secs_f64();
+    }
+    let Some((i, mut r, _)) = best else {
+        let why: Vec<String> = reports
+            .iter()
+            .map(|c| {
+                format!(
+                    "{}: {}",
+                    c.name,
+                    c.error.clone().unwrap_or_else(|| c.status.clone())
+                )
+            })
+            .collect();
+        return Err(CliError::Failed(format!(
+            "{}: no candidate design could be certified ({})",
+            sys.file,
+            why.join("; ")
+        )));
+    };
+    r.spec.design = cands[i].name.clone();
+    r.report.design = cands[i].name.clone();
+    r.report.design_status = cands[i].status.clone();
+    r.report.seconds_design = seconds_design;
+    r.report.seconds_total = t0.elapsed().as_secs_f64();
+    r.report.candidates = reports;
+    Ok(r)
 }
 
-/// `(P, K, status)` of a design (hints).
-pub type DesignHint = (Vec<Vec<f64>>, Vec<Vec<f64>>, String);
-
-/// Design `K`, `P` (hints), with the design status string.
-pub fn design(sys: &System, settings: &BaselineSettings) -> Result<DesignHint, CliError> {
-    let (a, b) = sys.linearization();
-    let ub = ubar(sys);
+/// A system the linear design cannot start from: `u*` on the border of `U` (no feedback keeps
+/// inputs in `U` near `x*`), or an unstabilizable linearization.
+fn check_designable(sys: &System) -> Result<(), CliError> {
+    let ub = design::ubar(sys);
     if let Some(i) = ub.iter().position(|&v| !(v > 0.0)) {
         return Err(CliError::Failed(format!(
             "{}: the equilibrium input u*[{i}] lies on the border of U, so no linear feedback \
@@ -97,80 +193,14 @@ pub fn design(sys: &System, settings: &BaselineSettings) -> Result<DesignHint, C
             sys.file
         )));
     }
+    let (a, b) = sys.linearization();
     if !crate::system::stabilizable(&a, &b) {
         return Err(CliError::Failed(format!(
             "{}: the linearization (A, B) at the equilibrium is not stabilizable",
             sys.file
         )));
     }
-    let (p, k, status) = match settings.design {
-        Design::Sdp => {
-            let rbox: Vec<f64> = sys
-                .x_eq
-                .iter()
-                .zip(&sys.domain)
-                .map(|(x, d)| (x - d.lo).min(d.hi - x))
-                .collect();
-            let d = sdp::design(&a, &b, settings.kappa_design, &ub, &rbox)
-                .map_err(|e| CliError::Failed(format!("{}: {e}", sys.file)))?;
-            let qinv = d.q.clone().cholesky().map(|c| c.inverse()).ok_or_else(|| {
-                CliError::Failed(format!(
-                    "{}: the SDP returned a Q that is not positive definite ({})",
-                    sys.file, d.status
-                ))
-            })?;
-            let k = &d.y * &qinv;
-            (
-                qinv,
-                k,
-                format!("{} in {} iterations", d.status, d.iterations),
-            )
-        }
-        Design::Lqr => {
-            let d = lqr::design(&a, &b, settings.lqr_q, settings.lqr_r, 100_000)
-                .map_err(|e| CliError::Failed(format!("{}: {e}", sys.file)))?;
-            // Scale P so that E_1 is the largest level where u*+Ke stays in U.
-            let pinv = d.p.clone().try_inverse().ok_or_else(|| {
-                CliError::Failed(format!("{}: LQR returned a singular P", sys.file))
-            })?;
-            let mut cu = f64::INFINITY;
-            for (i, &u) in ub.iter().enumerate() {
-                let ki = d.k.row(i);
-                let s = (ki * &pinv * ki.transpose())[(0, 0)];
-                if s > 0.0 {
-                    cu = cu.min(u * u / s);
-                }
-            }
-            let scale = if cu.is_finite() && cu > 0.0 { cu } else { 1.0 };
-            (
-                &d.p / scale,
-                d.k.clone(),
-                format!("Riccati converged in {} iterations", d.iterations),
-            )
-        }
-    };
-    let mut p = rows(&p);
-    linalg::symmetrize(&mut p);
-    let k = rows(&k);
-    if !p.iter().chain(&k).flatten().all(|v| v.is_finite()) {
-        return Err(CliError::Failed(format!(
-            "{}: the design returned non-finite values",
-            sys.file
-        )));
-    }
-    Ok((p, k, status))
-}
-
-/// Design (SDP or LQR) and then the proofs of C1 and C2.
-pub fn compute(sys: &System, settings: &BaselineSettings) -> Result<BaselineResult, CliError> {
-    let t = Instant::now();
-    let (p, k, status) = design(sys, settings)?;
-    let td = t.elapsed().as_secs_f64();
-    let mut r = prove_for(sys, &p, &k, settings)?;
-    r.report.design_status = status;
-    r.report.seconds_design = td;
-    r.report.seconds_total += td;
-    Ok(r)
+    Ok(())
 }
 
 /// Prove C1 and C2 for the given `P`, `K` (deterministic: same inputs, same result).
@@ -189,6 +219,7 @@ pub fn prove_for(
     let nu = Quadratic::at_point(p, &sys.x_eq);
     let vf = |c: f64| nu.volume_fraction(c, &sys.domain);
     let report = BaselineReport {
+        candidates: Vec::new(),
         design: settings.design.name().into(),
         design_status: "given".into(),
         local_radius: f.local_radius.clone(),

@@ -608,6 +608,37 @@ pub fn c_input_cap(q: &Quad) -> f64 {
     0.0
 }
 
+/// The largest level `c` (up to a relative hair) whose padded region `bbox(E_c)` lies inside the
+/// local box `x* + [−r, r]` shrunk as in `C1Cond`, so that C1 is one `local` leaf; 0 if none.
+pub fn local_level(q: &Quad, r: &[f64]) -> f64 {
+    let Some(d) = linalg::pinv_diag_up(&q.nu.p) else {
+        return 0.0;
+    };
+    let mut c = f64::INFINITY;
+    for ((ri, dii), (x, cb)) in r.iter().zip(&d).zip(q.sys.x_eq.iter().zip(&q.nu.centre)) {
+        // Room between the centre box and the shrunk local box, in this dimension.
+        let inner = ri * (1.0 - slack::LOCAL_INNER);
+        let room = (x + inner - cb.hi).min(cb.lo - (x - inner));
+        if !(room > 0.0) {
+            return 0.0;
+        }
+        c = c.min(room * room / dii);
+    }
+    let inner = C1Cond::new(q, 0.0, 0.0, r).local_inner;
+    let mut c = c * (1.0 - 1e-6);
+    for _ in 0..60 {
+        let fits = q
+            .nu
+            .bbox(c, slack::REGION_PAD)
+            .is_some_and(|b| b.iter().zip(&inner).all(|(a, l)| a.subset_of(l)));
+        if fits {
+            return c;
+        }
+        c *= 1.0 - 1e-6;
+    }
+    0.0
+}
+
 /// The local box of C1: `r_i = sqrt(c_L·(P⁻¹)_ii)` for the largest `c_L` (bisection in log
 /// scale, 40 steps) that passes `local_ok`. Returns `(r, c_L)` or `None`.
 pub fn local_radius(q: &Quad, kappa: f64, c_hi: f64) -> Option<(Vec<f64>, f64)> {
@@ -933,18 +964,27 @@ pub fn prove_ellipsoids(
         .grid_points
         .unwrap_or_else(|| default_grid_points(n));
 
-    // C1: from the sampled hint (or the start level) down.
+    // C1: the largest level whose ellipsoid lies in the local box (one `local` leaf: the matrix
+    // argument covers all of E_c1), or with `c1_search` from the sampled hint (or the start
+    // level) down, proving the part outside the local box by branch-and-bound.
     let t = std::time::Instant::now();
-    let c1_hint = start.is_none().then(|| sampled_c1(&q, kappa, c_hi, gp));
+    let c_loc = local_level(&q, &r).min(c_hi);
+    if !(c_loc > 0.0) {
+        return Err(format!(
+            "no ellipsoid fits in the local box x* ± {r:?} (local level {c_l:.3e})"
+        ));
+    }
+    let c1_hint = (start.is_none() && settings.c1_search).then(|| sampled_c1(&q, kappa, c_hi, gp));
     let d1 = settings.max_depth_c1.unwrap_or(10 * n).min(200);
     let b1 = settings.budget(d1);
     let mut c1_attempts = Vec::new();
     let c1_hi = match start {
         Some((c1, _)) => c1.min(c_hi),
-        None => c1_hint.unwrap_or(c_hi) * (1.0 - settings.c1_backoff),
+        None if settings.c1_search => c1_hint.unwrap_or(c_hi) * (1.0 - settings.c1_backoff),
+        None => c_loc,
     };
     let found = level_search(
-        c_l,
+        c_loc.min(c1_hi),
         c1_hi,
         settings.level_backoff,
         |c| run_c1(&q, c, kappa, &r, &b1).map(|(_, o)| o),
