@@ -240,6 +240,19 @@ pub struct CertifySettings {
     pub time_limit_s: Option<f64>,
     /// Searches per level (each failing pass shrinks the level and searches again).
     pub passes: usize,
+    /// Condition C5: grow the certified set by backward reachability (`false`: D alone).
+    pub extension: bool,
+    /// Splits per dimension of the extension's base grid (default by dimension: 6 in 2-D, 5 in
+    /// 3-D, 4 in 4-D, 3 above).
+    pub extension_base: Option<usize>,
+    /// Further splits per dimension inside a base cell at the frontier (default 4).
+    pub extension_refine: usize,
+    /// Layer limit (each layer is one step of the controller towards D).
+    pub extension_layers: usize,
+    /// Witness candidates fully bounded per box.
+    pub extension_tries: usize,
+    /// Wall-clock limit of the extension in seconds (breaks run-to-run identity when hit).
+    pub extension_time_limit_s: Option<f64>,
 }
 
 impl Default for CertifySettings {
@@ -260,6 +273,12 @@ impl Default for CertifySettings {
             seed: 0,
             time_limit_s: None,
             passes: 3,
+            extension: true,
+            extension_base: None,
+            extension_refine: 4,
+            extension_layers: 2000,
+            extension_tries: 4,
+            extension_time_limit_s: None,
         }
     }
 }
@@ -295,6 +314,26 @@ impl CertifySettings {
         }
         if self.tries == 0 {
             return field("tries", "must be at least 1");
+        }
+        if self.extension_base.is_some_and(|b| b == 0 || b > 12) {
+            return field("extension_base", "must be in 1..=12");
+        }
+        if self.extension_refine > 16 {
+            return field("extension_refine", "must be in 0..=16");
+        }
+        if self.extension_layers == 0 || self.extension_layers > 1_000_000 {
+            return field("extension_layers", "must be in 1..=1000000");
+        }
+        if self.extension_tries == 0 {
+            return field("extension_tries", "must be at least 1");
+        }
+        if let Some(t) = self.extension_time_limit_s {
+            if !(t.is_finite() && t > 0.0) {
+                return field(
+                    "extension_time_limit_s",
+                    "must be a positive number of seconds",
+                );
+            }
         }
         if self.passes == 0 || self.passes > 10 {
             return field("passes", "must be in 1..=10");

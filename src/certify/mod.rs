@@ -7,6 +7,7 @@
 //! byte-identical for any thread count).
 
 pub mod certificate;
+pub mod extension;
 pub mod levels;
 pub mod lp;
 pub mod net;
@@ -22,7 +23,7 @@ use crate::error::{CliError, InputError};
 use crate::interval::{round, volume_down, Interval};
 use crate::quadratic::Quadratic;
 use crate::schema::{
-    Certificate, Conditions, FixedPoint, ModelFile, Partition, Summary, Theorem,
+    Certificate, Conditions, FixedPoint, LeafKind, ModelFile, Partition, Summary, Theorem,
     CERT_SCHEMA_VERSION,
 };
 use crate::settings::BaselineSettings;
@@ -379,6 +380,54 @@ impl<'a> Problem<'a> {
         result
     }
 
+    /// C5: the backward-reachable extension of `D = {ω ≤ ω2} ∪ E_c2` (none when switched off).
+    fn c5(&mut self, c2: f64, omega2: f64) -> Option<extension::ExtensionResult> {
+        let s = &self.settings;
+        if !s.extension {
+            return None;
+        }
+        let t = Instant::now();
+        let n = self.sys.n;
+        let base = s.extension_base.unwrap_or(match n {
+            1 => 10,
+            2 => 6,
+            3 => 5,
+            4 => 4,
+            _ => 3,
+        });
+        let prob = extension::ExtensionProblem {
+            sys: &self.sys,
+            nu: &self.nu,
+            net: &self.net,
+            c2,
+            omega2,
+            candidates: crate::grid::input_grid(&self.sys.input_box, s.u_grid),
+            base,
+            refine: s.extension_refine,
+            max_layers: s.extension_layers,
+            tries: s.extension_tries,
+            time_limit: s.extension_time_limit_s.map(std::time::Duration::from_secs_f64),
+        };
+        let pb = (!self.quiet).then(|| {
+            let pb = indicatif::ProgressBar::new_spinner();
+            pb.set_style(
+                indicatif::ProgressStyle::with_template("{spinner} {msg} {elapsed}")
+                    .expect("template"),
+            );
+            pb.set_message("C5 layer 0 (the parts of X in D)");
+            pb
+        });
+        let r = prob.run(pb.as_ref());
+        if let Some(pb) = pb {
+            pb.finish_and_clear();
+        }
+        let dt = t.elapsed().as_secs_f64();
+        self.timings.push(("c5".to_string(), dt));
+        self.rates
+            .push(("c5".to_string(), r.leaves as f64 / dt.max(1e-9)));
+        Some(r)
+    }
+
     /// The certificate: C4's leaves marked `d` where they lie in `D`, the volume bound, the
     /// summaries, the theorem.
     fn assemble(
@@ -387,6 +436,7 @@ impl<'a> Problem<'a> {
         ell: EllipsoidProof,
         c3: C3Result,
         c4: C4Result,
+        c5: Option<extension::ExtensionResult>,
     ) -> CertifyOutcome {
         let (c1, c2) = (ell.c1, ell.c2);
         let (omega1, omega2) = (c4.omega1, c4.omega2);
@@ -418,14 +468,32 @@ impl<'a> Problem<'a> {
         let e_vol = nu.volume_lower(c2);
         let frac_leaves = round::div_down(vol_d, vol_x_up);
         let frac_ellipsoid = round::div_down(round::add_down(e_vol, vol_d_out), vol_x_up);
-        let certified_fraction = slack::volume_claim(frac_leaves.max(frac_ellipsoid));
+        let omega_fraction = slack::volume_claim(frac_leaves.max(frac_ellipsoid));
+        // With C5: the in_d and reach leaves, or E_c2 plus those of them outside it.
+        let c5_fraction = c5.as_ref().map_or(0.0, |r| {
+            round::div_down(r.volume, vol_x_up).max(round::div_down(
+                round::add_down(e_vol, r.volume_outside_ellipsoid),
+                vol_x_up,
+            ))
+        });
+        let certified_fraction = omega_fraction.max(slack::volume_claim(c5_fraction));
 
-        // Estimates (not claims).
+        // Estimates (not claims): sampled points in D, or in a C5 leaf of D⁺.
+        let c5_index = c5
+            .as_ref()
+            .and_then(|r| crate::partition::PartitionIndex::of(&r.partition).ok());
         let in_d = self
             .pts
             .iter()
             .zip(&self.omegas)
-            .filter(|(x, w)| **w <= omega2 || nu.eval(x) <= c2)
+            .filter(|(x, w)| {
+                **w <= omega2
+                    || nu.eval(x) <= c2
+                    || c5_index.as_ref().is_some_and(|idx| {
+                        idx.find(x, |l| matches!(l.t, LeafKind::InD | LeafKind::Reach))
+                            .is_some()
+                    })
+            })
             .count();
         let estimated = in_d as f64 / self.pts.len() as f64;
         let ellipsoid = nu.volume_fraction(c2, &self.sys.domain);
@@ -448,6 +516,12 @@ impl<'a> Problem<'a> {
             "c4".to_string(),
             condition_summary(&part4, c4.target, omega2),
         );
+        if let Some(r) = &c5 {
+            conds.insert(
+                "c5".to_string(),
+                condition_summary(&r.partition, r.layers as f64, r.layers as f64),
+            );
+        }
         let cert = Certificate {
             format: "dosverify-certificate".into(),
             schema_version: CERT_SCHEMA_VERSION,
@@ -472,14 +546,14 @@ impl<'a> Problem<'a> {
                 delta_omega: self.settings.delta_omega,
                 centre: self.nu.centre.iter().map(|c| [c.lo, c.hi]).collect(),
                 fixed_point: FixedPoint::Exact,
-                extension_layers: 0,
+                extension_layers: c5.as_ref().map_or(0, |r| r.layers),
             },
             conditions: Conditions {
                 c1: ell.c1_proof,
                 c2: ell.c2_proof,
                 c3: part3,
                 c4: part4,
-                c5: None,
+                c5: c5.as_ref().map(|r| r.partition.clone()),
             },
             unproved: unproved.clone(),
             summary: Summary {
@@ -487,12 +561,12 @@ impl<'a> Problem<'a> {
                 omega2,
                 c1,
                 c2,
-                omega_volume_fraction: certified_fraction,
+                omega_volume_fraction: omega_fraction,
                 certified_volume_fraction: certified_fraction,
                 estimated_volume_fraction: estimated,
                 ellipsoid_volume_fraction: ellipsoid,
                 conditions: conds,
-                extension: None,
+                extension: c5.map(|r| r.summary),
             },
         };
         CertifyOutcome {
@@ -529,7 +603,8 @@ pub fn certify_with(
     let ell = pr.c1_c2(baseline, ellipsoids)?; // C1, C2: the ellipsoids E_c1 ⊆ E_c2
     let c3 = pr.c3(ell.c2); // C3: ω ≤ ω1 ⇒ ν ≤ c2
     let c4 = pr.c4(ell.c2, &c3); // C4: ω decreases on the band ω1 ≤ ω ≤ ω2
-    let mut out = pr.assemble(baseline, ell, c3, c4);
+    let c5 = pr.c5(ell.c2, c4.omega2); // C5: D⁺ = D ∪ layers reaching D
+    let mut out = pr.assemble(baseline, ell, c3, c4, c5);
     out.timings
         .push(("total".to_string(), t_all.elapsed().as_secs_f64()));
     Ok(out)

@@ -197,6 +197,33 @@ impl StateNet {
         Interval::new(ibp.out.lo.max(lo), ibp.out.hi.min(up))
     }
 
+    /// `sup_B ω ≤ level`, shown by IBP alone when it suffices, else by CROWN's upper bound
+    /// (cheaper than `bounds` when only one side matters).
+    pub fn upper_at_most(&self, b: &[Interval], level: impl Fn(f64) -> bool) -> bool {
+        let ibp = self.ibp(b);
+        if level(ibp.out.hi) {
+            return true;
+        }
+        if self.layers.len() == 1 {
+            return false;
+        }
+        let (coef, cst) = self.crown_linear(&ibp.pre, 1.0);
+        level(ibp.out.hi.min(linear_sup(&coef, cst, b)))
+    }
+
+    /// `inf_B ω` passes `test`, by IBP alone when it suffices, else by CROWN's lower bound.
+    pub fn lower_passes(&self, b: &[Interval], test: impl Fn(f64) -> bool) -> bool {
+        let ibp = self.ibp(b);
+        if test(ibp.out.lo) {
+            return true;
+        }
+        if self.layers.len() == 1 {
+            return false;
+        }
+        let (coef, cst) = self.crown_linear(&ibp.pre, -1.0);
+        test(ibp.out.lo.max(-linear_sup(&coef, cst, b)))
+    }
+
     /// Interval enclosure of the (Clarke) gradient of `ω` over `b`, given IBP pre-activations
     /// (ReLU derivative 0, 1 or [0, 1]).
     pub fn gradient(&self, ibp: &Ibp) -> Vec<Interval> {

@@ -1,0 +1,780 @@
+//! Condition C5, the backward-reachable extension of the certified set `D` (DESIGN.md): layers of
+//! boxes, each with one witness input that maps the whole box into `X` and into `D` or into boxes
+//! of lower layers, so `D⁺ = D ∪ layers` is steered into `D` in at most `layers` steps.
+//! Guarantees: a box joins layer `k` only when the SCHEMA.md rule of a `reach` leaf holds in
+//! outward-rounded interval arithmetic, with the slack of `slack.rs`, against the set as it was
+//! after layer `k − 1` (layers are computed synchronously, boxes in a fixed order: the result is
+//! identical for any thread count); `in_d` leaves are proved inside `D`. The learned `ω` only
+//! ranks the witness candidates (the paper's greedy controller), it proves nothing by itself.
+//!
+//! Layout: `X` is cut into a uniform base grid of cells by midpoint bisection (the top of the C5
+//! tree); each cell holds its own small bisection tree, refined only where boxes join. A layer
+//! only revisits the frontier: cells whose one-step image hull `f(cell, U)` meets a cell that
+//! changed in the previous layer.
+
+use super::net::StateNet;
+use super::slack;
+use crate::bnb::split_point;
+use crate::interval::{volume_down, Interval};
+use crate::quadratic::Quadratic;
+use crate::schema::{ExtensionSummary, Leaf, LeafKind, Node, Partition};
+use crate::system::System;
+use rayon::prelude::*;
+use std::time::{Duration, Instant};
+
+static JOINS: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+static REACHES: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+
+/// What the extension needs from the rest of the certificate.
+pub struct ExtensionProblem<'a> {
+    pub sys: &'a System,
+    pub nu: &'a Quadratic,
+    pub net: &'a StateNet,
+    /// `D = {ν ≤ c2} ∪ {ω ≤ ω2}`.
+    pub c2: f64,
+    pub omega2: f64,
+    /// Witness candidates (a grid of `U`; the single empty input without inputs).
+    pub candidates: Vec<Vec<f64>>,
+    /// Splits per dimension of the base grid, further splits per dimension inside a cell.
+    pub base: usize,
+    pub refine: usize,
+    pub max_layers: usize,
+    pub tries: usize,
+    pub time_limit: Option<Duration>,
+}
+
+/// A leaf of a cell's tree.
+#[derive(Clone, Debug, PartialEq)]
+struct CLeaf {
+    kind: LeafKind,
+    /// The layer of a `reach` leaf (0 for `in_d`).
+    layer: u32,
+    u: Option<Vec<f64>>,
+}
+
+impl CLeaf {
+    fn none() -> CLeaf {
+        CLeaf {
+            kind: LeafKind::None,
+            layer: 0,
+            u: None,
+        }
+    }
+    fn in_d() -> CLeaf {
+        CLeaf {
+            kind: LeafKind::InD,
+            layer: 0,
+            u: None,
+        }
+    }
+    /// Certified for a box of layer `k`: in `D`, or in a strictly lower layer.
+    fn serves(&self, k: u32) -> bool {
+        match self.kind {
+            LeafKind::InD => true,
+            LeafKind::Reach => self.layer < k,
+            _ => false,
+        }
+    }
+}
+
+/// A node of a cell's tree (an arena; the root is node 0).
+#[derive(Clone, Debug, PartialEq)]
+enum CNode {
+    Split { dim: usize, lo: usize, hi: usize },
+    Leaf(CLeaf),
+}
+
+/// A small tree built by a search, grafted into a cell when it gained something.
+enum Sub {
+    Leaf(CLeaf),
+    Split(usize, Box<Sub>, Box<Sub>),
+}
+
+impl Sub {
+    fn is_none(&self) -> bool {
+        matches!(self, Sub::Leaf(l) if l.kind == LeafKind::None)
+    }
+    fn gained(&self) -> bool {
+        match self {
+            Sub::Leaf(l) => l.kind != LeafKind::None,
+            Sub::Split(_, a, b) => a.gained() || b.gained(),
+        }
+    }
+}
+
+/// The result: the partition of `X` and its facts.
+pub struct ExtensionResult {
+    pub partition: Partition,
+    pub layers: u32,
+    pub summary: ExtensionSummary,
+    /// `Σ vol` of `in_d` and `reach` leaves, and of those with `ν_lo > c2` (downward rounded).
+    pub volume: f64,
+    pub volume_outside_ellipsoid: f64,
+    pub leaves: u64,
+    pub seconds: f64,
+}
+
+/// Breakpoints of `levels` midpoint bisections of `[lo, hi]` (by the SCHEMA.md rule).
+fn breakpoints(lo: f64, hi: f64, levels: usize) -> Vec<f64> {
+    fn rec(lo: f64, hi: f64, levels: usize, out: &mut Vec<f64>) {
+        if levels == 0 {
+            out.push(hi);
+            return;
+        }
+        let m = 0.5 * (lo + hi);
+        rec(lo, m, levels - 1, out);
+        rec(m, hi, levels - 1, out);
+    }
+    let mut out = vec![lo];
+    rec(lo, hi, levels, &mut out);
+    out
+}
+
+fn meets(a: &[Interval], b: &[Interval]) -> bool {
+    a.iter().zip(b).all(|(x, y)| x.lo <= y.hi && y.lo <= x.hi)
+}
+
+fn inside(a: &[Interval], b: &[Interval]) -> bool {
+    a.iter().zip(b).all(|(x, y)| x.subset_of(y))
+}
+
+fn halves(b: &[Interval], d: usize) -> Option<(Vec<Interval>, Vec<Interval>)> {
+    let m = split_point(b[d].lo, b[d].hi)?;
+    let mut lo = b.to_vec();
+    let mut hi = b.to_vec();
+    lo[d].hi = m;
+    hi[d].lo = m;
+    Some((lo, hi))
+}
+
+impl<'a> ExtensionProblem<'a> {
+    fn n(&self) -> usize {
+        self.sys.n
+    }
+
+    /// The box lies in `D`: `ν_hi ≤ c2` or `ω_hi ≤ ω2` (with the level slack).
+    fn in_d(&self, b: &[Interval]) -> bool {
+        slack::at_most(self.nu.bound(b).hi, self.c2)
+            || self
+                .net
+                .upper_at_most(b, |w| slack::at_most(w, self.omega2))
+    }
+
+    /// The box lies outside `D` for sure (`ν_lo > c2` and `ω_lo > ω2`).
+    fn outside_d(&self, b: &[Interval]) -> bool {
+        slack::above(self.nu.bound(b).lo, self.c2)
+            && self
+                .net
+                .lower_passes(b, |w| slack::above(w, self.omega2))
+    }
+
+    /// Sound enclosure of `f(B, u)`: the natural extension intersected with the mean-value form.
+    fn image(&self, b: &[Interval], u: &[f64]) -> Vec<Interval> {
+        let n = self.n();
+        let ui: Vec<Interval> = u.iter().map(|&v| Interval::point(v)).collect();
+        let (fx, jx, _) = self.sys.jacobian_interval(b, &ui);
+        let c: Vec<Interval> = b.iter().map(|x| Interval::point(x.mid())).collect();
+        let mut fc = vec![Interval::ZERO; n];
+        self.sys.step_interval(&c, &ui, &mut fc);
+        (0..n)
+            .map(|i| {
+                let mut mv = fc[i];
+                for j in 0..n {
+                    mv = mv + jx[i * n + j] * (b[j] - c[j]);
+                }
+                fx[i].intersect(&mv).unwrap_or(fx[i])
+            })
+            .collect()
+    }
+
+    /// Split dimension: the widest relative to `X` (first on ties).
+    fn split_dim(&self, b: &[Interval]) -> Option<usize> {
+        let mut best: Option<(usize, f64)> = None;
+        for (j, (x, d)) in b.iter().zip(&self.sys.domain).enumerate() {
+            if split_point(x.lo, x.hi).is_none() {
+                continue;
+            }
+            let w = (x.hi - x.lo) / (d.hi - d.lo);
+            if best.is_none_or(|(_, bw)| w > bw) {
+                best = Some((j, w));
+            }
+        }
+        best.map(|(j, _)| j)
+    }
+}
+
+/// The frozen set after a layer: the base grid and every cell's tree.
+struct Grid {
+    n: usize,
+    per_dim: usize,
+    breaks: Vec<Vec<f64>>,
+    cells: Vec<Vec<CNode>>,
+}
+
+impl Grid {
+    fn cell_box(&self, idx: usize) -> Vec<Interval> {
+        let mut r = idx;
+        (0..self.n)
+            .map(|j| {
+                let i = r % self.per_dim;
+                r /= self.per_dim;
+                Interval::new(self.breaks[j][i], self.breaks[j][i + 1])
+            })
+            .collect()
+    }
+
+    /// Index range (inclusive) of the cells whose closed boxes meet `[lo, hi]` along `j`.
+    fn range(&self, j: usize, y: Interval) -> Option<(usize, usize)> {
+        let br = &self.breaks[j];
+        let k = self.per_dim;
+        if y.hi < br[0] || y.lo > br[k] {
+            return None;
+        }
+        // First cell whose upper end reaches y.lo, last cell whose lower end is below y.hi.
+        let first = br[1..].partition_point(|&h| h < y.lo).min(k - 1);
+        let last = br[..k].partition_point(|&l| l <= y.hi).saturating_sub(1);
+        (first <= last).then_some((first, last))
+    }
+
+    /// The cells whose closed boxes meet `y`, in index order.
+    fn cells_meeting(&self, y: &[Interval]) -> Vec<usize> {
+        let mut ranges = Vec::with_capacity(self.n);
+        for (j, v) in y.iter().enumerate() {
+            match self.range(j, *v) {
+                Some(r) => ranges.push(r),
+                None => return Vec::new(),
+            }
+        }
+        let mut out = Vec::new();
+        let mut cur: Vec<usize> = ranges.iter().map(|r| r.0).collect();
+        loop {
+            let mut idx = 0;
+            let mut stride = 1;
+            for c in &cur {
+                idx += c * stride;
+                stride *= self.per_dim;
+            }
+            out.push(idx);
+            let mut j = 0;
+            loop {
+                if j == self.n {
+                    return out;
+                }
+                if cur[j] < ranges[j].1 {
+                    cur[j] += 1;
+                    break;
+                }
+                cur[j] = ranges[j].0;
+                j += 1;
+            }
+        }
+    }
+
+    /// Call `visit(leaf, box)` for every leaf of cell `c` whose closed box meets `y`; stops early
+    /// when `visit` returns false (and then returns false).
+    fn leaves_meeting(
+        &self,
+        c: usize,
+        y: &[Interval],
+        mut visit: impl FnMut(&CLeaf, &[Interval]) -> bool,
+    ) -> bool {
+        let nodes = &self.cells[c];
+        let mut stack = vec![(0usize, self.cell_box(c))];
+        while let Some((i, b)) = stack.pop() {
+            match &nodes[i] {
+                CNode::Leaf(l) => {
+                    if !visit(l, &b) {
+                        return false;
+                    }
+                }
+                CNode::Split { dim, lo, hi } => {
+                    let (bl, bh) = halves(&b, *dim).expect("the tree was built by valid splits");
+                    if meets(&bh, y) {
+                        stack.push((*hi, bh));
+                    }
+                    if meets(&bl, y) {
+                        stack.push((*lo, bl));
+                    }
+                }
+            }
+        }
+        true
+    }
+
+    /// The leaf containing the point `x` (the first found), if any.
+    fn leaf_at(&self, x: &[f64]) -> Option<&CLeaf> {
+        let y: Vec<Interval> = x.iter().map(|&v| Interval::point(v)).collect();
+        let c = *self.cells_meeting(&y).first()?;
+        let nodes = &self.cells[c];
+        let mut i = 0;
+        let mut b = self.cell_box(c);
+        loop {
+            match &nodes[i] {
+                CNode::Leaf(l) => return Some(l),
+                CNode::Split { dim, lo, hi } => {
+                    let (bl, bh) = halves(&b, *dim)?;
+                    if x[*dim] <= bl[*dim].hi {
+                        i = *lo;
+                        b = bl;
+                    } else {
+                        i = *hi;
+                        b = bh;
+                    }
+                }
+            }
+        }
+    }
+
+    fn has_none(&self, c: usize) -> bool {
+        self.cells[c]
+            .iter()
+            .any(|n| matches!(n, CNode::Leaf(l) if l.kind == LeafKind::None))
+    }
+}
+
+/// Graft a search result into a cell's arena at node `at`.
+fn graft(nodes: &mut Vec<CNode>, at: usize, sub: Sub) {
+    match sub {
+        Sub::Leaf(l) => nodes[at] = CNode::Leaf(l),
+        Sub::Split(dim, a, b) => {
+            let lo = nodes.len();
+            nodes.push(CNode::Leaf(CLeaf::none()));
+            let hi = nodes.len();
+            nodes.push(CNode::Leaf(CLeaf::none()));
+            nodes[at] = CNode::Split { dim, lo, hi };
+            graft(nodes, lo, *a);
+            graft(nodes, hi, *b);
+        }
+    }
+}
+
+impl<'a> ExtensionProblem<'a> {
+    /// Layer 0: which parts of a cell lie in `D` (bisected where the cell straddles `D`'s
+    /// boundary, down to the refinement depth).
+    fn classify(&self, b: &[Interval], depth: usize, max: usize) -> Sub {
+        if self.in_d(b) {
+            return Sub::Leaf(CLeaf::in_d());
+        }
+        if depth >= max || self.outside_d(b) {
+            return Sub::Leaf(CLeaf::none());
+        }
+        let Some(d) = self.split_dim(b) else {
+            return Sub::Leaf(CLeaf::none());
+        };
+        let (l, h) = halves(b, d).expect("split_dim checked");
+        let sl = self.classify(&l, depth + 1, max);
+        let sh = self.classify(&h, depth + 1, max);
+        if sl.is_none() && sh.is_none() {
+            Sub::Leaf(CLeaf::none())
+        } else {
+            Sub::Split(d, Box::new(sl), Box::new(sh))
+        }
+    }
+
+    /// Whether the point `y` is certified for layer `k` (a hint for ranking: f64 evaluation;
+    /// the cheap tests first, the network last).
+    fn point_served(&self, grid: &Grid, y: &[f64], k: u32) -> bool {
+        if !self.sys.in_domain(y) {
+            return false;
+        }
+        self.nu.eval(y) <= self.c2
+            || grid.leaf_at(y).is_some_and(|l| l.serves(k))
+            || self.net.eval(y) <= self.omega2
+    }
+
+    /// Candidate witnesses for box `b`, best first: only those whose image of the centre is
+    /// certified (an image containing an uncertified point cannot pass), by the greedy rule
+    /// (least `ω` there); `None` when no candidate maps the centre or a corner into the
+    /// certified set (the box is not worth splitting either).
+    fn ranked(&self, grid: &Grid, b: &[Interval], k: u32) -> Option<Vec<usize>> {
+        let n = self.n();
+        let c: Vec<f64> = b.iter().map(|x| x.mid()).collect();
+        let mut y = vec![0.0; n];
+        let mut scored: Vec<(bool, f64, usize)> = Vec::with_capacity(self.candidates.len());
+        for (i, u) in self.candidates.iter().enumerate() {
+            self.sys.step(&c, u, &mut y);
+            if self.point_served(grid, &y, k) {
+                scored.push((false, self.net.eval(&y), i));
+            }
+        }
+        let any_centre = scored.iter().any(|s| !s.0);
+        if !any_centre {
+            // A corner that reaches the set keeps the box worth splitting.
+            let corners = 1usize << n.min(6);
+            let mut x = vec![0.0; n];
+            let reach = (0..corners).any(|mask| {
+                for j in 0..n {
+                    x[j] = if mask >> j & 1 == 1 { b[j].hi } else { b[j].lo };
+                }
+                self.candidates.iter().any(|u| {
+                    self.sys.step(&x, u, &mut y);
+                    self.point_served(grid, &y, k)
+                })
+            });
+            if !reach {
+                return None;
+            }
+        }
+        scored.retain(|s| !s.0);
+        scored.sort_by(|a, b| a.1.total_cmp(&b.1).then(a.2.cmp(&b.2)));
+        Some(scored.into_iter().map(|s| s.2).collect())
+    }
+
+    /// The `reach` rule of SCHEMA.md for box `b`, witness `u`, layer `k` against `grid`.
+    fn reaches(&self, grid: &Grid, b: &[Interval], u: &[f64], k: u32) -> bool {
+        REACHES.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        let y = self.image(b, u);
+        if !inside(&y, &self.sys.domain) {
+            return false;
+        }
+        grid.cells_meeting(&y).into_iter().all(|c| {
+            grid.leaves_meeting(c, &y, |leaf, lb| {
+                if leaf.serves(k) {
+                    return true;
+                }
+                let piece: Vec<Interval> = y
+                    .iter()
+                    .zip(lb)
+                    .map(|(a, l)| a.intersect(l).unwrap_or(*a))
+                    .collect();
+                self.in_d(&piece)
+            })
+        })
+    }
+
+    /// Try to make box `b` (at `depth` splits inside its cell) join layer `k`, bisecting down to
+    /// `max` where the whole box cannot.
+    fn join(&self, grid: &Grid, b: &[Interval], depth: usize, max: usize, k: u32) -> Sub {
+        JOINS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        let Some(order) = self.ranked(grid, b, k) else {
+            return Sub::Leaf(CLeaf::none());
+        };
+        for &i in order.iter().take(self.tries) {
+            let u = &self.candidates[i];
+            if self.reaches(grid, b, u, k) {
+                return Sub::Leaf(CLeaf {
+                    kind: LeafKind::Reach,
+                    layer: k,
+                    u: (!u.is_empty()).then(|| u.clone()),
+                });
+            }
+        }
+        if depth >= max {
+            return Sub::Leaf(CLeaf::none());
+        }
+        let Some(d) = self.split_dim(b) else {
+            return Sub::Leaf(CLeaf::none());
+        };
+        let (l, h) = halves(b, d).expect("split_dim checked");
+        let sl = self.join(grid, &l, depth + 1, max, k);
+        let sh = self.join(grid, &h, depth + 1, max, k);
+        if sl.is_none() && sh.is_none() {
+            Sub::Leaf(CLeaf::none())
+        } else {
+            Sub::Split(d, Box::new(sl), Box::new(sh))
+        }
+    }
+
+    /// Whether some input could map a point of `b` into a cell that changed in the last layer
+    /// (the image hull `f(b, U)` meets it): otherwise `b` failed before against the same set.
+    fn may_gain(&self, grid: &Grid, b: &[Interval], changed: &[bool]) -> bool {
+        let mut y = vec![Interval::ZERO; self.n()];
+        self.sys.step_interval(b, &self.sys.input_box, &mut y);
+        !y.iter().all(|v| v.is_finite()) || grid.cells_meeting(&y).iter().any(|&c| changed[c])
+    }
+
+    /// Every `none` leaf of cell `c` that may gain tries to join layer `k`; the new tree if
+    /// anything joined.
+    fn grow_cell(
+        &self,
+        grid: &Grid,
+        c: usize,
+        max: usize,
+        k: u32,
+        changed: &[bool],
+    ) -> Option<Vec<CNode>> {
+        let mut nodes = grid.cells[c].clone();
+        let mut stack = vec![(0usize, grid.cell_box(c), 0usize)];
+        let mut todo = Vec::new();
+        while let Some((i, b, depth)) = stack.pop() {
+            match &nodes[i] {
+                CNode::Leaf(l) if l.kind == LeafKind::None => todo.push((i, b, depth)),
+                CNode::Leaf(_) => {}
+                CNode::Split { dim, lo, hi } => {
+                    let (bl, bh) = halves(&b, *dim).expect("valid split");
+                    stack.push((*hi, bh, depth + 1));
+                    stack.push((*lo, bl, depth + 1));
+                }
+            }
+        }
+        let mut gained = false;
+        for (i, b, depth) in todo {
+            if !self.may_gain(grid, &b, changed) {
+                continue;
+            }
+            let sub = self.join(grid, &b, depth, max, k);
+            if sub.gained() {
+                gained = true;
+                graft(&mut nodes, i, sub);
+            }
+        }
+        gained.then_some(nodes)
+    }
+
+    /// Run the extension: layer 0 (`in_d`), then layers until nothing joins or a limit is hit.
+    pub fn run(&self, progress: Option<&indicatif::ProgressBar>) -> ExtensionResult {
+        let t0 = Instant::now();
+        let n = self.n();
+        let per_dim = 1usize << self.base;
+        let max = self.refine * n;
+        let breaks: Vec<Vec<f64>> = self
+            .sys
+            .domain
+            .iter()
+            .map(|d| breakpoints(d.lo, d.hi, self.base))
+            .collect();
+        let total = per_dim.pow(n as u32);
+        let mut grid = Grid {
+            n,
+            per_dim,
+            breaks,
+            cells: vec![vec![CNode::Leaf(CLeaf::none())]; total],
+        };
+        // Layer 0.
+        let classified: Vec<Vec<CNode>> = (0..total)
+            .into_par_iter()
+            .map(|c| {
+                let mut nodes = vec![CNode::Leaf(CLeaf::none())];
+                graft(&mut nodes, 0, self.classify(&grid.cell_box(c), 0, max));
+                nodes
+            })
+            .collect();
+        grid.cells = classified;
+        let t_layer0 = t0.elapsed().as_secs_f64();
+        let mut changed: Vec<bool> = (0..total)
+            .map(|c| {
+                grid.cells[c]
+                    .iter()
+                    .any(|n| matches!(n, CNode::Leaf(l) if l.kind == LeafKind::InD))
+            })
+            .collect();
+        // Which cells' one-step images (over all of U) can meet each cell.
+        let hull_of = |c: usize| -> Vec<Interval> {
+            let mut y = vec![Interval::ZERO; n];
+            self.sys
+                .step_interval(&grid.cell_box(c), &self.sys.input_box, &mut y);
+            y
+        };
+        let hulls: Vec<Vec<usize>> = (0..total)
+            .into_par_iter()
+            .map(|c| {
+                let h = hull_of(c);
+                if h.iter().all(|v| v.is_finite()) {
+                    grid.cells_meeting(&h)
+                } else {
+                    Vec::new()
+                }
+            })
+            .collect();
+        let mut rev: Vec<Vec<usize>> = vec![Vec::new(); total];
+        for (c, hs) in hulls.iter().enumerate() {
+            for &h in hs {
+                rev[h].push(c);
+            }
+        }
+        drop(hulls);
+        let mut per_layer: Vec<u64> = Vec::new();
+        let mut stop = String::from("no frontier box joined");
+        for k in 1..=self.max_layers as u32 {
+            if self.time_limit.is_some_and(|t| t0.elapsed() > t) {
+                stop = "time limit".into();
+                break;
+            }
+            let mut frontier: Vec<usize> = changed
+                .iter()
+                .enumerate()
+                .filter(|(_, &ch)| ch)
+                .flat_map(|(c, _)| rev[c].iter().copied())
+                .collect();
+            frontier.sort_unstable();
+            frontier.dedup();
+            frontier.retain(|&c| grid.has_none(c));
+            if frontier.is_empty() {
+                break;
+            }
+            let results: Vec<(usize, Option<Vec<CNode>>)> = frontier
+                .par_iter()
+                .map(|&c| (c, self.grow_cell(&grid, c, max, k, &changed)))
+                .collect();
+            changed = vec![false; total];
+            let mut joined = 0u64;
+            for (c, nodes) in results {
+                if let Some(nodes) = nodes {
+                    joined += nodes
+                        .iter()
+                        .filter(|n| matches!(n, CNode::Leaf(l) if l.kind == LeafKind::Reach && l.layer == k))
+                        .count() as u64;
+                    grid.cells[c] = nodes;
+                    changed[c] = true;
+                }
+            }
+            if joined == 0 {
+                break;
+            }
+            per_layer.push(joined);
+            if let Some(p) = progress {
+                p.set_message(format!(
+                    "C5 layer {k}: {} frontier cells, {joined} boxes joined",
+                    frontier.len()
+                ));
+                p.set_position(k as u64);
+            }
+            if k as usize == self.max_layers {
+                stop = "layer limit".into();
+            }
+        }
+        if std::env::var_os("DOSVERIFY_DEBUG").is_some() {
+            eprintln!(
+                "C5: layer 0 {t_layer0:.2}s, total {:.2}s, joins {}, reaches {}",
+                t0.elapsed().as_secs_f64(),
+                JOINS.load(std::sync::atomic::Ordering::Relaxed),
+                REACHES.load(std::sync::atomic::Ordering::Relaxed)
+            );
+        }
+        self.finish(grid, per_layer, stop, t0)
+    }
+
+    /// The partition of `X`: the base grid's splits (dimensions in turn), then each cell's tree.
+    fn finish(
+        &self,
+        grid: Grid,
+        per_layer: Vec<u64>,
+        stop: String,
+        t0: Instant,
+    ) -> ExtensionResult {
+        let n = grid.n;
+        let mut nodes = Vec::new();
+        let mut volume = 0.0;
+        let mut volume_out = 0.0;
+        let mut reach_volume = 0.0;
+        let mut leaves = 0u64;
+        let mut emit = |cell: &[CNode], b: &[Interval], nodes: &mut Vec<Node>| {
+            let mut stack = vec![(0usize, b.to_vec())];
+            while let Some((i, bx)) = stack.pop() {
+                match &cell[i] {
+                    CNode::Split { dim, lo, hi } => {
+                        nodes.push(Node::Split(*dim));
+                        let (bl, bh) = halves(&bx, *dim).expect("valid split");
+                        stack.push((*hi, bh));
+                        stack.push((*lo, bl));
+                    }
+                    CNode::Leaf(l) => {
+                        leaves += 1;
+                        if l.kind != LeafKind::None {
+                            let v = volume_down(&bx);
+                            volume = crate::interval::round::add_down(volume, v);
+                            if slack::above(self.nu.bound(&bx).lo, self.c2) {
+                                volume_out = crate::interval::round::add_down(volume_out, v);
+                            }
+                            if l.kind == LeafKind::Reach {
+                                reach_volume = crate::interval::round::add_down(reach_volume, v);
+                            }
+                        }
+                        nodes.push(Node::Leaf(Leaf {
+                            t: l.kind,
+                            u: l.u.clone(),
+                            d: None,
+                            m: None,
+                            k: (l.kind == LeafKind::Reach).then_some(l.layer),
+                            why: None,
+                            x: None,
+                        }));
+                    }
+                }
+            }
+        };
+        // Base tree: split dimension `depth mod n` until every dimension has `base` splits;
+        // cells are then visited in preorder, which maps to their multi-indices.
+        fn base_tree(
+            grid: &Grid,
+            depth: usize,
+            total_depth: usize,
+            idx: &mut [usize],
+            nodes: &mut Vec<Node>,
+            emit: &mut dyn FnMut(&[CNode], &[Interval], &mut Vec<Node>),
+        ) {
+            let n = grid.n;
+            if depth == total_depth {
+                let mut c = 0;
+                let mut stride = 1;
+                for &i in idx.iter() {
+                    c += i * stride;
+                    stride *= grid.per_dim;
+                }
+                let b = grid.cell_box(c);
+                emit(&grid.cells[c], &b, nodes);
+                return;
+            }
+            let d = depth % n;
+            nodes.push(Node::Split(d));
+            let level = depth / n;
+            let step = grid.per_dim >> (level + 1);
+            let base = idx[d];
+            base_tree(grid, depth + 1, total_depth, idx, nodes, emit);
+            idx[d] = base + step;
+            base_tree(grid, depth + 1, total_depth, idx, nodes, emit);
+            idx[d] = base;
+        }
+        let mut idx = vec![0usize; n];
+        base_tree(&grid, 0, self.base * n, &mut idx, &mut nodes, &mut emit);
+        let vol_x = crate::interval::volume_up(&self.sys.domain);
+        let layers = per_layer.len() as u32;
+        ExtensionResult {
+            partition: Partition {
+                region: self.sys.domain.iter().map(|d| [d.lo, d.hi]).collect(),
+                nodes,
+            },
+            layers,
+            summary: ExtensionSummary {
+                layers,
+                reach_per_layer: per_layer,
+                reach_volume_fraction: crate::interval::round::div_down(reach_volume, vol_x),
+                stop,
+            },
+            volume,
+            volume_outside_ellipsoid: volume_out,
+            leaves,
+            seconds: t0.elapsed().as_secs_f64(),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn breakpoints_follow_the_bisection_rule() {
+        let b = breakpoints(-1.0, 1.0, 3);
+        assert_eq!(b, vec![-1.0, -0.75, -0.5, -0.25, 0.0, 0.25, 0.5, 0.75, 1.0]);
+        let b = breakpoints(0.1, 0.7, 2);
+        assert_eq!(b.len(), 5);
+        assert_eq!(b[2], 0.5 * (0.1 + 0.7));
+    }
+
+    #[test]
+    fn cell_ranges_cover_closed_boxes() {
+        let g = Grid {
+            n: 2,
+            per_dim: 4,
+            breaks: vec![breakpoints(0.0, 1.0, 2), breakpoints(0.0, 1.0, 2)],
+            cells: vec![vec![CNode::Leaf(CLeaf::none())]; 16],
+        };
+        // A box touching the boundary 0.5 meets both neighbours.
+        let y = [Interval::new(0.3, 0.5), Interval::new(0.0, 0.1)];
+        assert_eq!(g.cells_meeting(&y), vec![1, 2]);
+        let y = [Interval::new(0.9, 2.0), Interval::new(0.6, 0.6)];
+        assert_eq!(g.cells_meeting(&y), vec![4 * 2 + 3]);
+        assert!(g.cells_meeting(&[Interval::new(1.5, 2.0), Interval::new(0.0, 1.0)]).is_empty());
+    }
+}
