@@ -14,23 +14,20 @@ pub mod interval;
 pub mod linalg;
 pub mod net;
 pub mod schema;
-pub mod tamper;
 pub mod verify;
 
 pub use verify::{check, check_file, model_sha256, Report};
 
-const USAGE: &str = "usage: dosverify-check CERT.json [--json]\n       dosverify-check --make-bad CERT.json OUT_DIR   (write tampered variants + expected reasons)";
+const USAGE: &str = "usage: dosverify-check CERT.json [--json]";
 
 /// The command line: `CERT.json [--json]`. Returns the exit code: 0 accepted, 1 rejected,
 /// 2 unreadable input or bad usage. Output goes to stdout (report) and stderr (errors).
 pub fn run_cli(args: &[String]) -> i32 {
     let mut json = false;
     let mut files = Vec::new();
-    let mut make_bad = false;
     for a in args {
         match a.as_str() {
             "--json" => json = true,
-            "--make-bad" => make_bad = true,
             "-h" | "--help" => {
                 println!("{USAGE}");
                 return 0;
@@ -41,27 +38,6 @@ pub fn run_cli(args: &[String]) -> i32 {
             }
             s => files.push(s.to_string()),
         }
-    }
-    if make_bad {
-        if files.len() != 2 {
-            eprintln!("{USAGE}");
-            return 2;
-        }
-        return match tamper::write_bad_set(
-            std::path::Path::new(&files[0]),
-            std::path::Path::new(&files[1]),
-        ) {
-            Ok(names) => {
-                for n in names {
-                    println!("wrote {n}");
-                }
-                0
-            }
-            Err(e) => {
-                eprintln!("dosverify-check: {e}");
-                2
-            }
-        };
     }
     if files.len() != 1 {
         eprintln!("{USAGE}");

@@ -1,77 +1,219 @@
-//! End-to-end checks on the tiny hand-built certificate: accepted as is; every tampered variant
-//! rejected for its stated reason, in memory and through a file; the CLI's exit codes.
+//! End-to-end checks on hand-built certificates: the tiny one and one per version-2 feature (the
+//! vertex form, the ellipsoidal input bound at its edge, a Krawczyk centre box, an autonomous
+//! system, a C5 extension with two or more layers) are ACCEPTED; every tampered variant of each
+//! is REJECTED for its stated reason, in memory and through files; specific rejections; the CLI's
+//! exit codes.
 #![allow(clippy::needless_range_loop)]
 
 mod common;
 
-use common::tiny_cert;
-use dosverify_check::schema::Node;
-use dosverify_check::{check, check_file, tamper};
+use common::certs::{
+    autonomous_cert, c5_cert, edge_cert, krawczyk_cert, skeleton, vertices_cert, Spec,
+};
+use common::{abs_net, leaf, tamper, tiny_cert, walk};
+use dosverify_check::schema::*;
+use dosverify_check::{check, check_file, model_sha256};
 
-#[test]
-fn tiny_certificate_is_accepted() {
-    let rep = check(&tiny_cert());
+fn accepted(c: &Certificate) -> dosverify_check::Report {
+    let rep = check(c);
     assert!(
         rep.accepted,
         "rejected: {:?}\nfacts: {:#?}",
         rep.failure, rep.facts
     );
+    rep
+}
+
+fn rejected(c: &Certificate) -> String {
+    let rep = check(c);
+    assert!(!rep.accepted, "accepted: {:#?}", rep.facts);
+    rep.failure.unwrap()
+}
+
+fn rehash(c: &mut Certificate) {
+    c.model_sha256 = model_sha256(&c.model);
+}
+
+#[test]
+fn tiny_certificate_is_accepted() {
+    let rep = accepted(&tiny_cert());
     let t = rep.theorem.unwrap();
     assert!(t.contains("ω2 = 0.95"), "{t}");
+    assert!(t.contains("x̂ = x* = [0]"), "{t}");
+    assert!(t.contains("D⁺ = D (no extension)"), "{t}");
     assert!(rep
         .facts
         .iter()
         .any(|f| f.contains("condition C4: all 12 leaves")));
+    assert!(rep.facts.iter().any(|f| f.contains("C1 input bound")));
+}
+
+#[test]
+fn feature_certificates_are_accepted() {
+    // Vertex form: 4 vertices.
+    let rep = accepted(&vertices_cert());
+    assert!(
+        rep.facts
+            .iter()
+            .any(|f| f.contains("vertex form: 4 vertices")),
+        "{:#?}",
+        rep.facts
+    );
+    // Krawczyk: the centre box and its width are named.
+    let c = krawczyk_cert();
+    let rep = accepted(&c);
+    let t = rep.theorem.unwrap();
+    assert!(
+        t.contains("the unique equilibrium x̂ of the closed loop in B̂ = "),
+        "{t}"
+    );
+    assert!(t.contains("(width 2.0e-14"), "{t}");
+    // Autonomous: a domain of attraction, no inputs mentioned.
+    let c = autonomous_cert();
+    let rep = accepted(&c);
+    let t = rep.theorem.unwrap();
+    assert!(t.contains("converges to the equilibrium"), "{t}");
+    assert!(t.contains("domain of attraction"), "{t}");
+    assert!(!t.contains("input") && !t.contains("witness"), "{t}");
+    assert!(c.theorem.extension_layers >= 1);
+    // C5: at least two layers, reach and in_d leaves counted.
+    let c = c5_cert();
+    assert!(
+        c.theorem.extension_layers >= 2,
+        "layers {}",
+        c.theorem.extension_layers
+    );
+    let rep = accepted(&c);
+    assert!(rep.stats["c5.reach"] > 0.0 && rep.stats["c5.in_d"] > 0.0);
+    let t = rep.theorem.unwrap();
+    assert!(
+        t.contains(&format!("layers 1..{}", c.theorem.extension_layers)),
+        "{t}"
+    );
+    // The C5 bound is the larger one here (D = E_c2 only).
+    assert!(c.summary.certified_volume_fraction > 1.5 * c.summary.omega_volume_fraction);
+}
+
+fn all_certs() -> Vec<(&'static str, Certificate)> {
+    vec![
+        ("tiny", tiny_cert()),
+        ("edge", edge_cert()),
+        ("vertices", vertices_cert()),
+        ("krawczyk", krawczyk_cert()),
+        ("autonomous", autonomous_cert()),
+        ("c5", c5_cert()),
+    ]
 }
 
 #[test]
 fn every_tampered_variant_is_rejected_for_its_reason() {
-    let vs = tamper::variants(&tiny_cert());
-    let names: Vec<&str> = vs.iter().map(|v| v.name).collect();
-    for want in [
+    let common = [
         "changed_weight",
         "changed_weight_rehashed",
         "raised_omega2",
         "removed_leaf",
-        "witness_outside_u",
-        "witness_no_decrease",
         "changed_p",
         "wrong_hash",
         "nan",
-    ] {
-        assert!(names.contains(&want), "variant {want} missing: {names:?}");
+        "schema_version_1",
+    ];
+    let expect: &[(&str, &[&str])] = &[
+        ("tiny", &["witness_outside_u", "witness_no_decrease"]),
+        ("edge", &["witness_outside_u", "witness_no_decrease"]),
+        ("vertices", &["witness_outside_u", "witness_no_decrease"]),
+        (
+            "krawczyk",
+            &[
+                "witness_outside_u",
+                "krawczyk_shifted_centre",
+                "centre_too_small",
+                "exact_claimed",
+            ],
+        ),
+        (
+            "autonomous",
+            &["autonomous_with_witness", "c5_image_in_none"],
+        ),
+        (
+            "c5",
+            &[
+                "witness_outside_u",
+                "c5_witness_leaves_dplus",
+                "c5_layer_too_low",
+                "c5_image_in_none",
+                "c5_reach_without_witness",
+            ],
+        ),
+    ];
+    let mut total = 0;
+    for (name, c) in all_certs() {
+        accepted(&c);
+        let vs = tamper::variants(&c);
+        let names: Vec<&str> = vs.iter().map(|v| v.name).collect();
+        let extra = expect.iter().find(|e| e.0 == name).unwrap().1;
+        for want in common.iter().chain(extra) {
+            assert!(
+                names.contains(want),
+                "{name}: variant {want} missing: {names:?}"
+            );
+        }
+        for v in &vs {
+            let f = rejected(&v.cert);
+            assert!(
+                f.contains(&v.reason),
+                "{name}/{}: failure \"{f}\" lacks \"{}\"",
+                v.name,
+                v.reason
+            );
+            total += 1;
+        }
     }
-    for v in &vs {
-        let rep = check(&v.cert);
-        assert!(!rep.accepted, "{} accepted", v.name);
-        let f = rep.failure.unwrap();
-        assert!(
-            f.contains(&v.reason),
-            "{}: failure \"{f}\" lacks \"{}\"",
-            v.name,
-            v.reason
-        );
-    }
+    assert!(total >= 60, "only {total} variants");
 }
 
 #[test]
 fn tampered_files_are_rejected_and_written_sets_verify() {
     let dir = std::env::temp_dir().join(format!("dosverify-check-bad-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
-    let cp = dir.join("tiny.json");
-    std::fs::write(&cp, serde_json::to_string(&tiny_cert()).unwrap()).unwrap();
-    assert!(check_file(&cp).unwrap().accepted);
-    let out = dir.join("bad");
-    let names = tamper::write_bad_set(&cp, &out).unwrap();
-    assert!(names.len() >= 9);
-    // The NaN became a JSON null and is still rejected (not an unreadable file).
-    let nan = out.join("tiny.nan.json");
-    let rep = check_file(&nan).unwrap();
-    assert!(!rep.accepted);
-    assert!(rep
-        .failure
-        .unwrap()
-        .contains("non-finite number at model.network.layers[0].weights[0][0]"));
+    for (name, c) in [("tiny", tiny_cert()), ("c5", c5_cert())] {
+        let cp = dir.join(format!("{name}.json"));
+        std::fs::write(&cp, serde_json::to_string(&c).unwrap()).unwrap();
+        assert!(check_file(&cp).unwrap().accepted);
+        let out = dir.join("bad");
+        let names = tamper::write_bad_set(&cp, &out).unwrap();
+        assert!(names.len() >= 10, "{names:?}");
+        // The NaN became a JSON null and is still rejected (not an unreadable file).
+        let rep = check_file(&out.join(format!("{name}.nan.json"))).unwrap();
+        assert!(!rep.accepted);
+        assert!(rep
+            .failure
+            .unwrap()
+            .contains("non-finite number at model.network.layers[0].weights[0][0]"));
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn version_1_is_refused_with_a_clear_message() {
+    let want = "schema_version 1 is not supported by this checker (it reads 2): re-certify the model with the current dosverify";
+    let mut c = tiny_cert();
+    c.schema_version = 1;
+    assert_eq!(rejected(&c), want);
+    // A version-1 file does not even parse as version 2: the refusal comes before parsing.
+    let dir = std::env::temp_dir().join(format!("dosverify-check-v1-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let mut v: serde_json::Value = serde_json::to_value(tiny_cert()).unwrap();
+    v["schema_version"] = 1.into();
+    v["theorem"].as_object_mut().unwrap().remove("centre");
+    let p = dir.join("v1.json");
+    std::fs::write(&p, v.to_string()).unwrap();
+    let rep = check_file(&p).unwrap();
+    assert_eq!(rep.failure.as_deref(), Some(want));
+    assert_eq!(dosverify_check::run_cli(&[p.display().to_string()]), 1);
+    v["schema_version"] = 3.into();
+    std::fs::write(&p, v.to_string()).unwrap();
+    let f = check_file(&p).unwrap().failure.unwrap();
+    assert!(f.starts_with("schema_version 3 is not supported"), "{f}");
     std::fs::remove_dir_all(&dir).ok();
 }
 
@@ -97,6 +239,15 @@ fn cli_exit_codes() {
     assert_eq!(dosverify_check::run_cli(&arg(&junk)), 2);
     assert_eq!(dosverify_check::run_cli(&arg(&dir.join("missing.json"))), 2);
     assert_eq!(dosverify_check::run_cli(&[]), 2);
+    // --make-bad left the checker.
+    assert_eq!(
+        dosverify_check::run_cli(&[
+            "--make-bad".into(),
+            good.display().to_string(),
+            dir.display().to_string()
+        ]),
+        2
+    );
     // The stand-alone binary behaves the same.
     let bin = env!("CARGO_BIN_EXE_dosverify-check");
     let st = std::process::Command::new(bin).arg(&good).output().unwrap();
@@ -110,12 +261,20 @@ fn cli_exit_codes() {
     std::fs::remove_dir_all(&dir).ok();
 }
 
+fn leaf_node(p: &mut Partition, li: usize) -> &mut Leaf {
+    let ni = walk(p)[li].node;
+    match &mut p.nodes[ni] {
+        Node::Leaf(l) => l,
+        _ => unreachable!(),
+    }
+}
+
 #[test]
 fn specific_rejections() {
     // A C1 local leaf outside the local box.
     let mut c = tiny_cert();
     c.conditions.c1.local_radius = vec![0.2];
-    let f = check(&c).failure.unwrap();
+    let f = rejected(&c);
     assert!(
         f.contains("condition C1, leaf 1") && f.contains("local box"),
         "{f}"
@@ -124,24 +283,40 @@ fn specific_rejections() {
     let mut c = tiny_cert();
     c.theorem.c1 = 0.2;
     c.summary.c1 = 0.2;
-    let f = check(&c).failure.unwrap();
-    assert!(f.contains("condition C"), "{f}");
-    // Summary counts.
+    assert!(rejected(&c).contains("condition C"));
+    // Summary counts, keys, extension layers.
     let mut c = tiny_cert();
     c.summary.conditions.get_mut("c3").unwrap().proved = 5;
-    let f = check(&c).failure.unwrap();
-    assert!(f.contains("summary: c3 counts"), "{f}");
-    // Volume claim too large.
+    assert!(rejected(&c).contains("summary: c3 counts"));
+    let mut c = tiny_cert();
+    let c1 = c.summary.conditions["c1"].clone();
+    c.summary.conditions.insert("c5".into(), c1);
+    assert!(rejected(&c).contains("summary: conditions must have exactly the keys"));
+    let mut c = c5_cert();
+    c.summary.conditions.remove("c5");
+    assert!(rejected(&c).contains("summary: conditions must have exactly the keys"));
+    let mut c = c5_cert();
+    c.summary.extension.as_mut().unwrap().layers += 1;
+    assert!(rejected(&c).contains("extension.layers"));
+    let mut c = c5_cert();
+    c.summary.conditions.get_mut("c5").unwrap().excluded += 1;
+    assert!(rejected(&c).contains("summary: c5 counts (in_d+reach, none"));
+    // Volume claims too large (the tiny claims are exactly the bound 0.9375).
     let mut c = tiny_cert();
     c.summary.certified_volume_fraction = 0.94;
-    let f = check(&c).failure.unwrap();
-    assert!(f.contains("certified_volume_fraction"), "{f}");
+    assert!(rejected(&c).contains("certified_volume_fraction"));
+    let mut c = tiny_cert();
+    c.summary.omega_volume_fraction = 0.94;
+    assert!(rejected(&c).contains("omega_volume_fraction"));
+    let mut c = c5_cert();
+    c.summary.certified_volume_fraction = c.summary.certified_volume_fraction.next_up();
+    assert!(rejected(&c).contains("certified_volume_fraction"));
     // A d flag on a leaf above ω2.
     let mut c = tiny_cert();
     if let Node::Leaf(l) = &mut c.conditions.c4.nodes[7] {
         l.d = Some(true);
     }
-    let f = check(&c).failure.unwrap();
+    let f = rejected(&c);
     assert!(
         f.contains("condition C4, leaf 1") && f.contains("marked d"),
         "{f}"
@@ -149,40 +324,213 @@ fn specific_rejections() {
     // Split node out of range and extra nodes.
     let mut c = tiny_cert();
     c.conditions.c3.nodes[0] = Node::Split(1);
-    assert!(check(&c).failure.unwrap().contains("splits dimension 1"));
+    assert!(rejected(&c).contains("splits dimension 1"));
     let mut c = tiny_cert();
     c.conditions.c2.nodes.push(c.conditions.c2.nodes[5].clone());
-    assert!(check(&c).failure.unwrap().contains("extra nodes"));
+    assert!(rejected(&c).contains("extra nodes"));
     // Equilibrium not exact.
     let mut c = tiny_cert();
     c.model.system.dynamics = vec!["x + 0.5*u + 1e-300".into()];
-    c.model_sha256 = dosverify_check::model_sha256(&c.model);
-    assert!(check(&c).failure.unwrap().contains("not exactly x_eq"));
+    rehash(&mut c);
+    assert!(rejected(&c).contains("not exactly x_eq"));
+    // "exact" with a centre box that is not the point x*.
+    let mut c = tiny_cert();
+    c.theorem.centre = vec![[-1e-9, 1e-9]];
+    assert!(rejected(&c).contains("needs the point centre box"));
+    // A centre box outside X, and not inside L.
+    let mut c = krawczyk_cert();
+    c.theorem.centre = vec![[0.5, 1.5]];
+    assert!(rejected(&c).contains("is not inside X"));
+    let mut c = krawczyk_cert();
+    c.conditions.c1.local_radius = vec![1e-15];
+    let f = rejected(&c);
+    assert!(
+        f.contains("not inside the local box") || f.contains("region"),
+        "{f}"
+    );
+    // Krawczyk with x* outside B̂ (B̂ still passes the test: it holds x̂, not x*).
+    let mut c = krawczyk_cert();
+    c.theorem.x_eq = vec![0.2 + 5e-14];
+    c.model.system.equilibrium.as_mut().unwrap().x = vec![0.2 + 5e-14];
+    rehash(&mut c);
+    assert!(rejected(&c).contains("is not in the centre box"));
     // Unproved regions listed apart from the tree must be excluded at the final levels.
     let mut c = tiny_cert();
-    c.unproved.push(dosverify_check::schema::UnprovedRegion {
+    c.unproved.push(UnprovedRegion {
         condition: "C4".into(),
         lo: vec![0.9],
         hi: vec![1.0],
-        kind: "unknown".into(),
+        kind: LeafKind::Unknown,
         why: "test".into(),
         forced_level: 0.9,
     });
-    let f = check(&c).failure.unwrap();
+    let f = rejected(&c);
     assert!(f.starts_with("unproved[0] (condition C4"), "{f}");
     c.unproved[0].lo = vec![0.97];
-    assert!(check(&c).accepted);
+    accepted(&c);
+    c.unproved[0].kind = LeafKind::Proved;
+    assert!(rejected(&c).contains("is not unknown/refuted"));
     // Unknown leaves must still satisfy the excluded test.
     let mut c = tiny_cert();
     if let Node::Leaf(l) = &mut c.conditions.c3.nodes[5] {
-        l.t = "unknown".into();
+        l.t = LeafKind::Unknown;
     }
-    c.summary.conditions.get_mut("c3").unwrap().proved = 5;
-    c.summary.conditions.get_mut("c3").unwrap().unknown = 1;
-    c.summary.conditions.get_mut("c3").unwrap().status = "partial".into();
-    let f = check(&c).failure.unwrap();
+    let s = c.summary.conditions.get_mut("c3").unwrap();
+    s.proved = 5;
+    s.unknown = 1;
+    s.status = "partial".into();
+    let f = rejected(&c);
     assert!(
         f.contains("condition C3, leaf 1") && f.contains("unknown leaf needs"),
         "{f}"
     );
+    // Attributes: u on an excluded leaf, k outside C5, a C5 kind in C1, a C1 kind in C5.
+    let mut c = tiny_cert();
+    leaf_node(&mut c.conditions.c2, 2).u = Some(vec![0.0]);
+    assert!(rejected(&c).contains("a witness `u` is only allowed"));
+    let mut c = tiny_cert();
+    leaf_node(&mut c.conditions.c4, 0).k = Some(1);
+    assert!(rejected(&c).contains("a layer `k` is only allowed on C5 reach leaves"));
+    let mut c = tiny_cert();
+    leaf_node(&mut c.conditions.c1.partition, 0).t = LeafKind::InD;
+    assert!(rejected(&c).contains("leaf kind \"in_d\" is not allowed in condition C1"));
+    let mut c = c5_cert();
+    *leaf_node(c.conditions.c5.as_mut().unwrap(), 0) = leaf(LeafKind::Excluded);
+    assert!(rejected(&c).contains("is not allowed in condition C5"));
+    // C5: a reach leaf without k, with k = 0; extension_layers off by one; region not X.
+    let mut c = c5_cert();
+    let li = walk(c.conditions.c5.as_ref().unwrap())
+        .iter()
+        .position(|l| l.leaf.t == LeafKind::Reach && l.leaf.k == Some(1))
+        .unwrap();
+    leaf_node(c.conditions.c5.as_mut().unwrap(), li).k = Some(0);
+    assert!(rejected(&c).contains("layers start at 1"));
+    leaf_node(c.conditions.c5.as_mut().unwrap(), li).k = None;
+    let f = rejected(&c);
+    assert!(f.contains("without a layer"), "{f}");
+    let mut c = c5_cert();
+    c.theorem.extension_layers += 1;
+    assert!(rejected(&c).contains("theorem: extension_layers"));
+    let mut c = c5_cert();
+    c.conditions.c5.as_mut().unwrap().region[0][0] = -0.99;
+    assert!(rejected(&c).contains("condition C5: region"));
+    // An in_d leaf outside D.
+    let mut c = c5_cert();
+    let li = walk(c.conditions.c5.as_ref().unwrap())
+        .iter()
+        .position(|l| l.leaf.t == LeafKind::None || l.leaf.t == LeafKind::Reach)
+        .unwrap();
+    let l = leaf_node(c.conditions.c5.as_mut().unwrap(), li);
+    l.t = LeafKind::InD;
+    l.k = None;
+    l.u = None;
+    common::fill_summary(&mut c);
+    let f = rejected(&c);
+    assert!(
+        f.contains(&format!("condition C5, leaf {li} ")) && f.contains("in_d leaf needs"),
+        "{f}"
+    );
+}
+
+#[test]
+fn ellipsoidal_input_bound_at_its_edge() {
+    // ρ = sqrt(c1·K²) = 1 exactly: u* + K(x − x*) reaches ±1 on E_c1 = [−0.5, 0.5].
+    let c = edge_cert();
+    let rep = accepted(&c);
+    assert!(
+        rep.facts.iter().any(|f| f.contains("ρ = [1e0]")),
+        "{:#?}",
+        rep.facts
+    );
+    // Just past it: c1 one ulp larger ...
+    let mut t = c.clone();
+    t.theorem.c1 = t.theorem.c1.next_up();
+    t.summary.c1 = t.theorem.c1;
+    let f = rejected(&t);
+    assert!(
+        f.contains("ellipsoidal input bound fails for input 0"),
+        "{f}"
+    );
+    // ... or U one ulp smaller.
+    let mut t = c.clone();
+    t.model.system.input_box[0][1] = 1.0f64.next_down();
+    rehash(&mut t);
+    let f = rejected(&t);
+    assert!(
+        f.contains("ellipsoidal input bound fails for input 0"),
+        "{f}"
+    );
+    // The old v1 test u* + K(L − x*) ⊆ U is gone: L = [−0.45, 0.45] maps to [−0.9, 0.9] here,
+    // and C1 proved leaves outside L carry no input test (their inputs are covered on E_c1).
+    let mut t = c.clone();
+    t.conditions.c1.local_radius = vec![0.6];
+    accepted(&t);
+}
+
+#[test]
+fn vertex_form_limit_and_failure() {
+    // 4 states, every Jacobian entry of nonzero width: 2^16 vertices exceed 2^12.
+    let mut c = skeleton(Spec {
+        states: vec!["x1", "x2", "x3", "x4"],
+        inputs: vec![],
+        dynamics: vec![
+            "0.5*x1 + 0.001*(x1 + x2 + x3 + x4)^2",
+            "0.5*x2 + 0.001*(x1 + x2 + x3 + x4)^2",
+            "0.5*x3 + 0.001*(x1 + x2 + x3 + x4)^2",
+            "0.5*x4 + 0.001*(x1 + x2 + x3 + x4)^2",
+        ],
+        input_box: vec![],
+        domain: vec![[-1.0, 1.0]; 4],
+        x_eq: vec![0.0; 4],
+        u_eq: vec![],
+        p: (0..4)
+            .map(|i| (0..4).map(|j| if i == j { 1.0 } else { 0.0 }).collect())
+            .collect(),
+        k: vec![],
+        c1: 0.1,
+        kappa: 0.5,
+        c2: 0.2,
+        delta_nu: 0.01,
+        omega: (-1.0, -1.0, 0.1),
+        network: abs_net(4, 0),
+        centre: vec![[0.0, 0.0]; 4],
+        fixed_point: FixedPoint::Exact,
+        local_radius: vec![0.4; 4],
+        local_method: LocalMethod::Vertices,
+        c1_region: vec![[-0.4, 0.4]; 4],
+        c2_region: vec![[-0.5, 0.5]; 4],
+    });
+    let f = rejected(&c);
+    assert!(f.contains("2^16 vertices exceed the limit 2^12"), "{f}");
+    // The margin form handles it.
+    c.conditions.c1.local_method = LocalMethod::Margin;
+    let f = rejected(&c);
+    assert!(!f.contains("condition C1: local"), "{f}");
+    // A vertex that fails: κ so large that (1−κ)P − A_vᵀPA_v is indefinite at some vertex.
+    let mut c = vertices_cert();
+    c.theorem.kappa = 0.68;
+    let f = rejected(&c);
+    assert!(f.contains("fails at vertex"), "{f}");
+}
+
+#[test]
+fn witnesses_without_inputs_and_with() {
+    // Autonomous: a reach leaf with a witness is rejected too.
+    let c = autonomous_cert();
+    let li = walk(c.conditions.c5.as_ref().unwrap())
+        .iter()
+        .position(|l| l.leaf.t == LeafKind::Reach)
+        .unwrap();
+    let mut t = c.clone();
+    leaf_node(t.conditions.c5.as_mut().unwrap(), li).u = Some(vec![]);
+    assert!(rejected(&t).contains("witness on a system without inputs"));
+    // With inputs, a C2 proved leaf needs one.
+    let mut t = tiny_cert();
+    leaf_node(&mut t.conditions.c2, 0).u = None;
+    assert!(rejected(&t).contains("proved leaf without a witness input"));
+    // An autonomous system's K must have no rows and u_eq no entries.
+    let mut t = c.clone();
+    t.theorem.u_eq = vec![0.0];
+    assert!(rejected(&t).contains("x_eq / u_eq must have 2 / 0 entries"));
+    let _ = leaf(LeafKind::None);
 }

@@ -1,53 +1,55 @@
-//! A tiny hand-built certificate (1-D linear system, 2-neuron network ω(x) = |x|) that the
-//! checker must accept; the tampering tests start from it.
+//! Test support: the tiny hand-built certificate (1-D linear system, 2-neuron network
+//! ω(x) = |x|), helpers to walk trees and fill in summaries, the tree builder (`build`), the
+//! small certificates exercising the version-2 features (`certs`) and the tampering helper
+//! shared with the `make_bad` example (`tamper`).
 #![allow(dead_code)]
 #![allow(clippy::needless_range_loop)]
+
+pub mod build;
+pub mod certs;
+pub mod tamper;
 
 use dosverify_check::model_sha256;
 use dosverify_check::schema::*;
 use std::collections::BTreeMap;
 
-fn leaf(t: &str) -> Node {
-    Node::Leaf(Leaf {
-        t: t.into(),
+pub fn leaf(t: LeafKind) -> Leaf {
+    Leaf {
+        t,
         u: None,
         d: None,
         m: None,
+        k: None,
         why: None,
         x: None,
-    })
+    }
 }
 fn s() -> Node {
     Node::Split(0)
 }
 fn e() -> Node {
-    leaf("excluded")
+    Node::Leaf(leaf(LeafKind::Excluded))
 }
 fn ed() -> Node {
-    let mut n = e();
-    if let Node::Leaf(l) = &mut n {
-        l.d = Some(true);
-    }
-    n
+    let mut l = leaf(LeafKind::Excluded);
+    l.d = Some(true);
+    Node::Leaf(l)
 }
 fn loc() -> Node {
-    leaf("local")
+    Node::Leaf(leaf(LeafKind::Local))
 }
 fn p() -> Node {
-    leaf("proved")
+    Node::Leaf(leaf(LeafKind::Proved))
 }
 fn pu(u: f64, d: bool) -> Node {
-    Node::Leaf(Leaf {
-        t: "proved".into(),
-        u: Some(vec![u]),
-        d: d.then_some(true),
-        m: Some("mean_value".into()),
-        why: None,
-        x: None,
-    })
+    let mut l = leaf(LeafKind::Proved);
+    l.u = Some(vec![u]);
+    l.d = d.then_some(true);
+    l.m = Some(Method::MeanValue);
+    Node::Leaf(l)
 }
 
-fn cs(proved: u64, excluded: u64) -> ConditionSummary {
+pub fn cs(proved: u64, excluded: u64) -> ConditionSummary {
     ConditionSummary {
         status: "proved".into(),
         proved,
@@ -56,6 +58,26 @@ fn cs(proved: u64, excluded: u64) -> ConditionSummary {
         refuted: 0,
         target_level: 0.0,
         certified_level: 0.0,
+    }
+}
+
+/// The network `ω(x) = |x_dim|` on the hyper-interval embedding of an `n`-dimensional state.
+pub fn abs_net(n: usize, dim: usize) -> MlpSpec {
+    let mut a = vec![0.0; 2 * n];
+    a[dim] = 0.5;
+    a[n + dim] = 0.5;
+    let b: Vec<f64> = a.iter().map(|v| -v).collect();
+    MlpSpec {
+        layers: vec![
+            LayerSpec {
+                weights: vec![a, b],
+                biases: vec![0.0, 0.0],
+            },
+            LayerSpec {
+                weights: vec![vec![1.0, 1.0]],
+                biases: vec![0.0],
+            },
+        ],
     }
 }
 
@@ -97,22 +119,12 @@ pub fn tiny_cert() -> Certificate {
             c2_grid: None,
         },
         embedding: "hyper-interval".into(),
-        network: MlpSpec {
-            layers: vec![
-                LayerSpec {
-                    weights: vec![vec![0.5, 0.5], vec![-0.5, -0.5]],
-                    biases: vec![0.0, 0.0],
-                },
-                LayerSpec {
-                    weights: vec![vec![1.0, 1.0]],
-                    biases: vec![0.0],
-                },
-            ],
-        },
+        network: abs_net(1, 0),
         training: serde_json::json!({"note": "hand-built"}),
     };
     let c1 = C1Proof {
         local_radius: vec![0.45],
+        local_method: LocalMethod::Margin,
         partition: Partition {
             region: vec![[-0.6, 0.6]],
             nodes: vec![
@@ -211,16 +223,21 @@ pub fn tiny_cert() -> Certificate {
         omega1: 0.85,
         omega2: 0.95,
         delta_omega: 0.1,
+        centre: vec![[0.0, 0.0]],
+        fixed_point: FixedPoint::Exact,
+        extension_layers: 0,
     };
     let summary = Summary {
         omega1: 0.85,
         omega2: 0.95,
         c1: 0.25,
         c2: 0.81,
+        omega_volume_fraction: 0.9375,
         certified_volume_fraction: 0.9375,
         estimated_volume_fraction: 0.95,
         ellipsoid_volume_fraction: 0.9,
         conditions,
+        extension: None,
     };
     let mut cert = Certificate {
         format: "dosverify-certificate".into(),
@@ -230,10 +247,140 @@ pub fn tiny_cert() -> Certificate {
         model,
         settings: serde_json::json!({}),
         theorem,
-        conditions: Conditions { c1, c2, c3, c4 },
+        conditions: Conditions {
+            c1,
+            c2,
+            c3,
+            c4,
+            c5: None,
+        },
         summary,
         unproved: vec![],
     };
     cert.model_sha256 = model_sha256(&cert.model);
     cert
+}
+
+/// A leaf of a walked tree: its node index, its box and the leaf.
+pub struct WLeaf<'a> {
+    pub node: usize,
+    pub bx: Vec<[f64; 2]>,
+    pub leaf: &'a Leaf,
+}
+
+/// The leaves of a partition in tree order (preorder bisection at `0.5*(lo+hi)`); panics on a
+/// malformed tree (test data only).
+pub fn walk(p: &Partition) -> Vec<WLeaf<'_>> {
+    let mut out = Vec::new();
+    let mut stack = vec![p.region.clone()];
+    let mut i = 0;
+    while let Some(bx) = stack.pop() {
+        match &p.nodes[i] {
+            Node::Split(d) => {
+                let m = 0.5 * (bx[*d][0] + bx[*d][1]);
+                let mut lo = bx.clone();
+                lo[*d][1] = m;
+                let mut hi = bx;
+                hi[*d][0] = m;
+                stack.push(hi);
+                stack.push(lo);
+            }
+            Node::Leaf(l) => out.push(WLeaf {
+                node: i,
+                bx,
+                leaf: l,
+            }),
+        }
+        i += 1;
+    }
+    out
+}
+
+/// Summary counts, statuses, keys and the extension's facts from the trees (volume claims are
+/// left as they are).
+pub fn fill_summary(c: &mut Certificate) {
+    let mut parts: Vec<(&str, &Partition)> = vec![
+        ("c1", &c.conditions.c1.partition),
+        ("c2", &c.conditions.c2),
+        ("c3", &c.conditions.c3),
+        ("c4", &c.conditions.c4),
+    ];
+    if let Some(p5) = &c.conditions.c5 {
+        parts.push(("c5", p5));
+    }
+    let mut conditions = BTreeMap::new();
+    for (key, p) in parts {
+        let mut s = cs(0, 0);
+        for l in walk(p) {
+            match l.leaf.t {
+                LeafKind::Proved | LeafKind::Local | LeafKind::InD | LeafKind::Reach => {
+                    s.proved += 1
+                }
+                LeafKind::Excluded | LeafKind::None => s.excluded += 1,
+                LeafKind::Unknown => s.unknown += 1,
+                LeafKind::Refuted => s.refuted += 1,
+            }
+        }
+        s.status = if s.refuted > 0 {
+            "refuted"
+        } else if s.unknown > 0 {
+            "partial"
+        } else {
+            "proved"
+        }
+        .into();
+        conditions.insert(key.to_string(), s);
+    }
+    c.summary.conditions = conditions;
+    c.summary.omega1 = c.theorem.omega1;
+    c.summary.omega2 = c.theorem.omega2;
+    c.summary.c1 = c.theorem.c1;
+    c.summary.c2 = c.theorem.c2;
+    let layers = c
+        .conditions
+        .c5
+        .as_ref()
+        .map(|p| {
+            walk(p)
+                .iter()
+                .filter(|l| l.leaf.t == LeafKind::Reach)
+                .map(|l| l.leaf.k.unwrap_or(0))
+                .max()
+                .unwrap_or(0)
+        })
+        .unwrap_or(0);
+    c.theorem.extension_layers = layers;
+    c.summary.extension = c.conditions.c5.as_ref().map(|p| {
+        let mut per = vec![0u64; layers as usize];
+        for l in walk(p) {
+            if let (LeafKind::Reach, Some(k)) = (l.leaf.t, l.leaf.k) {
+                if k >= 1 && k <= layers {
+                    per[k as usize - 1] += 1;
+                }
+            }
+        }
+        ExtensionSummary {
+            layers,
+            reach_per_layer: per,
+            reach_volume_fraction: 0.0,
+            stop: "test".into(),
+        }
+    });
+}
+
+/// The first failure of a report names a leaf of condition `cond` ("C1" … "C5"): its index.
+pub fn failing_leaf(failure: &str, cond: &str) -> Option<usize> {
+    let rest = failure.strip_prefix(&format!("condition {cond}, leaf "))?;
+    let end = rest.find(' ')?;
+    rest[..end].parse().ok()
+}
+
+/// The verified volume bounds the checker states in its summary fact: (vol(D), vol(D⁺)).
+pub fn volume_bounds(facts: &[String]) -> Option<(f64, f64)> {
+    let f = facts.iter().find(|f| f.starts_with("summary: "))?;
+    let a = f.split("omega_volume_fraction ").nth(1)?;
+    let d: f64 = a.split(" ≤ ").nth(1)?.split(',').next()?.parse().ok()?;
+    let b = f.split("certified_volume_fraction ").nth(1)?;
+    let dp: f64 = b.split(" ≤ ").nth(1)?.trim().parse().ok()?;
+    Some((d, dp))
 }

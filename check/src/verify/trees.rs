@@ -1,0 +1,216 @@
+//! Step 3, the partitions: each `nodes` list is parsed as the preorder of a bisection tree of its
+//! region (every split strictly inside its box, `nodes` consumed exactly), and the region checks:
+//! C1's and C2's regions contain the bounding box `[B̂.lo − r, B̂.hi + r]` of their ellipsoid
+//! (`r_i ≥ sqrt(c·(P⁻¹)_ii)`, rounded up) and lie in `X`; C3's, C4's and C5's regions are `X`.
+//! Guarantees: the leaf boxes of a tree cover its region exactly (closed boxes, disjoint up to
+//! boundaries), `E_c1`, `E_c2` ⊆ X, and each tree supports the box query of C5 (node index →
+//! split, upper child; leaf index → box).
+
+use super::ctx::{Cond, Ctx};
+use super::{box_subset, fmt_box, to_box};
+use crate::interval::rnd::{add_up, mul_up, sqrt_up, sub_down};
+use crate::interval::I;
+use crate::linalg;
+use crate::schema::{Certificate, Leaf, Node, Partition};
+
+/// A leaf with its box (from the tree).
+pub(crate) struct LeafBox<'a> {
+    pub bx: Vec<I>,
+    pub leaf: &'a Leaf,
+}
+
+/// Marks a leaf in [`TNode::dim`].
+pub(crate) const LEAF: u32 = u32::MAX;
+
+/// One node of a parsed tree: a split along `dim` at `mid` (lower child at the next node index,
+/// upper child at `next`), or a leaf (`dim == LEAF`, leaf index `next`).
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct TNode {
+    pub dim: u32,
+    pub next: u32,
+    pub mid: f64,
+}
+
+/// A parsed partition.
+pub(crate) struct Tree<'a> {
+    pub cond: Cond,
+    pub region: Vec<I>,
+    pub nodes: Vec<TNode>,
+    /// In tree order.
+    pub leaves: Vec<LeafBox<'a>>,
+}
+
+/// The five partitions (C5 optional).
+pub(crate) struct Trees<'a> {
+    pub c: [Tree<'a>; 4],
+    pub c5: Option<Tree<'a>>,
+}
+
+/// Walk the preorder bisection tree: every split strictly inside, nodes consumed exactly.
+fn parse<'a>(cond: Cond, p: &'a Partition, n: usize) -> Result<Tree<'a>, String> {
+    let name = format!("condition {}", cond.name());
+    if p.region.len() != n {
+        return Err(format!(
+            "{name}: region has {} intervals, expected {n}",
+            p.region.len()
+        ));
+    }
+    for (i, r) in p.region.iter().enumerate() {
+        if !(r[0] <= r[1]) {
+            return Err(format!(
+                "{name}: region[{i}] = [{}, {}] is empty",
+                r[0], r[1]
+            ));
+        }
+    }
+    if p.nodes.len() >= LEAF as usize {
+        return Err(format!("{name}: {} nodes are too many", p.nodes.len()));
+    }
+    let region = to_box(&p.region);
+    let mut leaves = Vec::new();
+    let mut nodes = Vec::with_capacity(p.nodes.len());
+    let mut stack = vec![region.clone()];
+    let mut pos = 0usize;
+    while let Some(bx) = stack.pop() {
+        let Some(node) = p.nodes.get(pos) else {
+            return Err(format!(
+                "{name}: the tree needs more nodes than the {} given (a leaf is missing)",
+                p.nodes.len()
+            ));
+        };
+        match node {
+            Node::Split(d) => {
+                let d = *d;
+                if d >= n {
+                    return Err(format!("{name}: node {pos} splits dimension {d} ≥ n = {n}"));
+                }
+                let (lo, hi) = (bx[d].lo, bx[d].hi);
+                let mid = 0.5 * (lo + hi);
+                if !(lo < mid && mid < hi) {
+                    return Err(format!(
+                        "{name}: node {pos} splits [{lo}, {hi}] (dimension {d}) at {mid}, not strictly inside"
+                    ));
+                }
+                let mut lower = bx.clone();
+                lower[d].hi = mid;
+                let mut upper = bx;
+                upper[d].lo = mid;
+                stack.push(upper);
+                stack.push(lower);
+                nodes.push(TNode {
+                    dim: d as u32,
+                    next: 0,
+                    mid,
+                });
+            }
+            Node::Leaf(l) => {
+                nodes.push(TNode {
+                    dim: LEAF,
+                    next: leaves.len() as u32,
+                    mid: 0.0,
+                });
+                leaves.push(LeafBox { bx, leaf: l });
+            }
+        }
+        pos += 1;
+    }
+    if pos != p.nodes.len() {
+        return Err(format!(
+            "{name}: the tree ends after {pos} nodes but {} are given (extra nodes)",
+            p.nodes.len()
+        ));
+    }
+    // Subtree ends, from the back: a split's upper child starts where its lower subtree ends.
+    let len = nodes.len();
+    let mut end = vec![0u32; len];
+    for i in (0..len).rev() {
+        if nodes[i].dim == LEAF {
+            end[i] = (i + 1) as u32;
+        } else {
+            let upper = end[i + 1];
+            nodes[i].next = upper;
+            end[i] = end[upper as usize];
+        }
+    }
+    Ok(Tree {
+        cond,
+        region,
+        nodes,
+        leaves,
+    })
+}
+
+/// Step 3.
+pub(super) fn check<'a>(
+    cert: &'a Certificate,
+    ctx: &Ctx,
+    facts: &mut Vec<String>,
+) -> Result<Trees<'a>, String> {
+    let n = ctx.n;
+    let cd = &cert.conditions;
+    let trees = Trees {
+        c: [
+            parse(Cond::C1, &cd.c1.partition, n)?,
+            parse(Cond::C2, &cd.c2, n)?,
+            parse(Cond::C3, &cd.c3, n)?,
+            parse(Cond::C4, &cd.c4, n)?,
+        ],
+        c5: match &cd.c5 {
+            Some(p) => Some(parse(Cond::C5, p, n)?),
+            None => None,
+        },
+    };
+    let pinv = linalg::inv_diag_upper(&ctx.chol, n);
+    for (tree, c) in [(&trees.c[0], ctx.c1), (&trees.c[1], ctx.c2)] {
+        let reg = &tree.region;
+        if !box_subset(reg, &ctx.dom) {
+            return Err(format!(
+                "condition {}: region {} is not inside X = {}",
+                tree.cond.name(),
+                fmt_box(reg),
+                fmt_box(&ctx.dom)
+            ));
+        }
+        for i in 0..n {
+            let r = sqrt_up(mul_up(c, pinv[i]));
+            let (lo, hi) = (sub_down(ctx.centre[i].lo, r), add_up(ctx.centre[i].hi, r));
+            if !(reg[i].lo <= lo && hi <= reg[i].hi) {
+                return Err(format!(
+                    "condition {}: region[{i}] = [{}, {}] does not contain the ellipsoid's extent [{lo}, {hi}] (B̂_i ± sqrt(c·(P⁻¹)_ii))",
+                    tree.cond.name(),
+                    reg[i].lo,
+                    reg[i].hi
+                ));
+            }
+        }
+    }
+    let x = &cert.model.system.domain;
+    let whole = [(&trees.c[2], &cd.c3), (&trees.c[3], &cd.c4)];
+    for (tree, part) in whole
+        .into_iter()
+        .chain(trees.c5.as_ref().zip(cd.c5.as_ref()))
+    {
+        if &part.region != x {
+            return Err(format!(
+                "condition {}: region {} is not X = {}",
+                tree.cond.name(),
+                fmt_box(&tree.region),
+                fmt_box(&ctx.dom)
+            ));
+        }
+    }
+    let sizes: Vec<String> = trees
+        .c
+        .iter()
+        .chain(trees.c5.as_ref())
+        .map(|t| format!("{} {}", t.cond.name(), t.leaves.len()))
+        .collect();
+    facts.push(format!(
+        "trees parsed (leaves: {}); regions: E_c1 (c1 = {:e}) and E_c2 (c2 = {:e}) lie in their partitions' regions ⊆ X; C3, C4{} partition X",
+        sizes.join(", "),
+        ctx.c1,
+        ctx.c2,
+        if trees.c5.is_some() { ", C5" } else { "" }
+    ));
+    Ok(trees)
+}
