@@ -8,7 +8,7 @@
 mod common;
 
 use common::certs::{
-    autonomous_cert, c5_cert, edge_cert, krawczyk_cert, skeleton, vertices_cert, Spec,
+    autonomous_cert, c5_cert, edge_cert, krawczyk_cert, skeleton, sv, vertices_cert, Spec,
 };
 use common::{abs_net, leaf, tamper, tiny_cert, walk};
 use dosverify_check::schema::*;
@@ -473,12 +473,12 @@ fn vertex_form_limit_and_failure() {
     let mut c = skeleton(Spec {
         states: vec!["x1", "x2", "x3", "x4"],
         inputs: vec![],
-        dynamics: vec![
+        dynamics: sv(&[
             "0.5*x1 + 0.001*(x1 + x2 + x3 + x4)^2",
             "0.5*x2 + 0.001*(x1 + x2 + x3 + x4)^2",
             "0.5*x3 + 0.001*(x1 + x2 + x3 + x4)^2",
             "0.5*x4 + 0.001*(x1 + x2 + x3 + x4)^2",
-        ],
+        ]),
         input_box: vec![],
         domain: vec![[-1.0, 1.0]; 4],
         x_eq: vec![0.0; 4],

@@ -133,11 +133,28 @@ fn lockfile_closure_avoids_forbidden_crates() {
     }
 }
 
+/// Every `.rs` file under `dir`, recursively.
+fn rust_files(dir: &std::path::Path, out: &mut Vec<std::path::PathBuf>) {
+    for e in std::fs::read_dir(dir).unwrap() {
+        let p = e.unwrap().path();
+        if p.is_dir() {
+            rust_files(&p, out);
+        } else if p.extension().is_some_and(|x| x == "rs") {
+            out.push(p);
+        }
+    }
+}
+
 #[test]
 fn sources_do_not_use_the_main_crate() {
-    for e in std::fs::read_dir(manifest_dir().join("src")).unwrap() {
-        let p = e.unwrap().path();
-        let s = std::fs::read_to_string(&p).unwrap();
+    let mut files = Vec::new();
+    rust_files(&manifest_dir().join("src"), &mut files);
+    assert!(
+        files.iter().any(|p| p.ends_with("verify/mod.rs")),
+        "the scan must reach src/verify/: {files:?}"
+    );
+    for p in &files {
+        let s = std::fs::read_to_string(p).unwrap();
         assert!(
             !s.contains("dosverify::"),
             "{} uses the main crate",
@@ -147,4 +164,21 @@ fn sources_do_not_use_the_main_crate() {
     }
     let lib = std::fs::read_to_string(manifest_dir().join("src/lib.rs")).unwrap();
     assert!(lib.contains("#![forbid(unsafe_code)]"));
+}
+
+#[test]
+fn tampering_code_is_not_in_the_checker() {
+    let mut files = Vec::new();
+    rust_files(&manifest_dir().join("src"), &mut files);
+    for p in &files {
+        assert!(
+            !p.ends_with("tamper.rs"),
+            "{} belongs with the tests",
+            p.display()
+        );
+        let s = std::fs::read_to_string(p).unwrap();
+        for banned in ["--make-bad", "check_one_leaf", "pub mod tamper"] {
+            assert!(!s.contains(banned), "{} contains {banned}", p.display());
+        }
+    }
 }

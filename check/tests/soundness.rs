@@ -3,10 +3,15 @@
 //! at the point. Basic operations are tested exactly with error-free transformations.
 #![allow(clippy::needless_range_loop)]
 
+mod common;
+
+use common::certs::{skeleton, Spec};
+use dosverify_check::check;
 use dosverify_check::eval::{eval, Dynamics, FixedUImage};
 use dosverify_check::expr::parse;
 use dosverify_check::interval::I;
 use dosverify_check::net::{h4_crown, h4_mean_value, H4Scratch, Net};
+use dosverify_check::schema::{FixedPoint, LocalMethod};
 use dosverify_check::schema::{LayerSpec, MlpSpec};
 use proptest::prelude::*;
 use std::collections::BTreeMap;
@@ -267,4 +272,304 @@ fn h4_composed_bounds_beat_natural_on_small_boxes() {
         best += mv.min(cr) - h0;
     }
     assert!(best < 0.5 * nat, "composed {best} vs natural {nat}");
+}
+
+/// A 2-D certificate whose first steps pass for any data: constant dynamics `f ≡ c` (so the
+/// closed loop's Jacobian is 0 and its fixed point is `c`), `X = [−10, 10]²`, and the regions
+/// large; only the numbers under test vary.
+#[allow(clippy::too_many_arguments)]
+fn constant_map_cert(
+    c: &[f64],
+    inputs: usize,
+    x_eq: Vec<f64>,
+    u_eq: Vec<f64>,
+    p: Vec<Vec<f64>>,
+    k: Vec<Vec<f64>>,
+    c1: f64,
+    input_box: Vec<[f64; 2]>,
+    centre: Vec<[f64; 2]>,
+    fixed_point: FixedPoint,
+) -> dosverify_check::schema::Certificate {
+    let names = ["u1", "u2"];
+    skeleton(Spec {
+        states: vec!["x1", "x2"],
+        inputs: names[..inputs].to_vec(),
+        dynamics: c.iter().map(|v| format!("{v}")).collect(),
+        input_box,
+        domain: vec![[-10.0, 10.0], [-10.0, 10.0]],
+        x_eq,
+        u_eq,
+        p,
+        k,
+        c1,
+        kappa: 0.5,
+        c2: c1,
+        delta_nu: 0.1,
+        omega: (-1.0, -1.0, 0.1),
+        network: common::abs_net(2, 0),
+        centre,
+        fixed_point,
+        local_radius: vec![2.0, 2.0],
+        local_method: LocalMethod::Margin,
+        c1_region: vec![[-10.0, 10.0], [-10.0, 10.0]],
+        c2_region: vec![[-10.0, 10.0], [-10.0, 10.0]],
+    })
+}
+
+/// Whether a fact starting with `prefix` was verified.
+fn verified(rep: &dosverify_check::Report, prefix: &str) -> bool {
+    rep.facts.iter().any(|f| f.starts_with(prefix))
+}
+
+/// The ellipsoidal input bound: when the checker verifies it, `u* + K(x − x*)` lies in `U` at
+/// the points of `E_c1` (centred at the equilibrium `x̂ ∈ B̂`) that maximise and minimise each
+/// input, and at random points of `E_c1`. The instances straddle the edge (`U` within ±2% of
+/// the exact extent), so both outcomes occur.
+#[test]
+fn ellipsoidal_input_bound_is_sound() {
+    let mut rng = Rng(2024);
+    let (mut acc, mut rej) = (0, 0);
+    for case in 0..400 {
+        let m = 1 + case % 2;
+        let a = rng.range(0.5, 3.0);
+        let cc = rng.range(0.5, 3.0);
+        let b = rng.range(-0.9, 0.9) * (a * cc).sqrt();
+        let p = [[a, b], [b, cc]];
+        let xs = [rng.range(-1.0, 1.0), rng.range(-1.0, 1.0)];
+        let us: Vec<f64> = (0..m).map(|_| rng.range(-1.0, 1.0)).collect();
+        let k: Vec<Vec<f64>> = (0..m)
+            .map(|_| vec![rng.range(-2.0, 2.0), rng.range(-2.0, 2.0)])
+            .collect();
+        let c1 = rng.range(0.01, 1.0);
+        // The equilibrium: x* itself (exact), or a constant c near x* inside a Krawczyk box.
+        let krawczyk = case % 3 == 0;
+        let (xh, centre, fp) = if krawczyk {
+            let w = [rng.range(1e-6, 0.1), rng.range(1e-6, 0.1)];
+            let xh = [
+                xs[0] + rng.range(-0.9, 0.9) * w[0],
+                xs[1] + rng.range(-0.9, 0.9) * w[1],
+            ];
+            (
+                xh,
+                vec![[xs[0] - w[0], xs[0] + w[0]], [xs[1] - w[1], xs[1] + w[1]]],
+                FixedPoint::Krawczyk {
+                    y: vec![vec![-1.0, 0.0], vec![0.0, -1.0]],
+                },
+            )
+        } else {
+            (xs, vec![[xs[0], xs[0]], [xs[1], xs[1]]], FixedPoint::Exact)
+        };
+        // Exact extent of u_i over E_c1(x̂): u*_i + K_i(x̂ − x*) ± sqrt(c1 K_i P⁻¹ K_iᵀ).
+        let det = a * cc - b * b;
+        let pinv = [[cc / det, -b / det], [-b / det, a / det]];
+        let mut ubox = Vec::new();
+        let mut centres = Vec::new();
+        let mut rho = Vec::new();
+        for j in 0..m {
+            let q: f64 = (0..2)
+                .map(|r| (0..2).map(|s| k[j][r] * pinv[r][s] * k[j][s]).sum::<f64>())
+                .sum();
+            let r = (c1 * q).sqrt();
+            // The box of u*_i + K_i(B̂ − x*) (its centre is u*_i; the half-width from B̂).
+            let hw: f64 = (0..2)
+                .map(|i| k[j][i].abs() * 0.5 * (centre[i][1] - centre[i][0]))
+                .sum();
+            let (lo, hi) = (us[j] - hw - r, us[j] + hw + r);
+            let s1 = rng.range(0.98, 1.02);
+            let s2 = rng.range(0.98, 1.02);
+            ubox.push([us[j] - (us[j] - lo) * s1, us[j] + (hi - us[j]) * s2]);
+            centres.push(us[j] + (0..2).map(|i| k[j][i] * (xh[i] - xs[i])).sum::<f64>());
+            rho.push(r);
+        }
+        let cert = constant_map_cert(
+            &xh,
+            m,
+            xs.to_vec(),
+            us.clone(),
+            vec![p[0].to_vec(), p[1].to_vec()],
+            k.clone(),
+            c1,
+            ubox.clone(),
+            centre,
+            fp,
+        );
+        let rep = check(&cert);
+        if !verified(&rep, "C1 local:") {
+            panic!(
+                "case {case}: the steps before the input bound failed: {:?}",
+                rep.failure
+            );
+        }
+        if !verified(&rep, "C1 input bound:") {
+            rej += 1;
+            continue;
+        }
+        acc += 1;
+        // Extreme points e = ±sqrt(c1)·P⁻¹K_iᵀ/sqrt(K_iP⁻¹K_iᵀ), and random points, around x̂.
+        let mut pts: Vec<[f64; 2]> = Vec::new();
+        for j in 0..m {
+            let v = [
+                pinv[0][0] * k[j][0] + pinv[0][1] * k[j][1],
+                pinv[1][0] * k[j][0] + pinv[1][1] * k[j][1],
+            ];
+            let q = k[j][0] * v[0] + k[j][1] * v[1];
+            if q > 0.0 {
+                let s = (c1 / q).sqrt();
+                pts.push([s * v[0], s * v[1]]);
+                pts.push([-s * v[0], -s * v[1]]);
+            }
+        }
+        for _ in 0..50 {
+            let e = [rng.range(-3.0, 3.0), rng.range(-3.0, 3.0)];
+            let nu = a * e[0] * e[0] + 2.0 * b * e[0] * e[1] + cc * e[1] * e[1];
+            if nu <= c1 {
+                pts.push(e);
+            }
+        }
+        for e in pts {
+            for j in 0..m {
+                let u = centres[j] + k[j][0] * e[0] + k[j][1] * e[1];
+                let tol = 1e-12 * (1.0 + u.abs() + rho[j]);
+                assert!(
+                    ubox[j][0] - tol <= u && u <= ubox[j][1] + tol,
+                    "case {case}: accepted, but u_{j} = {u} ∉ {:?} at e = {e:?}",
+                    ubox[j]
+                );
+            }
+        }
+    }
+    println!("input bound: accepted {acc}, rejected {rej}");
+    assert!(acc > 50 && rej > 50, "accepted {acc}, rejected {rej}");
+}
+
+/// Krawczyk: when the checker verifies the fixed-point proof, the closed loop has exactly one
+/// fixed point in `B̂`: for affine maps `x ↦ Ax + b` (2-D, the fixed point solved in f64) and
+/// `x ↦ a·x + b + s·sin(x)` (1-D, located by bisection, with `F(x) = f(x) − x` changing sign
+/// exactly once on a fine grid of `B̂`).
+#[test]
+fn krawczyk_is_sound() {
+    let mut rng = Rng(77);
+    let (mut acc, mut rej) = (0, 0);
+    for case in 0..300 {
+        let one_d = case % 2 == 1;
+        let n = if one_d { 1 } else { 2 };
+        let w: Vec<f64> = (0..n).map(|_| 10f64.powf(rng.range(-8.0, -2.0))).collect();
+        let (dynamics, xt, y): (Vec<String>, Vec<f64>, Vec<Vec<f64>>) = if one_d {
+            let (a, b, s) = (
+                rng.range(-0.8, 0.8),
+                rng.range(-1.0, 1.0),
+                rng.range(-0.2, 0.2),
+            );
+            // Solve x = a x + b + s sin x by bisection on [-5, 5] (F is monotone: |a| + |s| < 1).
+            let fx = |x: f64| a * x + b + s * x.sin() - x;
+            let (mut lo, mut hi) = (-5.0f64, 5.0f64);
+            for _ in 0..200 {
+                let mid = 0.5 * (lo + hi);
+                if fx(mid) > 0.0 {
+                    lo = mid;
+                } else {
+                    hi = mid;
+                }
+            }
+            let d = a + s * lo.cos() - 1.0;
+            let y = vec![vec![rng.range(0.8, 1.2) / d]];
+            (vec![format!("{a}*x1 + {b} + {s}*sin(x1)")], vec![lo], y)
+        } else {
+            let a = [
+                [rng.range(-0.6, 0.6), rng.range(-0.3, 0.3)],
+                [rng.range(-0.3, 0.3), rng.range(-0.6, 0.6)],
+            ];
+            let b = [rng.range(-1.0, 1.0), rng.range(-1.0, 1.0)];
+            // (I − A) x = b.
+            let m = [[1.0 - a[0][0], -a[0][1]], [-a[1][0], 1.0 - a[1][1]]];
+            let det = m[0][0] * m[1][1] - m[0][1] * m[1][0];
+            let x = [
+                (m[1][1] * b[0] - m[0][1] * b[1]) / det,
+                (m[0][0] * b[1] - m[1][0] * b[0]) / det,
+            ];
+            // Y ≈ (A − I)⁻¹, perturbed.
+            let pert = rng.range(0.9, 1.1);
+            let y = vec![
+                vec![-m[1][1] / det * pert, m[0][1] / det],
+                vec![m[1][0] / det, -m[0][0] / det * pert],
+            ];
+            (
+                vec![
+                    format!("{}*x1 + {}*x2 + {}", a[0][0], a[0][1], b[0]),
+                    format!("{}*x1 + {}*x2 + {}", a[1][0], a[1][1], b[1]),
+                ],
+                x.to_vec(),
+                y,
+            )
+        };
+        // B̂ around the fixed point, offset by up to 1.3 half-widths (so some miss it); x* = the
+        // box's midpoint.
+        let centre: Vec<[f64; 2]> = (0..n)
+            .map(|i| {
+                let c = xt[i] + rng.range(-1.3, 1.3) * w[i];
+                [c - w[i], c + w[i]]
+            })
+            .collect();
+        let xs: Vec<f64> = centre.iter().map(|b| 0.5 * (b[0] + b[1])).collect();
+        let names = ["x1", "x2"];
+        let cert = skeleton(Spec {
+            states: names[..n].to_vec(),
+            inputs: vec![],
+            dynamics,
+            input_box: vec![],
+            domain: vec![[-10.0, 10.0]; n],
+            x_eq: xs.clone(),
+            u_eq: vec![],
+            p: (0..n)
+                .map(|i| (0..n).map(|j| if i == j { 1.0 } else { 0.0 }).collect())
+                .collect(),
+            k: vec![],
+            c1: 0.1,
+            kappa: 0.5,
+            c2: 0.1,
+            delta_nu: 0.1,
+            omega: (-1.0, -1.0, 0.1),
+            network: common::abs_net(n, 0),
+            centre: centre.clone(),
+            fixed_point: FixedPoint::Krawczyk { y },
+            local_radius: vec![1.0; n],
+            local_method: LocalMethod::Margin,
+            c1_region: vec![[-10.0, 10.0]; n],
+            c2_region: vec![[-10.0, 10.0]; n],
+        });
+        let rep = check(&cert);
+        if !verified(&rep, "fixed point: Krawczyk") {
+            rej += 1;
+            continue;
+        }
+        acc += 1;
+        for i in 0..n {
+            let tol = 1e-15 * (1.0 + xt[i].abs());
+            assert!(
+                centre[i][0] - tol <= xt[i] && xt[i] <= centre[i][1] + tol,
+                "case {case}: Krawczyk accepted B̂ = {centre:?} without the fixed point {xt:?}"
+            );
+        }
+        if one_d {
+            // Exactly one sign change of F on a grid of B̂ (F is monotone here; the grid checks
+            // the checker's box holds the crossing, not a neighbour's).
+            let src = &cert.model.system.dynamics[0];
+            let coef: Vec<f64> = src
+                .split(['*', '+'])
+                .filter_map(|t| t.trim().parse::<f64>().ok())
+                .collect();
+            let (a, b, s) = (coef[0], coef[1], coef[2]);
+            let fx = |x: f64| a * x + b + s * x.sin() - x;
+            let g = 1000;
+            let signs: Vec<bool> = (0..=g)
+                .map(|j| {
+                    fx(centre[0][0] + (centre[0][1] - centre[0][0]) * j as f64 / g as f64) > 0.0
+                })
+                .collect();
+            let changes = signs.windows(2).filter(|w| w[0] != w[1]).count();
+            assert!(changes <= 1, "case {case}: {changes} sign changes");
+        }
+    }
+    println!("Krawczyk: accepted {acc}, rejected {rej}");
+    assert!(acc > 40 && rej > 40, "accepted {acc}, rejected {rej}");
 }

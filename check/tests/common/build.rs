@@ -145,12 +145,7 @@ fn leaf_at(c: &mut Certificate, node: usize) -> &mut Leaf {
 
 /// C5 on a uniform grid of `X` (depth per dimension): `in_d` where the checker accepts it, then
 /// layer after layer (witness candidates from `witnesses`), the rest `none`.
-pub fn grid_c5(
-    c: &mut Certificate,
-    depth: usize,
-    witnesses: Witnesses,
-    max_layers: u32,
-) {
+pub fn grid_c5(c: &mut Certificate, depth: usize, witnesses: Witnesses, max_layers: u32) {
     let n = c.model.system.states.len();
     c.conditions.c5 = Some(Partition {
         region: c.model.system.domain.clone(),

@@ -15,7 +15,7 @@ use std::sync::OnceLock;
 pub struct Spec {
     pub states: Vec<&'static str>,
     pub inputs: Vec<&'static str>,
-    pub dynamics: Vec<&'static str>,
+    pub dynamics: Vec<String>,
     pub input_box: Vec<[f64; 2]>,
     pub domain: Vec<[f64; 2]>,
     pub x_eq: Vec<f64>,
@@ -43,7 +43,7 @@ pub fn skeleton(s: Spec) -> Certificate {
         states: s.states.iter().map(|v| v.to_string()).collect(),
         inputs: s.inputs.iter().map(|v| v.to_string()).collect(),
         params: BTreeMap::new(),
-        dynamics: s.dynamics.iter().map(|v| v.to_string()).collect(),
+        dynamics: s.dynamics,
         input_box: s.input_box,
         domain: s.domain.clone(),
         equilibrium: Some(EquilibriumSpec {
@@ -197,6 +197,11 @@ pub fn grow_all(c: &mut Certificate, max_leaves: usize) {
     grow(c, Part::C4, &c2, max_leaves);
 }
 
+/// Owned strings from literals.
+pub fn sv(v: &[&str]) -> Vec<String> {
+    v.iter().map(|s| s.to_string()).collect()
+}
+
 fn cached(cell: &'static OnceLock<Certificate>, make: fn() -> Certificate) -> Certificate {
     cell.get_or_init(make).clone()
 }
@@ -212,10 +217,10 @@ pub fn vertices_cert() -> Certificate {
         let mut c = skeleton(Spec {
             states: vec!["x1", "x2"],
             inputs: vec!["u"],
-            dynamics: vec![
+            dynamics: sv(&[
                 "0.5*x1 + 0.1*x2 + 0.05*x1^2",
                 "0.4*x2 + 0.2*sin(x1) + 0.5*u",
-            ],
+            ]),
             input_box: vec![[-1.0, 1.0]],
             domain: vec![[-1.0, 1.0], [-1.0, 1.0]],
             x_eq: vec![0.0, 0.0],
@@ -259,7 +264,7 @@ pub fn krawczyk_cert() -> Certificate {
         let mut c = skeleton(Spec {
             states: vec!["x"],
             inputs: vec!["u"],
-            dynamics: vec!["0.3*x + 0.14 + 0.5*u"],
+            dynamics: sv(&["0.3*x + 0.14 + 0.5*u"]),
             input_box: vec![[-1.0, 1.0]],
             domain: vec![[-1.0, 1.0]],
             x_eq: vec![0.2],
@@ -295,7 +300,7 @@ pub fn autonomous_cert() -> Certificate {
         let mut c = skeleton(Spec {
             states: vec!["x1", "x2"],
             inputs: vec![],
-            dynamics: vec!["0.6*x1 + 0.2*x2", "-0.2*x1 + 0.6*x2"],
+            dynamics: sv(&["0.6*x1 + 0.2*x2", "-0.2*x1 + 0.6*x2"]),
             input_box: vec![],
             domain: vec![[-1.0, 1.0], [-1.0, 1.0]],
             x_eq: vec![0.0, 0.0],
@@ -326,7 +331,7 @@ fn c5_spec() -> Spec {
     Spec {
         states: vec!["x1", "x2"],
         inputs: vec!["u"],
-        dynamics: vec!["0.6*x1 + 0.5*u", "0.6*x2"],
+        dynamics: sv(&["0.6*x1 + 0.5*u", "0.6*x2"]),
         input_box: vec![[-1.0, 1.0]],
         domain: vec![[-1.0, 1.0], [-1.0, 1.0]],
         x_eq: vec![0.0, 0.0],
