@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Regenerate the golden certificates in certs/ ON PURPOSE ONLY: set DOSVERIFY_BLESS=1.
 # For each paper system: copy the system file, train (fixed seed), certify, check; then write
-# the tampered set certs/bad/ from the 2-D certificate (each with the reason it must produce).
+# the tampered set certs/bad/ from the 2-D certificate (each with the reason it must produce; the
+# tampering code is a test helper of the checker crate, run through its make_bad example).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 if [ "${DOSVERIFY_BLESS:-}" != 1 ]; then
@@ -18,4 +19,4 @@ for s in paper_2d paper_3d; do
   "$bin" check "certs/$s.cert.json" | head -1
 done
 rm -rf certs/bad && mkdir -p certs/bad
-target/release/dosverify-check --make-bad certs/paper_2d.cert.json certs/bad
+cargo run --release -q -p dosverify-check --example make_bad -- certs/paper_2d.cert.json certs/bad
