@@ -534,3 +534,26 @@ fn witnesses_without_inputs_and_with() {
     assert!(rejected(&t).contains("x_eq / u_eq must have 2 / 0 entries"));
     let _ = leaf(LeafKind::None);
 }
+
+#[test]
+fn which_equilibria_are_exact() {
+    // x+ = 0.5x + 0.1 at x* = 0.2 is exact in floating point (0.5·0.2 = 0.1 and 0.1 + 0.1 = 0.2
+    // exactly), so "exact" is right there; 0.3x + 0.14 at 0.2 is not, and needs Krawczyk.
+    let mut c = krawczyk_cert();
+    c.model.system.dynamics = sv(&["0.5*x + 0.1 + 0.5*u"]);
+    c.theorem.centre = vec![[0.2, 0.2]];
+    c.theorem.fixed_point = FixedPoint::Exact;
+    rehash(&mut c);
+    let rep = check(&c);
+    assert!(
+        rep.facts
+            .iter()
+            .any(|f| f.starts_with("fixed point: f(x*, u*) = x* exactly")),
+        "{:?}",
+        rep.failure
+    );
+    let mut c = krawczyk_cert();
+    c.theorem.centre = vec![[0.2, 0.2]];
+    c.theorem.fixed_point = FixedPoint::Exact;
+    assert!(rejected(&c).contains("is not exactly x_eq[0] = 0.2"));
+}

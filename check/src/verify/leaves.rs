@@ -343,9 +343,7 @@ pub(crate) fn record(
         .map(|h| format!("{} {}", c[h.idx()], h.name()))
         .collect();
     for h in HOWS {
-        if c[h.idx()] > 0 {
-            stats.insert(format!("{}.{}", cond.key(), h.name()), c[h.idx()] as f64);
-        }
+        stats.insert(format!("{}.{}", cond.key(), h.name()), c[h.idx()] as f64);
     }
     facts.push(format!(
         "condition {}: all {nleaves} leaves verified ({})",
