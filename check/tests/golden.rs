@@ -7,8 +7,13 @@
 //! Until the golden files are re-blessed with a version-2 certifier, files with
 //! `schema_version` 1 are still tested: each must be refused with exactly the version-1
 //! message (a printed note says so); any other version fails the test. No file is skipped.
+//! Meanwhile each version-1 golden certificate is also upgraded in memory to version 2 (point
+//! centre box at `x*`, `exact`, margin form, no extension, `omega_volume_fraction` = the old
+//! claim) and must then be ACCEPTED: the version-2 rules (among them the ellipsoidal input bound
+//! that replaces v1's per-leaf input test) re-verified on the real certifier output.
 
-use dosverify_check::check_file;
+use dosverify_check::schema::Certificate;
+use dosverify_check::{check, check_file};
 use std::path::{Path, PathBuf};
 
 const V1_REFUSAL: &str = "schema_version 1 is not supported by this checker (it reads 2): re-certify the model with the current dosverify";
@@ -116,4 +121,47 @@ fn bad_certificates_are_rejected_for_their_reason() {
             bad.len()
         );
     }
+}
+
+/// The version-2 reading of a version-1 certificate (see the module doc).
+fn upgrade_v1(p: &Path) -> Certificate {
+    let mut v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap();
+    v["schema_version"] = 2.into();
+    let x = v["theorem"]["x_eq"].clone();
+    let centre: Vec<serde_json::Value> = x
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|e| serde_json::json!([e, e]))
+        .collect();
+    let t = v["theorem"].as_object_mut().unwrap();
+    t.insert("centre".into(), centre.into());
+    t.insert("fixed_point".into(), serde_json::json!({"method": "exact"}));
+    t.insert("extension_layers".into(), 0.into());
+    v["conditions"]["c1"]["local_method"] = "margin".into();
+    let claim = v["summary"]["certified_volume_fraction"].clone();
+    v["summary"]["omega_volume_fraction"] = claim;
+    serde_json::from_value(v).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
+}
+
+#[test]
+fn version_1_golden_certificates_upgraded_are_accepted() {
+    let mut n = 0;
+    for p in json_files(&certs_dir()) {
+        if header(&p) != Some(("dosverify-certificate".into(), 1)) {
+            continue;
+        }
+        let rep = check(&upgrade_v1(&p));
+        assert!(
+            rep.accepted,
+            "{} (upgraded to v2): REJECTED: {:?}",
+            p.display(),
+            rep.failure
+        );
+        n += 1;
+    }
+    println!(
+        "note: {n} version-1 golden certificates upgraded in memory to version 2 and accepted"
+    );
 }
