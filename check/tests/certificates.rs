@@ -168,6 +168,7 @@ fn every_tampered_variant_is_rejected_for_its_reason() {
             total += 1;
         }
     }
+    println!("{total} tampered variants rejected for their reasons");
     assert!(total >= 60, "only {total} variants");
 }
 
