@@ -10,8 +10,18 @@ fn main() {
     let only: Vec<String> = std::env::args().skip(1).collect();
     println!(
         "{:<16} {:<22} {:>7} {:>7} {:>7} {:>7} | {:>8} {:>8} {:>7} {:>7} | {:>7} {:>7}",
-        "system", "design", "design", "c1", "c2", "total", "c1", "c2", "vol_c1", "vol_c2",
-        "C1 lvs", "C2 lvs"
+        "system",
+        "design",
+        "design",
+        "c1",
+        "c2",
+        "total",
+        "c1",
+        "c2",
+        "vol_c1",
+        "vol_c2",
+        "C1 lvs",
+        "C2 lvs"
     );
     for name in ["paper_2d", "paper_3d", "pendulum"] {
         if !only.is_empty() && !only.iter().any(|o| o == name) {

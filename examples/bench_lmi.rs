@@ -1,11 +1,10 @@
 //! Benchmark of the Clarabel gain-synthesis SDP (`cargo run --release --example bench_lmi`):
 //! `baseline::lmi::solve_gain` on the 2-D and 3-D paper linearizations (one vertex, both
-//! objectives) and on 16 and 64 vertices (entries of `[A B]` perturbed by about ±2%), with the old
-//! log-barrier `baseline::sdp::design` on the single-vertex problems for comparison. Each case
+//! objectives) and on 16 and 64 vertices (entries of `[A B]` perturbed by about ±2%). Each case
 //! is solved `REPS` times; the table shows Clarabel's iterations, the median and the minimum
 //! wall time, the objective and the worst constraint margin at the returned point.
 
-use dosverify::baseline::{lmi, sdp, BaselineSettings};
+use dosverify::baseline::{lmi, BaselineSettings};
 use dosverify::system::System;
 use nalgebra::DMatrix;
 use std::time::Instant;
@@ -124,31 +123,6 @@ fn main() {
                 s.objective,
                 worst
             );
-        }
-        // The old log-barrier SDP on the single vertex (log det).
-        let mut times = Vec::new();
-        let mut last = None;
-        for _ in 0..REPS {
-            let t = Instant::now();
-            let d = sdp::design(&a, &b, kappa, &ubar, &rbox);
-            times.push(t.elapsed().as_secs_f64() * 1e3);
-            last = Some(d);
-        }
-        let (med, min) = median_min(times);
-        match last.expect("ran") {
-            Ok(d) => {
-                let ld = 2.0
-                    * d.q
-                        .clone()
-                        .cholesky()
-                        .map(|c| c.l().diagonal().iter().map(|x| x.ln()).sum::<f64>())
-                        .unwrap_or(f64::NAN);
-                println!(
-                    "{:<10} {:>8} {:<9} {:<14} {:>5} {:>7.3}ms {:>7.3}ms {:>12.8} {:>10}",
-                    name, 1, "sdp.rs", d.status, d.iterations, med, min, ld, "-"
-                );
-            }
-            Err(e) => println!("{name:<10} sdp.rs failed: {e}"),
         }
     }
 }

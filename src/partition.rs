@@ -241,13 +241,15 @@ pub fn for_each_leaf(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::schema::LeafKind;
 
-    fn leaf(t: &str) -> Node {
+    fn leaf(t: LeafKind) -> Node {
         Node::Leaf(Leaf {
-            t: t.into(),
+            t,
             u: None,
             d: None,
             m: None,
+            k: None,
             why: None,
             x: None,
         })
@@ -260,19 +262,19 @@ mod tests {
             region: vec![[0.0, 1.0], [0.0, 1.0]],
             nodes: vec![
                 Node::Split(0),
-                leaf("a"),
+                leaf(LeafKind::Excluded),
                 Node::Split(1),
-                leaf("b"),
-                leaf("c"),
+                leaf(LeafKind::Proved),
+                leaf(LeafKind::Local),
             ],
         };
         let idx = PartitionIndex::of(&p).unwrap();
         assert_eq!(idx.leaves().len(), 3);
         let hit = idx.intersecting(&[[0.6, 0.7], [0.4, 0.6]]);
-        let kinds: Vec<&str> = hit.iter().map(|(_, l, _)| l.t.as_str()).collect();
-        assert_eq!(kinds, vec!["b", "c"]);
+        let kinds: Vec<LeafKind> = hit.iter().map(|(_, l, _)| l.t).collect();
+        assert_eq!(kinds, vec![LeafKind::Proved, LeafKind::Local]);
         let (_, l, _) = idx.find(&[0.2, 0.9], |_| true).unwrap();
-        assert_eq!(l.t, "a");
+        assert_eq!(l.t, LeafKind::Excluded);
         assert!(idx.intersecting(&[[2.0, 3.0], [0.0, 1.0]]).is_empty());
         let mut count = 0;
         for_each_leaf(&p, |_, _| count += 1).unwrap();
@@ -284,7 +286,7 @@ mod tests {
         assert!(PartitionIndex::of(&bad).is_err());
         let extra = Partition {
             region: vec![[0.0, 1.0]],
-            nodes: vec![leaf("a"), leaf("b")],
+            nodes: vec![leaf(LeafKind::Excluded), leaf(LeafKind::Excluded)],
         };
         assert!(PartitionIndex::of(&extra).is_err());
     }

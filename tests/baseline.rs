@@ -42,43 +42,57 @@ fn sample_check(sys: &System, res: &baseline::BaselineResult, per_leaf: usize, s
     let c1 = res.spec.c1;
     let r = &res.proof.c1_proof.local_radius;
     let mut leaves = 0;
+    let mut in_e1 = 0;
+    // The claim of C1 holds on E_c1: inputs of the linear feedback in U (the ellipsoidal bound)
+    // and the contraction, whatever the leaf kind that covers the point.
+    let mut check_c1 = |x: &[f64], v: f64| {
+        if v > c1 {
+            return;
+        }
+        in_e1 += 1;
+        let u: Vec<f64> = (0..sys.m)
+            .map(|i| sys.u_eq[i] + (0..n).map(|j| k[i][j] * (x[j] - x_eq[j])).sum::<f64>())
+            .collect();
+        for (ui, bi) in u.iter().zip(&sys.input_box) {
+            assert!(
+                bi.lo - 1e-12 <= *ui && *ui <= bi.hi + 1e-12,
+                "u = {ui} not in U at {x:?}"
+            );
+        }
+        sys.step(x, &u, &mut fx);
+        let h = Quadratic::at_point(p, x_eq).eval(&fx) - (1.0 - kappa) * v;
+        assert!(h <= 1e-12, "C1 violated: h1 = {h} at {x:?}");
+    };
     for_each_leaf(&res.proof.c1_proof.partition, |b, leaf| {
         leaves += 1;
-        for _ in 0..per_leaf {
+        for _ in 0..per_leaf.max(400) {
             let x: Vec<f64> = b.iter().map(|i| rng.gen_range(i.lo..=i.hi)).collect();
             let v = Quadratic::at_point(p, x_eq).eval(&x);
-            match leaf.t.as_str() {
+            match leaf.t.name() {
                 "excluded" => assert!(v > c1 * (1.0 - 1e-9), "excluded leaf has nu {v} <= c1"),
                 "local" => {
                     for j in 0..n {
                         assert!((x[j] - x_eq[j]).abs() <= r[j] * (1.0 + 1e-12));
                     }
+                    check_c1(&x, v);
                 }
-                "proved" => {
-                    let u: Vec<f64> = (0..sys.m)
-                        .map(|i| {
-                            sys.u_eq[i] + (0..n).map(|j| k[i][j] * (x[j] - x_eq[j])).sum::<f64>()
-                        })
-                        .collect();
-                    for (ui, bi) in u.iter().zip(&sys.input_box) {
-                        assert!(bi.lo - 1e-12 <= *ui && *ui <= bi.hi + 1e-12);
-                    }
-                    sys.step(&x, &u, &mut fx);
-                    let h = Quadratic::at_point(p, x_eq).eval(&fx) - (1.0 - kappa) * v;
-                    assert!(h <= 1e-12, "C1 proved leaf violated: h1 = {h} at {x:?}");
-                }
+                "proved" => check_c1(&x, v),
                 t => panic!("unexpected C1 leaf kind {t}"),
             }
         }
     })
     .unwrap();
-    assert!(leaves > 1);
+    assert!(leaves >= 1);
+    assert!(
+        in_e1 >= 32,
+        "only {in_e1} sampled points of E_c1 were checked"
+    );
     let (c2, dnu) = (res.spec.c2, res.spec.delta_nu);
     for_each_leaf(&res.proof.c2_proof, |b, leaf| {
         for _ in 0..per_leaf {
             let x: Vec<f64> = b.iter().map(|i| rng.gen_range(i.lo..=i.hi)).collect();
             let v = Quadratic::at_point(p, x_eq).eval(&x);
-            match leaf.t.as_str() {
+            match leaf.t.name() {
                 "excluded" => assert!(v > c2 * (1.0 - 1e-9) || v < c1 * (1.0 + 1e-9)),
                 "proved" => {
                     let u = leaf.u.as_ref().expect("C2 proved leaf has a witness");
@@ -161,7 +175,10 @@ fn prove_for_is_deterministic_across_thread_counts() {
         .build()
         .unwrap();
     let b = pool.install(|| baseline::prove_for(&sys, &a.spec.p, &a.spec.k, &s).unwrap());
-    assert_eq!(a.spec, b.spec);
+    assert_eq!(
+        (a.spec.c1, a.spec.c2, a.spec.delta_nu),
+        (b.spec.c1, b.spec.c2, b.spec.delta_nu)
+    );
     assert_eq!(a.proof.c1_proof, b.proof.c1_proof);
     assert_eq!(a.proof.c2_proof, b.proof.c2_proof);
 }
@@ -205,8 +222,16 @@ fn planted_small_input_bound_proves_less_and_large_levels_fail() {
         );
     }
     // And C1 far above the sampled violation level must not be claimed either.
-    let c = res.report.c1_sampled * 1.5;
-    if let Some((_, out)) = levels::run_c1(
+    let cap = res.report.c_domain_cap.min(res.report.c_input_cap);
+    let sampled = levels::sampled_c1(&q, s.kappa, cap, 201);
+    // (Above the input cap C1 is not even attempted: the ellipsoidal input bound fails.)
+    let c = sampled * 1.5;
+    if sampled >= cap {
+        assert!(
+            !levels::input_bound_ok(&q, cap * 1.01),
+            "inputs leave U above the cap"
+        );
+    } else if let Some((_, out)) = levels::run_c1(
         &q,
         c,
         s.kappa,

@@ -16,8 +16,8 @@ type Design = (Vec<Vec<f64>>, Vec<Vec<f64>>);
 fn design() -> &'static Design {
     static D: OnceLock<Design> = OnceLock::new();
     D.get_or_init(|| {
-        let (p, k, _) = dosverify::baseline::design(&sys2(), &Default::default()).expect("design");
-        (p, k)
+        let r = dosverify::baseline::compute(&sys2(), &Default::default()).expect("baseline");
+        (r.spec.p, r.spec.k)
     })
 }
 

@@ -52,6 +52,60 @@ fn certificate_is_thread_independent_and_accepted() {
         "D not larger than E_c2"
     );
     assert!(s.certified_volume_fraction <= s.estimated_volume_fraction + 0.02);
+    assert!(
+        s.certified_volume_fraction > s.omega_volume_fraction,
+        "C5 added nothing"
+    );
+    reach_leaves_hold_at_sampled_points(&cert);
+}
+
+/// Every `reach` leaf of C5, sampled: its witness maps each point into `X` and into `D` or a
+/// leaf of a strictly lower layer, evaluated in plain f64 with a margin on the strict side (a
+/// point is only counted as landing in `D` when `ν ≤ c2·(1 − 1e-9)` or `ω ≤ ω2 − 1e-9`, and
+/// only as landing in a layer when a leaf of lower layer contains it with room to spare).
+fn reach_leaves_hold_at_sampled_points(cert: &dosverify::schema::Certificate) {
+    use dosverify::partition::PartitionIndex;
+    use dosverify::schema::LeafKind;
+    use rand::{Rng, SeedableRng};
+    let sys = dosverify::system::System::from_spec(cert.model.system.clone(), "c").unwrap();
+    let th = &cert.theorem;
+    let nu = dosverify::quadratic::Quadratic::at_point(&th.p, &th.x_eq);
+    let net = dosverify::nn::Mlp::from_spec(&cert.model.network).unwrap();
+    let c5 = cert.conditions.c5.as_ref().expect("a C5 partition");
+    let idx = PartitionIndex::of(c5).unwrap();
+    let in_d = |y: &[f64]| nu.eval(y) <= th.c2 * (1.0 - 1e-9) || net.omega(y) <= th.omega2 - 1e-9;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+    let (mut points, mut reach) = (0usize, 0usize);
+    let mut y = vec![0.0; sys.n];
+    for (b, l) in idx.leaves() {
+        if l.t != LeafKind::Reach {
+            continue;
+        }
+        reach += 1;
+        let k = l.k.expect("a layer");
+        let u = l.u.clone().unwrap_or_default();
+        for _ in 0..8 {
+            let x: Vec<f64> = b.iter().map(|[lo, hi]| rng.gen_range(*lo..=*hi)).collect();
+            sys.step(&x, &u, &mut y);
+            assert!(sys.in_domain(&y), "f(x, u) leaves X at {x:?}");
+            let lower = idx
+                .find(&y, |m| match m.t {
+                    LeafKind::InD => true,
+                    LeafKind::Reach => m.k.is_some_and(|j| j < k),
+                    _ => false,
+                })
+                .is_some();
+            assert!(
+                in_d(&y) || lower,
+                "the reach leaf {b:?} (layer {k}) maps {x:?} to {y:?}, outside D and lower layers"
+            );
+            points += 1;
+        }
+    }
+    assert!(
+        reach > 100 && points == 8 * reach,
+        "{reach} reach leaves, {points} points"
+    );
 }
 
 /// Add `(height / r) · relu(r − |x1 − p1| − |x2 − p2|)` (peak `height` at `p`) to ω: four first-layer neurons for the
@@ -87,6 +141,10 @@ fn with_bump(m: &ModelFile, p: [f64; 2], r: f64, height: f64) -> ModelFile {
 fn planted_bump_shrinks_omega2() {
     let m = model();
     let (cs, bs) = settings();
+    let cs = CertifySettings {
+        extension: false,
+        ..cs
+    };
     let honest = certify::certify(&m, &cs, &bs, true).expect("certify").cert;
     // A point in the middle of the certified band, outside the ellipsoid.
     let net = dosverify::certify::net::StateNet::new(&m.network, 2).unwrap();
@@ -203,6 +261,11 @@ fn volume_refinement_tightens_the_certified_volume() {
     // bound: without it the certified fraction must be lower, and both certificates must check.
     let m = model();
     let (cs, bs) = settings();
+    // D alone (the extension is another test's business).
+    let cs = CertifySettings {
+        extension: false,
+        ..cs
+    };
     let coarse = CertifySettings {
         volume_depth: Some(0),
         ..cs.clone()
@@ -216,9 +279,10 @@ fn volume_refinement_tightens_the_certified_volume() {
         assert!(rep.accepted, "checker rejected: {:?}", rep.failure);
     }
     let (f, r) = (
-        fine.summary.certified_volume_fraction,
-        rough.summary.certified_volume_fraction,
+        fine.summary.omega_volume_fraction,
+        rough.summary.omega_volume_fraction,
     );
+    assert_eq!(f, fine.summary.certified_volume_fraction, "no extension");
     assert_ne!(cs.volume_depth, Some(0));
     assert!(f > r + 0.005, "refined {f} vs coarse {r}");
     // The refined bound approaches the Monte Carlo estimate of the same set.
@@ -246,7 +310,9 @@ fn a_model_without_any_provable_band_falls_back_to_the_ellipsoid() {
             assert!(net.eval(&x) > s.omega2, "ω2 is below ω everywhere on X");
         }
     }
-    assert!(s.certified_volume_fraction <= s.ellipsoid_volume_fraction);
-    assert!(s.certified_volume_fraction > 0.99 * s.ellipsoid_volume_fraction);
+    // D claims nothing beyond E_c2; the extension then starts from E_c2 alone.
+    assert!(s.omega_volume_fraction <= s.ellipsoid_volume_fraction);
+    assert!(s.omega_volume_fraction > 0.99 * s.ellipsoid_volume_fraction);
+    assert!(s.certified_volume_fraction >= s.omega_volume_fraction);
     assert!(cert.unproved.iter().any(|u| u.condition == "C4"));
 }

@@ -5,6 +5,7 @@ mod use_support;
 
 use dosverify::controller::{ControlError, Controller, Mode};
 use dosverify::partition::PartitionIndex;
+use dosverify::schema::LeafKind;
 use dosverify::schema::{Leaf, Node, Partition};
 use use_support::*;
 
@@ -47,9 +48,11 @@ fn boundary_points_may_use_either_neighbour() {
     let idx = PartitionIndex::new(&p, 2, "c", "p").unwrap();
     let (i, _, b) = idx.find(&[0.0, 0.5], |_| true).unwrap();
     assert_eq!((i, b[0]), (1, [-1.0, 0.0]));
-    let (i, l, b) = idx.find(&[0.0, 0.5], |l| l.t == "proved").unwrap();
+    let (i, l, b) = idx.find(&[0.0, 0.5], |l| l.t == LeafKind::Proved).unwrap();
     assert_eq!((i, b[0], l.u.clone()), (2, [0.0, 1.0], Some(vec![0.1])));
-    assert!(idx.find(&[-0.5, 0.5], |l| l.t == "proved").is_none());
+    assert!(idx
+        .find(&[-0.5, 0.5], |l| l.t == LeafKind::Proved)
+        .is_none());
 }
 
 #[test]
@@ -103,7 +106,7 @@ fn switching_rule_follows_the_levels() {
         .into_iter()
         .find(|(b, _)| b.iter().zip(&x).all(|([lo, hi], v)| lo <= v && v <= hi))
         .unwrap();
-    assert_eq!(l.t, "proved");
+    assert_eq!(l.t, LeafKind::Proved);
     assert_eq!(Some(u), l.u, "box {b:?}");
     // ν > c2, ω ≤ ω2: C4 witness.
     let x = [-0.4, 0.3];
@@ -174,7 +177,7 @@ fn json_export_lists_proved_boxes() {
     let cert = synthetic_certificate(8);
     let proved4 = leaf_boxes(&cert.conditions.c4)
         .iter()
-        .filter(|(_, l)| l.t == "proved")
+        .filter(|(_, l)| l.t == LeafKind::Proved)
         .count();
     assert_eq!(v["c4_boxes"].as_array().unwrap().len(), proved4);
     assert!(proved4 > 10);
@@ -189,7 +192,7 @@ fn proved_leaf_without_witness_is_rejected() {
     let mut cert = synthetic_certificate(4);
     for n in cert.conditions.c4.nodes.iter_mut() {
         if let Node::Leaf(l) = n {
-            if l.t == "proved" {
+            if l.t == LeafKind::Proved {
                 l.u = None;
                 break;
             }

@@ -683,13 +683,9 @@ mod tests {
         assert_eq!(s.status, LmiStatus::Solved);
         let c = assert_feasible(&p, &s) + assert_closed_loop(&a, &b, 0.03, &[0.5], &s);
         assert_eq!(c, 5 + 2);
-        let old = super::super::sdp::design(&a, &b, 0.03, &[0.5], &[1.0, 1.0]).unwrap();
-        assert_eq!(old.status, "Solved");
-        let (ld, ld_old) = (logdet(&s.q), logdet(&old.q));
-        eprintln!(
-            "log det Q: clarabel {ld:.10}, barrier {ld_old:.10} ({} iterations)",
-            old.iterations
-        );
+        // The hand-written log-barrier SDP this module replaced returned log det Q =
+        // -2.5458404330 on the same data (177 Newton steps).
+        let (ld, ld_old) = (logdet(&s.q), -2.5458404330);
         assert!(
             (ld - ld_old).abs() <= 1e-4 * ld_old.abs(),
             "{ld} vs {ld_old}"

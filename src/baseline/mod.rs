@@ -148,7 +148,10 @@ pub fn compute(sys: &System, settings: &BaselineSettings) -> Result<BaselineResu
                 reports[i].c1 = Some(r.spec.c1);
                 reports[i].c2 = Some(r.spec.c2);
                 reports[i].certified_volume_fraction = Some(v);
-                if best.as_ref().is_none_or(|(j, _, bv)| v > *bv || (v == *bv && i < *j)) {
+                if best
+                    .as_ref()
+                    .is_none_or(|(j, _, bv)| v > *bv || (v == *bv && i < *j))
+                {
                     best = Some((i, r, v));
                 }
             }

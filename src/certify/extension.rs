@@ -163,9 +163,7 @@ impl<'a> ExtensionProblem<'a> {
     /// The box lies outside `D` for sure (`ν_lo > c2` and `ω_lo > ω2`).
     fn outside_d(&self, b: &[Interval]) -> bool {
         slack::above(self.nu.bound(b).lo, self.c2)
-            && self
-                .net
-                .lower_passes(b, |w| slack::above(w, self.omega2))
+            && self.net.lower_passes(b, |w| slack::above(w, self.omega2))
     }
 
     /// Sound enclosure of `f(B, u)`: the natural extension intersected with the mean-value form.
@@ -775,6 +773,8 @@ mod tests {
         assert_eq!(g.cells_meeting(&y), vec![1, 2]);
         let y = [Interval::new(0.9, 2.0), Interval::new(0.6, 0.6)];
         assert_eq!(g.cells_meeting(&y), vec![4 * 2 + 3]);
-        assert!(g.cells_meeting(&[Interval::new(1.5, 2.0), Interval::new(0.0, 1.0)]).is_empty());
+        assert!(g
+            .cells_meeting(&[Interval::new(1.5, 2.0), Interval::new(0.0, 1.0)])
+            .is_empty());
     }
 }

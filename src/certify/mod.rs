@@ -406,7 +406,9 @@ impl<'a> Problem<'a> {
             refine: s.extension_refine,
             max_layers: s.extension_layers,
             tries: s.extension_tries,
-            time_limit: s.extension_time_limit_s.map(std::time::Duration::from_secs_f64),
+            time_limit: s
+                .extension_time_limit_s
+                .map(std::time::Duration::from_secs_f64),
         };
         let pb = (!self.quiet).then(|| {
             let pb = indicatif::ProgressBar::new_spinner();

@@ -627,10 +627,9 @@ pub fn local_level(q: &Quad, r: &[f64]) -> f64 {
     let inner = C1Cond::new(q, 0.0, 0.0, r).local_inner;
     let mut c = c * (1.0 - 1e-6);
     for _ in 0..60 {
-        let fits = q
-            .nu
-            .bbox(c, slack::REGION_PAD)
-            .is_some_and(|b| b.iter().zip(&inner).all(|(a, l)| a.subset_of(l)));
+        let fits =
+            q.nu.bbox(c, slack::REGION_PAD)
+                .is_some_and(|b| b.iter().zip(&inner).all(|(a, l)| a.subset_of(l)));
         if fits {
             return c;
         }

@@ -84,13 +84,19 @@ pub fn uniform(
 
 pub fn leaf(t: &str) -> Leaf {
     Leaf {
-        t: t.into(),
+        t: kind(t),
         u: None,
         d: None,
         m: None,
+        k: None,
         why: None,
         x: None,
     }
+}
+
+/// The leaf kind of its file name (`"proved"`, `"in_d"`, …).
+pub fn kind(t: &str) -> LeafKind {
+    serde_json::from_value(json!(t)).expect("a leaf kind")
 }
 
 fn nu_range(b: &[[f64; 2]]) -> (f64, f64) {
@@ -173,7 +179,7 @@ pub fn synthetic_certificate(depth: usize) -> Certificate {
         } else {
             Leaf {
                 u: Some(linear_witness(b)),
-                m: Some("ibp".into()),
+                m: Some(Method::Ibp),
                 ..leaf("proved")
             }
         }
@@ -191,12 +197,13 @@ pub fn synthetic_certificate(depth: usize) -> Certificate {
             Leaf {
                 u: Some(linear_witness(b)),
                 d: Some(hi <= OMEGA2),
-                m: Some("crown".into()),
+                m: Some(Method::Crown),
                 ..leaf("proved")
             }
         }
     });
     let c1 = C1Proof {
+        local_method: LocalMethod::Margin,
         local_radius: vec![0.1, 0.1],
         partition: Partition {
             region: vec![[-0.11, 0.11], [-0.11, 0.11]],
@@ -211,7 +218,7 @@ pub fn synthetic_certificate(depth: usize) -> Certificate {
         let mut c = BTreeMap::<String, u64>::new();
         for nd in &p.nodes {
             if let Node::Leaf(l) = nd {
-                *c.entry(l.t.clone()).or_default() += 1;
+                *c.entry(l.t.name().to_string()).or_default() += 1;
             }
         }
         c
@@ -271,23 +278,34 @@ pub fn synthetic_certificate(depth: usize) -> Certificate {
             omega1: OMEGA1,
             omega2: OMEGA2,
             delta_omega: 1e-3,
+            centre: vec![[0.0, 0.0], [0.0, 0.0]],
+            fixed_point: FixedPoint::Exact,
+            extension_layers: 0,
         },
-        conditions: Conditions { c1, c2, c3, c4 },
+        conditions: Conditions {
+            c1,
+            c2,
+            c3,
+            c4,
+            c5: None,
+        },
         summary: Summary {
             omega1: OMEGA1,
             omega2: OMEGA2,
             c1: C1,
             c2: C2,
+            omega_volume_fraction: cert_vol / 4.0,
             certified_volume_fraction: cert_vol / 4.0,
             estimated_volume_fraction: 0.32,
             ellipsoid_volume_fraction: std::f64::consts::PI * C2 / 4.0,
             conditions: conds,
+            extension: None,
         },
         unproved: vec![UnprovedRegion {
             condition: "C4".into(),
             lo: vec![-0.75, 0.5],
             hi: vec![-0.6875, 0.5625],
-            kind: "unknown".into(),
+            kind: LeafKind::Unknown,
             why: "synthetic: split budget".into(),
             forced_level: 0.81,
         }],
@@ -420,6 +438,7 @@ pub fn synthetic_certificate_3d(depth: usize) -> Certificate {
         }
     });
     cert.conditions.c1 = C1Proof {
+        local_method: LocalMethod::Margin,
         local_radius: vec![0.06; 3],
         partition: Partition {
             region: vec![[-0.07, 0.07]; 3],
@@ -432,6 +451,7 @@ pub fn synthetic_certificate_3d(depth: usize) -> Certificate {
     };
     let th = &mut cert.theorem;
     th.x_eq = vec![0.0; 3];
+    th.centre = vec![[0.0, 0.0]; 3];
     th.p = eye;
     th.k = vec![k3.to_vec()];
     (th.c1, th.c2, th.omega1, th.omega2) = (c1, c2, w1, w2);
@@ -444,5 +464,6 @@ pub fn synthetic_certificate_3d(depth: usize) -> Certificate {
         }
     }
     cert.summary.certified_volume_fraction = v / 8.0;
+    cert.summary.omega_volume_fraction = v / 8.0;
     cert
 }
