@@ -50,14 +50,21 @@ struct CLeaf {
     /// The layer of a `reach` leaf (0 for `in_d`).
     layer: u32,
     u: Option<Vec<f64>>,
+    /// A `none` leaf proved disjoint from `D` (`ν_lo > c2` and `ω_lo > ω2` on it): no piece of
+    /// it can pass the in-`D` test, so an image meeting it fails at once.
+    outside: bool,
 }
 
 impl CLeaf {
     fn none() -> CLeaf {
+        Self::unreached(false)
+    }
+    fn unreached(outside: bool) -> CLeaf {
         CLeaf {
             kind: LeafKind::None,
             layer: 0,
             u: None,
+            outside,
         }
     }
     fn in_d() -> CLeaf {
@@ -65,6 +72,7 @@ impl CLeaf {
             kind: LeafKind::InD,
             layer: 0,
             u: None,
+            outside: false,
         }
     }
     /// Certified for a box of layer `k`: in `D`, or in a strictly lower layer.
@@ -93,6 +101,9 @@ enum Sub {
 impl Sub {
     fn is_none(&self) -> bool {
         matches!(self, Sub::Leaf(l) if l.kind == LeafKind::None)
+    }
+    fn is_outside(&self) -> bool {
+        matches!(self, Sub::Leaf(l) if l.kind == LeafKind::None && l.outside)
     }
     fn gained(&self) -> bool {
         match self {
@@ -353,7 +364,10 @@ impl<'a> ExtensionProblem<'a> {
         if self.in_d(b) {
             return Sub::Leaf(CLeaf::in_d());
         }
-        if depth >= max || self.outside_d(b) {
+        if self.outside_d(b) {
+            return Sub::Leaf(CLeaf::unreached(true));
+        }
+        if depth >= max {
             return Sub::Leaf(CLeaf::none());
         }
         let Some(d) = self.split_dim(b) else {
@@ -363,7 +377,7 @@ impl<'a> ExtensionProblem<'a> {
         let sl = self.classify(&l, depth + 1, max);
         let sh = self.classify(&h, depth + 1, max);
         if sl.is_none() && sh.is_none() {
-            Sub::Leaf(CLeaf::none())
+            Sub::Leaf(CLeaf::unreached(sl.is_outside() && sh.is_outside()))
         } else {
             Sub::Split(d, Box::new(sl), Box::new(sh))
         }
@@ -406,7 +420,9 @@ impl<'a> ExtensionProblem<'a> {
                 }
                 self.candidates.iter().any(|u| {
                     self.sys.step(&x, u, &mut y);
-                    self.point_served(grid, &y, k)
+                    self.sys.in_domain(&y)
+                        && (self.nu.eval(&y) <= self.c2
+                            || grid.leaf_at(&y).is_some_and(|l| l.serves(k)))
                 })
             });
             if !reach {
@@ -425,27 +441,46 @@ impl<'a> ExtensionProblem<'a> {
         if !inside(&y, &self.sys.domain) {
             return false;
         }
-        grid.cells_meeting(&y).into_iter().all(|c| {
+        // The cheap verdicts first: a leaf disjoint from D that the image meets fails it; only
+        // then the pieces in other uncertified leaves get the (costly) in-D bound.
+        let mut pieces: Vec<Vec<Interval>> = Vec::new();
+        let cells = grid.cells_meeting(&y);
+        let cheap_ok = cells.iter().all(|&c| {
             grid.leaves_meeting(c, &y, |leaf, lb| {
                 if leaf.serves(k) {
                     return true;
                 }
-                let piece: Vec<Interval> = y
-                    .iter()
-                    .zip(lb)
-                    .map(|(a, l)| a.intersect(l).unwrap_or(*a))
-                    .collect();
-                self.in_d(&piece)
+                if leaf.kind == LeafKind::None && leaf.outside {
+                    return false;
+                }
+                pieces.push(
+                    y.iter()
+                        .zip(lb)
+                        .map(|(a, l)| a.intersect(l).unwrap_or(*a))
+                        .collect(),
+                );
+                true
             })
-        })
+        });
+        cheap_ok && pieces.iter().all(|p| self.in_d(p))
     }
 
     /// Try to make box `b` (at `depth` splits inside its cell) join layer `k`, bisecting down to
     /// `max` where the whole box cannot.
-    fn join(&self, grid: &Grid, b: &[Interval], depth: usize, max: usize, k: u32) -> Sub {
+    /// `outside`: `b` is known to be disjoint from `D` (kept on the leaves it leaves behind).
+    fn join(
+        &self,
+        grid: &Grid,
+        b: &[Interval],
+        depth: usize,
+        max: usize,
+        k: u32,
+        outside: bool,
+    ) -> Sub {
         JOINS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        let none = || Sub::Leaf(CLeaf::unreached(outside));
         let Some(order) = self.ranked(grid, b, k) else {
-            return Sub::Leaf(CLeaf::none());
+            return none();
         };
         for &i in order.iter().take(self.tries) {
             let u = &self.candidates[i];
@@ -454,20 +489,21 @@ impl<'a> ExtensionProblem<'a> {
                     kind: LeafKind::Reach,
                     layer: k,
                     u: (!u.is_empty()).then(|| u.clone()),
+                    outside: false,
                 });
             }
         }
         if depth >= max {
-            return Sub::Leaf(CLeaf::none());
+            return none();
         }
         let Some(d) = self.split_dim(b) else {
-            return Sub::Leaf(CLeaf::none());
+            return none();
         };
         let (l, h) = halves(b, d).expect("split_dim checked");
-        let sl = self.join(grid, &l, depth + 1, max, k);
-        let sh = self.join(grid, &h, depth + 1, max, k);
+        let sl = self.join(grid, &l, depth + 1, max, k, outside);
+        let sh = self.join(grid, &h, depth + 1, max, k, outside);
         if sl.is_none() && sh.is_none() {
-            Sub::Leaf(CLeaf::none())
+            none()
         } else {
             Sub::Split(d, Box::new(sl), Box::new(sh))
         }
@@ -496,7 +532,7 @@ impl<'a> ExtensionProblem<'a> {
         let mut todo = Vec::new();
         while let Some((i, b, depth)) = stack.pop() {
             match &nodes[i] {
-                CNode::Leaf(l) if l.kind == LeafKind::None => todo.push((i, b, depth)),
+                CNode::Leaf(l) if l.kind == LeafKind::None => todo.push((i, b, depth, l.outside)),
                 CNode::Leaf(_) => {}
                 CNode::Split { dim, lo, hi } => {
                     let (bl, bh) = halves(&b, *dim).expect("valid split");
@@ -506,11 +542,11 @@ impl<'a> ExtensionProblem<'a> {
             }
         }
         let mut gained = false;
-        for (i, b, depth) in todo {
+        for (i, b, depth, outside) in todo {
             if !self.may_gain(grid, &b, changed) {
                 continue;
             }
-            let sub = self.join(grid, &b, depth, max, k);
+            let sub = self.join(grid, &b, depth, max, k, outside);
             if sub.gained() {
                 gained = true;
                 graft(&mut nodes, i, sub);
