@@ -114,24 +114,37 @@ fn check_names(
     Ok(())
 }
 
-/// Whether input variable `v` enters `e` at most once and only affinely.
+/// Whether input variable `v` enters `e` at most once and only affinely: one forward pass over
+/// the arena, with the per-subtree occurrence counts and answers of the operands at hand.
 fn affine_once(e: &Expr, v: usize) -> bool {
-    use crate::expr::BinOp;
-    fn free(e: &Expr, v: usize) -> bool {
-        expr::occurrences(e, v) == 0
+    use crate::expr::{BinOp, Node};
+    let nodes = e.nodes();
+    let mut occ = Vec::with_capacity(nodes.len());
+    let mut ok = Vec::with_capacity(nodes.len());
+    for node in nodes {
+        let (o, a) = match *node {
+            Node::Num(_) => (0, true),
+            Node::Var(i) => (usize::from(i == v), true),
+            Node::Neg(a) => (occ[a], ok[a]),
+            Node::Bin(op, a, b) => {
+                let o: usize = occ[a] + occ[b];
+                let fine = match op {
+                    BinOp::Add | BinOp::Sub => o <= 1 && ok[a] && ok[b],
+                    BinOp::Mul => (occ[a] == 0 && ok[b]) || (occ[b] == 0 && ok[a]),
+                    BinOp::Div => occ[b] == 0 && ok[a],
+                };
+                (o, fine)
+            }
+            Node::PowI(a, _) | Node::Call1(_, a) => (occ[a], occ[a] == 0),
+            Node::Pow(a, b) | Node::Call2(_, a, b) => {
+                let o = occ[a] + occ[b];
+                (o, o == 0)
+            }
+        };
+        occ.push(o);
+        ok.push(a);
     }
-    match e {
-        Expr::Num(_) | Expr::Var(_) => true,
-        Expr::Neg(a) => affine_once(a, v),
-        Expr::Bin(BinOp::Add | BinOp::Sub, a, b) => {
-            expr::occurrences(e, v) <= 1 && affine_once(a, v) && affine_once(b, v)
-        }
-        Expr::Bin(BinOp::Mul, a, b) => {
-            (free(a, v) && affine_once(b, v)) || (free(b, v) && affine_once(a, v))
-        }
-        Expr::Bin(BinOp::Div, a, b) => free(b, v) && affine_once(a, v),
-        _ => free(e, v),
-    }
+    ok[nodes.len() - 1]
 }
 
 impl System {

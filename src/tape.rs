@@ -1,12 +1,14 @@
 //! Compiled expressions: a multi-output tape (straight-line code with shared subexpressions)
 //! evaluated in `f64` (single points and allocation-free batches), in outward-rounded intervals,
-//! and with forward-mode derivatives in both. Guarantee: interval evaluation encloses the real
+//! and with forward-mode derivatives in both. Each operator's value and derivative live together
+//! in one rule ([`Op::rule`]) that all three evaluators share; compiling is a loop over the
+//! expression arena, so neither step recurses. Guarantee: interval evaluation encloses the real
 //! value at every point of the argument box, and interval derivatives enclose every (generalized)
 //! derivative there, so they are usable in mean-value forms. A sub-expression that may be
 //! undefined somewhere in the box (e.g. `log` of a box reaching 0) makes every value depending on
 //! it the entire line, even through `sin`, `max` or `0·x`: no claim rests on undefined points.
 
-use crate::expr::{BinOp, Expr, Func};
+use crate::expr::{BinOp, Expr, Func, Node};
 use crate::interval::Interval;
 use std::collections::HashMap;
 use std::ops::{Add, Div, Mul, Neg, Sub};
@@ -34,6 +36,81 @@ pub enum Op {
     Abs(u32),
     Min(u32, u32),
     Max(u32, u32),
+}
+
+/// Where an operator's rule reports its local partial derivatives (with respect to its first
+/// and second operand). The closures are only called when derivatives are wanted, so plain
+/// evaluation pays for values only.
+trait Slopes<T> {
+    fn unary(&mut self, da: impl FnOnce() -> T);
+    fn binary(&mut self, dab: impl FnOnce() -> (T, T));
+}
+
+/// Values only: the derivative closures are never called (and compile away).
+struct ValueOnly;
+
+impl<T> Slopes<T> for ValueOnly {
+    #[inline(always)]
+    fn unary(&mut self, _: impl FnOnce() -> T) {}
+    #[inline(always)]
+    fn binary(&mut self, _: impl FnOnce() -> (T, T)) {}
+}
+
+/// Forward mode: the local partials `∂op/∂a`, `∂op/∂b`, for the chain rule over the operands'
+/// gradients (zero for operands an operator does not have).
+struct Partials<T> {
+    da: T,
+    db: T,
+}
+
+impl<T> Slopes<T> for Partials<T> {
+    #[inline(always)]
+    fn unary(&mut self, da: impl FnOnce() -> T) {
+        self.da = da();
+    }
+    #[inline(always)]
+    fn binary(&mut self, dab: impl FnOnce() -> (T, T)) {
+        (self.da, self.db) = dab();
+    }
+}
+
+/// Match an instruction once and evaluate `$body` with `$k` bound to a constant operator of the
+/// same variant (operand slots zeroed: rules never read them) and `$a`, `$b` to the slots the
+/// rule reads (a unary operator reads its operand twice and ignores the second); leaves get
+/// their own expressions. With the variant a compile-time constant in each arm, the shared
+/// [`Op::rule`] inlines to that operator's arithmetic alone, so every evaluator pays one match
+/// per instruction and batch loops vectorize (matching inside the loop costs up to 4×). The
+/// match is exhaustive: a new operator must be listed here, by its shape.
+macro_rules! dispatch {
+    ($op:expr, const |$c:ident| $konst:expr, var |$i:ident| $var:expr, |$k:ident, $a:ident, $b:ident| $body:expr) => {
+        dispatch!(@arms $op, $c, $konst, $i, $var, $k, $a, $b, $body;
+            binary: Add, Sub, Mul, Div, Pow, Min, Max;
+            unary: Neg, Sqr, Sin, Cos, Tan, Exp, Log, Sqrt, Tanh, Abs)
+    };
+    (@arms $op:expr, $c:ident, $konst:expr, $i:ident, $var:expr, $k:ident, $a:ident, $b:ident, $body:expr;
+        binary: $($bin:ident),*; unary: $($un:ident),*) => {
+        match $op {
+            Op::Const($c) => $konst,
+            Op::Var($i) => $var,
+            $(Op::$bin(x, y) => {
+                let ($k, $a, $b) = (Op::$bin(0, 0), x as usize, y as usize);
+                $body
+            })*
+            $(Op::$un(x) => {
+                let ($k, $a, $b) = (Op::$un(0), x as usize, x as usize);
+                $body
+            })*
+            // Cubes are common in dynamics: a constant exponent unrolls to products.
+            Op::PowI(x, 3) => {
+                let ($k, $a, $b) = (Op::PowI(0, 3), x as usize, x as usize);
+                $body
+            }
+            Op::PowI(x, p) => {
+                let ($k, $a, $b) = (Op::PowI(0, p), x as usize, x as usize);
+                $body
+            }
+        }
+    };
 }
 
 impl Op {
@@ -71,9 +148,107 @@ impl Op {
             .flatten()
             .any(|&a| slots[a as usize].undefined())
     }
+
+    /// The operator's rule, value and derivative together: the value from the operand values
+    /// `x` (first) and `y` (second; unary operators ignore it), with the local partial
+    /// derivatives reported to `d`. Shared by [`Tape::eval`], [`Tape::eval_batch`] and
+    /// [`Tape::eval_grad`]. Leaves (`Const`, `Var`) have no operands; the evaluators supply
+    /// their values (and a variable's unit derivative) themselves.
+    #[inline(always)]
+    fn rule<T: Scalar>(self, x: T, y: T, d: &mut impl Slopes<T>) -> T {
+        let one = || T::cst(1.0);
+        match self {
+            Op::Const(c) => T::cst(c),
+            Op::Var(_) => x,
+            Op::Add(..) => {
+                d.binary(|| (one(), one()));
+                x + y
+            }
+            Op::Sub(..) => {
+                d.binary(|| (one(), T::cst(-1.0)));
+                x - y
+            }
+            Op::Mul(..) => {
+                d.binary(|| (y, x));
+                x * y
+            }
+            Op::Div(..) => {
+                let q = x / y;
+                d.binary(|| {
+                    let inv = one() / y;
+                    (inv, -(q * inv))
+                });
+                q
+            }
+            Op::Neg(_) => {
+                d.unary(|| T::cst(-1.0));
+                -x
+            }
+            Op::Sqr(_) => {
+                d.unary(|| T::cst(2.0) * x);
+                x.sqr()
+            }
+            Op::PowI(_, k) => {
+                d.unary(|| T::cst(k as f64) * x.powi(k - 1));
+                x.powi(k)
+            }
+            Op::Pow(..) => {
+                // d(a^b) = b a^(b-1) da + a^b ln(a) db
+                let r = x.powf(y);
+                d.binary(|| (y * x.powf(y - one()), r * x.ln()));
+                r
+            }
+            Op::Sin(_) => {
+                d.unary(|| x.cos());
+                x.sin()
+            }
+            Op::Cos(_) => {
+                d.unary(|| -x.sin());
+                x.cos()
+            }
+            Op::Tan(_) => {
+                let t = x.tan();
+                d.unary(|| one() + t.sqr());
+                t
+            }
+            Op::Exp(_) => {
+                let e = x.exp();
+                d.unary(|| e);
+                e
+            }
+            Op::Log(_) => {
+                d.unary(|| one() / x);
+                x.ln()
+            }
+            Op::Sqrt(_) => {
+                let s = x.sqrt();
+                d.unary(|| T::cst(0.5) / s);
+                s
+            }
+            Op::Tanh(_) => {
+                let t = x.tanh();
+                d.unary(|| one() - t.sqr());
+                t
+            }
+            Op::Abs(_) => {
+                d.unary(|| x.abs_deriv());
+                x.abs()
+            }
+            Op::Min(..) => {
+                d.binary(|| T::min_weights(x, y));
+                x.min(y)
+            }
+            Op::Max(..) => {
+                // max(a, b) = -min(-a, -b): the weights are those of min on the negations.
+                d.binary(|| T::min_weights(-x, -y));
+                x.max(y)
+            }
+        }
+    }
 }
 
-/// Arithmetic the tape can run on: `f64` and `Interval`.
+/// Arithmetic the tape can run on: `f64` and `Interval`. Only primitives live here; what an
+/// operator computes from them is its rule ([`Op::rule`]).
 pub trait Scalar:
     Copy
     + Add<Output = Self>
@@ -111,6 +286,19 @@ pub trait Scalar:
     fn poison() -> Self;
 }
 
+/// Primitives that both scalar types have as inherent methods of the same name (inherent
+/// methods take precedence over the trait's, so these forward rather than recurse).
+macro_rules! inherent {
+    ($($f:ident),*) => {
+        $(
+            #[inline]
+            fn $f(self) -> Self {
+                Self::$f(self)
+            }
+        )*
+    };
+}
+
 impl Scalar for f64 {
     #[inline]
     fn cst(v: f64) -> f64 {
@@ -122,52 +310,35 @@ impl Scalar for f64 {
     }
     #[inline]
     fn powi(self, k: i32) -> f64 {
-        f64::powi(self, k)
+        // Cubes are common in dynamics; the product vectorizes in batches where the libm
+        // call does not, and equals `powi(3)` bit for bit (x·(x·x) = (x·x)·x).
+        if k == 3 {
+            self * self * self
+        } else {
+            f64::powi(self, k)
+        }
     }
     #[inline]
     fn powf(self, y: f64) -> f64 {
         f64::powf(self, y)
     }
-    #[inline]
-    fn sin(self) -> f64 {
-        f64::sin(self)
-    }
-    #[inline]
-    fn cos(self) -> f64 {
-        f64::cos(self)
-    }
-    #[inline]
-    fn tan(self) -> f64 {
-        f64::tan(self)
-    }
-    #[inline]
-    fn exp(self) -> f64 {
-        f64::exp(self)
-    }
-    #[inline]
-    fn ln(self) -> f64 {
-        f64::ln(self)
-    }
-    #[inline]
-    fn sqrt(self) -> f64 {
-        f64::sqrt(self)
-    }
-    #[inline]
-    fn tanh(self) -> f64 {
-        f64::tanh(self)
-    }
-    #[inline]
-    fn abs(self) -> f64 {
-        f64::abs(self)
-    }
+    inherent!(sin, cos, tan, exp, ln, sqrt, tanh, abs);
     /// NaN-propagating (unlike `f64::min`): an undefined argument makes the result undefined.
     #[inline]
     fn min(self, o: f64) -> f64 {
-        nan_min(self, o)
+        if self.is_nan() || o.is_nan() {
+            f64::NAN
+        } else {
+            f64::min(self, o)
+        }
     }
     #[inline]
     fn max(self, o: f64) -> f64 {
-        nan_max(self, o)
+        if self.is_nan() || o.is_nan() {
+            f64::NAN
+        } else {
+            f64::max(self, o)
+        }
     }
     #[inline]
     fn abs_deriv(self) -> f64 {
@@ -202,10 +373,6 @@ impl Scalar for Interval {
         Interval::point(v)
     }
     #[inline]
-    fn sqr(self) -> Interval {
-        Interval::sqr(self)
-    }
-    #[inline]
     fn powi(self, k: i32) -> Interval {
         Interval::powi(self, k)
     }
@@ -213,38 +380,7 @@ impl Scalar for Interval {
     fn powf(self, y: Interval) -> Interval {
         Interval::powf(self, y)
     }
-    #[inline]
-    fn sin(self) -> Interval {
-        Interval::sin(self)
-    }
-    #[inline]
-    fn cos(self) -> Interval {
-        Interval::cos(self)
-    }
-    #[inline]
-    fn tan(self) -> Interval {
-        Interval::tan(self)
-    }
-    #[inline]
-    fn exp(self) -> Interval {
-        Interval::exp(self)
-    }
-    #[inline]
-    fn ln(self) -> Interval {
-        Interval::ln(self)
-    }
-    #[inline]
-    fn sqrt(self) -> Interval {
-        Interval::sqrt(self)
-    }
-    #[inline]
-    fn tanh(self) -> Interval {
-        Interval::tanh(self)
-    }
-    #[inline]
-    fn abs(self) -> Interval {
-        Interval::abs(self)
-    }
+    inherent!(sqr, sin, cos, tan, exp, ln, sqrt, tanh, abs);
     #[inline]
     fn min(self, o: Interval) -> Interval {
         Interval::min(self, o)
@@ -286,24 +422,6 @@ impl Scalar for Interval {
     }
 }
 
-#[inline]
-fn nan_min(a: f64, b: f64) -> f64 {
-    if a.is_nan() || b.is_nan() {
-        f64::NAN
-    } else {
-        a.min(b)
-    }
-}
-
-#[inline]
-fn nan_max(a: f64, b: f64) -> f64 {
-    if a.is_nan() || b.is_nan() {
-        f64::NAN
-    } else {
-        a.max(b)
-    }
-}
-
 /// Compiled multi-output expression list over `nvars` variables.
 #[derive(Clone, Debug)]
 pub struct Tape {
@@ -328,7 +446,7 @@ impl Builder {
         if let Some(&i) = self.memo.get(&key) {
             return i;
         }
-        let i = self.ops.len() as u32;
+        let i = u32::try_from(self.ops.len()).expect("a tape has fewer than 2^32 slots");
         self.ops.push(op);
         self.memo.insert(key, i);
         i
@@ -336,60 +454,72 @@ impl Builder {
     fn un(&mut self, tag: u8, a: u32, op: Op) -> u32 {
         self.push(Key::Op(tag, a, 0, 0), op)
     }
+    /// Emit `e` and return its slot: one forward loop over the arena, whose post-order is
+    /// exactly the order a recursive emitter would visit (so the tape is the same).
     fn emit(&mut self, e: &Expr) -> u32 {
-        match e {
-            Expr::Num(v) => self.push(Key::Const(v.to_bits()), Op::Const(*v)),
-            Expr::Var(i) => self.push(Key::Op(0, *i as u32, 0, 0), Op::Var(*i as u32)),
-            Expr::Neg(a) => {
-                let a = self.emit(a);
-                self.un(1, a, Op::Neg(a))
-            }
-            Expr::Bin(op, a, b) => {
-                let a = self.emit(a);
-                let b = self.emit(b);
-                let (tag, o) = match op {
-                    BinOp::Add => (2, Op::Add(a, b)),
-                    BinOp::Sub => (3, Op::Sub(a, b)),
-                    BinOp::Mul => (4, Op::Mul(a, b)),
-                    BinOp::Div => (5, Op::Div(a, b)),
-                };
-                self.push(Key::Op(tag, a, b, 0), o)
-            }
-            Expr::PowI(a, k) => {
-                let a = self.emit(a);
-                match *k {
-                    1 => a,
-                    2 => self.un(6, a, Op::Sqr(a)),
-                    k => self.push(Key::Op(7, a, 0, k as i64), Op::PowI(a, k)),
+        let mut slot: Vec<u32> = Vec::with_capacity(e.nodes().len());
+        for node in e.nodes() {
+            let s = match *node {
+                Node::Num(v) => self.push(Key::Const(v.to_bits()), Op::Const(v)),
+                Node::Var(i) => {
+                    let i = u32::try_from(i).expect("fewer than 2^32 variables");
+                    self.push(Key::Op(0, i, 0, 0), Op::Var(i))
                 }
-            }
-            Expr::Pow(a, b) => {
-                let a = self.emit(a);
-                let b = self.emit(b);
-                self.push(Key::Op(8, a, b, 0), Op::Pow(a, b))
-            }
-            Expr::Call(f, args) => {
-                let a = self.emit(&args[0]);
-                match f {
-                    Func::Min | Func::Max => {
-                        let b = self.emit(&args[1]);
-                        if *f == Func::Min {
-                            self.push(Key::Op(9, a, b, 0), Op::Min(a, b))
-                        } else {
-                            self.push(Key::Op(10, a, b, 0), Op::Max(a, b))
+                Node::Neg(a) => {
+                    let a = slot[a];
+                    self.un(1, a, Op::Neg(a))
+                }
+                Node::Bin(op, a, b) => {
+                    let (a, b) = (slot[a], slot[b]);
+                    let (tag, o) = match op {
+                        BinOp::Add => (2, Op::Add(a, b)),
+                        BinOp::Sub => (3, Op::Sub(a, b)),
+                        BinOp::Mul => (4, Op::Mul(a, b)),
+                        BinOp::Div => (5, Op::Div(a, b)),
+                    };
+                    self.push(Key::Op(tag, a, b, 0), o)
+                }
+                Node::PowI(a, k) => {
+                    let a = slot[a];
+                    match k {
+                        1 => a,
+                        2 => self.un(6, a, Op::Sqr(a)),
+                        k => self.push(Key::Op(7, a, 0, k as i64), Op::PowI(a, k)),
+                    }
+                }
+                Node::Pow(a, b) => {
+                    let (a, b) = (slot[a], slot[b]);
+                    self.push(Key::Op(8, a, b, 0), Op::Pow(a, b))
+                }
+                Node::Call2(f, a, b) => {
+                    let (a, b) = (slot[a], slot[b]);
+                    match f {
+                        Func::Min => self.push(Key::Op(9, a, b, 0), Op::Min(a, b)),
+                        Func::Max => self.push(Key::Op(10, a, b, 0), Op::Max(a, b)),
+                        // Arity is checked by the parser and `Expr::call`.
+                        _ => unreachable!("{} is not a two-argument function", f.name()),
+                    }
+                }
+                Node::Call1(f, a) => {
+                    let a = slot[a];
+                    match f {
+                        Func::Sin => self.un(11, a, Op::Sin(a)),
+                        Func::Cos => self.un(12, a, Op::Cos(a)),
+                        Func::Tan => self.un(13, a, Op::Tan(a)),
+                        Func::Exp => self.un(14, a, Op::Exp(a)),
+                        Func::Log => self.un(15, a, Op::Log(a)),
+                        Func::Sqrt => self.un(16, a, Op::Sqrt(a)),
+                        Func::Tanh => self.un(17, a, Op::Tanh(a)),
+                        Func::Abs => self.un(18, a, Op::Abs(a)),
+                        Func::Min | Func::Max => {
+                            unreachable!("{} is a two-argument function", f.name())
                         }
                     }
-                    Func::Sin => self.un(11, a, Op::Sin(a)),
-                    Func::Cos => self.un(12, a, Op::Cos(a)),
-                    Func::Tan => self.un(13, a, Op::Tan(a)),
-                    Func::Exp => self.un(14, a, Op::Exp(a)),
-                    Func::Log => self.un(15, a, Op::Log(a)),
-                    Func::Sqrt => self.un(16, a, Op::Sqrt(a)),
-                    Func::Tanh => self.un(17, a, Op::Tanh(a)),
-                    Func::Abs => self.un(18, a, Op::Abs(a)),
                 }
-            }
+            };
+            slot.push(s);
         }
+        slot[slot.len() - 1]
     }
 }
 
@@ -430,28 +560,12 @@ impl Tape {
         scratch.clear();
         for op in &self.ops {
             let s = &*scratch;
-            let v = match *op {
-                Op::Const(c) => T::cst(c),
-                Op::Var(i) => vars[i as usize],
-                Op::Add(a, b) => s[a as usize] + s[b as usize],
-                Op::Sub(a, b) => s[a as usize] - s[b as usize],
-                Op::Mul(a, b) => s[a as usize] * s[b as usize],
-                Op::Div(a, b) => s[a as usize] / s[b as usize],
-                Op::Neg(a) => -s[a as usize],
-                Op::Sqr(a) => s[a as usize].sqr(),
-                Op::PowI(a, k) => s[a as usize].powi(k),
-                Op::Pow(a, b) => s[a as usize].powf(s[b as usize]),
-                Op::Sin(a) => s[a as usize].sin(),
-                Op::Cos(a) => s[a as usize].cos(),
-                Op::Tan(a) => s[a as usize].tan(),
-                Op::Exp(a) => s[a as usize].exp(),
-                Op::Log(a) => s[a as usize].ln(),
-                Op::Sqrt(a) => s[a as usize].sqrt(),
-                Op::Tanh(a) => s[a as usize].tanh(),
-                Op::Abs(a) => s[a as usize].abs(),
-                Op::Min(a, b) => s[a as usize].min(s[b as usize]),
-                Op::Max(a, b) => s[a as usize].max(s[b as usize]),
-            };
+            let v = dispatch!(
+                *op,
+                const |c| T::cst(c),
+                var | i | vars[i as usize],
+                |k, a, b| k.rule(s[a], s[b], &mut ValueOnly)
+            );
             let v = if T::STRICT && op.reads_undefined(s) {
                 T::poison()
             } else {
@@ -483,132 +597,35 @@ impl Tape {
             let (v, g) = (&mut scratch.vals, &mut scratch.grads);
             let (done, rest) = g.split_at_mut(k * nv);
             let gk = &mut rest[..nv];
-            let ga = |a: u32| &done[a as usize * nv..(a as usize + 1) * nv];
-            // d(op) = ca * d(a) + cb * d(b)
-            let (val, ca, a, cb, b): (T, T, Option<u32>, T, Option<u32>) = match *op {
-                Op::Const(c) => (T::cst(c), zero, None, zero, None),
-                Op::Var(i) => {
+            let ga = |a: usize| &done[a * nv..(a + 1) * nv];
+            let mut p = Partials { da: zero, db: zero };
+            let val = dispatch!(
+                *op,
+                const |c| T::cst(c),
+                var | i | {
                     gk[i as usize] = T::cst(1.0);
-                    (vars[i as usize], zero, None, zero, None)
-                }
-                Op::Add(x, y) => (
-                    v[x as usize] + v[y as usize],
-                    T::cst(1.0),
-                    Some(x),
-                    T::cst(1.0),
-                    Some(y),
-                ),
-                Op::Sub(x, y) => (
-                    v[x as usize] - v[y as usize],
-                    T::cst(1.0),
-                    Some(x),
-                    T::cst(-1.0),
-                    Some(y),
-                ),
-                Op::Mul(x, y) => (
-                    v[x as usize] * v[y as usize],
-                    v[y as usize],
-                    Some(x),
-                    v[x as usize],
-                    Some(y),
-                ),
-                Op::Div(x, y) => {
-                    let inv = T::cst(1.0) / v[y as usize];
-                    let q = v[x as usize] / v[y as usize];
-                    (q, inv, Some(x), -(q * inv), Some(y))
-                }
-                Op::Neg(x) => (-v[x as usize], T::cst(-1.0), Some(x), zero, None),
-                Op::Sqr(x) => (
-                    v[x as usize].sqr(),
-                    T::cst(2.0) * v[x as usize],
-                    Some(x),
-                    zero,
-                    None,
-                ),
-                Op::PowI(x, p) => (
-                    v[x as usize].powi(p),
-                    T::cst(p as f64) * v[x as usize].powi(p - 1),
-                    Some(x),
-                    zero,
-                    None,
-                ),
-                Op::Pow(x, y) => {
-                    let r = v[x as usize].powf(v[y as usize]);
-                    // d(a^b) = b a^(b-1) da + a^b ln(a) db
-                    let ca = v[y as usize] * v[x as usize].powf(v[y as usize] - T::cst(1.0));
-                    let cb = r * v[x as usize].ln();
-                    (r, ca, Some(x), cb, Some(y))
-                }
-                Op::Sin(x) => (
-                    v[x as usize].sin(),
-                    v[x as usize].cos(),
-                    Some(x),
-                    zero,
-                    None,
-                ),
-                Op::Cos(x) => (
-                    v[x as usize].cos(),
-                    -v[x as usize].sin(),
-                    Some(x),
-                    zero,
-                    None,
-                ),
-                Op::Tan(x) => {
-                    let t = v[x as usize].tan();
-                    (t, T::cst(1.0) + t.sqr(), Some(x), zero, None)
-                }
-                Op::Exp(x) => {
-                    let e = v[x as usize].exp();
-                    (e, e, Some(x), zero, None)
-                }
-                Op::Log(x) => (
-                    v[x as usize].ln(),
-                    T::cst(1.0) / v[x as usize],
-                    Some(x),
-                    zero,
-                    None,
-                ),
-                Op::Sqrt(x) => {
-                    let s = v[x as usize].sqrt();
-                    (s, T::cst(0.5) / s, Some(x), zero, None)
-                }
-                Op::Tanh(x) => {
-                    let t = v[x as usize].tanh();
-                    (t, T::cst(1.0) - t.sqr(), Some(x), zero, None)
-                }
-                Op::Abs(x) => (
-                    v[x as usize].abs(),
-                    v[x as usize].abs_deriv(),
-                    Some(x),
-                    zero,
-                    None,
-                ),
-                Op::Min(x, y) => {
-                    let (wa, wb) = T::min_weights(v[x as usize], v[y as usize]);
-                    (v[x as usize].min(v[y as usize]), wa, Some(x), wb, Some(y))
-                }
-                Op::Max(x, y) => {
-                    // max(a, b) = -min(-a, -b): the weights are those of min on the negations.
-                    let (wa, wb) = T::min_weights(-v[x as usize], -v[y as usize]);
-                    (v[x as usize].max(v[y as usize]), wa, Some(x), wb, Some(y))
-                }
-            };
+                    vars[i as usize]
+                },
+                |k, a, b| k.rule(v[a], v[b], &mut p)
+            );
             if T::STRICT && (val.undefined() || op.reads_undefined(v)) {
                 // An undefined value has no derivative to enclose.
                 gk.fill(T::poison());
                 v.push(T::poison());
                 continue;
             }
+            // Chain rule: d(op) = ∂a·d(a) + ∂b·d(b).
+            let [a, b] = op.operands();
             if let Some(a) = a {
-                let gaa = ga(a);
+                let gaa = ga(a as usize);
                 for j in 0..nv {
-                    gk[j] = ca * gaa[j];
+                    gk[j] = p.da * gaa[j];
                 }
             }
             if let Some(b) = b {
-                let gbb = ga(b);
+                let gbb = ga(b as usize);
                 for j in 0..nv {
-                    gk[j] = gk[j] + cb * gbb[j];
+                    gk[j] = gk[j] + p.db * gbb[j];
                 }
             }
             v.push(val);
@@ -629,49 +646,17 @@ impl Tape {
         for (k, op) in self.ops.iter().enumerate() {
             let (done, rest) = scratch.split_at_mut(k * len);
             let dst = &mut rest[..len];
-            let s = |a: u32| &done[a as usize * len..(a as usize + 1) * len];
-            macro_rules! map1 {
-                ($a:expr, |$x:ident| $e:expr) => {{
-                    for (d, &$x) in dst.iter_mut().zip(s($a)) {
-                        *d = $e;
-                    }
-                }};
-            }
-            macro_rules! map2 {
-                ($a:expr, $b:expr, |$x:ident, $y:ident| $e:expr) => {{
-                    for ((d, &$x), &$y) in dst.iter_mut().zip(s($a)).zip(s($b)) {
-                        *d = $e;
-                    }
-                }};
-            }
-            match *op {
-                Op::Const(c) => dst.fill(c),
-                Op::Var(i) => dst.copy_from_slice(&vars[i as usize * len..(i as usize + 1) * len]),
-                Op::Add(a, b) => map2!(a, b, |x, y| x + y),
-                Op::Sub(a, b) => map2!(a, b, |x, y| x - y),
-                Op::Mul(a, b) => map2!(a, b, |x, y| x * y),
-                Op::Div(a, b) => map2!(a, b, |x, y| x / y),
-                Op::Neg(a) => map1!(a, |x| -x),
-                Op::Sqr(a) => map1!(a, |x| x * x),
-                Op::PowI(a, p) => {
-                    if p == 3 {
-                        map1!(a, |x| x * x * x)
-                    } else {
-                        map1!(a, |x| x.powi(p))
+            let s = |a: usize| &done[a * len..(a + 1) * len];
+            dispatch!(
+                *op,
+                const |c| dst.fill(c),
+                var | i | dst.copy_from_slice(&vars[i as usize * len..(i as usize + 1) * len]),
+                |k, a, b| {
+                    for ((d, &x), &y) in dst.iter_mut().zip(s(a)).zip(s(b)) {
+                        *d = k.rule(x, y, &mut ValueOnly);
                     }
                 }
-                Op::Pow(a, b) => map2!(a, b, |x, y| x.powf(y)),
-                Op::Sin(a) => map1!(a, |x| x.sin()),
-                Op::Cos(a) => map1!(a, |x| x.cos()),
-                Op::Tan(a) => map1!(a, |x| x.tan()),
-                Op::Exp(a) => map1!(a, |x| x.exp()),
-                Op::Log(a) => map1!(a, |x| x.ln()),
-                Op::Sqrt(a) => map1!(a, |x| x.sqrt()),
-                Op::Tanh(a) => map1!(a, |x| x.tanh()),
-                Op::Abs(a) => map1!(a, |x| x.abs()),
-                Op::Min(a, b) => map2!(a, b, |x, y| nan_min(x, y)),
-                Op::Max(a, b) => map2!(a, b, |x, y| nan_max(x, y)),
-            }
+            );
         }
         for (r, &i) in self.outputs.iter().enumerate() {
             out[r * len..(r + 1) * len]
@@ -790,6 +775,76 @@ mod tests {
             t.eval(&[*x, *y], &mut s, &mut o);
             assert_eq!(o[0], out[b]);
             assert_eq!(o[1], out[len + b]);
+        }
+    }
+    /// Points spread over a box, with the awkward values thrown in (zero, negatives for `log`,
+    /// ties for `min`/`max`, huge and tiny magnitudes).
+    fn many_points() -> Vec<(f64, f64)> {
+        let mut pts = Vec::new();
+        let mut z = 0x9E3779B97F4A7C15u64;
+        for _ in 0..2000 {
+            z = z
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            let a = (z >> 11) as f64 / (1u64 << 53) as f64;
+            z = z
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            let b = (z >> 11) as f64 / (1u64 << 53) as f64;
+            pts.push((8.0 * a - 4.0, 8.0 * b - 4.0));
+        }
+        for v in [
+            0.0,
+            -0.0,
+            1.0,
+            -1.0,
+            1e-310,
+            1e300,
+            -1e300,
+            f64::MIN_POSITIVE,
+        ] {
+            pts.push((v, v));
+            pts.push((v, -v));
+            pts.push((v, 0.5));
+        }
+        pts
+    }
+
+    /// The batch path and the single-point path run the same rule: bit-identical results
+    /// (NaN where undefined) on every point, for each primitive on its own and combined.
+    #[test]
+    fn batch_matches_pointwise_bit_for_bit() {
+        for srcs in [
+            &["sin(x)", "sin(x*y) + sin(y)^3"][..],
+            &["log(x)", "log(y*y + 1e-3) - log(x)*y"],
+            &["min(x, y)", "min(sin(x), log(y))"],
+            &["max(x, y)", "max(-x, 2)*max(log(x), y)"],
+            &["cos(x) + tan(y) + exp(x) + sqrt(y) + tanh(x) + abs(y) + x^-3 + y^0.5 + x/y"],
+        ] {
+            let t = tape(srcs);
+            let pts = many_points();
+            let len = pts.len();
+            let mut vars = vec![0.0; 2 * len];
+            for (b, (x, y)) in pts.iter().enumerate() {
+                vars[b] = *x;
+                vars[len + b] = *y;
+            }
+            let mut out = vec![0.0; t.nout() * len];
+            let mut s = Vec::new();
+            t.eval_batch(&vars, len, &mut s, &mut out);
+            let mut o = vec![0.0; t.nout()];
+            for (b, (x, y)) in pts.iter().enumerate() {
+                t.eval(&[*x, *y], &mut s, &mut o);
+                for r in 0..t.nout() {
+                    let batch = out[r * len + b];
+                    assert!(
+                        o[r].to_bits() == batch.to_bits() || (o[r].is_nan() && batch.is_nan()),
+                        "{}: at ({x}, {y}): single {} batch {batch}",
+                        srcs[r],
+                        o[r]
+                    );
+                }
+            }
         }
     }
 }

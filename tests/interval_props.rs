@@ -11,17 +11,17 @@ const NV: usize = 3;
 
 fn arb_expr() -> impl Strategy<Value = Expr> {
     let leaf = prop_oneof![
-        (-3.0f64..3.0).prop_map(Expr::Num),
-        (0..NV).prop_map(Expr::Var),
+        (-3.0f64..3.0).prop_map(Expr::num),
+        (0..NV).prop_map(Expr::var),
     ];
     leaf.prop_recursive(4, 24, 2, |inner| {
         prop_oneof![
-            inner.clone().prop_map(|a| Expr::Neg(Box::new(a))),
+            inner.clone().prop_map(|a| -a),
             (inner.clone(), inner.clone(), 0..4u8).prop_map(|(a, b, k)| {
                 let op = [BinOp::Add, BinOp::Sub, BinOp::Mul, BinOp::Div][k as usize];
-                Expr::Bin(op, Box::new(a), Box::new(b))
+                Expr::bin(op, a, b)
             }),
-            (inner.clone(), -3i32..6).prop_map(|(a, k)| Expr::PowI(Box::new(a), k)),
+            (inner.clone(), -3i32..6).prop_map(|(a, k)| Expr::powi(a, k)),
             (inner.clone(), 0..8u8).prop_map(|(a, k)| {
                 let f = [
                     Func::Sin,
@@ -33,13 +33,12 @@ fn arb_expr() -> impl Strategy<Value = Expr> {
                     Func::Log,
                     Func::Tan,
                 ][k as usize];
-                Expr::Call(f, vec![a])
+                Expr::call(f, vec![a])
             }),
             (inner.clone(), inner.clone(), any::<bool>()).prop_map(|(a, b, mx)| {
-                Expr::Call(if mx { Func::Max } else { Func::Min }, vec![a, b])
+                Expr::call(if mx { Func::Max } else { Func::Min }, vec![a, b])
             }),
-            (inner.clone(), 0.2f64..2.5)
-                .prop_map(|(a, y)| Expr::Pow(Box::new(a), Box::new(Expr::Num(y)))),
+            (inner.clone(), 0.2f64..2.5).prop_map(|(a, y)| Expr::pow(a, Expr::num(y))),
         ]
     })
 }

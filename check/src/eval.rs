@@ -1,13 +1,13 @@
-//! Direct (recursive) evaluation of `expr::Expr` trees in the checker's interval arithmetic, and
-//! forward-mode interval derivatives. Guarantees: `eval::<I>` encloses the expression's value for
-//! every point of the argument box; `eval::<Dual>` additionally encloses, in `d`, every slope
-//! `(g(x) − g(c))/(x − c)` (per coordinate, in the mean-value sense) for `x, c` in the box, which is
-//! what mean-value forms and the C1 Jacobian need. Non-smooth `abs min max` get the hull of their
-//! one-sided derivatives, which is still a valid slope enclosure. Strict: the whole line marks a
-//! possibly undefined value (a domain violation somewhere in the box) and stays the whole line
-//! through every later operation, so no finite claim rests on points where `f` is undefined.
-
-use crate::expr::{BinOp, Expr, Func};
+//! Direct evaluation of `expr::Expr` trees (one forward loop over the arena, no recursion) in the
+//! checker's interval arithmetic, and forward-mode interval derivatives. Guarantees: `eval::<I>`
+//! encloses the expression's value for every point of the argument box; `eval::<Dual>`
+//! additionally encloses, in `d`, every slope `(g(x) − g(c))/(x − c)` (per coordinate, in the
+//! mean-value sense) for `x, c` in the box, which is what mean-value forms and the C1 Jacobian
+//! need. Non-smooth `abs min max` get the hull of their one-sided derivatives, which is still a
+//! valid slope enclosure. Strict: the whole line marks a possibly undefined value (a domain
+//! violation somewhere in the box) and stays the whole line through every later operation, so no
+//! finite claim rests on points where `f` is undefined.
+use crate::expr::{BinOp, Expr, Func, Node};
 use crate::interval::I;
 
 /// Maximum number of derivative directions (states + inputs) a [`Dual`] carries.
@@ -248,56 +248,58 @@ impl Scalar for Dual {
     }
 }
 
-/// Evaluate `e` with `vars[i]` for `Var(i)` (states first, then inputs). Strict: once a
-/// sub-expression is possibly undefined, so is everything computed from it, even where an
-/// operation would map the whole line to a bounded set (`sin`, `max`, `0·x`, `x^0`).
+/// `f(x)`, or the undefined value if `x` is (possibly) undefined.
+#[inline(always)]
+fn strict1<T: Scalar>(x: T, f: impl FnOnce(T) -> T) -> T {
+    if x.undefined() {
+        x.poison()
+    } else {
+        f(x)
+    }
+}
+
+/// `f(x, y)`, or the undefined value if `x` or `y` is (possibly) undefined.
+#[inline(always)]
+fn strict2<T: Scalar>(x: T, y: T, f: impl FnOnce(T, T) -> T) -> T {
+    if x.undefined() || y.undefined() {
+        x.poison()
+    } else {
+        f(x, y)
+    }
+}
+
+/// Evaluate `e` with `vars[i]` for `Var(i)` (states first, then inputs): one forward loop over
+/// the arena (operands come first), so the cost in stack is the same for every expression.
+/// Strict: once a sub-expression is possibly undefined, so is everything computed from it, even
+/// where an operation would map the whole line to a bounded set (`sin`, `max`, `0·x`, `x^0`).
 pub fn eval<T: Scalar>(e: &Expr, vars: &[T]) -> T {
-    let strict1 = |x: T, f: &dyn Fn(T) -> T| if x.undefined() { x.poison() } else { f(x) };
-    let strict2 = |x: T, y: T, f: &dyn Fn(T, T) -> T| {
-        if x.undefined() || y.undefined() {
-            x.poison()
-        } else {
-            f(x, y)
-        }
-    };
-    match e {
-        Expr::Num(v) => T::cst(*v),
-        Expr::Var(i) => vars[*i],
-        Expr::Neg(a) => strict1(eval(a, vars), &|x| x.neg()),
-        Expr::Bin(op, a, b) => {
-            let x = eval(a, vars);
-            let y = eval(b, vars);
-            if x.undefined() || y.undefined() {
-                return x.poison();
-            }
-            match op {
+    let nodes = e.nodes();
+    let mut v: Vec<T> = Vec::with_capacity(nodes.len());
+    for node in nodes {
+        let r = match *node {
+            Node::Num(c) => T::cst(c),
+            Node::Var(i) => vars[i],
+            Node::Neg(a) => strict1(v[a], |x| x.neg()),
+            Node::Bin(op, a, b) => strict2(v[a], v[b], |x, y| match op {
                 BinOp::Add => x.add(y),
                 BinOp::Sub => x.sub(y),
                 BinOp::Mul => x.mul(y),
                 BinOp::Div => x.div(y),
-            }
-        }
-        Expr::PowI(a, k) => {
-            let x = eval(a, vars);
-            if x.undefined() {
-                x.poison()
-            } else if *k == 2 {
-                x.sqr()
-            } else {
-                x.powi(*k)
-            }
-        }
-        Expr::Pow(a, b) => strict2(eval(a, vars), eval(b, vars), &|x, y| x.pow(y)),
-        Expr::Call(f, args) => match f {
-            Func::Min => strict2(eval(&args[0], vars), eval(&args[1], vars), &|x, y| {
-                x.min2(y)
             }),
-            Func::Max => strict2(eval(&args[0], vars), eval(&args[1], vars), &|x, y| {
-                x.max2(y)
+            Node::PowI(a, k) => strict1(v[a], |x| if k == 2 { x.sqr() } else { x.powi(k) }),
+            Node::Pow(a, b) => strict2(v[a], v[b], |x, y| x.pow(y)),
+            Node::Call1(f, a) => strict1(v[a], |x| x.unary(f)),
+            Node::Call2(f, a, b) => strict2(v[a], v[b], |x, y| match f {
+                Func::Min => x.min2(y),
+                Func::Max => x.max2(y),
+                // Not built by the parser or `Expr::call` (arity is checked); undefined is
+                // the sound answer.
+                _ => x.poison(),
             }),
-            _ => strict1(eval(&args[0], vars), &|x| x.unary(*f)),
-        },
+        };
+        v.push(r);
     }
+    v[nodes.len() - 1]
 }
 
 /// The dynamics `f = (f_1, ..., f_n)` as parsed expressions over `n` states and `m` inputs.
