@@ -169,13 +169,35 @@ fn run_check(args: &CheckArgs) -> Result<(), CliError> {
     }
 }
 
+/// `certify` validates the model's embedded system and network under the names `model.system`
+/// and `model`; name the model file instead, with the field's full path in it.
+fn in_model_file(e: CliError, file: &std::path::Path) -> CliError {
+    match e {
+        CliError::Input(mut ie) if ie.file == "model.system" || ie.file == "model" => {
+            let prefix = if ie.file == "model.system" {
+                "model.system"
+            } else {
+                ""
+            };
+            ie.field = match (prefix, ie.field.is_empty()) {
+                ("", _) => ie.field,
+                (p, true) => p.to_string(),
+                (p, false) => format!("{p}.{}", ie.field),
+            };
+            ie.file = file.display().to_string();
+            CliError::Input(ie)
+        }
+        e => e,
+    }
+}
+
 /// Run the parsed command; the caller maps the error to an exit code.
 pub fn dispatch(cli: &Cli) -> Result<(), CliError> {
     match &cli.command {
         Command::System(a) => run_system(a),
         Command::Baseline(a) => crate::baseline::run(a),
         Command::Train(a) => crate::train::run(a),
-        Command::Certify(a) => crate::certify::run(a),
+        Command::Certify(a) => crate::certify::run(a).map_err(|e| in_model_file(e, &a.file)),
         Command::Check(a) => run_check(a),
         Command::Simulate(a) => crate::simulate::run(a),
         Command::Report(a) => crate::report::run(a),

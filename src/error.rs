@@ -1,5 +1,6 @@
 //! Error types for user input: every message names the file and the field, and maps to exit
-//! code 2 at the command line.
+//! code 2 at the command line. JSON files are read strictly (`dosverify_check::json`): a key
+//! twice in one object is an error naming its path.
 
 use std::fmt;
 
@@ -65,11 +66,29 @@ pub fn read_json<T: serde::de::DeserializeOwned>(path: &std::path::Path) -> Resu
 }
 
 /// Parse JSON text into `T`; serde's message names the unknown or missing field and the line.
+/// A key that occurs twice in one object is an error naming its JSON path (as the field) and
+/// the key: a file must mean one thing.
 pub fn parse_json<T: serde::de::DeserializeOwned>(text: &str, file: &str) -> Result<T, InputError> {
-    serde_json::from_str(text).map_err(|e| {
-        let msg = e.to_string();
-        let field = field_from_serde(&msg);
-        InputError::new(file, field, msg)
+    use dosverify_check::json::JsonError;
+    dosverify_check::json::from_str_strict(text).map_err(|e| match e {
+        JsonError::DuplicateKey {
+            path,
+            key,
+            line,
+            column,
+        } => InputError::new(
+            file,
+            path,
+            format!(
+                "duplicate key `{key}` (line {line}, column {column}): a key may occur only \
+                 once per object"
+            ),
+        ),
+        JsonError::Serde(e) => {
+            let msg = e.to_string();
+            let field = field_from_serde(&msg);
+            InputError::new(file, field, msg)
+        }
     })
 }
 

@@ -1,5 +1,7 @@
 //! Bad system files give clear errors (file and field named, exit code 2, no panic); good ones
-//! print the linearization the issue specifies.
+//! print the linearization the issue specifies. Hostile inputs (huge expressions, deep nesting,
+//! duplicate keys) in system, model and certificate files read by the tool: exit 0 or a clean
+//! exit 2 naming the file, the field and the column or key, never a crash.
 
 use std::path::PathBuf;
 use std::process::Command;
@@ -134,4 +136,179 @@ fn bad_inputs_are_named() {
         .unwrap();
     assert_eq!(missing.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&missing.stderr).contains("/nonexistent/sys.json"));
+}
+
+/// The 2-D system with `dynamics[0]` = `x1 + dt*x2 + 0*x2 + …` (`terms` terms in all): the same
+/// function, as a sum of the length generated dynamics reach.
+fn long_sum(terms: usize) -> String {
+    format!("x1 + dt*x2{}", " + 0*x2".repeat(terms - 2))
+}
+
+fn nested(depth: usize) -> String {
+    format!("{}x1 + dt*x2{}", "(".repeat(depth), ")".repeat(depth))
+}
+
+fn certs_file(name: &str) -> String {
+    std::fs::read_to_string(format!("{}/certs/{name}", env!("CARGO_MANIFEST_DIR"))).unwrap()
+}
+
+/// Run the tool, expect exit 2 and every needle in stderr (and no panic or abort).
+fn expect_input_error(args: &[&str], needles: &[&str]) {
+    let out = bin().args(args).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(
+        out.status.code(),
+        Some(2),
+        "{args:?}: exit code, stderr: {err}"
+    );
+    for n in needles {
+        assert!(err.contains(n), "{args:?}: expected '{n}' in: {err}");
+    }
+    assert!(
+        !err.contains("panicked") && !err.contains("overflow"),
+        "{err}"
+    );
+}
+
+#[test]
+fn long_sums_are_fine() {
+    for terms in [1_200, 100_000] {
+        let name = format!("sum{terms}.json");
+        let p = write(&name, &GOOD.replace("x1 + dt*x2", &long_sum(terms)));
+        let t = std::time::Instant::now();
+        let out = bin().arg("system").arg(&p).output().unwrap();
+        let secs = t.elapsed().as_secs_f64();
+        let so = String::from_utf8_lossy(&out.stdout);
+        assert!(
+            out.status.success(),
+            "{terms} terms: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        // Still the paper's system: same linearization, and the input enters once, affinely.
+        assert!(so.contains("A = [[1, 0.1], [0.1, 1.1]]"), "{so}");
+        assert!(so.contains("hull exact"), "{so}");
+        eprintln!("dosverify system, {terms}-term dynamics[0]: {secs:.3} s");
+        assert!(secs < 20.0, "{terms} terms took {secs} s");
+    }
+}
+
+#[test]
+fn deep_nesting_is_a_clean_error() {
+    expect_bad(
+        "nested.json",
+        &GOOD.replace("x1 + dt*x2", &nested(10_000)),
+        &["dynamics[0]", "column 1001", "nesting deeper than 1000"],
+    );
+    // Within the limit it works (and is the same system).
+    let p = write("nested_ok.json", &GOOD.replace("x1 + dt*x2", &nested(1000)));
+    let out = bin().arg("system").arg(&p).output().unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    // The same expression inside a model file: `certify` names the model file and the field.
+    let mut model: serde_json::Value =
+        serde_json::from_str(&certs_file("paper_2d.model.json")).unwrap();
+    model["system"]["dynamics"][0] = nested(10_000).into();
+    let p = write("nested.model.json", &serde_json::to_string(&model).unwrap());
+    let o = write("nested.cert.json", "");
+    expect_input_error(
+        &[
+            "certify",
+            p.to_str().unwrap(),
+            "-o",
+            o.to_str().unwrap(),
+            "--quiet",
+        ],
+        &[
+            p.to_str().unwrap(),
+            "model.system.dynamics[0]",
+            "column 1001",
+            "nesting deeper than 1000",
+        ],
+    );
+}
+
+/// Insert `extra` right after the first `"{key}":{` (or `"{key}": {`) of `text`, which gives
+/// that object a second member of the same name when `extra` repeats one.
+fn insert_after(text: &str, key: &str, extra: &str) -> String {
+    for pat in [format!("\"{key}\":{{"), format!("\"{key}\": {{")] {
+        if let Some(i) = text.find(&pat) {
+            let at = i + pat.len();
+            return format!("{}{extra}{}", &text[..at], &text[at..]);
+        }
+    }
+    panic!("no object {key} in the text");
+}
+
+#[test]
+fn duplicate_keys_are_errors() {
+    // A system file: a top-level key twice, and a key twice inside `params`.
+    let sys = GOOD.replacen("{", "{\"dynamics\": [\"x1\", \"x2\"],", 1);
+    expect_bad(
+        "dup_key.json",
+        &sys,
+        &["field `dynamics`", "duplicate key `dynamics`"],
+    );
+    expect_bad(
+        "dup_param.json",
+        &GOOD.replace("{\"dt\": 0.1}", "{\"dt\": 0.1, \"dt\": 5}"),
+        &["field `params.dt`", "duplicate key `dt`"],
+    );
+    // A model file: a key twice in the embedded system (the parent of `dynamics`).
+    let model = insert_after(
+        &certs_file("paper_2d.model.json"),
+        "system",
+        "\"dynamics\": [\"x1\", \"x2\"], ",
+    );
+    let p = write("dup.model.json", &model);
+    let o = write("dup.cert.json", "");
+    expect_input_error(
+        &[
+            "certify",
+            p.to_str().unwrap(),
+            "-o",
+            o.to_str().unwrap(),
+            "--quiet",
+        ],
+        &[
+            p.to_str().unwrap(),
+            "field `system.dynamics`",
+            "duplicate key `dynamics`",
+        ],
+    );
+    // A certificate, read by the tool's own readers (simulate) and by `check` (the checker).
+    let cert = insert_after(
+        &certs_file("paper_2d.cert.json"),
+        "theorem",
+        "\"omega2\": 2.5, ",
+    );
+    let p = write("dup_theorem.cert.json", &cert);
+    expect_input_error(
+        &["simulate", p.to_str().unwrap()],
+        &[
+            p.to_str().unwrap(),
+            "field `theorem.omega2`",
+            "duplicate key `omega2`",
+        ],
+    );
+    expect_input_error(
+        &["check", p.to_str().unwrap()],
+        &[
+            p.to_str().unwrap(),
+            "theorem.omega2",
+            "duplicate key `omega2`",
+        ],
+    );
+    let cert = insert_after(
+        &certs_file("paper_2d.cert.json"),
+        "summary",
+        "\"conditions\": {}, ",
+    );
+    let p = write("dup_summary.cert.json", &cert);
+    expect_input_error(
+        &["check", p.to_str().unwrap()],
+        &["summary.conditions", "duplicate key `conditions`"],
+    );
 }

@@ -190,13 +190,34 @@ pub struct ParseError {
     pub message: String,
 }
 
+/// How a nesting-limit error starts (see [`ParseError::is_nesting_limit`]).
+const NESTING_ERROR: &str = "nesting deeper than";
+
 impl ParseError {
-    /// The source line with a caret under the error column.
+    /// Whether this is the [`MAX_NESTING`] limit (a reader limit, like JSON's recursion limit,
+    /// rather than a mistake in the expression).
+    pub fn is_nesting_limit(&self) -> bool {
+        self.message.starts_with(NESTING_ERROR)
+    }
+
+    /// The source line with a caret under the error column. Long sources (generated dynamics
+    /// can run to megabytes) are cut to a window around the column, marked with `…`.
     pub fn caret(&self, src: &str) -> String {
+        const BEFORE: usize = 60;
+        const AFTER: usize = 20;
+        let chars: Vec<char> = src.chars().collect();
+        let at = self.column.saturating_sub(1);
+        if chars.len() <= BEFORE + AFTER + 1 {
+            return format!("  {}\n  {}^", src, " ".repeat(at));
+        }
+        let from = at.saturating_sub(BEFORE);
+        let to = (at + AFTER + 1).min(chars.len());
+        let head = if from > 0 { "…" } else { "" };
+        let tail = if to < chars.len() { "…" } else { "" };
+        let window: String = chars[from..to].iter().collect();
         format!(
-            "  {}\n  {}^",
-            src,
-            " ".repeat(self.column.saturating_sub(1))
+            "  {head}{window}{tail}\n  {}^",
+            " ".repeat(at - from + head.chars().count())
         )
     }
 }
@@ -380,8 +401,8 @@ impl Parser<'_> {
             return self.err(
                 col,
                 format!(
-                    "nesting deeper than {MAX_NESTING} levels (parentheses, function calls, \
-                     unary minus and ^ each open one)"
+                    "{NESTING_ERROR} {MAX_NESTING} levels (parentheses, function calls, unary \
+                     minus and ^ each open one)"
                 ),
             );
         }
@@ -681,6 +702,18 @@ mod tests {
             .unwrap_err()
             .caret("x1 $ 2")
             .ends_with("   ^"));
+        // A long source is shown as a window around the column, the caret still under it.
+        let long = format!("{}$", "x1 + ".repeat(2000));
+        let err = parse(&long, &vars(), &p).unwrap_err();
+        assert_eq!(err.column, 10_001);
+        let caret = err.caret(&long);
+        let lines: Vec<&str> = caret.lines().collect();
+        assert!(
+            lines[0].starts_with("  …") && lines[0].ends_with('$'),
+            "{caret}"
+        );
+        assert_eq!(lines[1].chars().count(), lines[0].chars().count());
+        assert!(caret.len() < 200);
     }
 
     #[test]
@@ -760,6 +793,7 @@ mod tests {
             let bad = format!("{}x1{}", open.repeat(n), close.repeat(n));
             let err = parse(&bad, &vars(), &p).unwrap_err();
             assert!(err.message.contains("nesting deeper than 1000"), "{err}");
+            assert!(err.is_nesting_limit());
             let opener = if open == "sin(" { 4 } else { open.len() };
             let col = MAX_NESTING * open.len() + opener;
             assert_eq!(err.column, col, "{open}: {err}");

@@ -11,6 +11,7 @@
 pub mod eval;
 pub mod expr;
 pub mod interval;
+pub mod json;
 pub mod linalg;
 pub mod net;
 pub mod schema;

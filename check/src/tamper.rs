@@ -175,7 +175,7 @@ pub fn write_bad_set(cert_path: &Path, dir: &Path) -> Result<Vec<String>, String
         ));
     }
     let text = std::fs::read_to_string(cert_path).map_err(|e| e.to_string())?;
-    let cert: Certificate = serde_json::from_str(&text).map_err(|e| e.to_string())?;
+    let cert: Certificate = crate::json::from_str_strict(&text).map_err(|e| e.to_string())?;
     std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
     let stem = cert_path
         .file_stem()

@@ -74,14 +74,23 @@ impl Report {
     }
 }
 
-/// Read and check a certificate file. `Err` means unreadable or not a certificate (exit 2);
-/// a JSON `null` where a number belongs (how serde_json writes NaN and ±inf) is a rejection.
+/// Read and check a certificate file. `Err` means unreadable or not a certificate (exit 2):
+/// not JSON, a key twice in one object (`crate::json`), the wrong shape, or dynamics nested
+/// beyond the parser's limit. A JSON `null` where a number belongs (how serde_json writes NaN
+/// and ±inf) is a rejection.
 pub fn check_file(path: &Path) -> Result<Report, String> {
     let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
-    let value: serde_json::Value =
-        serde_json::from_str(&text).map_err(|e| format!("{}: not JSON: {e}", path.display()))?;
+    let value: serde_json::Value = crate::json::from_str_strict(&text).map_err(|e| match e {
+        crate::json::JsonError::Serde(e) => format!("{}: not JSON: {e}", path.display()),
+        dup => format!("{}: {dup}", path.display()),
+    })?;
     match serde_json::from_value::<Certificate>(value.clone()) {
-        Ok(cert) => Ok(check(&cert)),
+        Ok(cert) => {
+            if let Some(e) = nesting_limit(&cert) {
+                return Err(format!("{}: {e}", path.display()));
+            }
+            Ok(check(&cert))
+        }
         Err(e) => {
             let mut at = None;
             find_null(&value, String::new(), &mut at);
@@ -99,6 +108,22 @@ pub fn check_file(path: &Path) -> Result<Report, String> {
             }
         }
     }
+}
+
+/// A dynamics expression nested deeper than `expr::MAX_NESTING` makes the file unreadable, like
+/// JSON beyond serde_json's recursion limit (other parse errors are rejections at step 4).
+fn nesting_limit(cert: &Certificate) -> Option<String> {
+    let sys = &cert.model.system;
+    let vars: Vec<String> = sys.states.iter().chain(&sys.inputs).cloned().collect();
+    sys.dynamics.iter().enumerate().find_map(|(i, src)| {
+        match expr::parse(src, &vars, &sys.params) {
+            Err(e) if e.is_nesting_limit() => Some(format!(
+                "field `model.system.dynamics[{i}]`: {e}\n{}",
+                e.caret(src)
+            )),
+            _ => None,
+        }
+    })
 }
 
 fn find_null(v: &serde_json::Value, path: String, at: &mut Option<String>) {

@@ -1,0 +1,156 @@
+//! Hostile certificates for the checker: dynamics as long as generated ones get, nesting beyond
+//! the parser's limit, keys that occur twice. Each is either judged on its merits or a clean
+//! exit 2 naming the file, the field and the column or key; never a crash (the checker used to
+//! overflow its leaf threads' stacks on a 1 200-term sum).
+
+use dosverify_check::schema::Certificate;
+use dosverify_check::{check, check_file, model_sha256};
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn golden_text() -> String {
+    let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("../certs/paper_2d.cert.json");
+    std::fs::read_to_string(p).unwrap()
+}
+
+fn golden() -> Certificate {
+    serde_json::from_str(&golden_text()).unwrap()
+}
+
+fn write(name: &str, text: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("dosverify-check-hostile-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let p = dir.join(name);
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+/// The golden certificate with `dynamics[0]` replaced and the model hash updated, so the
+/// change reaches the deep checks.
+fn with_dynamics0(src: String) -> Certificate {
+    let mut c = golden();
+    c.model.system.dynamics[0] = src;
+    c.model_sha256 = model_sha256(&c.model);
+    c
+}
+
+/// Run the stand-alone checker; (exit code, stdout, stderr).
+fn run(p: &Path) -> (Option<i32>, String, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_dosverify-check"))
+        .arg(p)
+        .output()
+        .unwrap();
+    (
+        out.status.code(),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+#[test]
+fn a_1200_term_sum_of_the_same_function_is_accepted() {
+    // `x1 + dt*x2 + 0*x2 + …` is the golden dynamics[0] (0·x2 adds exact zeros to the value
+    // and the slopes), so the certificate is still true and must still pass, through the
+    // leaf-checking threads that used to overflow their stacks.
+    let c = with_dynamics0(format!("x1 + dt*x2{}", " + 0*x2".repeat(1_198)));
+    let t = std::time::Instant::now();
+    let rep = check(&c);
+    eprintln!(
+        "check, 1 200-term dynamics[0]: {:.2} s",
+        t.elapsed().as_secs_f64()
+    );
+    assert!(rep.accepted, "{:?}", rep.failure);
+    // And through the binary.
+    let p = write("sum1200.json", &serde_json::to_string(&c).unwrap());
+    let (code, out, err) = run(&p);
+    assert_eq!(code, Some(0), "{out}{err}");
+    assert!(out.starts_with("ACCEPTED"));
+}
+
+#[test]
+fn deep_nesting_is_unreadable_with_file_field_and_column() {
+    let src = format!("{}x1 + dt*x2{}", "(".repeat(10_000), ")".repeat(10_000));
+    let p = write(
+        "nested.json",
+        &serde_json::to_string(&with_dynamics0(src)).unwrap(),
+    );
+    let e = check_file(&p).unwrap_err();
+    for needle in [
+        p.to_str().unwrap(),
+        "model.system.dynamics[0]",
+        "column 1001",
+        "nesting deeper than 1000",
+    ] {
+        assert!(e.contains(needle), "expected '{needle}' in: {e}");
+    }
+    assert!(
+        e.len() < 1000,
+        "the message echoes too much: {} bytes",
+        e.len()
+    );
+    let (code, _, err) = run(&p);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(
+        err.contains("model.system.dynamics[0]") && err.contains("column 1001"),
+        "{err}"
+    );
+    // Within the limit the certificate is judged on its merits (the same function: accepted).
+    let ok = format!("{}x1 + dt*x2{}", "(".repeat(1000), ")".repeat(1000));
+    assert!(check(&with_dynamics0(ok)).accepted);
+}
+
+/// Insert `extra` right after the first `"{key}":{` of the (compact) certificate text.
+fn insert_after(text: &str, key: &str, extra: &str) -> String {
+    let pat = format!("\"{key}\":{{");
+    let at = text.find(&pat).unwrap_or_else(|| panic!("no {key}")) + pat.len();
+    format!("{}{extra}{}", &text[..at], &text[at..])
+}
+
+#[test]
+fn duplicate_keys_are_unreadable_with_path_and_key() {
+    let text = golden_text();
+    // The audit's cases: a second omega2 in the theorem (last one would win), and duplicates
+    // in the parent object of model.system.dynamics and in the summary.
+    let cases = [
+        (
+            insert_after(&text, "theorem", "\"omega2\":2.5,"),
+            "theorem.omega2",
+            "omega2",
+        ),
+        (
+            insert_after(&text, "system", "\"dynamics\":[\"x1\",\"x2\"],"),
+            "model.system.dynamics",
+            "dynamics",
+        ),
+        (
+            insert_after(&text, "summary", "\"conditions\":{},"),
+            "summary.conditions",
+            "conditions",
+        ),
+        (
+            insert_after(&text, "conditions", "\"c4\":{},"),
+            "conditions.c4",
+            "c4",
+        ),
+        (
+            insert_after(&text, "training", "\"seed\":1,\"seed\":2,"),
+            "model.training.seed",
+            "seed",
+        ),
+    ];
+    for (i, (t, path, key)) in cases.iter().enumerate() {
+        // The unmodified text must parse, so only the duplicate can be the reason.
+        assert!(serde_json::from_str::<serde_json::Value>(t).is_ok());
+        let p = write(&format!("dup{i}.json"), t);
+        let e = check_file(&p).unwrap_err();
+        assert!(
+            e.contains(p.to_str().unwrap())
+                && e.contains(&format!("`{path}`"))
+                && e.contains(&format!("duplicate key `{key}`")),
+            "case {i}: {e}"
+        );
+        let (code, _, err) = run(&p);
+        assert_eq!(code, Some(2), "case {i}: {err}");
+        assert!(err.contains(path) && err.contains(key), "case {i}: {err}");
+    }
+}
