@@ -1,14 +1,15 @@
 //! The system `x+ = f(x, u)` a user describes in JSON: loading, validation and compiled
 //! evaluation. Guarantees: a `System` that loads has finite, non-empty boxes `U` and `X`, an
 //! equilibrium inside them whose residual `|f(x*, u*) − x*|` is within the stated tolerance, and
-//! dynamics that parse; every error names the file and the field.
+//! dynamics that parse and have a finite Jacobian at the equilibrium; every error names the file
+//! and the field.
 
 use crate::error::InputError;
 use crate::expr::{self, Expr};
 use crate::interval::Interval;
 use crate::schema::SystemSpec;
 use crate::tape::{GradScratch, Tape};
-use nalgebra::{Complex, DMatrix};
+use nalgebra::{Complex, DMatrix, Schur, SVD};
 use std::cell::RefCell;
 use std::path::Path;
 
@@ -289,6 +290,27 @@ impl System {
             ));
         }
         sys.equilibrium_residual = res;
+        // Every later stage starts from the linearization at the equilibrium (and nalgebra's
+        // decompositions panic on NaN), so a derivative there that is not finite, such as that
+        // of sqrt(x) at x = 0, is an input error.
+        let (_, jx, ju) = sys.jacobian(&sys.x_eq, &sys.u_eq);
+        let names: Vec<&String> = sys.spec.states.iter().chain(&sys.spec.inputs).collect();
+        for i in 0..n {
+            let row = jx[i * n..(i + 1) * n].iter().chain(&ju[i * m..(i + 1) * m]);
+            if let Some((j, d)) = row.enumerate().find(|(_, d)| !d.is_finite()) {
+                return Err(InputError::new(
+                    file,
+                    format!("dynamics[{i}]"),
+                    format!(
+                        "has no finite Jacobian at the equilibrium (∂f{}/∂{} evaluates to {d} \
+                         at (x*, u*), e.g. sqrt or a real power at 0); the linearization there \
+                         must be finite",
+                        i + 1,
+                        names[j]
+                    ),
+                ));
+            }
+        }
         Ok(sys)
     }
 
@@ -414,18 +436,61 @@ pub struct BatchScratch {
     regs: Vec<f64>,
 }
 
-/// Eigenvalues of a square matrix (complex).
+/// A power of two `c` with `c·max|a_ij| ≤ 1` (1 if the entries are already that small), so that
+/// decompositions of the scaled matrix cannot overflow (`None` for non-finite entries). Scaling
+/// by a power of two is exact.
+fn pow2_scale<'a>(entries: impl Iterator<Item = &'a f64>) -> Option<f64> {
+    let big = entries.fold(0.0f64, |s, v| s.max(v.abs()));
+    if !big.is_finite() {
+        return None;
+    }
+    if big <= 1.0 {
+        return Some(1.0);
+    }
+    let e = big.log2().ceil() as i32;
+    Some(2f64.powi(-e))
+}
+
+/// Bound on the QR / SVD sweeps (nalgebra's default is unbounded: a matrix that does not
+/// converge would hang the caller).
+fn max_sweeps(n: usize) -> usize {
+    1000 * (n + 1)
+}
+
+/// Eigenvalues of a square matrix (complex). Hostile input cannot hang or panic here: the matrix
+/// is scaled by a power of two before the Schur decomposition (undone exactly afterwards), whose
+/// iterations are bounded; non-finite entries or no convergence give NaN eigenvalues.
 pub fn eigenvalues(a: &DMatrix<f64>) -> Vec<Complex<f64>> {
-    a.clone().complex_eigenvalues().iter().copied().collect()
+    let nan = || vec![Complex::new(f64::NAN, f64::NAN); a.nrows()];
+    let Some(c) = pow2_scale(a.iter()) else {
+        return nan();
+    };
+    match Schur::try_new(a * c, f64::EPSILON, max_sweeps(a.nrows())) {
+        Some(s) => s.complex_eigenvalues().iter().map(|l| l / c).collect(),
+        None => nan(),
+    }
 }
 
 /// PBH test: `(A, B)` is stabilizable iff `rank [A − λI, B] = n` for every eigenvalue with
 /// `|λ| ≥ 1` (discrete time). Numerical (a hint for users; the baseline proves what it uses).
+/// The pair is scaled by one power of two first (`rank [cA − cλI, cB]` is the same rank, and
+/// nothing overflows); if a decomposition fails the answer is `false`.
 pub fn stabilizable(a: &DMatrix<f64>, b: &DMatrix<f64>) -> bool {
     let n = a.nrows();
     let m = b.ncols();
-    for lam in eigenvalues(a) {
-        if lam.norm() < 1.0 - 1e-12 {
+    let Some(c) = pow2_scale(a.iter().chain(b.iter())) else {
+        return false;
+    };
+    let (a, b) = (a * c, b * c);
+    let Some(schur) = Schur::try_new(a.clone(), f64::EPSILON, max_sweeps(n)) else {
+        return false;
+    };
+    // Eigenvalues of cA are c times those of A.
+    for lam in schur.complex_eigenvalues().iter().copied() {
+        if !lam.norm().is_finite() {
+            return false;
+        }
+        if lam.norm() < c * (1.0 - 1e-12) {
             continue;
         }
         let mut mat = DMatrix::<Complex<f64>>::zeros(n, n + m);
@@ -438,9 +503,13 @@ pub fn stabilizable(a: &DMatrix<f64>, b: &DMatrix<f64>) -> bool {
                 mat[(i, n + j)] = Complex::new(b[(i, j)], 0.0);
             }
         }
-        let sv = mat.svd(false, false).singular_values;
+        let Some(svd) = SVD::try_new(mat, false, false, f64::EPSILON, max_sweeps(n + m)) else {
+            return false;
+        };
+        let sv = svd.singular_values;
         let smax = sv.iter().fold(0.0f64, |a, &s| a.max(s));
-        let rank = sv.iter().filter(|&&s| s > 1e-10 * smax.max(1.0)).count();
+        // The unscaled test is s > 1e-10·max(smax, 1); every value here is c times larger.
+        let rank = sv.iter().filter(|&&s| s > 1e-10 * smax.max(c)).count();
         if rank < n {
             return false;
         }
