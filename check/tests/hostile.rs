@@ -25,11 +25,11 @@ fn write(name: &str, text: &str) -> PathBuf {
     p
 }
 
-/// The golden certificate with `dynamics[0]` replaced and the model hash updated, so the
+/// The golden certificate with `dynamics[i]` replaced and the model hash updated, so the
 /// change reaches the deep checks.
-fn with_dynamics0(src: String) -> Certificate {
+fn with_dynamics(i: usize, src: String) -> Certificate {
     let mut c = golden();
-    c.model.system.dynamics[0] = src;
+    c.model.system.dynamics[i] = src;
     c.model_sha256 = model_sha256(&c.model);
     c
 }
@@ -52,7 +52,7 @@ fn a_1200_term_sum_of_the_same_function_is_accepted() {
     // `x1 + dt*x2 + 0*x2 + …` is the golden dynamics[0] (0·x2 adds exact zeros to the value
     // and the slopes), so the certificate is still true and must still pass, through the
     // leaf-checking threads that used to overflow their stacks.
-    let c = with_dynamics0(format!("x1 + dt*x2{}", " + 0*x2".repeat(1_198)));
+    let c = with_dynamics(0, format!("x1 + dt*x2{}", " + 0*x2".repeat(1_198)));
     let t = std::time::Instant::now();
     let rep = check(&c);
     eprintln!(
@@ -72,7 +72,7 @@ fn deep_nesting_is_unreadable_with_file_field_and_column() {
     let src = format!("{}x1 + dt*x2{}", "(".repeat(10_000), ")".repeat(10_000));
     let p = write(
         "nested.json",
-        &serde_json::to_string(&with_dynamics0(src)).unwrap(),
+        &serde_json::to_string(&with_dynamics(0, src)).unwrap(),
     );
     let e = check_file(&p).unwrap_err();
     for needle in [
@@ -96,7 +96,22 @@ fn deep_nesting_is_unreadable_with_file_field_and_column() {
     );
     // Within the limit the certificate is judged on its merits (the same function: accepted).
     let ok = format!("{}x1 + dt*x2{}", "(".repeat(1000), ")".repeat(1000));
-    assert!(check(&with_dynamics0(ok)).accepted);
+    assert!(check(&with_dynamics(0, ok)).accepted);
+}
+
+#[test]
+fn the_cube_as_a_product_is_judged_as_written() {
+    // x1^3 and x1*x1*x1 are the same function, but the product's enclosure (and interval
+    // Jacobian) is wider, so the checker may refuse what the power passes (certs/SCHEMA.md:
+    // the checker evaluates the expressions as written). It must be a verdict, not a crash.
+    let c = golden();
+    let src = c.model.system.dynamics[1].replace("x1^3", "x1*x1*x1");
+    assert_ne!(src, c.model.system.dynamics[1]);
+    let rep = check(&with_dynamics(1, src));
+    eprintln!("x1*x1*x1: accepted = {}, {:?}", rep.accepted, rep.failure);
+    if let Some(f) = &rep.failure {
+        assert!(f.contains("C1") || f.contains("condition"), "{f}");
+    }
 }
 
 /// Insert `extra` right after the first `"{key}":{` of the (compact) certificate text.
