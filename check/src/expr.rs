@@ -11,9 +11,9 @@ use std::fmt;
 
 /// Deepest nesting the parser accepts. Each open parenthesis, function call, unary minus and `^`
 /// exponent adds a level until it closes; `a + b + …` and `a * b * …` chains do not nest, so
-/// their length is unlimited. The parser itself would cope with any depth (its stack is on the
-/// heap); the limit keeps every consumer's work per level bounded and makes absurd inputs a
-/// clear error instead of a slow one.
+/// their length is unlimited. The parser copes with any depth (its stack lives on the heap); the
+/// limit makes an absurd file a clear error instead of an expensive read, and nobody writes
+/// dynamics nested a thousand deep.
 pub const MAX_NESTING: usize = 1000;
 
 /// One node of an [`Expr`]; operands are indices of earlier nodes of the same expression.

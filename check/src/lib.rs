@@ -1,7 +1,8 @@
 //! dosverify-check: the independent checker for dosverify certificates. It depends on nothing of
 //! the certifier: its interval arithmetic, expression evaluation, network evaluation and bounds
-//! are its own; it shares only the plain-data schema and the expression syntax tree. Guarantee:
-//! a certificate is ACCEPTED only if every claim re-verifies (see `verify` and certs/SCHEMA.md).
+//! are its own; it shares only the plain-data schema, the strict JSON reader and the expression
+//! syntax tree. Guarantee: a certificate is ACCEPTED only if every claim re-verifies (see
+//! `verify` and certs/SCHEMA.md).
 #![forbid(unsafe_code)]
 // `!(a <= b)` is deliberate throughout: a NaN must make a claim fail, never pass.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]

@@ -1,7 +1,7 @@
 //! Plain-data file formats shared by the tool and the checker: system, model and certificate.
 //! Guarantees: pure serde data with no behaviour; floats round-trip bit for bit (serde_json
 //! `float_roundtrip`); unknown keys are rejected (`deny_unknown_fields`) so a typo never passes
-//! silently.
+//! silently, and files are read with `crate::json`, which rejects a key that occurs twice.
 
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
