@@ -3,8 +3,9 @@
 //! checker tests' tiny certificate) and applies byte-level and structure-aware mutations
 //! (numbers nudged by an ulp or scaled, keys dropped / duplicated / renamed, arrays truncated,
 //! values swapped, deep nesting, huge numbers, non-ASCII, long or deeply nested expressions,
-//! NaN-like `null`s). Structure-aware certificate mutations usually re-hash `model_sha256`, so
-//! they reach the deep checks.
+//! NaN-like `null`s, and for certificates leaf edits and levels moved in theorem and summary
+//! together). Structure-aware certificate mutations usually re-hash `model_sha256`, so they
+//! reach the deep checks.
 //!
 //! Properties: every case runs in its own thread with a time box, so a panic, a hang or an
 //! abort (a stack overflow kills the whole test) is a failure; a sample of cases also runs the
