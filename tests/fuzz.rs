@@ -1264,6 +1264,9 @@ fn fuzz_system_and_model_readers() {
         panic!("{e}");
     }
     assert!(good > 0 && bad > 0, "readable {good}, errors {bad}");
+    // Failing cases stay for inspection; an empty directory goes (the other target may still
+    // be using it, then this does nothing).
+    std::fs::remove_dir(scratch_dir()).ok();
 }
 
 #[test]
@@ -1361,6 +1364,7 @@ fn fuzz_certificates() {
         "no accepted mutant was re-verified: the property is vacuous"
     );
     assert!(v[1] > 0 && v[2] > 0, "verdicts {v:?}");
+    std::fs::remove_dir(scratch_dir()).ok();
 }
 
 /// The oracle has teeth: false claims the checker rejects are false by its sampling too.

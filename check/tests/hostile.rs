@@ -65,6 +65,7 @@ fn a_1200_term_sum_of_the_same_function_is_accepted() {
     let (code, out, err) = run(&p);
     assert_eq!(code, Some(0), "{out}{err}");
     assert!(out.starts_with("ACCEPTED"));
+    std::fs::remove_file(&p).ok();
 }
 
 #[test]
@@ -167,5 +168,6 @@ fn duplicate_keys_are_unreadable_with_path_and_key() {
         let (code, _, err) = run(&p);
         assert_eq!(code, Some(2), "case {i}: {err}");
         assert!(err.contains(path) && err.contains(key), "case {i}: {err}");
+        std::fs::remove_file(&p).ok();
     }
 }
