@@ -10,18 +10,23 @@ use dosverify::system::System;
 
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
-    let path = args.first().expect("usage: bench_extension CERT.json [base] [refine]");
-    let cert: Certificate =
-        serde_json::from_str(&std::fs::read_to_string(path).expect("readable")).expect("a certificate");
+    let path = args
+        .first()
+        .expect("usage: bench_extension CERT.json [base] [refine]");
+    let cert: Certificate = serde_json::from_str(&std::fs::read_to_string(path).expect("readable"))
+        .expect("a certificate");
     let sys = System::from_spec(cert.model.system.clone(), path).expect("system");
     let th = &cert.theorem;
     let nu = Quadratic::at_point(&th.p, &th.x_eq);
     let net = StateNet::new(&cert.model.network, sys.n).expect("network");
-    let base = args.get(1).map_or(match sys.n {
-        2 => 6,
-        3 => 5,
-        _ => 4,
-    }, |s| s.parse().expect("base"));
+    let base = args.get(1).map_or(
+        match sys.n {
+            2 => 6,
+            3 => 5,
+            _ => 4,
+        },
+        |s| s.parse().expect("base"),
+    );
     let refine = args.get(2).map_or(4, |s| s.parse().expect("refine"));
     let prob = ExtensionProblem {
         sys: &sys,

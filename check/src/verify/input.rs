@@ -23,14 +23,35 @@ pub(crate) fn version_refusal(v: u64) -> String {
     }
 }
 
-/// The JSON reader (the one place to put a stricter reader).
+/// The JSON reader: strict (a key twice in one object is an error naming the path and the key,
+/// `crate::json`), so a certificate means one thing.
 fn read_json(text: &str) -> Result<serde_json::Value, String> {
-    serde_json::from_str(text).map_err(|e| format!("not JSON: {e}"))
+    crate::json::from_str_strict(text).map_err(|e| match e {
+        crate::json::JsonError::Serde(e) => format!("not JSON: {e}"),
+        dup => dup.to_string(),
+    })
 }
 
-/// Read and check a certificate file. `Err` means unreadable or not a certificate (exit 2); a
-/// certificate of another schema version, or with a JSON `null` where a number belongs (how
-/// serde_json writes NaN and ±inf), is a rejection.
+/// A dynamics expression nested deeper than `expr::MAX_NESTING` makes the file unreadable, like
+/// JSON beyond serde_json's recursion limit (other parse errors are rejections at step 2).
+fn nesting_limit(cert: &Certificate) -> Option<String> {
+    let sys = &cert.model.system;
+    let vars: Vec<String> = sys.states.iter().chain(&sys.inputs).cloned().collect();
+    sys.dynamics.iter().enumerate().find_map(|(i, src)| {
+        match crate::expr::parse(src, &vars, &sys.params) {
+            Err(e) if e.is_nesting_limit() => Some(format!(
+                "field `model.system.dynamics[{i}]`: {e}\n{}",
+                e.caret(src)
+            )),
+            _ => None,
+        }
+    })
+}
+
+/// Read and check a certificate file. `Err` means unreadable or not a certificate (exit 2): not
+/// JSON, a key twice in one object, the wrong shape, or dynamics nested beyond the parser's
+/// limit; a certificate of another schema version, or with a JSON `null` where a number belongs
+/// (how serde_json writes NaN and ±inf), is a rejection.
 pub fn check_file(path: &Path) -> Result<Report, String> {
     let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
     let value = read_json(&text).map_err(|e| format!("{}: {e}", path.display()))?;
@@ -41,7 +62,12 @@ pub fn check_file(path: &Path) -> Result<Report, String> {
         }
     }
     match Certificate::deserialize(&value) {
-        Ok(cert) => Ok(super::check(&cert)),
+        Ok(cert) => {
+            if let Some(e) = nesting_limit(&cert) {
+                return Err(format!("{}: {e}", path.display()));
+            }
+            Ok(super::check(&cert))
+        }
         Err(e) => {
             let mut at = None;
             find_null(&value, String::new(), &mut at);
