@@ -37,6 +37,25 @@ fn layout(widths: &[usize]) -> (Vec<usize>, usize) {
     (offsets, off)
 }
 
+/// `Σ a_j b_j` with four independent partial sums (so the compiler can vectorize it; the order
+/// is fixed, so results are deterministic).
+#[inline]
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    let mut acc = [0.0f64; 4];
+    let (ac, ar) = a.split_at(a.len() - a.len() % 4);
+    let (bc, br) = b[..a.len()].split_at(ac.len());
+    for (x, y) in ac.chunks_exact(4).zip(bc.chunks_exact(4)) {
+        for k in 0..4 {
+            acc[k] += x[k] * y[k];
+        }
+    }
+    let mut s = (acc[0] + acc[1]) + (acc[2] + acc[3]);
+    for (x, y) in ar.iter().zip(br) {
+        s += x * y;
+    }
+    s
+}
+
 /// Validate widths: at least input and output, all positive, scalar output.
 pub fn check_widths(widths: &[usize]) -> Result<(), String> {
     if widths.len() < 2 {
@@ -154,11 +173,7 @@ impl Mlp {
             let x = &prev[l];
             let y = &mut next[0];
             for i in 0..fout {
-                let row = &w[i * fin..(i + 1) * fin];
-                let mut s = b[i];
-                for j in 0..fin {
-                    s += row[j] * x[j];
-                }
+                let s = b[i] + dot(&w[i * fin..(i + 1) * fin], x);
                 y[i] = if l + 1 < nl { s.max(0.0) } else { s };
             }
         }

@@ -230,8 +230,8 @@ pub struct CertifySettings {
     /// Depth from which an LP (HiGHS) proposes witnesses for boxes the grid candidates miss.
     pub lp_depth: usize,
     /// Depth to which C4 bisects boxes straddling `ω2`, for a tight certified volume (0: off;
-    /// `None`: `3(n + 4)`, i.e. 18 in 2-D, 21 in 3-D, capped at `max_depth_c4`). The
-    /// certificate records the resolved value.
+    /// `None`: 0 with the extension, whose `in_d` leaves measure `D`, else `3(n + 4)`, i.e. 18
+    /// in 2-D, 21 in 3-D, capped at `max_depth_c4`). The certificate records the resolved value.
     pub volume_depth: Option<usize>,
     /// Points for level sampling and the Monte Carlo volume estimate.
     pub samples: usize,

@@ -53,6 +53,9 @@ struct CLeaf {
     /// A `none` leaf proved disjoint from `D` (`ν_lo > c2` and `ω_lo > ω2` on it): no piece of
     /// it can pass the in-`D` test, so an image meeting it fails at once.
     outside: bool,
+    /// A `none` leaf: the layer of its last search (0: never searched). A later search can only
+    /// gain where its image hull meets boxes that joined since.
+    tried: u32,
 }
 
 impl CLeaf {
@@ -60,11 +63,15 @@ impl CLeaf {
         Self::unreached(false)
     }
     fn unreached(outside: bool) -> CLeaf {
+        Self::searched(outside, 0)
+    }
+    fn searched(outside: bool, tried: u32) -> CLeaf {
         CLeaf {
             kind: LeafKind::None,
             layer: 0,
             u: None,
             outside,
+            tried,
         }
     }
     fn in_d() -> CLeaf {
@@ -73,6 +80,7 @@ impl CLeaf {
             layer: 0,
             u: None,
             outside: false,
+            tried: 0,
         }
     }
     /// Certified for a box of layer `k`: in `D`, or in a strictly lower layer.
@@ -121,6 +129,9 @@ pub struct ExtensionResult {
     /// `Σ vol` of `in_d` and `reach` leaves, and of those with `ν_lo > c2` (downward rounded).
     pub volume: f64,
     pub volume_outside_ellipsoid: f64,
+    /// The same sums over `in_d` leaves alone (a bound on `vol(D)`).
+    pub in_d_volume: f64,
+    pub in_d_volume_outside_ellipsoid: f64,
     pub leaves: u64,
     pub seconds: f64,
 }
@@ -218,6 +229,8 @@ struct Grid {
     per_dim: usize,
     breaks: Vec<Vec<f64>>,
     cells: Vec<Vec<CNode>>,
+    /// Per cell: the largest layer of its `reach` leaves (0 if none).
+    max_layer: Vec<u32>,
 }
 
 impl Grid {
@@ -341,6 +354,11 @@ impl Grid {
     }
 }
 
+/// Whether a search changed anything in a cell (a joined box or a recorded failed search).
+fn searched_any(before: &[CNode], after: &[CNode]) -> bool {
+    before != after
+}
+
 /// Graft a search result into a cell's arena at node `at`.
 fn graft(nodes: &mut Vec<CNode>, at: usize, sub: Sub) {
     match sub {
@@ -361,10 +379,15 @@ impl<'a> ExtensionProblem<'a> {
     /// Layer 0: which parts of a cell lie in `D` (bisected where the cell straddles `D`'s
     /// boundary, down to the refinement depth).
     fn classify(&self, b: &[Interval], depth: usize, max: usize) -> Sub {
-        if self.in_d(b) {
+        // The centre tells which proof can succeed: a box with its centre in D cannot be
+        // outside D, one with its centre outside cannot be inside (f64 hints; the proofs are
+        // the interval tests).
+        let c: Vec<f64> = b.iter().map(|x| x.mid()).collect();
+        let centre_in = self.nu.eval(&c) <= self.c2 || self.net.eval(&c) <= self.omega2;
+        if centre_in && self.in_d(b) {
             return Sub::Leaf(CLeaf::in_d());
         }
-        if self.outside_d(b) {
+        if !centre_in && self.outside_d(b) {
             return Sub::Leaf(CLeaf::unreached(true));
         }
         if depth >= max {
@@ -462,12 +485,21 @@ impl<'a> ExtensionProblem<'a> {
                 true
             })
         });
-        cheap_ok && pieces.iter().all(|p| self.in_d(p))
+        // A piece whose centre lies outside D (f64) cannot be proved inside it: fail before the
+        // bound (failing is always safe).
+        cheap_ok
+            && pieces.iter().all(|p| {
+                let c: Vec<f64> = p.iter().map(|x| x.mid()).collect();
+                (self.nu.eval(&c) <= self.c2 || self.net.eval(&c) <= self.omega2) && self.in_d(p)
+            })
     }
 
     /// Try to make box `b` (at `depth` splits inside its cell) join layer `k`, bisecting down to
     /// `max` where the whole box cannot.
-    /// `outside`: `b` is known to be disjoint from `D` (kept on the leaves it leaves behind).
+    /// `outside`: `b` is known to be disjoint from `D` (kept on the leaves it leaves behind);
+    /// `since`: `b` already failed a search at that layer (0: never searched), so only the parts
+    /// whose image hull meets boxes joined since can gain (the others would fail again).
+    #[allow(clippy::too_many_arguments)]
     fn join(
         &self,
         grid: &Grid,
@@ -476,9 +508,13 @@ impl<'a> ExtensionProblem<'a> {
         max: usize,
         k: u32,
         outside: bool,
+        since: u32,
     ) -> Sub {
+        let none = || Sub::Leaf(CLeaf::searched(outside, k));
+        if since > 0 && !self.fresh(grid, b, since) {
+            return none();
+        }
         JOINS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-        let none = || Sub::Leaf(CLeaf::unreached(outside));
         let Some(order) = self.ranked(grid, b, k) else {
             return none();
         };
@@ -490,6 +526,7 @@ impl<'a> ExtensionProblem<'a> {
                     layer: k,
                     u: (!u.is_empty()).then(|| u.clone()),
                     outside: false,
+                    tried: 0,
                 });
             }
         }
@@ -500,8 +537,8 @@ impl<'a> ExtensionProblem<'a> {
             return none();
         };
         let (l, h) = halves(b, d).expect("split_dim checked");
-        let sl = self.join(grid, &l, depth + 1, max, k, outside);
-        let sh = self.join(grid, &h, depth + 1, max, k, outside);
+        let sl = self.join(grid, &l, depth + 1, max, k, outside, since);
+        let sh = self.join(grid, &h, depth + 1, max, k, outside, since);
         if sl.is_none() && sh.is_none() {
             none()
         } else {
@@ -509,30 +546,34 @@ impl<'a> ExtensionProblem<'a> {
         }
     }
 
-    /// Whether some input could map a point of `b` into a cell that changed in the last layer
-    /// (the image hull `f(b, U)` meets it): otherwise `b` failed before against the same set.
-    fn may_gain(&self, grid: &Grid, b: &[Interval], changed: &[bool]) -> bool {
+    /// Whether the image hull `f(b, U)` (over all inputs) meets a box that joined at layer
+    /// `since` or later: otherwise a search of `b` now sees the same set as its failed search
+    /// at `since` and fails again.
+    fn fresh(&self, grid: &Grid, b: &[Interval], since: u32) -> bool {
         let mut y = vec![Interval::ZERO; self.n()];
         self.sys.step_interval(b, &self.sys.input_box, &mut y);
-        !y.iter().all(|v| v.is_finite()) || grid.cells_meeting(&y).iter().any(|&c| changed[c])
+        if !y.iter().all(|v| v.is_finite()) {
+            return true;
+        }
+        grid.cells_meeting(&y).into_iter().any(|c| {
+            grid.max_layer[c] >= since
+                && !grid.leaves_meeting(c, &y, |l, _| {
+                    !(l.kind == LeafKind::Reach && l.layer >= since)
+                })
+        })
     }
 
     /// Every `none` leaf of cell `c` that may gain tries to join layer `k`; the new tree if
     /// anything joined.
-    fn grow_cell(
-        &self,
-        grid: &Grid,
-        c: usize,
-        max: usize,
-        k: u32,
-        changed: &[bool],
-    ) -> Option<Vec<CNode>> {
+    fn grow_cell(&self, grid: &Grid, c: usize, max: usize, k: u32) -> Option<Vec<CNode>> {
         let mut nodes = grid.cells[c].clone();
         let mut stack = vec![(0usize, grid.cell_box(c), 0usize)];
         let mut todo = Vec::new();
         while let Some((i, b, depth)) = stack.pop() {
             match &nodes[i] {
-                CNode::Leaf(l) if l.kind == LeafKind::None => todo.push((i, b, depth, l.outside)),
+                CNode::Leaf(l) if l.kind == LeafKind::None => {
+                    todo.push((i, b, depth, l.outside, l.tried))
+                }
                 CNode::Leaf(_) => {}
                 CNode::Split { dim, lo, hi } => {
                     let (bl, bh) = halves(&b, *dim).expect("valid split");
@@ -542,17 +583,13 @@ impl<'a> ExtensionProblem<'a> {
             }
         }
         let mut gained = false;
-        for (i, b, depth, outside) in todo {
-            if !self.may_gain(grid, &b, changed) {
-                continue;
-            }
-            let sub = self.join(grid, &b, depth, max, k, outside);
-            if sub.gained() {
-                gained = true;
-                graft(&mut nodes, i, sub);
-            }
+        for (i, b, depth, outside, tried) in todo {
+            let sub = self.join(grid, &b, depth, max, k, outside, tried);
+                // A failed search still records its layer (the next one prunes against it).
+            gained |= sub.gained();
+            graft(&mut nodes, i, sub);
         }
-        gained.then_some(nodes)
+        (gained || searched_any(&grid.cells[c], &nodes)).then_some(nodes)
     }
 
     /// Run the extension: layer 0 (`in_d`), then layers until nothing joins or a limit is hit.
@@ -573,6 +610,7 @@ impl<'a> ExtensionProblem<'a> {
             per_dim,
             breaks,
             cells: vec![vec![CNode::Leaf(CLeaf::none())]; total],
+            max_layer: vec![0; total],
         };
         // Layer 0.
         let classified: Vec<Vec<CNode>> = (0..total)
@@ -638,18 +676,22 @@ impl<'a> ExtensionProblem<'a> {
             }
             let results: Vec<(usize, Option<Vec<CNode>>)> = frontier
                 .par_iter()
-                .map(|&c| (c, self.grow_cell(&grid, c, max, k, &changed)))
+                .map(|&c| (c, self.grow_cell(&grid, c, max, k)))
                 .collect();
             changed = vec![false; total];
             let mut joined = 0u64;
             for (c, nodes) in results {
                 if let Some(nodes) = nodes {
-                    joined += nodes
+                    let new = nodes
                         .iter()
                         .filter(|n| matches!(n, CNode::Leaf(l) if l.kind == LeafKind::Reach && l.layer == k))
                         .count() as u64;
                     grid.cells[c] = nodes;
-                    changed[c] = true;
+                    if new > 0 {
+                        joined += new;
+                        changed[c] = true;
+                        grid.max_layer[c] = k;
+                    }
                 }
             }
             if joined == 0 {
@@ -691,6 +733,8 @@ impl<'a> ExtensionProblem<'a> {
         let mut volume = 0.0;
         let mut volume_out = 0.0;
         let mut reach_volume = 0.0;
+        let mut in_d_volume = 0.0;
+        let mut in_d_out = 0.0;
         let mut leaves = 0u64;
         let mut emit = |cell: &[CNode], b: &[Interval], nodes: &mut Vec<Node>| {
             let mut stack = vec![(0usize, b.to_vec())];
@@ -705,13 +749,20 @@ impl<'a> ExtensionProblem<'a> {
                     CNode::Leaf(l) => {
                         leaves += 1;
                         if l.kind != LeafKind::None {
+                            use crate::interval::round::add_down;
                             let v = volume_down(&bx);
-                            volume = crate::interval::round::add_down(volume, v);
-                            if slack::above(self.nu.bound(&bx).lo, self.c2) {
-                                volume_out = crate::interval::round::add_down(volume_out, v);
+                            let out = slack::above(self.nu.bound(&bx).lo, self.c2);
+                            volume = add_down(volume, v);
+                            if out {
+                                volume_out = add_down(volume_out, v);
                             }
                             if l.kind == LeafKind::Reach {
-                                reach_volume = crate::interval::round::add_down(reach_volume, v);
+                                reach_volume = add_down(reach_volume, v);
+                            } else {
+                                in_d_volume = add_down(in_d_volume, v);
+                                if out {
+                                    in_d_out = add_down(in_d_out, v);
+                                }
                             }
                         }
                         nodes.push(Node::Leaf(Leaf {
@@ -777,6 +828,8 @@ impl<'a> ExtensionProblem<'a> {
             },
             volume,
             volume_outside_ellipsoid: volume_out,
+            in_d_volume,
+            in_d_volume_outside_ellipsoid: in_d_out,
             leaves,
             seconds: t0.elapsed().as_secs_f64(),
         }
@@ -803,6 +856,7 @@ mod tests {
             per_dim: 4,
             breaks: vec![breakpoints(0.0, 1.0, 2), breakpoints(0.0, 1.0, 2)],
             cells: vec![vec![CNode::Leaf(CLeaf::none())]; 16],
+            max_layer: vec![0; 16],
         };
         // A box touching the boundary 0.5 meets both neighbours.
         let y = [Interval::new(0.3, 0.5), Interval::new(0.0, 0.1)];

@@ -135,10 +135,12 @@ impl<'a> Problem<'a> {
         let sys = System::from_spec(model.system.clone(), "model.system")?;
         let n = sys.n;
         let mut settings = settings.clone();
+        // With the extension, C5's in_d leaves measure D, so C4 needs no volume refinement.
+        let default_depth = if settings.extension { 0 } else { 3 * (n + 4) };
         settings.volume_depth = Some(
             settings
                 .volume_depth
-                .unwrap_or((3 * (n + 4)).min(settings.max_depth_c4)),
+                .unwrap_or(default_depth.min(settings.max_depth_c4)),
         );
         let net =
             StateNet::new(&model.network, n).map_err(|e| InputError::new("model", "network", e))?;
@@ -470,7 +472,14 @@ impl<'a> Problem<'a> {
         let e_vol = nu.volume_lower(c2);
         let frac_leaves = round::div_down(vol_d, vol_x_up);
         let frac_ellipsoid = round::div_down(round::add_down(e_vol, vol_d_out), vol_x_up);
-        let omega_fraction = slack::volume_claim(frac_leaves.max(frac_ellipsoid));
+        // C5's in_d leaves bound vol(D) as well.
+        let c5_in_d = c5.as_ref().map_or(0.0, |r| {
+            round::div_down(r.in_d_volume, vol_x_up).max(round::div_down(
+                round::add_down(e_vol, r.in_d_volume_outside_ellipsoid),
+                vol_x_up,
+            ))
+        });
+        let omega_fraction = slack::volume_claim(frac_leaves.max(frac_ellipsoid).max(c5_in_d));
         // With C5: the in_d and reach leaves, or E_c2 plus those of them outside it.
         let c5_fraction = c5.as_ref().map_or(0.0, |r| {
             round::div_down(r.volume, vol_x_up).max(round::div_down(

@@ -17,6 +17,99 @@ struct Dense {
     nout: usize,
     w: Vec<Interval>,
     b: Vec<f64>,
+    /// Midpoint–radius form of `w` for the fast IBP: `w ⊆ wm ± wr`, `wa = |wm|`.
+    wm: Vec<f64>,
+    wa: Vec<f64>,
+    wr: Vec<f64>,
+    /// Some weight has a nonzero radius (the folded first layer).
+    radial: bool,
+}
+
+impl Dense {
+    fn new(nin: usize, nout: usize, w: Vec<Interval>, b: Vec<f64>) -> Dense {
+        let wm: Vec<f64> = w.iter().map(|x| x.mid()).collect();
+        let wr: Vec<f64> = w
+            .iter()
+            .zip(&wm)
+            .map(|(x, &m)| round::sub_up(x.hi, m).max(round::sub_up(m, x.lo)).max(0.0))
+            .collect();
+        let radial = wr.iter().any(|&r| r > 0.0);
+        Dense {
+            nin,
+            nout,
+            wa: wm.iter().map(|v| v.abs()).collect(),
+            wm,
+            wr,
+            radial,
+            w,
+            b,
+        }
+    }
+
+    /// Sound enclosure of `W a + b` for `a` in the box `c ± r` (`am = |c| + r`), in
+    /// midpoint–radius form: `W c + b ± (|W| r + wr·am + E)`, where `E` bounds the rounding
+    /// errors of the f64 dot products (`γ = 2(k+4)·2⁻⁵³` of the absolute sums, any summation
+    /// order, plus an underflow guard). The same range as interval arithmetic up to `E`, with
+    /// two or three vectorizable dot products per output instead of interval products.
+    fn affine(&self, c: &[f64], r: &[f64], ca: &[f64], am: &[f64], out: &mut [Interval]) {
+        let k = self.nin;
+        let gamma = 2.0 * (k as f64 + 4.0) * f64::EPSILON * 0.5;
+        for (i, o) in out.iter_mut().enumerate().take(self.nout) {
+            let rm = &self.wm[i * k..(i + 1) * k];
+            let ra = &self.wa[i * k..(i + 1) * k];
+            let zc = self.b[i] + dot(rm, c);
+            let mut zr = dot(ra, r);
+            let mut sabs = self.b[i].abs() + dot(ra, ca);
+            if self.radial {
+                let rr = &self.wr[i * k..(i + 1) * k];
+                let extra = dot(rr, am);
+                zr += extra;
+                sabs += extra;
+            }
+            // E covers the rounding of zc, zr and sabs themselves (γ is twice what is needed).
+            let e = round::add_up(round::mul_up(gamma, round::add_up(sabs, zr)), 1e-300);
+            let rad = round::add_up(zr, e);
+            *o = if zc.is_finite() && rad.is_finite() {
+                Interval::new(round::sub_down(zc, rad), round::add_up(zc, rad))
+            } else {
+                Interval::ENTIRE
+            };
+        }
+    }
+}
+
+/// `Σ a_j b_j` in f64 (four partial sums, fixed order); its rounding error is covered by the
+/// caller's `γ` bound.
+#[inline]
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    let mut acc = [0.0f64; 4];
+    let m = a.len() - a.len() % 4;
+    for (x, y) in a[..m].chunks_exact(4).zip(b[..m].chunks_exact(4)) {
+        for k in 0..4 {
+            acc[k] += x[k] * y[k];
+        }
+    }
+    let mut s = (acc[0] + acc[1]) + (acc[2] + acc[3]);
+    for (x, y) in a[m..].iter().zip(&b[m..]) {
+        s += x * y;
+    }
+    s
+}
+
+/// Midpoint–radius form of a box: `b ⊆ c ± r` (radius rounded up), `|c|`, `|c| + r`.
+fn mid_rad(b: &[Interval], c: &mut Vec<f64>, r: &mut Vec<f64>, ca: &mut Vec<f64>, am: &mut Vec<f64>) {
+    c.clear();
+    r.clear();
+    ca.clear();
+    am.clear();
+    for x in b {
+        let m = x.mid();
+        let rad = round::sub_up(x.hi, m).max(round::sub_up(m, x.lo)).max(0.0);
+        c.push(m);
+        r.push(rad);
+        ca.push(m.abs());
+        am.push(round::add_up(m.abs(), rad));
+    }
 }
 
 /// The state-space network `ω(x) = ω̃(x, x)`: ReLU after every layer but the last.
@@ -70,12 +163,12 @@ impl StateNet {
                         .map(|&v| Interval::point(v))
                         .collect()
                 };
-                Dense {
-                    nin: if l == 0 { n } else { layer.weights[0].len() },
-                    nout: layer.biases.len(),
+                Dense::new(
+                    if l == 0 { n } else { layer.weights[0].len() },
+                    layer.biases.len(),
                     w,
-                    b: layer.biases.clone(),
-                }
+                    layer.biases.clone(),
+                )
             })
             .collect();
         Ok(StateNet { n, layers, mlp })
@@ -92,6 +185,30 @@ impl StateNet {
 
     /// Interval bound propagation over the box `b`.
     pub fn ibp(&self, b: &[Interval]) -> Ibp {
+        if b.iter().any(|x| !x.is_finite()) {
+            return self.ibp_intervals(b);
+        }
+        let mut pre = Vec::with_capacity(self.layers.len() - 1);
+        let last = self.layers.len() - 1;
+        let (mut c, mut r, mut ca, mut am) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        mid_rad(b, &mut c, &mut r, &mut ca, &mut am);
+        for (l, d) in self.layers.iter().enumerate() {
+            let mut z = vec![Interval::ZERO; d.nout];
+            d.affine(&c, &r, &ca, &am, &mut z);
+            if l < last {
+                let a: Vec<Interval> = z.iter().map(|v| v.relu()).collect();
+                mid_rad(&a, &mut c, &mut r, &mut ca, &mut am);
+                pre.push(z);
+            } else {
+                return Ibp { pre, out: z[0] };
+            }
+        }
+        unreachable!("network has at least one layer")
+    }
+
+    /// IBP in plain interval arithmetic (used for unbounded boxes, where the midpoint–radius
+    /// form has no finite midpoint).
+    fn ibp_intervals(&self, b: &[Interval]) -> Ibp {
         let mut a: Vec<Interval> = b.to_vec();
         let mut pre = Vec::with_capacity(self.layers.len() - 1);
         let last = self.layers.len() - 1;

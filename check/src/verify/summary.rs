@@ -116,10 +116,15 @@ pub(super) fn check(
         }
     };
     let (dvol, dout) = volumes(ctx, &trees.c[3], |l| l.d == Some(true));
-    let d_bound = frac(dvol).max(frac(add_down(e_vol, dout)));
+    let mut d_bound = frac(dvol).max(frac(add_down(e_vol, dout)));
+    // The C5 in_d leaves also lie in D (each proved so), disjoint from one another.
+    if let Some(c5) = &trees.c5 {
+        let (vd, outd) = volumes(ctx, c5, |l| l.t == LeafKind::InD);
+        d_bound = d_bound.max(frac(vd)).max(frac(add_down(e_vol, outd)));
+    }
     sreq(s.omega_volume_fraction <= d_bound, || {
         format!(
-            "omega_volume_fraction {} exceeds the verified lower bound {d_bound} on vol(D)/vol(X) (C4 d-leaves, or E_c2 plus the d-leaves outside it)",
+            "omega_volume_fraction {} exceeds the verified lower bound {d_bound} on vol(D)/vol(X) (C4 d-leaves or C5 in_d leaves, or E_c2 plus those outside it)",
             s.omega_volume_fraction
         )
     })?;
