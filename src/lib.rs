@@ -8,6 +8,7 @@ pub mod certify;
 pub mod cli;
 pub mod controller;
 pub mod data;
+pub mod diff;
 pub mod error;
 pub mod expr;
 pub mod grid;

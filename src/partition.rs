@@ -214,6 +214,14 @@ impl PartitionIndex {
         out
     }
 
+    /// The children of the split node at `pos` (lower half, upper half), `None` for a leaf.
+    pub fn children(&self, pos: usize) -> Option<(usize, usize)> {
+        match self.nodes[pos] {
+            Node::Split(_) => Some((pos + 1, self.end[pos + 1])),
+            Node::Leaf(_) => None,
+        }
+    }
+
     /// The node list (preorder).
     pub fn nodes(&self) -> &[Node] {
         &self.nodes

@@ -5,8 +5,10 @@
 
 mod baseline;
 mod certify;
+mod diff;
 pub use baseline::{run as run_baseline, BaselineArgs};
 pub use certify::{print_outcome, run as run_certify, CertifyArgs};
+pub use diff::{run as run_diff, DiffArgs};
 
 use crate::error::CliError;
 use crate::system::{self, System};
@@ -36,6 +38,8 @@ pub enum Command {
     Certify(certify::CertifyArgs),
     /// Re-verify a certificate with the independent checker.
     Check(CheckArgs),
+    /// Compare two certificates (what got worse?) with optional regression gates.
+    Diff(diff::DiffArgs),
     /// Simulate the certified closed loop.
     Simulate(crate::simulate::SimulateArgs),
     /// Write an audit report (HTML + Markdown + figures).
@@ -60,6 +64,9 @@ pub struct CheckArgs {
     /// Machine-readable output.
     #[arg(long)]
     pub json: bool,
+    /// Also write a JUnit XML report (one test case per verified step or condition).
+    #[arg(long, value_name = "FILE")]
+    pub junit: Option<PathBuf>,
 }
 
 fn fmt_mat(m: &nalgebra::DMatrix<f64>) -> String {
@@ -161,6 +168,9 @@ fn run_system(args: &SystemArgs) -> Result<(), CliError> {
 }
 
 fn run_check(args: &CheckArgs) -> Result<(), CliError> {
+    if let Some(junit) = &args.junit {
+        return run_check_junit(args, junit);
+    }
     let mut a = vec![args.file.display().to_string()];
     if args.json {
         a.push("--json".into());
@@ -173,6 +183,35 @@ fn run_check(args: &CheckArgs) -> Result<(), CliError> {
             "unreadable certificate",
         ))),
         _ => Err(CliError::Failed("certificate REJECTED".into())),
+    }
+}
+
+/// `check --junit`: as `dosverify_check::run_cli` (same output, same exit codes), plus the
+/// JUnit file (`crate::diff::render::junit_check`).
+fn run_check_junit(args: &CheckArgs, junit: &std::path::Path) -> Result<(), CliError> {
+    let file = args.file.display().to_string();
+    let res = dosverify_check::check_file(&args.file);
+    let xml = crate::diff::render::junit_check(&file, res.as_ref().map_err(|e| e.as_str()));
+    std::fs::write(junit, xml)
+        .map_err(|e| CliError::Failed(format!("cannot write {}: {e}", junit.display())))?;
+    match res {
+        Err(e) => Err(CliError::Input(crate::error::InputError::new(
+            file,
+            "",
+            format!("unreadable certificate: {e}"),
+        ))),
+        Ok(rep) => {
+            if args.json {
+                println!("{}", rep.to_json());
+            } else {
+                print!("{}", rep.to_text());
+            }
+            if rep.accepted {
+                Ok(())
+            } else {
+                Err(CliError::Failed("certificate REJECTED".into()))
+            }
+        }
     }
 }
 
@@ -206,6 +245,7 @@ pub fn dispatch(cli: &Cli) -> Result<(), CliError> {
         Command::Train(a) => crate::train::run(a),
         Command::Certify(a) => certify::run(a).map_err(|e| in_model_file(e, &a.file)),
         Command::Check(a) => run_check(a),
+        Command::Diff(a) => diff::run(a),
         Command::Simulate(a) => crate::simulate::run(a),
         Command::Report(a) => crate::report::run(a),
         Command::Run(a) => crate::run::run(a),
