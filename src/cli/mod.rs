@@ -1,6 +1,6 @@
 //! Command-line interface: the subcommands of the pipeline and their exit codes (0 success,
-//! 1 failure while running, 2 bad input). The glue of `baseline` and `certify` lives in this
-//! module's files (so the library modules never import each other upwards); `train`,
+//! 1 failure while running, 2 bad input). The glue of `baseline`, `certify` and `diff` lives in
+//! this module's files (so the library modules never import each other upwards); `train`,
 //! `simulate`, `report` and `run` own their argument structs.
 
 mod baseline;

@@ -207,7 +207,7 @@ pub fn text(c: &Comparison) -> String {
     for r in &c.conditions {
         let _ = writeln!(
             s,
-            "  {:<3} {:<9} {:>8} → {:<9} {:>8} leaves  {}",
+            "  {:<3} {:<9} {:>8} → {:<9} {:>8} leaves  (status {})",
             r.name,
             r.old.as_ref().map_or("-", |x| x.status.as_str()),
             r.old.as_ref().map_or(0, ConditionRow::leaves),
