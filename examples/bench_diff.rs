@@ -57,7 +57,7 @@ fn main() {
         t.elapsed().as_secs_f64()
     });
     let t = Instant::now();
-    let cmp = diff::compare(&old, &new, 8).unwrap_or_else(|e| panic!("{e}"));
+    let cmp = diff::compare(&old, &new, 8, false).unwrap_or_else(|e| panic!("{e}"));
     let t_cmp = t.elapsed().as_secs_f64();
     let t = Instant::now();
     let text = diff::render::text(&cmp);

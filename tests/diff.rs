@@ -294,7 +294,16 @@ fn a_tampered_new_is_refused_because_the_checker_rejects_it() {
         })
         .unwrap();
     leaf.u.as_mut().unwrap()[0] = 0.75;
-    for (name, c) in [("raised", &raised), ("witness", &witness)] {
+    // (3) a leaf removed from the C5 tree (the tree no longer parses).
+    let mut removed = a.clone();
+    let c5 = removed.conditions.c5.as_mut().unwrap();
+    let last = c5.nodes.len() - 1;
+    c5.nodes.remove(last);
+    for (name, c) in [
+        ("raised", &raised),
+        ("witness", &witness),
+        ("removed", &removed),
+    ] {
         let p = d.join(format!("{name}.json"));
         write_cert(c, &p);
         let failure = dosverify_check::check(c)
@@ -323,9 +332,11 @@ fn a_tampered_new_is_refused_because_the_checker_rejects_it() {
             .find(|c| c.name == "NEW passes the checker")
             .unwrap();
         assert!(checker.failed, "{name}");
-        // Only `--checked` (the caller vouches for NEW) skips the checker.
+        // Only `--checked` (the caller vouches for NEW) skips the checker; a tree that does
+        // not parse is then unreadable input.
         let o = diff(&f.0.a, &p, &["--checked", "--fail-on", "status"]);
-        assert_eq!(o.status.code(), Some(0), "{name}: {:?}", text(&o));
+        let want = if name == "removed" { 2 } else { 0 };
+        assert_eq!(o.status.code(), Some(want), "{name}: {:?}", text(&o));
     }
     std::fs::remove_dir_all(&d).ok();
 }

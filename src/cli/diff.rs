@@ -62,7 +62,7 @@ pub fn run(args: &DiffArgs) -> Result<(), CliError> {
             seconds: t0.elapsed().as_secs_f64(),
         }
     };
-    let mut cmp = diff::compare(&old, &new, args.top)?;
+    let mut cmp = diff::compare(&old, &new, args.top, !check.accepted)?;
     cmp.gates = diff::evaluate(&gates, &cmp, &old, &new);
     cmp.passed = check.accepted && cmp.gates.iter().all(|g| g.passed);
     let rejected = (!check.accepted).then(|| check.failure.clone().unwrap_or_default());

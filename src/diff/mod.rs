@@ -615,7 +615,7 @@ fn merge_boxes(mut boxes: Vec<Vec<[f64; 2]>>) -> Vec<Vec<[f64; 2]>> {
                 }
                 k
             };
-            boxes.sort_by(|a, b| key(a).cmp(&key(b)).then(a[d][0].total_cmp(&b[d][0])));
+            boxes.sort_by_cached_key(|b| (key(b), total_order(b[d][0])));
             let mut out: Vec<Vec<[f64; 2]>> = Vec::with_capacity(boxes.len());
             for b in boxes {
                 if let Some(last) = out.last_mut() {
@@ -639,6 +639,12 @@ fn merge_boxes(mut boxes: Vec<Vec<[f64; 2]>>) -> Vec<Vec<[f64; 2]>> {
         }
     }
     boxes
+}
+
+/// An integer key ordered like `f64::total_cmp`.
+fn total_order(x: f64) -> i64 {
+    let b = x.to_bits() as i64;
+    b ^ ((((b >> 63) as u64) >> 1) as i64)
 }
 
 fn box_list(boxes: Vec<Vec<[f64; 2]>>, vol_x: f64, top: usize) -> BoxList {
@@ -706,8 +712,15 @@ pub fn regions(old: &Side, new: &Side, top: usize) -> Result<Regions, CliError> 
 }
 
 /// Compare two certificates (without the checker and the gates: `passed` is true and `check`
-/// and `gates` are empty until the caller fills them in). `top` bounds the listed boxes.
-pub fn compare(old: &Side, new: &Side, top: usize) -> Result<Comparison, CliError> {
+/// and `gates` are empty until the caller fills them in). `top` bounds the listed boxes. A
+/// malformed certified-set tree is an input error, except in a NEW that the checker rejected
+/// (`new_rejected`): the rejection is the verdict, and the overlay is skipped with the reason.
+pub fn compare(
+    old: &Side,
+    new: &Side,
+    top: usize,
+    new_rejected: bool,
+) -> Result<Comparison, CliError> {
     let (co, cn) = (&old.cert, &new.cert);
     let identity = identity(co, cn);
     let mut notes = Vec::new();
@@ -773,7 +786,16 @@ pub fn compare(old: &Side, new: &Side, top: usize) -> Result<Comparison, CliErro
         ));
     }
     let (regions, regions_skipped) = if identity.same_domain {
-        (Some(regions(old, new, top)?), None)
+        match regions(old, new, top) {
+            Ok(r) => (Some(r), None),
+            Err(e) if new_rejected && certified_tree(old).is_ok() => (
+                None,
+                Some(format!(
+                    "no region overlay: NEW is rejected and its tree unusable ({e})"
+                )),
+            ),
+            Err(e) => return Err(e),
+        }
     } else {
         (
             None,

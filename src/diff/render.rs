@@ -254,7 +254,7 @@ pub fn text(c: &Comparison) -> String {
                 if l.count > l.largest.len() {
                     let _ = writeln!(
                         s,
-                        "    … {} more (--json, --top N)",
+                        "    … {} more (--top N lists more)",
                         l.count - l.largest.len()
                     );
                 }
