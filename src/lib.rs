@@ -1,6 +1,10 @@
 //! dosverify: find, certify and use the domain of stabilization (DOS) of an input-constrained
 //! discrete-time system `x+ = f(x, u)`. Every "proved" claim rests on outward-rounded interval
 //! arithmetic; solver and sampling results are hints that are re-verified.
+// `!(a <= b)` is deliberate throughout (as in the checker): a NaN must make a claim fail, never
+// pass. Clippy 1.95 flags it, and tuple-of-matrices return types as too complex.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
+#![allow(clippy::type_complexity)]
 
 pub mod baseline;
 pub mod bnb;

@@ -576,10 +576,13 @@ fn condition_rows(old: &Certificate, new: &Certificate) -> Vec<ConditionRow> {
 }
 
 /// The certified set's tree of a certificate with its leaf predicate (see the module doc).
-fn certified_tree(side: &Side) -> Result<(PartitionIndex, fn(&Leaf) -> bool), CliError> {
+/// Whether a leaf belongs to the certified set.
+type LeafTest = fn(&Leaf) -> bool;
+
+fn certified_tree(side: &Side) -> Result<(PartitionIndex, LeafTest), CliError> {
     let c = &side.cert;
     let n = c.model.system.states.len();
-    let (p, field, pred): (_, _, fn(&Leaf) -> bool) = match &c.conditions.c5 {
+    let (p, field, pred): (_, _, LeafTest) = match &c.conditions.c5 {
         Some(p) => (p, "conditions.c5", |l| {
             matches!(l.t, LeafKind::InD | LeafKind::Reach)
         }),
