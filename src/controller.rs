@@ -1,14 +1,20 @@
 //! The switching controller of a certificate (SCHEMA.md, "What the theorem then says") and the
 //! paper's greedy rule. Guarantees: `Controller::input` returns only what the certificate
-//! licenses — `u*+K(x−x*)` when `ν(x) ≤ c1`, the witness of a *proved* C2 leaf containing `x`
-//! when `ν(x) ≤ c2`, the witness of a *proved* C4 leaf containing `x` when `x ∈ D` — and
-//! otherwise an error saying why (`OutsideD`, `NoWitness`); it never invents an input.
-//! `ν` and `ω` are evaluated in f64 here (this is the runtime controller): the certificate's
-//! guarantee is for exact states, so a state within rounding of a level set may be classified
-//! either way; any proved leaf that contains it is a valid choice. `greedy_input` is the paper's
-//! rule and is NOT certified.
+//! licenses. If `x ∈ D`: `u*+K(x−x*)` when `ν(x) ≤ c1`, the witness of a *proved* C2 leaf
+//! containing `x` when `ν(x) ≤ c2`, the witness of a *proved* C4 leaf containing `x` when
+//! `ω(x) ≤ ω2` (or the leaf is proved inside D). Otherwise, in the extension `D⁺ \ D`, the
+//! witness of the C5 `reach` leaf of **lowest layer** containing `x` (its image is in `D` or in a
+//! strictly lower layer). Otherwise an error saying why (`OutsideD`, `NoWitness`); it never
+//! invents an input. For a system without inputs (`m = 0`) every input is the empty vector and
+//! the modes still say which condition applies. `ν` and `ω` are evaluated in f64 here (this is
+//! the runtime controller; `ν` is centred at the midpoint of the certificate's centre box): the
+//! certificate's guarantee is for exact states, so a state within rounding of a level set may be
+//! classified either way; any proved leaf that contains it is a valid choice. Point location is
+//! O(depth) per tree (more only on shared faces). `greedy_input` is the paper's rule and is NOT
+//! certified.
 
 use crate::error::InputError;
+use crate::interval::Interval;
 use crate::nn::Mlp;
 use crate::partition::PartitionIndex;
 use crate::quadratic::{LinearFeedback, Quadratic};
@@ -26,30 +32,58 @@ pub enum Mode {
     EllipsoidWitness,
     /// `ν(x) > c2`, `ω(x) ≤ ω2`: the constant witness of the C4 leaf containing `x`.
     ValueWitness,
+    /// `x ∉ D`: the witness of the lowest-layer C5 `reach` leaf containing `x` (condition C5).
+    Extension { layer: u32 },
 }
 
 impl Mode {
+    /// The branch's name (the same for every layer of the extension).
     pub fn name(&self) -> &'static str {
         match self {
             Mode::Linear => "linear",
             Mode::EllipsoidWitness => "c2_witness",
             Mode::ValueWitness => "c4_witness",
+            Mode::Extension { .. } => "c5_witness",
         }
+    }
+
+    /// The name with the layer for the extension (`c5_witness_layer_3`), as written to CSV.
+    pub fn label(&self) -> String {
+        match self {
+            Mode::Extension { layer } => format!("c5_witness_layer_{layer}"),
+            m => m.name().to_string(),
+        }
+    }
+
+    /// The C5 layer of an extension step (`None` inside D).
+    pub fn layer(&self) -> Option<u32> {
+        match self {
+            Mode::Extension { layer } => Some(*layer),
+            _ => None,
+        }
+    }
+
+    /// Whether the input comes from D's controller (C1, C2 or C4).
+    pub fn in_d(&self) -> bool {
+        self.layer().is_none()
     }
 }
 
 /// Why the certified controller has no input for a state.
 #[derive(Clone, Debug, PartialEq)]
 pub enum ControlError {
-    /// `x` is not in the certified set `D = {x ∈ X : ω(x) ≤ ω2} ∪ E_c2` (as far as f64 tells).
+    /// `x` is not in the certified set (`D = {x ∈ X : ω(x) ≤ ω2} ∪ E_c2`, or `D⁺` with the
+    /// extension's `reach` leaves) as far as f64 tells. `set` names it (`"D"` or `"D⁺"`).
     OutsideD {
         x: Vec<f64>,
         nu: f64,
         omega: Option<f64>,
         reason: String,
+        set: &'static str,
     },
-    /// `ν(x) ≤ c2` in f64 but no proved C2 (or C4) leaf contains `x`: only possible within
-    /// rounding of a level set or for a certificate that does not pass the checker.
+    /// `ν(x) ≤ c2` in f64 but no proved C2 (or C4) leaf and no C5 `reach` leaf contains `x`:
+    /// only possible within rounding of a level set or for a certificate that does not pass the
+    /// checker.
     NoWitness { x: Vec<f64>, nu: f64 },
     /// The state has the wrong dimension or is not finite.
     BadState { x: Vec<f64>, expected: usize },
@@ -63,10 +97,11 @@ impl fmt::Display for ControlError {
                 nu,
                 omega,
                 reason,
+                set,
             } => {
                 write!(
                     f,
-                    "state {x:?} is outside the certified set D ({reason}; ν = {nu:.6}"
+                    "state {x:?} is outside the certified set {set} ({reason}; ν = {nu:.6}"
                 )?;
                 if let Some(w) = omega {
                     write!(f, ", ω = {w:.6}")?;
@@ -86,8 +121,10 @@ impl fmt::Display for ControlError {
 
 impl std::error::Error for ControlError {}
 
+/// A leaf whose witness the controller may use (validated: it carries `m` entries, or none when
+/// `m = 0`).
 fn is_witness(l: &Leaf) -> bool {
-    l.t == LeafKind::Proved && l.u.is_some()
+    l.t == LeafKind::Proved
 }
 
 /// The certified switching controller (plus the uncertified greedy rule).
@@ -96,10 +133,11 @@ pub struct Controller {
     /// The system of the certificate's model (for `f`, `U`, `X`).
     pub system: System,
     pub n: usize,
+    /// The number of inputs (0 for a system without inputs: every input is `[]`).
     pub m: usize,
     pub x_eq: Vec<f64>,
     pub u_eq: Vec<f64>,
-    /// `ν(x) = (x−x*)ᵀP(x−x*)`.
+    /// `ν(x) = (x−x̂)ᵀP(x−x̂)`, `x̂` the midpoint of the centre box in f64.
     pub nu: Quadratic,
     /// `u* + K(x−x*)`.
     pub feedback: LinearFeedback,
@@ -112,6 +150,10 @@ pub struct Controller {
     pub delta_omega: f64,
     pub c2_index: PartitionIndex,
     pub c4_index: PartitionIndex,
+    /// The extension's tree (SCHEMA.md "C5"), when the certificate has one.
+    pub c5_index: Option<PartitionIndex>,
+    /// The largest layer of a C5 `reach` leaf (0 without an extension).
+    pub extension_layers: u32,
     net: Mlp,
 }
 
@@ -135,6 +177,57 @@ fn matrix(
     Ok(())
 }
 
+/// A witness `u` of a leaf that needs one: `m` finite entries, or none at all when `m = 0`.
+fn check_witness(l: &Leaf, m: usize, file: &str, field: String) -> Result<(), InputError> {
+    match (&l.u, m) {
+        (None, 0) => Ok(()),
+        (Some(_), 0) => Err(InputError::new(
+            file,
+            field,
+            "the system has no inputs, so a leaf carries no witness",
+        )),
+        (Some(u), _) if u.len() == m && u.iter().all(|v| v.is_finite()) => Ok(()),
+        _ => Err(InputError::new(
+            file,
+            field,
+            format!("a {} leaf needs a witness input of {m} finite entries", l.t),
+        )),
+    }
+}
+
+/// Validate the extension's leaves; returns the largest layer.
+fn check_extension(idx: &PartitionIndex, m: usize, file: &str) -> Result<u32, InputError> {
+    let mut layers = 0;
+    for (i, node) in idx.nodes().iter().enumerate() {
+        let Node::Leaf(l) = node else { continue };
+        let at = |f: &str| format!("conditions.c5.nodes[{i}]{f}");
+        match l.t {
+            LeafKind::InD | LeafKind::None => {}
+            LeafKind::Reach => {
+                match l.k {
+                    Some(k) if k >= 1 => layers = layers.max(k),
+                    _ => {
+                        return Err(InputError::new(
+                            file,
+                            at(".k"),
+                            "a reach leaf needs a layer k ≥ 1",
+                        ))
+                    }
+                }
+                check_witness(l, m, file, at(".u"))?;
+            }
+            t => {
+                return Err(InputError::new(
+                    file,
+                    at(".t"),
+                    format!("C5 leaves are in_d, reach or none, not {t}"),
+                ))
+            }
+        }
+    }
+    Ok(layers)
+}
+
 impl Controller {
     /// Build the controller of a certificate (structure is validated; the proofs are the
     /// checker's business).
@@ -147,10 +240,11 @@ impl Controller {
         cert: &Certificate,
         file: &str,
     ) -> Result<Controller, InputError> {
-        let system = System::from_spec(cert.model.system.clone(), file).map_err(|mut e| {
-            e.field = format!("model.system.{}", e.field);
-            e
-        })?;
+        let system =
+            System::from_spec_autonomous_ok(cert.model.system.clone(), file).map_err(|mut e| {
+                e.field = format!("model.system.{}", e.field);
+                e
+            })?;
         let (n, m) = (system.n, system.m);
         let th = &cert.theorem;
         if th.x_eq.len() != n {
@@ -165,6 +259,18 @@ impl Controller {
                 file,
                 "theorem.u_eq",
                 format!("has {} entries, expected {m}", th.u_eq.len()),
+            ));
+        }
+        if th.centre.len() != n
+            || th
+                .centre
+                .iter()
+                .any(|[lo, hi]| !(lo.is_finite() && hi.is_finite() && lo <= hi))
+        {
+            return Err(InputError::new(
+                file,
+                "theorem.centre",
+                format!("must be {n} finite intervals [lo, hi]"),
             ));
         }
         matrix(&th.p, n, n, file, "theorem.p")?;
@@ -198,29 +304,41 @@ impl Controller {
             for (i, node) in idx.nodes().iter().enumerate() {
                 if let Node::Leaf(l) = node {
                     if l.t == LeafKind::Proved {
-                        match &l.u {
-                            Some(u) if u.len() == m && u.iter().all(|v| v.is_finite()) => {}
-                            _ => {
-                                return Err(InputError::new(
-                                    file,
-                                    format!("{name}.nodes[{i}].u"),
-                                    format!(
-                                        "a proved leaf needs a witness input of {m} finite entries"
-                                    ),
-                                ))
-                            }
-                        }
+                        check_witness(l, m, file, format!("{name}.nodes[{i}].u"))?;
                     }
                 }
             }
         }
+        let c5_index = match &cert.conditions.c5 {
+            Some(p) => Some(PartitionIndex::new(p, n, file, "conditions.c5")?),
+            None => None,
+        };
+        let layers = match &c5_index {
+            Some(idx) => check_extension(idx, m, file)?,
+            None => 0,
+        };
+        if th.extension_layers != layers {
+            return Err(InputError::new(
+                file,
+                "theorem.extension_layers",
+                format!(
+                    "is {} but the largest layer of a C5 reach leaf is {layers}",
+                    th.extension_layers
+                ),
+            ));
+        }
+        let centre: Vec<Interval> = th
+            .centre
+            .iter()
+            .map(|[lo, hi]| Interval::new(*lo, *hi))
+            .collect();
         Ok(Controller {
             system,
             n,
             m,
             x_eq: th.x_eq.clone(),
             u_eq: th.u_eq.clone(),
-            nu: Quadratic::at_point(&th.p, &th.x_eq),
+            nu: Quadratic::new(&th.p, centre),
             feedback: LinearFeedback::new(&th.k, &th.x_eq, &th.u_eq),
             c1: th.c1,
             c2: th.c2,
@@ -231,11 +349,13 @@ impl Controller {
             delta_omega: th.delta_omega,
             c2_index,
             c4_index,
+            c5_index,
+            extension_layers: layers,
             net,
         })
     }
 
-    /// `ν(x) = (x−x*)ᵀP(x−x*)` in f64.
+    /// `ν(x) = (x−x̂)ᵀP(x−x̂)` in f64.
     pub fn nu(&self, x: &[f64]) -> f64 {
         self.nu.eval(x)
     }
@@ -245,14 +365,50 @@ impl Controller {
         self.net.omega(x)
     }
 
-    /// `u* + K(x−x*)`.
+    /// `u* + K(x−x*)` (the empty input when `m = 0`).
     pub fn linear_input(&self, x: &[f64]) -> Vec<f64> {
         self.feedback.eval(x)
     }
 
-    /// Whether `x` is in the certified set `D` (f64 evaluation of ν and ω).
+    /// The witness of a validated leaf (`[]` when the system has no inputs).
+    fn witness(&self, l: &Leaf) -> Vec<f64> {
+        l.u.clone().unwrap_or_default()
+    }
+
+    /// Whether the certificate has C5 `reach` leaves (`D⁺ ≠ D`).
+    pub fn has_extension(&self) -> bool {
+        self.extension_layers > 0
+    }
+
+    /// The certified set the controller covers: `"D⁺"` with an extension, else `"D"`.
+    pub fn set_name(&self) -> &'static str {
+        if self.has_extension() {
+            "D⁺"
+        } else {
+            "D"
+        }
+    }
+
+    /// Whether `x` is in the certified set `D⁺` (`D` without an extension; f64 evaluation).
     pub fn in_certified_set(&self, x: &[f64]) -> bool {
         self.input(x).is_ok()
+    }
+
+    /// Whether `x` is in `D` itself (D's controller applies; f64 evaluation).
+    pub fn in_d(&self, x: &[f64]) -> bool {
+        self.input(x).is_ok_and(|(_, m)| m.in_d())
+    }
+
+    /// The lowest-layer C5 `reach` leaf whose closed box contains `x` (ties: the first in tree
+    /// order): its layer, node index and box. `None` outside the extension's reach leaves.
+    pub fn extension_leaf(&self, x: &[f64]) -> Option<(u32, usize, &Leaf, Vec<[f64; 2]>)> {
+        let idx = self.c5_index.as_ref()?;
+        let point: Vec<[f64; 2]> = x.iter().map(|v| [*v, *v]).collect();
+        idx.intersecting(&point)
+            .into_iter()
+            .filter(|(_, l, _)| l.t == LeafKind::Reach)
+            .map(|(i, l, b)| (l.k.unwrap_or(u32::MAX), i, l, b))
+            .min_by_key(|(k, i, _, _)| (*k, *i))
     }
 
     /// The certified switching rule (see the module doc).
@@ -270,14 +426,42 @@ impl Controller {
                 nu,
                 omega: None,
                 reason: "not in X".into(),
+                set: self.set_name(),
             });
         }
+        let err = match self.input_in_d(x, nu) {
+            Ok(r) => return Ok(r),
+            Err(e) => e,
+        };
+        if let Some((layer, _, l, _)) = self.extension_leaf(x) {
+            return Ok((self.witness(l), Mode::Extension { layer }));
+        }
+        Err(match err {
+            ControlError::OutsideD {
+                x,
+                nu,
+                omega,
+                reason,
+                ..
+            } if self.c5_index.is_some() => ControlError::OutsideD {
+                x,
+                nu,
+                omega,
+                reason: format!("{reason}, and no C5 reach leaf contains it"),
+                set: self.set_name(),
+            },
+            e => e,
+        })
+    }
+
+    /// D's rule alone (C1, C2, C4).
+    fn input_in_d(&self, x: &[f64], nu: f64) -> Result<(Vec<f64>, Mode), ControlError> {
         if nu <= self.c1 {
             return Ok((self.linear_input(x), Mode::Linear));
         }
         if nu <= self.c2 {
             if let Some((_, l, _)) = self.c2_index.find(x, is_witness) {
-                return Ok((l.u.clone().expect("witness"), Mode::EllipsoidWitness));
+                return Ok((self.witness(l), Mode::EllipsoidWitness));
             }
         }
         // Outside E_c2 (or on its rim without a C2 witness): x ∈ D needs ω(x) ≤ ω2, and then
@@ -287,7 +471,7 @@ impl Controller {
             is_witness(l) && (l.d == Some(true) || omega <= self.omega2)
         });
         match leaf {
-            Some((_, l, _)) => Ok((l.u.clone().expect("witness"), Mode::ValueWitness)),
+            Some((_, l, _)) => Ok((self.witness(l), Mode::ValueWitness)),
             None if nu <= self.c2 => Err(ControlError::NoWitness { x: x.to_vec(), nu }),
             None => Err(ControlError::OutsideD {
                 x: x.to_vec(),
@@ -298,6 +482,7 @@ impl Controller {
                 } else {
                     "ν > c2 and no proved C4 leaf contains it".into()
                 },
+                set: self.set_name(),
             }),
         }
     }
@@ -326,30 +511,53 @@ impl Controller {
         best.map(|b| b.2).unwrap_or_else(|| self.u_eq.clone())
     }
 
-    /// The controller as data: the rule, its parameters, and every proved leaf box with its input.
+    /// The controller as data: the rule, its parameters, every proved C2/C4 leaf box with its
+    /// input, and every C5 `reach` box with its layer and input (inputs are `[]` when the
+    /// system has no inputs).
     pub fn to_json(&self) -> serde_json::Value {
+        let corners = |b: &[[f64; 2]]| -> (Vec<f64>, Vec<f64>) {
+            (
+                b.iter().map(|v| v[0]).collect(),
+                b.iter().map(|v| v[1]).collect(),
+            )
+        };
         let boxes = |idx: &PartitionIndex, with_d: bool| -> Vec<serde_json::Value> {
             idx.leaves()
                 .into_iter()
                 .filter(|(_, l)| is_witness(l))
                 .map(|(b, l)| {
-                    let lo: Vec<f64> = b.iter().map(|v| v[0]).collect();
-                    let hi: Vec<f64> = b.iter().map(|v| v[1]).collect();
+                    let (lo, hi) = corners(&b);
+                    let u = self.witness(l);
                     if with_d {
-                        json!({"lo": lo, "hi": hi, "u": l.u, "in_d": l.d == Some(true)})
+                        json!({"lo": lo, "hi": hi, "u": u, "in_d": l.d == Some(true)})
                     } else {
-                        json!({"lo": lo, "hi": hi, "u": l.u})
+                        json!({"lo": lo, "hi": hi, "u": u})
                     }
                 })
                 .collect()
         };
+        let reach: Vec<serde_json::Value> = match &self.c5_index {
+            Some(idx) => idx
+                .leaves()
+                .into_iter()
+                .filter(|(_, l)| l.t == LeafKind::Reach)
+                .map(|(b, l)| {
+                    let (lo, hi) = corners(&b);
+                    json!({"lo": lo, "hi": hi, "layer": l.k, "u": self.witness(l)})
+                })
+                .collect(),
+            None => Vec::new(),
+        };
         json!({
             "format": "dosverify-controller",
-            "rule": "with e = x - x_eq and nu = e'Pe: if nu <= c1 then u = u_eq + K e; \
-                     else if nu <= c2 then u = the input of a c2 box containing x; \
-                     else if omega(x) <= omega2 (omega = the certificate's network at (x, x)) \
-                     then u = the input of a c4 box containing x; else x is outside the \
-                     certified set. Boxes are closed; on a shared face any containing box works.",
+            "rule": "with e = x - x_eq and nu = e'Pe (centred at the centre box's midpoint): \
+                     x is in D if nu <= c1 (then u = u_eq + K e), else if nu <= c2 and a c2 box \
+                     contains x (then u = its input), else if omega(x) <= omega2 (omega = the \
+                     certificate's network at (x, x)) and a c4 box contains x (then u = its \
+                     input). Otherwise, if c5 boxes contain x, u = the input of the one of lowest \
+                     layer (its image is in D or in a lower layer); else x is outside the \
+                     certified set. Boxes are closed; on a shared face any containing box works \
+                     (for c5: any of the lowest layer). A system without inputs has u = [].",
             "x_eq": self.x_eq,
             "u_eq": self.u_eq,
             "P": self.nu.p,
@@ -358,8 +566,10 @@ impl Controller {
             "c2": self.c2,
             "omega1": self.omega1,
             "omega2": self.omega2,
+            "extension_layers": self.extension_layers,
             "c2_boxes": boxes(&self.c2_index, false),
             "c4_boxes": boxes(&self.c4_index, true),
+            "c5_boxes": reach,
         })
     }
 }

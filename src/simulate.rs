@@ -1,10 +1,13 @@
 //! Closed-loop simulation under the certified controller (or, uncertified, the greedy rule).
 //! Guarantees: trajectories are deterministic (initial states from one seed, one ChaCha8 stream
-//! per sample index, independent of thread count); every step records the input, the mode and
-//! whether `u ∈ U` and `x ∈ X` hold in f64; a controller failure ends the trajectory and is
-//! reported, never hidden. Simulation is evidence, not proof: the certificate is the proof.
+//! per sample index, independent of thread count); every step records the input, the mode (with
+//! the C5 layer in the extension) and whether `u ∈ U` and `x ∈ X` hold in f64; every step taken
+//! in the extension `D⁺ \ D` is checked to land in `D` or in a strictly lower layer, and a step
+//! that does not is reported as a violation (like leaving `X`); a controller failure ends the
+//! trajectory and is reported, never hidden. Simulation is evidence, not proof: the certificate
+//! is the proof.
 
-use crate::controller::{Controller, Mode};
+use crate::controller::{ControlError, Controller, Mode};
 use crate::error::{CliError, InputError};
 use crate::schema::Certificate;
 use rand::{Rng, SeedableRng};
@@ -17,10 +20,12 @@ use std::path::{Path, PathBuf};
 pub struct SimulateArgs {
     /// Certificate (JSON).
     pub file: PathBuf,
-    /// Initial state `x1,x2,...` (repeat for several); default: `--samples` states sampled in D.
+    /// Initial state `x1,x2,...` (repeat for several); default: `--samples` states sampled in
+    /// the certified set (D, or D⁺ with an extension).
     #[arg(long = "from", value_name = "X1,X2,...")]
     pub from: Vec<String>,
-    /// Number of initial states sampled in D (rejection sampling) when no `--from` is given.
+    /// Number of initial states sampled in the certified set (rejection sampling) when no
+    /// `--from` is given.
     #[arg(long, default_value_t = 10)]
     pub samples: usize,
     /// Steps per trajectory.
@@ -52,6 +57,45 @@ pub enum Policy {
     Greedy { grid: usize },
 }
 
+/// A step of the extension that reached neither `D` nor a strictly lower C5 layer.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct LayerViolation {
+    /// The step `k` (from `x_k` to `x_{k+1}`).
+    pub step: usize,
+    /// The layer of `x_k`.
+    pub from: u32,
+    /// The lowest layer of a reach leaf containing `x_{k+1}` (`None`: in no reach leaf, and
+    /// not in D).
+    pub to: Option<u32>,
+}
+
+impl std::fmt::Display for LayerViolation {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self.to {
+            Some(l) => write!(
+                f,
+                "step {}: from C5 layer {} to layer {l}, not D or a lower layer",
+                self.step, self.from
+            ),
+            None => write!(
+                f,
+                "step {}: from C5 layer {} to a state in neither D nor a C5 reach leaf",
+                self.step, self.from
+            ),
+        }
+    }
+}
+
+/// Steps per branch of the switching rule.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct ModeCounts {
+    pub linear: usize,
+    pub c2: usize,
+    pub c4: usize,
+    /// Steps in the extension (all layers).
+    pub c5: usize,
+}
+
 /// One closed-loop trajectory.
 #[derive(Clone, Debug)]
 pub struct Trajectory {
@@ -74,14 +118,50 @@ pub struct Trajectory {
     /// What the theorem promises after that step, seen in f64: `E_c1` was reached and every later
     /// step had `ν(x_{k+1}) ≤ (1−κ)ν(x_k)` (up to a relative 1e-9 for rounding).
     pub contracting: bool,
+    /// First step at which the state is in `D` (D's controller applies); `Some(0)` for a start
+    /// in `D`. Under the certified policy only.
+    pub steps_to_d: Option<usize>,
+    /// Extension steps whose successor was classified (D, a layer, or neither).
+    pub extension_checked: usize,
+    /// The extension steps that reached neither `D` nor a strictly lower layer (C5 promises
+    /// none).
+    pub layer_violations: Vec<LayerViolation>,
 }
 
 impl Trajectory {
     pub fn ok(&self) -> bool {
-        self.error.is_none() && self.inputs_in_u && self.states_in_x && self.converged
+        self.error.is_none()
+            && self.inputs_in_u
+            && self.states_in_x
+            && self.converged
+            && self.layers_drop()
     }
     pub fn mode_count(&self, m: Mode) -> usize {
         self.modes.iter().filter(|x| **x == Some(m)).count()
+    }
+    /// Steps per branch (extension steps of every layer together).
+    pub fn mode_counts(&self) -> ModeCounts {
+        let mut c = ModeCounts::default();
+        for m in self.modes.iter().flatten() {
+            match m {
+                Mode::Linear => c.linear += 1,
+                Mode::EllipsoidWitness => c.c2 += 1,
+                Mode::ValueWitness => c.c4 += 1,
+                Mode::Extension { .. } => c.c5 += 1,
+            }
+        }
+        c
+    }
+    /// The C5 layer of each step (`None` in D or under the greedy rule).
+    pub fn layers(&self) -> Vec<Option<u32>> {
+        self.modes
+            .iter()
+            .map(|m| m.and_then(|m| m.layer()))
+            .collect()
+    }
+    /// Every extension step reached `D` or a strictly lower layer.
+    pub fn layers_drop(&self) -> bool {
+        self.layer_violations.is_empty()
     }
 }
 
@@ -114,14 +194,19 @@ pub fn simulate_one(
         final_distance: f64::NAN,
         steps_to_ec1: None,
         contracting: false,
+        steps_to_d: None,
+        extension_checked: 0,
+        layer_violations: Vec::new(),
     };
     let mut y = vec![0.0; ctrl.n];
+    // The controller's decision for the current state, when the previous step computed it.
+    let mut next: Option<Result<(Vec<f64>, Mode), ControlError>> = None;
     for k in 0..steps {
         if t.steps_to_ec1.is_none() && ctrl.nu(&x) <= ctrl.c1 {
             t.steps_to_ec1 = Some(k);
         }
         let (u, mode) = match policy {
-            Policy::Certified => match ctrl.input(&x) {
+            Policy::Certified => match next.take().unwrap_or_else(|| ctrl.input(&x)) {
                 Ok((u, m)) => (u, Some(m)),
                 Err(e) => {
                     t.error = Some(format!("step {k}: {e}"));
@@ -130,6 +215,9 @@ pub fn simulate_one(
             },
             Policy::Greedy { grid } => (ctrl.greedy_input(&x, grid), None),
         };
+        if t.steps_to_d.is_none() && mode.is_some_and(|m| m.in_d()) {
+            t.steps_to_d = Some(k);
+        }
         if !u.iter().zip(&sys.input_box).all(|(v, b)| b.contains(*v)) {
             t.inputs_in_u = false;
         }
@@ -145,9 +233,39 @@ pub fn simulate_one(
             t.error = Some(format!("step {k}: the state is not finite"));
             break;
         }
+        if policy == Policy::Certified {
+            let decision = ctrl.input(&x);
+            if let Some(Mode::Extension { layer }) = mode {
+                // C5: the witness maps x_k into D or into a strictly lower layer.
+                t.extension_checked += 1;
+                let to = match &decision {
+                    Ok((_, m)) => m.layer(),
+                    Err(_) => ctrl.extension_leaf(&x).map(|(l, ..)| l),
+                };
+                let dropped = match &decision {
+                    Ok((_, m)) => m.layer().is_none_or(|l| l < layer),
+                    Err(_) => false,
+                };
+                if !dropped {
+                    t.layer_violations.push(LayerViolation {
+                        step: k,
+                        from: layer,
+                        to,
+                    });
+                }
+            }
+            next = Some(decision);
+        }
     }
     if t.steps_to_ec1.is_none() && t.error.is_none() && ctrl.nu(&x) <= ctrl.c1 {
         t.steps_to_ec1 = Some(t.inputs.len());
+    }
+    if t.steps_to_d.is_none() && t.error.is_none() && policy == Policy::Certified {
+        if let Some(Ok((_, m))) = &next {
+            if m.in_d() {
+                t.steps_to_d = Some(t.inputs.len());
+            }
+        }
     }
     if let (Some(k1), None) = (t.steps_to_ec1, &t.error) {
         let f = 1.0 - ctrl.kappa;
@@ -185,8 +303,9 @@ pub fn simulate(
 }
 
 /// `count` initial states drawn uniformly from `X` and kept when the certified controller has an
-/// input there (`x ∈ D`, as evaluated in f64). Sample `i` uses its own ChaCha8 stream derived
-/// from `(seed, i)`; a sample that finds no state in `max_tries` draws is skipped.
+/// input there (`x ∈ D⁺`, which is `D` without an extension, as evaluated in f64). Sample `i`
+/// uses its own ChaCha8 stream derived from `(seed, i)`; a sample that finds no state in
+/// `max_tries` draws is skipped.
 pub fn sample_initial_states(
     ctrl: &Controller,
     count: usize,
@@ -197,7 +316,7 @@ pub fn sample_initial_states(
 }
 
 /// Like `sample_initial_states`, but from `D \ E_c2` (the part the neural certificate adds to
-/// the ellipsoid), on streams of their own.
+/// the ellipsoid; D's controller applies there), on streams of their own.
 pub fn sample_beyond_ellipsoid(
     ctrl: &Controller,
     count: usize,
@@ -205,19 +324,75 @@ pub fn sample_beyond_ellipsoid(
     max_tries: usize,
 ) -> Vec<Vec<f64>> {
     sample_where(ctrl, count, seed, 1 << 32, max_tries, &|x| {
-        ctrl.nu(x) > ctrl.c2
+        ctrl.nu(x) > ctrl.c2 && ctrl.in_d(x)
     })
 }
 
-/// Initial states for figures: half from `D \ E_c2` (so the C4 witnesses show), the rest from
-/// all of `D`; if `D \ E_c2` yields nothing, all from `D`.
+/// Initial states in `D⁺ \ D` (the extension's reach leaves outside D), on streams of their
+/// own: a reach leaf drawn with probability proportional to its volume, then a uniform point in
+/// it, kept when the controller uses the extension there. Empty without an extension.
+pub fn sample_extension(
+    ctrl: &Controller,
+    count: usize,
+    seed: u64,
+    max_tries: usize,
+) -> Vec<Vec<f64>> {
+    let Some(idx) = &ctrl.c5_index else {
+        return Vec::new();
+    };
+    let leaves: Vec<Vec<[f64; 2]>> = idx
+        .leaves()
+        .into_iter()
+        .filter(|(_, l)| l.t == crate::schema::LeafKind::Reach)
+        .map(|(b, _)| b)
+        .collect();
+    let mut cum = Vec::with_capacity(leaves.len());
+    let mut total = 0.0;
+    for b in &leaves {
+        total += b.iter().map(|[lo, hi]| hi - lo).product::<f64>();
+        cum.push(total);
+    }
+    if leaves.is_empty() || !(total > 0.0) {
+        return Vec::new();
+    }
+    (0..count)
+        .into_par_iter()
+        .filter_map(|i| {
+            let mut rng = ChaCha8Rng::seed_from_u64(seed);
+            rng.set_stream((2u64 << 32) + i as u64 + 1);
+            for _ in 0..max_tries {
+                let r = rng.gen_range(0.0..total);
+                let j = cum.partition_point(|c| *c <= r).min(leaves.len() - 1);
+                let x: Vec<f64> = leaves[j]
+                    .iter()
+                    .map(|[lo, hi]| rng.gen_range(*lo..=*hi))
+                    .collect();
+                if matches!(ctrl.input(&x), Ok((_, Mode::Extension { .. }))) {
+                    return Some(x);
+                }
+            }
+            None
+        })
+        .collect()
+}
+
+/// Initial states for figures. Without an extension: half from `D \ E_c2` (so the C4
+/// witnesses show), the rest from all of `D`. With one: a third (rounded up) from `D⁺ \ D` (so
+/// the C5 witnesses show), half of the others from `D \ E_c2`, the rest from all of `D⁺`. A
+/// part that yields too few states leaves its share to the next.
 pub fn sample_for_report(
     ctrl: &Controller,
     count: usize,
     seed: u64,
     max_tries: usize,
 ) -> Vec<Vec<f64>> {
-    let mut xs = sample_beyond_ellipsoid(ctrl, count / 2, seed, max_tries);
+    let mut xs = if ctrl.has_extension() {
+        sample_extension(ctrl, count.div_ceil(3), seed, max_tries)
+    } else {
+        Vec::new()
+    };
+    let beyond = (count - xs.len()) / 2;
+    xs.extend(sample_beyond_ellipsoid(ctrl, beyond, seed, max_tries));
     let rest = count - xs.len();
     xs.extend(sample_initial_states(ctrl, rest, seed, max_tries));
     xs
@@ -265,7 +440,8 @@ pub fn parse_state(s: &str, n: usize) -> Result<Vec<f64>, String> {
 }
 
 /// CSV: one row per (trajectory, step): `traj,k,x..,u..,mode,nu,omega` (`u`, `mode` empty on the
-/// last state).
+/// last state; the mode of an extension step names its layer, `c5_witness_layer_3`; a system
+/// without inputs has no `u` columns).
 pub fn to_csv(ctrl: &Controller, trajs: &[Trajectory]) -> String {
     let spec = &ctrl.system.spec;
     let mut s = String::from("traj,k");
@@ -289,9 +465,9 @@ pub fn to_csv(ctrl: &Controller, trajs: &[Trajectory]) -> String {
                 None => s.push_str(&",".repeat(ctrl.m)),
             }
             let mode = match t.modes.get(k) {
-                Some(Some(m)) => m.name(),
-                Some(None) => "greedy",
-                None => "",
+                Some(Some(m)) => m.label(),
+                Some(None) => "greedy".to_string(),
+                None => String::new(),
             };
             let _ = writeln!(s, ",{mode},{},{}", ctrl.nu(x), ctrl.omega(x));
         }
@@ -310,33 +486,54 @@ fn fmt_vec(v: &[f64]) -> String {
     format!("({})", s.join(", "))
 }
 
-/// A plain-text table of the trajectories.
+/// A plain-text table of the trajectories: steps per mode (`c5` = extension steps, `L0` = the
+/// starting C5 layer), steps to D and to `E_c1`, and the f64 checks (`L↓`: every extension step
+/// reached D or a lower layer).
 pub fn table(trajs: &[Trajectory]) -> String {
     let mut s = String::new();
     let _ = writeln!(
         s,
-        "{:>4}  {:<28} {:>6} {:>6} {:>6} {:>8} {:>11}  {:>3} {:>3} {:>3} {:>5}",
-        "#", "x0", "lin", "c2", "c4", "→E_c1", "|x_T−x*|", "u∈U", "x∈X", "ν↓", "conv"
+        "{:>4}  {:<28} {:>5} {:>5} {:>5} {:>5} {:>3} {:>4} {:>6} {:>11}  {:>3} {:>3} {:>3} {:>3} {:>5}",
+        "#", "x0", "lin", "c2", "c4", "c5", "L0", "→D", "→E_c1", "|x_T−x*|", "u∈U", "x∈X", "L↓",
+        "ν↓", "conv"
     );
     let yn = |b: bool| if b { "yes" } else { "NO" };
+    let opt = |k: Option<usize>| k.map(|k| k.to_string()).unwrap_or_else(|| "-".into());
     for (i, t) in trajs.iter().enumerate() {
+        let c = t.mode_counts();
+        let l0 = t
+            .modes
+            .first()
+            .and_then(|m| m.and_then(|m| m.layer()))
+            .map(|l| l.to_string())
+            .unwrap_or_else(|| "-".into());
         let _ = writeln!(
             s,
-            "{:>4}  {:<28} {:>6} {:>6} {:>6} {:>8} {:>11.3e}  {:>3} {:>3} {:>3} {:>5}",
+            "{:>4}  {:<28} {:>5} {:>5} {:>5} {:>5} {:>3} {:>4} {:>6} {:>11.3e}  {:>3} {:>3} {:>3} {:>3} {:>5}",
             i,
             fmt_vec(&t.states[0]),
-            t.mode_count(Mode::Linear),
-            t.mode_count(Mode::EllipsoidWitness),
-            t.mode_count(Mode::ValueWitness),
-            t.steps_to_ec1
-                .map(|k| k.to_string())
-                .unwrap_or_else(|| "-".into()),
+            c.linear,
+            c.c2,
+            c.c4,
+            c.c5,
+            l0,
+            opt(t.steps_to_d),
+            opt(t.steps_to_ec1),
             t.final_distance,
             yn(t.inputs_in_u),
             yn(t.states_in_x),
+            yn(t.layers_drop()),
             yn(t.contracting),
             yn(t.converged)
         );
+        if let Some(v) = t.layer_violations.first() {
+            let more = t.layer_violations.len() - 1;
+            let _ = write!(s, "      C5 violation: {v}");
+            if more > 0 {
+                let _ = write!(s, " (and {more} more)");
+            }
+            s.push('\n');
+        }
         if let Some(e) = &t.error {
             let _ = writeln!(s, "      stopped: {e}");
         }
@@ -363,9 +560,10 @@ pub fn run(args: &SimulateArgs) -> Result<(), CliError> {
         }
         let xs = sample_initial_states(&ctrl, args.samples, args.seed, 100_000);
         if xs.is_empty() {
-            return Err(CliError::Failed(
-                "no initial state in the certified set D was found by sampling X".into(),
-            ));
+            return Err(CliError::Failed(format!(
+                "no initial state in the certified set {} was found by sampling X",
+                ctrl.set_name()
+            )));
         }
         xs
     } else {
@@ -381,14 +579,16 @@ pub fn run(args: &SimulateArgs) -> Result<(), CliError> {
         Policy::Certified
     };
     let trajs = simulate_with(&ctrl, &x0s, args.steps, policy, args.tol);
-    if args.greedy {
+    if ctrl.m == 0 {
+        println!("system without inputs: x+ = f(x) (the modes name the condition that applies)");
+    } else if args.greedy {
         println!(
             "policy: greedy argmin ω(f(x,u)) over a {}-point grid per input (UNCERTIFIED)",
             args.grid
         );
     } else {
         println!(
-            "policy: certified switching controller (lin = u*+K(x−x*), c2/c4 = leaf witnesses)"
+            "policy: certified switching controller (lin = u*+K(x−x*), c2/c4/c5 = leaf witnesses)"
         );
     }
     print!("{}", table(&trajs));
@@ -398,18 +598,27 @@ pub fn run(args: &SimulateArgs) -> Result<(), CliError> {
         trajs.len(),
         args.tol
     );
+    let checked: usize = trajs.iter().map(|t| t.extension_checked).sum();
+    if checked > 0 {
+        let bad: usize = trajs.iter().map(|t| t.layer_violations.len()).sum();
+        println!(
+            "{} of {checked} extension steps reached D or a lower C5 layer",
+            checked - bad
+        );
+    }
     if let Some(p) = &args.csv {
         write_csv(p, &ctrl, &trajs)?;
         println!("wrote {}", p.display());
     }
     if !args.greedy && args.from.is_empty() && good < trajs.len() {
-        // Sampled states are in D, where the certificate promises convergence: a failure is a
+        // Sampled states are in D⁺, where the certificate promises convergence: a failure is a
         // finding (f64 rounding at a level set, too few steps, or a certificate that does not
         // pass the checker), so the command says so by its exit code.
         return Err(CliError::Failed(format!(
-            "{} of {} trajectories from D did not converge within {} steps",
+            "{} of {} trajectories from {} did not converge within {} steps",
             trajs.len() - good,
             trajs.len(),
+            ctrl.set_name(),
             args.steps
         )));
     }

@@ -155,8 +155,20 @@ impl System {
         System::from_spec(spec, &path.display().to_string())
     }
 
-    /// Validate a parsed description; `file` is used in messages.
+    /// Validate a parsed description; `file` is used in messages. The pipeline's stages
+    /// (baseline, train, certify) need at least one input.
     pub fn from_spec(spec: SystemSpec, file: &str) -> Result<System, InputError> {
+        Self::build(spec, file, false)
+    }
+
+    /// Like `from_spec`, but a system without inputs (`x+ = f(x)`, SCHEMA.md "Systems without
+    /// inputs") is accepted: `m = 0`, `U` is the single empty input. For the readers of a
+    /// certificate (controller, simulation, report), which must handle domains of attraction.
+    pub fn from_spec_autonomous_ok(spec: SystemSpec, file: &str) -> Result<System, InputError> {
+        Self::build(spec, file, true)
+    }
+
+    fn build(spec: SystemSpec, file: &str, autonomous_ok: bool) -> Result<System, InputError> {
         let n = spec.states.len();
         let m = spec.inputs.len();
         if n == 0 {
@@ -166,7 +178,7 @@ impl System {
                 "at least one state is needed",
             ));
         }
-        if m == 0 {
+        if m == 0 && !autonomous_ok {
             return Err(InputError::new(
                 file,
                 "inputs",

@@ -202,3 +202,221 @@ fn proved_leaf_without_witness_is_rejected() {
     assert!(e.field.starts_with("conditions.c4.nodes["), "{e}");
     assert!(e.field.ends_with("].u"), "{e}");
 }
+
+/// A hand-made C5 tree over X: `x1 ≤ 0` is split at `x2 = 0` into a `none` leaf (below) and a
+/// layer-2 leaf (above, witness 0.1); `x1 ≥ 0` is one layer-1 leaf (witness 0.2).
+fn hand_made_extension() -> dosverify::schema::Certificate {
+    let mut cert = synthetic_certificate(8);
+    cert.conditions.c5 = Some(Partition {
+        region: cert.model.system.domain.clone(),
+        nodes: vec![
+            Node::Split(0),
+            Node::Split(1),
+            Node::Leaf(leaf("none")),
+            Node::Leaf(Leaf {
+                k: Some(2),
+                u: Some(vec![0.1]),
+                ..leaf("reach")
+            }),
+            Node::Leaf(Leaf {
+                k: Some(1),
+                u: Some(vec![0.2]),
+                ..leaf("reach")
+            }),
+        ],
+    });
+    cert.theorem.extension_layers = 2;
+    cert
+}
+
+#[test]
+fn extension_uses_the_lowest_layer_and_d_first() {
+    let c = Controller::from_certificate(&hand_made_extension()).unwrap();
+    assert_eq!(c.extension_layers, 2);
+    assert_eq!(c.set_name(), "D⁺");
+    // On the face x1 = 0 both reach leaves contain the state: the lower layer wins although the
+    // layer-2 leaf comes first in tree order.
+    let x = [0.0, 0.9];
+    assert!(omega_of(&x) > OMEGA2);
+    assert_eq!(
+        c.input(&x).unwrap(),
+        (vec![0.2], Mode::Extension { layer: 1 })
+    );
+    let (layer, _, l, b) = c.extension_leaf(&x).unwrap();
+    assert_eq!((layer, l.u.clone(), b[0]), (1, Some(vec![0.2]), [0.0, 1.0]));
+    // Only in the layer-2 leaf.
+    let x = [-0.5, 0.9];
+    assert!(omega_of(&x) > OMEGA2);
+    assert_eq!(
+        c.input(&x).unwrap(),
+        (vec![0.1], Mode::Extension { layer: 2 })
+    );
+    // The unknown C4 patch (outside D) is covered by the layer-1 leaf.
+    assert_eq!(
+        c.input(&[0.3, -0.3]).unwrap(),
+        (vec![0.2], Mode::Extension { layer: 1 })
+    );
+    assert!(c.in_certified_set(&[0.3, -0.3]) && !c.in_d(&[0.3, -0.3]));
+    // Inside D, D's controller is used even where a reach leaf contains the state.
+    let (_, mode) = c.input(&[0.15, 0.05]).unwrap();
+    assert_eq!(mode, Mode::EllipsoidWitness);
+    let (_, mode) = c.input(&[-0.4, 0.3]).unwrap();
+    assert_eq!(mode, Mode::ValueWitness);
+    assert!(c.in_d(&[-0.4, 0.3]));
+    // Outside D⁺: an error naming D⁺ and the extension.
+    let x = [-0.6, -0.6];
+    match c.input(&x) {
+        Err(e @ ControlError::OutsideD { set: "D⁺", .. }) => {
+            let msg = e.to_string();
+            assert!(
+                msg.contains("outside the certified set D⁺") && msg.contains("no C5 reach leaf"),
+                "{msg}"
+            );
+        }
+        other => panic!("expected OutsideD, got {other:?}"),
+    }
+    // Outside X stays outside.
+    assert!(matches!(
+        c.input(&[1.5, 0.9]),
+        Err(ControlError::OutsideD { omega: None, .. })
+    ));
+    assert_eq!(
+        Mode::Extension { layer: 3 }.label(),
+        "c5_witness_layer_3".to_string()
+    );
+}
+
+#[test]
+fn synthetic_extension_has_two_layers_and_exports_them() {
+    let cert = synthetic_certificate_c5(8);
+    let c = Controller::from_certificate(&cert).unwrap();
+    assert_eq!(c.extension_layers, 2);
+    let reach: Vec<_> = leaf_boxes(cert.conditions.c5.as_ref().unwrap())
+        .into_iter()
+        .filter(|(_, l)| l.t == LeafKind::Reach)
+        .collect();
+    for k in [1, 2] {
+        assert!(
+            reach.iter().filter(|(_, l)| l.k == Some(k)).count() >= 5,
+            "layer {k}"
+        );
+    }
+    // The centre of every reach leaf that is outside D gets that leaf's layer or a lower one,
+    // and the witness of the leaf of lowest layer containing it.
+    let mut outside = 0;
+    for (b, l) in &reach {
+        let x: Vec<f64> = b.iter().map(|[lo, hi]| 0.5 * (lo + hi)).collect();
+        let (u, mode) = c.input(&x).unwrap();
+        if let Mode::Extension { layer } = mode {
+            outside += 1;
+            assert_eq!(Some(layer), l.k);
+            assert_eq!(Some(u), l.u.clone());
+        }
+    }
+    assert!(outside >= 5, "{outside}");
+    let v = c.to_json();
+    let boxes = v["c5_boxes"].as_array().unwrap();
+    assert_eq!(boxes.len(), reach.len());
+    assert_eq!(v["extension_layers"].as_u64(), Some(2));
+    for b in boxes {
+        let k = b["layer"].as_u64().unwrap();
+        assert!((1..=2).contains(&k));
+        assert_eq!(b["u"].as_array().unwrap().len(), 1);
+        assert_eq!(b["lo"].as_array().unwrap().len(), 2);
+    }
+}
+
+#[test]
+fn malformed_extensions_are_input_errors() {
+    let set = |f: &dyn Fn(&mut Leaf)| {
+        let mut cert = hand_made_extension();
+        if let Node::Leaf(l) = &mut cert.conditions.c5.as_mut().unwrap().nodes[3] {
+            f(l);
+        }
+        Controller::from_certificate_named(&cert, "x.json").unwrap_err()
+    };
+    let e = set(&|l| l.k = None);
+    assert_eq!(e.field, "conditions.c5.nodes[3].k", "{e}");
+    let e = set(&|l| l.k = Some(0));
+    assert_eq!(e.field, "conditions.c5.nodes[3].k", "{e}");
+    let e = set(&|l| l.u = Some(vec![0.1, 0.2]));
+    assert_eq!(e.field, "conditions.c5.nodes[3].u", "{e}");
+    let e = set(&|l| l.u = Some(vec![f64::NAN]));
+    assert_eq!(e.field, "conditions.c5.nodes[3].u", "{e}");
+    let e = set(&|l| l.u = None);
+    assert_eq!(e.field, "conditions.c5.nodes[3].u", "{e}");
+    let e = set(&|l| l.t = LeafKind::Proved);
+    assert_eq!(e.field, "conditions.c5.nodes[3].t", "{e}");
+    // The theorem's layer count must match the tree.
+    let mut cert = hand_made_extension();
+    cert.theorem.extension_layers = 3;
+    let e = Controller::from_certificate(&cert).unwrap_err();
+    assert_eq!(e.field, "theorem.extension_layers", "{e}");
+    let mut cert = synthetic_certificate(4);
+    cert.theorem.extension_layers = 1;
+    assert!(Controller::from_certificate(&cert).is_err());
+    // A malformed tree.
+    let mut cert = hand_made_extension();
+    cert.conditions.c5.as_mut().unwrap().nodes.pop();
+    let e = Controller::from_certificate(&cert).unwrap_err();
+    assert!(e.field.starts_with("conditions.c5"), "{e}");
+}
+
+#[test]
+fn systems_without_inputs_use_empty_inputs_in_every_mode() {
+    let cert = autonomous_certificate_c5(8);
+    let c = Controller::from_certificate(&cert).unwrap();
+    assert_eq!((c.m, c.n), (0, 2));
+    assert!(c.system.input_box.is_empty());
+    assert_eq!(c.linear_input(&[0.05, 0.0]), Vec::<f64>::new());
+    let mut seen = std::collections::BTreeSet::new();
+    for x in [[0.05, -0.02], [0.15, 0.05], [-0.4, 0.3]] {
+        let (u, mode) = c.input(&x).unwrap();
+        assert!(u.is_empty());
+        seen.insert(mode.name());
+    }
+    assert_eq!(
+        seen.into_iter().collect::<Vec<_>>(),
+        ["c2_witness", "c4_witness", "linear"]
+    );
+    // The extension works without witnesses.
+    let mut ext = 0;
+    for (b, l) in leaf_boxes(cert.conditions.c5.as_ref().unwrap()) {
+        if l.t != LeafKind::Reach {
+            continue;
+        }
+        assert!(l.u.is_none());
+        let x: Vec<f64> = b.iter().map(|[lo, hi]| 0.5 * (lo + hi)).collect();
+        if let Ok((u, Mode::Extension { layer })) = c.input(&x) {
+            assert!(u.is_empty() && Some(layer) == l.k);
+            ext += 1;
+        }
+    }
+    assert!(ext > 0);
+    assert!(c.greedy_input(&[0.3, -0.2], 11).is_empty());
+    let v = c.to_json();
+    assert_eq!(v["K"].as_array().unwrap().len(), 0);
+    assert_eq!(v["u_eq"].as_array().unwrap().len(), 0);
+    for key in ["c2_boxes", "c4_boxes", "c5_boxes"] {
+        let boxes = v[key].as_array().unwrap();
+        assert!(!boxes.is_empty(), "{key}");
+        assert!(boxes.iter().all(|b| b["u"].as_array().unwrap().is_empty()));
+    }
+    // A witness on a proved leaf of a system without inputs is refused.
+    let mut bad = autonomous_certificate(4);
+    for n in bad.conditions.c4.nodes.iter_mut() {
+        if let Node::Leaf(l) = n {
+            if l.t == LeafKind::Proved {
+                l.u = Some(vec![]);
+                break;
+            }
+        }
+    }
+    let e = Controller::from_certificate(&bad).unwrap_err();
+    assert!(
+        e.field.starts_with("conditions.c4.nodes[") && e.field.ends_with("].u"),
+        "{e}"
+    );
+    // The pipeline's own reader still requires an input.
+    assert!(dosverify::system::System::from_spec(cert.model.system.clone(), "s").is_err());
+}

@@ -1,6 +1,8 @@
-//! Contour tracing for the figures: marching squares of a level set over a grid of samples.
-//! Guarantee: pure geometry on f64 samples (an illustration of a level set, never a claim);
-//! cells with a non-finite corner are skipped.
+//! Contour tracing for the figures: marching squares of a level set over a grid of samples, and
+//! the outline of the reference estimate's cells in a plane section. Guarantee: pure geometry on
+//! f64 samples (an illustration, never a claim); cells with a non-finite corner are skipped.
+
+use crate::reference::ReferenceEstimate;
 
 pub(super) type Seg = ((f64, f64), (f64, f64));
 
@@ -39,6 +41,38 @@ pub(super) fn contour(xs: &[f64], ys: &[f64], vals: &[f64], level: f64) -> Vec<S
             } else if pts.len() == 4 {
                 segs.push((pts[0], pts[3]));
                 segs.push((pts[1], pts[2]));
+            }
+        }
+    }
+    segs
+}
+
+/// The outline of the reference estimate in the section `point(x1, x2)`: the edges between cells
+/// in and out of the estimate (the region outside the grid counts as out).
+pub(super) fn reference_outline(
+    e: &ReferenceEstimate,
+    point: &dyn Fn(f64, f64) -> Vec<f64>,
+) -> Vec<Seg> {
+    let mut segs = Vec::new();
+    let cell_in = |i: isize, j: isize| -> bool {
+        if i < 0 || j < 0 || i >= e.cells[0] as isize || j >= e.cells[1] as isize {
+            return false;
+        }
+        let x = e.lo[0] + (i as f64 + 0.5) * e.width(0);
+        let y = e.lo[1] + (j as f64 + 0.5) * e.width(1);
+        e.contains(&point(x, y))
+    };
+    let (w0, w1) = (e.width(0), e.width(1));
+    for j in 0..=e.cells[1] as isize {
+        for i in 0..=e.cells[0] as isize {
+            let here = cell_in(i, j);
+            let x0 = e.lo[0] + i as f64 * w0;
+            let y0 = e.lo[1] + j as f64 * w1;
+            if here != cell_in(i - 1, j) {
+                segs.push(((x0, y0), (x0, y0 + w1)));
+            }
+            if here != cell_in(i, j - 1) {
+                segs.push(((x0, y0), (x0 + w0, y0)));
             }
         }
     }

@@ -1,277 +1,17 @@
 //! The report's figures, drawn with plotters: the DOS panels (the state plane, or sections of a
-//! 3-D state space), the closed-loop state norms and the control inputs. Guarantees: every shaded
-//! box is read from the certificate's trees; level sets and trajectories are f64 illustrations
-//! (labelled as such); a figure that cannot be drawn becomes a warning, never a failed report.
+//! 3-D state space) with the C5 layer bands under the other elements, the closed-loop state
+//! norms and the control inputs. Guarantees: every shaded box comes from the certificate's trees
+//! (see `panels`); level sets and trajectories are f64 illustrations (labelled as such); the
+//! legend lists only what is drawn; a figure that cannot be drawn becomes a warning, never a
+//! failed report.
 
-use super::contour::{contour, Seg};
-use super::render::num;
-use super::unproved;
+use super::contour::Seg;
+use super::extension::Bands;
+use super::panels::{Panel, BAND0, INNER_EC2, PROVED_C4, PROVED_IN_D, REFUTED_C4, UNKNOWN_C4};
 use crate::controller::Controller;
-use crate::partition::PartitionIndex;
-use crate::reference::ReferenceEstimate;
-use crate::schema::{LeafKind, UnprovedRegion};
 use crate::simulate::Trajectory;
 use plotters::coord::Shift;
 use plotters::prelude::*;
-
-pub(super) struct Panel {
-    title: String,
-    labels: (String, String),
-    xr: (f64, f64),
-    yr: (f64, f64),
-    /// Raster of leaf kinds: (x0, x1, y0, y1, kind) with 1 = C4 proved in D, 2 = C4 proved,
-    /// 3 = C4 unknown, 4 = C4 refuted, 5 = inside E_c2 and in a proved C1/C2 leaf.
-    shade: Vec<(f64, f64, f64, f64, u8)>,
-    unproved: Vec<(f64, f64, f64, f64, u8)>,
-    neural: Vec<Seg>,
-    ell2: Vec<Seg>,
-    ell1: Vec<Seg>,
-    reference: Vec<Seg>,
-    trajs: Vec<Vec<(f64, f64)>>,
-}
-
-const RES: usize = 240;
-
-pub(super) fn build_panels(
-    ctrl: &Controller,
-    c1_index: &PartitionIndex,
-    unproved_boxes: &[UnprovedRegion],
-    reference: Option<&ReferenceEstimate>,
-    trajs: &[Trajectory],
-) -> Vec<Panel> {
-    let n = ctrl.n;
-    if n < 2 {
-        return Vec::new();
-    }
-    let dom = &ctrl.system.domain;
-    let names = &ctrl.system.spec.states;
-    // Slices: for n = 3, x3 at x*₃ and a quarter of X on either side; for n ≥ 4, through x*.
-    let slices: Vec<Vec<f64>> = if n == 3 {
-        let (lo, hi) = (dom[2].lo, dom[2].hi);
-        let c = ctrl.x_eq[2];
-        let q = 0.25 * (hi - lo);
-        vec![(c - q).max(lo), c, (c + q).min(hi)]
-            .into_iter()
-            .map(|v| vec![v])
-            .collect()
-    } else {
-        vec![ctrl.x_eq[2..].to_vec()]
-    };
-    let mut panels = Vec::new();
-    for fixed in slices {
-        let point = |a: f64, b: f64| -> Vec<f64> {
-            let mut x = vec![a, b];
-            x.extend_from_slice(&fixed);
-            x
-        };
-        let xr = (dom[0].lo, dom[0].hi);
-        let yr = (dom[1].lo, dom[1].hi);
-        let hx = (xr.1 - xr.0) / RES as f64;
-        let hy = (yr.1 - yr.0) / RES as f64;
-        // Shading raster, merged into runs per row.
-        let mut shade = Vec::new();
-        for j in 0..RES {
-            let y = yr.0 + (j as f64 + 0.5) * hy;
-            let mut run: Option<(usize, u8)> = None;
-            for i in 0..=RES {
-                let code = if i == RES {
-                    0
-                } else {
-                    let x = xr.0 + (i as f64 + 0.5) * hx;
-                    let p = point(x, y);
-                    let c4 = match ctrl.c4_index.find(&p, |_| true) {
-                        Some((_, l, _)) => match l.t {
-                            LeafKind::Proved if l.d == Some(true) => 1,
-                            LeafKind::Proved => 2,
-                            LeafKind::Unknown => 3,
-                            LeafKind::Refuted => 4,
-                            _ => 0,
-                        },
-                        None => 0,
-                    };
-                    let inner = |idx: &PartitionIndex| {
-                        idx.find(&p, |l| l.t == LeafKind::Proved || l.t == LeafKind::Local)
-                            .is_some()
-                    };
-                    if c4 == 0
-                        && ctrl.nu(&p) <= ctrl.c2
-                        && (inner(&ctrl.c2_index) || inner(c1_index))
-                    {
-                        5
-                    } else {
-                        c4
-                    }
-                };
-                match run {
-                    Some((start, c)) if c == code => {
-                        let _ = start;
-                    }
-                    _ => {
-                        if let Some((start, c)) = run {
-                            if c != 0 {
-                                shade.push((
-                                    xr.0 + start as f64 * hx,
-                                    xr.0 + i as f64 * hx,
-                                    y - 0.5 * hy,
-                                    y + 0.5 * hy,
-                                    c,
-                                ));
-                            }
-                        }
-                        run = Some((i, code));
-                    }
-                }
-            }
-        }
-        // Unproved leaves crossing this section, largest first.
-        let mut unp: Vec<(f64, f64, f64, f64, u8)> = ctrl
-            .c4_index
-            .leaves()
-            .into_iter()
-            .filter(|(b, l)| {
-                unproved(l)
-                    && fixed.iter().enumerate().all(|(k, v)| {
-                        let [lo, hi] = b[k + 2];
-                        // (lo, hi], as `find` picks the lower leaf on a split plane.
-                        (lo < *v || lo == dom[k + 2].lo) && *v <= hi
-                    })
-            })
-            .map(|(b, l)| {
-                (
-                    b[0][0],
-                    b[0][1],
-                    b[1][0],
-                    b[1][1],
-                    if l.t == LeafKind::Refuted { 4 } else { 3 },
-                )
-            })
-            .collect();
-        for r in unproved_boxes {
-            if r.lo.len() != n || r.hi.len() != n {
-                continue;
-            }
-            let crosses = fixed.iter().enumerate().all(|(k, v)| {
-                let (lo, hi) = (r.lo[k + 2], r.hi[k + 2]);
-                (lo < *v || lo == dom[k + 2].lo) && *v <= hi
-            });
-            if crosses {
-                let kind = if r.kind == LeafKind::Refuted { 4 } else { 3 };
-                unp.push((r.lo[0], r.hi[0], r.lo[1], r.hi[1], kind));
-            }
-        }
-        unp.sort_by(|a, b| {
-            let va = (a.1 - a.0) * (a.3 - a.2);
-            let vb = (b.1 - b.0) * (b.3 - b.2);
-            vb.total_cmp(&va)
-        });
-        unp.truncate(2000);
-        // Level sets on a grid of nodes.
-        let g = 201;
-        let xs: Vec<f64> = (0..g)
-            .map(|i| xr.0 + (xr.1 - xr.0) * i as f64 / (g - 1) as f64)
-            .collect();
-        let ys: Vec<f64> = (0..g)
-            .map(|j| yr.0 + (yr.1 - yr.0) * j as f64 / (g - 1) as f64)
-            .collect();
-        let mut om = Vec::with_capacity(g * g);
-        let mut nu = Vec::with_capacity(g * g);
-        for y in &ys {
-            for x in &xs {
-                let p = point(*x, *y);
-                om.push(ctrl.omega(&p));
-                nu.push(ctrl.nu(&p));
-            }
-        }
-        // The ellipsoids are small: contour them on a finer grid around x*.
-        let ell = |c: f64| -> Vec<Seg> {
-            let mut r = [0.0f64; 2];
-            // Extent of the section of E_c around x*: bisect along each axis direction.
-            for (d, rd) in r.iter_mut().enumerate() {
-                let mut hi = (dom[d].hi - dom[d].lo).max(1e-12);
-                for _ in 0..60 {
-                    let mut p = point(ctrl.x_eq[0], ctrl.x_eq[1]);
-                    p[d] += hi;
-                    if ctrl.nu(&p) > c {
-                        break;
-                    }
-                    hi *= 2.0;
-                }
-                *rd = hi;
-            }
-            let ex: Vec<f64> = (0..g)
-                .map(|i| ctrl.x_eq[0] - r[0] + 2.0 * r[0] * i as f64 / (g - 1) as f64)
-                .collect();
-            let ey: Vec<f64> = (0..g)
-                .map(|j| ctrl.x_eq[1] - r[1] + 2.0 * r[1] * j as f64 / (g - 1) as f64)
-                .collect();
-            let mut v = Vec::with_capacity(g * g);
-            for y in &ey {
-                for x in &ex {
-                    v.push(ctrl.nu(&point(*x, *y)));
-                }
-            }
-            contour(&ex, &ey, &v, c)
-        };
-        // Reference outline: edges between in- and out-cells of the section.
-        let mut refsegs = Vec::new();
-        if let Some(e) = reference {
-            let cell_in = |i: isize, j: isize| -> bool {
-                if i < 0 || j < 0 || i >= e.cells[0] as isize || j >= e.cells[1] as isize {
-                    return false;
-                }
-                let x = e.lo[0] + (i as f64 + 0.5) * e.width(0);
-                let y = e.lo[1] + (j as f64 + 0.5) * e.width(1);
-                e.contains(&point(x, y))
-            };
-            let (w0, w1) = (e.width(0), e.width(1));
-            for j in 0..=e.cells[1] as isize {
-                for i in 0..=e.cells[0] as isize {
-                    let here = cell_in(i, j);
-                    let x0 = e.lo[0] + i as f64 * w0;
-                    let y0 = e.lo[1] + j as f64 * w1;
-                    if here != cell_in(i - 1, j) {
-                        refsegs.push(((x0, y0), (x0, y0 + w1)));
-                    }
-                    if here != cell_in(i, j - 1) {
-                        refsegs.push(((x0, y0), (x0 + w0, y0)));
-                    }
-                }
-            }
-        }
-        let trajectories = if n == 2 {
-            trajs
-                .iter()
-                .map(|t| t.states.iter().map(|x| (x[0], x[1])).collect())
-                .collect()
-        } else {
-            Vec::new()
-        };
-        let title = if n == 2 {
-            "Domain of stabilization estimates".to_string()
-        } else {
-            let parts: Vec<String> = fixed
-                .iter()
-                .enumerate()
-                .map(|(k, v)| format!("{} = {}", names[k + 2], num(*v)))
-                .collect();
-            format!("Section {}", parts.join(", "))
-        };
-        panels.push(Panel {
-            title,
-            labels: (names[0].clone(), names[1].clone()),
-            xr,
-            yr,
-            shade,
-            unproved: unp,
-            neural: contour(&xs, &ys, &om, ctrl.omega2),
-            ell2: ell(ctrl.c2),
-            ell1: ell(ctrl.c1),
-            reference: refsegs,
-            trajs: trajectories,
-        });
-    }
-    panels
-}
 
 type DynErr = Box<dyn std::error::Error>;
 
@@ -284,10 +24,32 @@ const ELLC: RGBColor = RGBColor(220, 20, 20);
 const INNER: RGBColor = RGBColor(250, 215, 215);
 const TRAJC: RGBColor = RGBColor(90, 90, 90);
 
+/// The fill of a raster code.
+fn fill(code: u8, bands: &Bands) -> RGBColor {
+    match code {
+        PROVED_IN_D => PROVED_D,
+        PROVED_C4 => PROVED,
+        UNKNOWN_C4 => UNKNOWN,
+        REFUTED_C4 => REFUTED,
+        INNER_EC2 => INNER,
+        c => {
+            let (r, g, b) = bands.color((c.saturating_sub(BAND0)) as usize);
+            RGBColor(r, g, b)
+        }
+    }
+}
+
+/// Raster codes in drawing order: the C5 bands first (under everything), then the rest.
+fn codes(bands: &Bands) -> Vec<u8> {
+    let mut v: Vec<u8> = (0..bands.count()).map(|b| BAND0 + b as u8).collect();
+    v.extend([INNER_EC2, PROVED_IN_D, PROVED_C4, UNKNOWN_C4, REFUTED_C4]);
+    v
+}
+
 fn draw_panel<DB: DrawingBackend>(
     area: &DrawingArea<DB, Shift>,
     p: &Panel,
-    legend: bool,
+    bands: &Bands,
 ) -> Result<(), DynErr>
 where
     DB::ErrorType: 'static,
@@ -305,39 +67,19 @@ where
         .y_desc(p.labels.1.as_str())
         .label_style(("sans-serif", 14))
         .draw()?;
-    let color = |k: u8| match k {
-        1 => PROVED_D,
-        2 => PROVED,
-        3 => UNKNOWN,
-        4 => REFUTED,
-        _ => INNER,
-    };
-    for k in [5u8, 1, 2, 3, 4] {
-        let rects: Vec<_> = p
-            .shade
-            .iter()
-            .filter(|r| r.4 == k)
-            .map(|r| Rectangle::new([(r.0, r.2), (r.1, r.3)], color(k).filled()))
-            .collect();
-        let label = match k {
-            1 => "proved C4 leaves in D (ω ≤ ω2 proved)",
-            2 => "proved C4 leaves (partly ω > ω2)",
-            3 => "unknown C4 leaves",
-            4 => "refuted C4 leaves",
-            _ => "proved C1/C2 leaves (E_c2)",
-        };
-        let any = !rects.is_empty();
-        let s = chart.draw_series(rects)?;
-        if any {
-            s.label(label).legend(move |(x, y)| {
-                Rectangle::new([(x, y - 6), (x + 14, y + 6)], color(k).filled())
-            });
-        }
+    for k in codes(bands) {
+        let c = fill(k, bands);
+        chart.draw_series(
+            p.shade
+                .iter()
+                .filter(|r| r.4 == k)
+                .map(|r| Rectangle::new([(r.0, r.2), (r.1, r.3)], c.filled())),
+        )?;
     }
     chart.draw_series(p.unproved.iter().map(|r| {
         Rectangle::new(
             [(r.0, r.2), (r.1, r.3)],
-            ShapeStyle::from(&if r.4 == 4 {
+            ShapeStyle::from(&if r.4 == REFUTED_C4 {
                 REFUTED
             } else {
                 RGBColor(170, 90, 0)
@@ -351,43 +93,18 @@ where
             .collect()
     };
     if !p.reference.is_empty() {
-        chart
-            .draw_series(segs(&p.reference, ShapeStyle::from(&REFC).stroke_width(2)))?
-            .label("reference DOS estimate (grid, non-formal)")
-            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 14, y)], REFC.stroke_width(2)));
+        chart.draw_series(segs(&p.reference, ShapeStyle::from(&REFC).stroke_width(2)))?;
     }
-    for (i, t) in p.trajs.iter().enumerate() {
-        let s = chart.draw_series(LineSeries::new(t.iter().copied(), TRAJC.stroke_width(1)))?;
-        if i == 0 {
-            s.label("closed-loop trajectories")
-                .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 14, y)], TRAJC));
-        }
+    for t in &p.trajs {
+        chart.draw_series(LineSeries::new(t.iter().copied(), TRAJC.stroke_width(1)))?;
         chart.draw_series(t.first().map(|&pt| Circle::new(pt, 3, TRAJC.filled())))?;
     }
-    chart
-        .draw_series(segs(&p.neural, ShapeStyle::from(&BLACK).stroke_width(2)))?
-        .label("neural estimate boundary ω = ω2")
-        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 14, y)], BLACK.stroke_width(2)));
-    chart
-        .draw_series(segs(&p.ell2, ShapeStyle::from(&ELLC).stroke_width(2)))?
-        .label("ellipsoid E_c2")
-        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 14, y)], ELLC.stroke_width(2)));
-    chart
-        .draw_series(segs(
-            &p.ell1,
-            ShapeStyle::from(&ELLC.mix(0.6)).stroke_width(1),
-        ))?
-        .label("ellipsoid E_c1")
-        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 14, y)], ELLC.mix(0.6)));
-    if legend {
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .label_font(("sans-serif", 13))
-            .position(SeriesLabelPosition::UpperRight)
-            .draw()?;
-    }
+    chart.draw_series(segs(&p.neural, ShapeStyle::from(&BLACK).stroke_width(2)))?;
+    chart.draw_series(segs(&p.ell2, ShapeStyle::from(&ELLC).stroke_width(2)))?;
+    chart.draw_series(segs(
+        &p.ell1,
+        ShapeStyle::from(&ELLC.mix(0.6)).stroke_width(1),
+    ))?;
     Ok(())
 }
 
@@ -396,52 +113,94 @@ enum Swatch {
     Line(RGBAColor, u32),
 }
 
-/// The legend as a strip under the panels (a legend inside would hide part of the sets).
-fn draw_legend<DB: DrawingBackend>(
-    area: &DrawingArea<DB, Shift>,
-    panels: &[Panel],
-) -> Result<(), DynErr>
-where
-    DB::ErrorType: 'static,
-{
+/// The legend entries for what the panels show.
+fn legend_items(panels: &[Panel], bands: &Bands, autonomous: bool) -> Vec<(Swatch, String)> {
     let has = |k: u8| panels.iter().any(|p| p.shade.iter().any(|r| r.4 == k));
-    let mut items: Vec<(Swatch, &str)> = Vec::new();
-    for (k, c, l) in [
-        (1u8, PROVED_D, "proved C4 leaf, ω ≤ ω2 proved (in D)"),
-        (2, PROVED, "proved C4 leaf, partly ω > ω2"),
-        (5, INNER, "E_c2, covered by proved C1/C2 leaves"),
-        (3, UNKNOWN, "unknown C4 leaf"),
-        (4, REFUTED, "refuted C4 leaf"),
+    let mut items: Vec<(Swatch, String)> = Vec::new();
+    for (k, l) in [
+        (PROVED_IN_D, "proved C4 leaf, ω ≤ ω2 proved (in D)"),
+        (PROVED_C4, "proved C4 leaf, partly ω > ω2"),
+        (INNER_EC2, "E_c2, covered by proved C1/C2 leaves"),
+        (UNKNOWN_C4, "unknown C4 leaf"),
+        (REFUTED_C4, "refuted C4 leaf"),
     ] {
         if has(k) {
-            items.push((Swatch::Fill(c), l));
+            items.push((Swatch::Fill(fill(k, bands)), l.to_string()));
+        }
+    }
+    for b in 0..bands.count() {
+        if has(BAND0 + b as u8) {
+            items.push((Swatch::Fill(fill(BAND0 + b as u8, bands)), bands.label(b)));
         }
     }
     items.push((
         Swatch::Line(BLACK.to_rgba(), 3),
-        "neural estimate boundary ω = ω2",
+        "neural estimate boundary ω = ω2".into(),
     ));
-    items.push((Swatch::Line(ELLC.to_rgba(), 3), "ellipsoid E_c2"));
-    items.push((Swatch::Line(ELLC.mix(0.6), 1), "ellipsoid E_c1"));
+    items.push((Swatch::Line(ELLC.to_rgba(), 3), "ellipsoid E_c2".into()));
+    items.push((Swatch::Line(ELLC.mix(0.6), 1), "ellipsoid E_c1".into()));
     if panels.iter().any(|p| !p.reference.is_empty()) {
+        let what = if autonomous { "DOA" } else { "DOS" };
         items.push((
             Swatch::Line(REFC.to_rgba(), 3),
-            "reference DOS estimate (grid, non-formal)",
+            format!("reference {what} estimate (grid, non-formal)"),
         ));
     }
     if panels.iter().any(|p| !p.trajs.is_empty()) {
-        items.push((Swatch::Line(TRAJC.to_rgba(), 1), "closed-loop trajectories"));
+        items.push((
+            Swatch::Line(TRAJC.to_rgba(), 1),
+            "closed-loop trajectories".into(),
+        ));
     }
-    let font: TextStyle = ("sans-serif", 15).into_font().into();
-    let (w, _) = area.dim_in_pixel();
-    let (mut x, mut y) = (60i32, 8i32);
-    for (sw, label) in items {
-        let (tw, _) = area.estimate_text_size(label, &font)?;
-        let need = 22 + tw as i32 + 28;
-        if x + need > w as i32 && x > 60 {
-            x = 60;
-            y += 24;
+    items
+}
+
+const LEGEND_X0: i32 = 60;
+const LEGEND_ROW: i32 = 24;
+
+/// Positions of the legend entries in a strip `width` pixels wide, given each label's width.
+fn legend_layout(widths: &[i32], width: i32) -> Vec<(i32, i32)> {
+    let (mut x, mut y) = (LEGEND_X0, 8i32);
+    let mut out = Vec::with_capacity(widths.len());
+    for tw in widths {
+        let need = 22 + tw + 28;
+        if x + need > width && x > LEGEND_X0 {
+            x = LEGEND_X0;
+            y += LEGEND_ROW;
         }
+        out.push((x, y));
+        x += need;
+    }
+    out
+}
+
+/// The strip height for a layout.
+fn strip_height(pos: &[(i32, i32)]) -> u32 {
+    (pos.iter().map(|p| p.1).max().unwrap_or(8) + LEGEND_ROW + 12) as u32
+}
+
+/// The DOS figure's size: 720 × 680 pixels per panel plus the legend strip (label widths
+/// estimated at 9 px per character; drawing measures them).
+pub(super) fn dos_size(panels: &[Panel], bands: &Bands, autonomous: bool) -> (u32, u32) {
+    let w = 720 * panels.len().max(1) as u32;
+    let widths: Vec<i32> = legend_items(panels, bands, autonomous)
+        .iter()
+        .map(|(_, l)| 9 * l.chars().count() as i32)
+        .collect();
+    (w, 680 + strip_height(&legend_layout(&widths, w as i32)))
+}
+
+/// The legend as a strip under the panels (a legend inside would hide part of the sets).
+fn draw_legend<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    items: &[(Swatch, String)],
+    pos: &[(i32, i32)],
+    font: &TextStyle,
+) -> Result<(), DynErr>
+where
+    DB::ErrorType: 'static,
+{
+    for ((sw, label), &(x, y)) in items.iter().zip(pos) {
         match sw {
             Swatch::Fill(c) => {
                 area.draw(&Rectangle::new([(x, y + 2), (x + 16, y + 14)], c.filled()))?;
@@ -449,12 +208,11 @@ where
             Swatch::Line(c, wd) => {
                 area.draw(&PathElement::new(
                     vec![(x, y + 8), (x + 16, y + 8)],
-                    ShapeStyle::from(&c).stroke_width(wd),
+                    ShapeStyle::from(c).stroke_width(*wd),
                 ))?;
             }
         }
-        area.draw(&Text::new(label.to_string(), (x + 22, y), font.clone()))?;
-        x += need;
+        area.draw(&Text::new(label.clone(), (x + 22, y), font.clone()))?;
     }
     Ok(())
 }
@@ -462,20 +220,28 @@ where
 pub(super) fn draw_dos<DB: DrawingBackend>(
     root: DrawingArea<DB, Shift>,
     panels: &[Panel],
+    bands: &Bands,
+    autonomous: bool,
 ) -> Result<(), DynErr>
 where
     DB::ErrorType: 'static,
 {
     root.fill(&WHITE)?;
-    let (_, h) = root.dim_in_pixel();
-    // One narrow panel needs three legend rows, a row of panels one or two.
-    let strip = if panels.len() == 1 { 108 } else { 60 };
+    let (w, h) = root.dim_in_pixel();
+    let items = legend_items(panels, bands, autonomous);
+    let font: TextStyle = ("sans-serif", 15).into_font().into();
+    let mut widths = Vec::with_capacity(items.len());
+    for (_, l) in &items {
+        widths.push(root.estimate_text_size(l, &font)?.0 as i32);
+    }
+    let pos = legend_layout(&widths, w as i32);
+    let strip = strip_height(&pos).min(h / 2);
     let (top, bottom) = root.split_vertically(h.saturating_sub(strip));
     let areas = top.split_evenly((1, panels.len().max(1)));
     for (a, p) in areas.iter().zip(panels) {
-        draw_panel(a, p, false)?;
+        draw_panel(a, p, bands)?;
     }
-    draw_legend(&bottom, panels)?;
+    draw_legend(&bottom, &items, &pos, &font)?;
     root.present()?;
     Ok(())
 }

@@ -1,27 +1,35 @@
 //! Audit report of a certificate: a self-contained HTML page (figures inlined as SVG), a Markdown
 //! summary, the figures as SVG and PNG, the controller as data and the simulated trajectories as
-//! CSV. Guarantees: every number called "certified" or "proved" is read from the certificate
-//! (whose claims the checker verifies); everything computed here — the reference DOS estimate,
-//! closed-loop simulations, f64 level sets in the figures — is labelled as an estimate or as
-//! evidence. Timings appear only when given (certificates carry none, so they stay
-//! byte-identical across runs). Output is deterministic for a given certificate and seed.
+//! CSV. This file holds the arguments and options, the order of the document's sections, and the
+//! files written. Guarantees: every number called "certified" or "proved" is read from the
+//! certificate (whose claims the checker verifies); everything computed here — the reference DOS
+//! estimate, closed-loop simulations, tree statistics, f64 level sets in the figures — is
+//! labelled as an estimate or as evidence. A system without inputs is reported as a domain of
+//! attraction (no inputs, no controller tables, no inputs figure). Timings appear only when given
+//! (certificates carry none, so they stay byte-identical across runs). Output is deterministic
+//! for a given certificate and seed.
 
 mod contour;
+mod extension;
 mod figures;
+mod panels;
 mod render;
+mod sections;
 
 pub use render::num;
 
 use crate::controller::Controller;
 use crate::error::{CliError, InputError};
-use crate::partition::PartitionIndex;
 use crate::reference::{self, ReferenceEstimate, ReferenceSettings};
-use crate::schema::{Certificate, Leaf, LeafKind, Partition};
+use crate::schema::Certificate;
 use crate::simulate::{self, Policy, Trajectory};
-use figures::{build_panels, draw_dos, draw_inputs, draw_norms, figure};
+use extension::Bands;
+use figures::{dos_size, draw_dos, draw_inputs, draw_norms, figure};
 use plotters::prelude::*;
-use render::{boxs, mat, pct, render_html, render_markdown, vecs, vol, Block};
+use render::{render_html, render_markdown, Block};
+use sections::unproved;
 use std::path::{Path, PathBuf};
+
 #[derive(clap::Args, Debug)]
 pub struct ReportArgs {
     /// Certificate (JSON).
@@ -32,7 +40,7 @@ pub struct ReportArgs {
     /// Stage timings to show (JSON object: stage name → seconds).
     #[arg(long)]
     pub timings: Option<PathBuf>,
-    /// Closed-loop trajectories sampled in D.
+    /// Closed-loop trajectories sampled in the certified set (D, or D⁺ with an extension).
     #[arg(long, default_value_t = 8)]
     pub samples: usize,
     /// Steps per trajectory.
@@ -96,30 +104,44 @@ pub struct ReportOutput {
     pub warnings: Vec<String>,
 }
 
-/// Volume by leaf kind of a partition, as fractions of its region.
-fn kind_volumes(idx: &PartitionIndex) -> Vec<(String, usize, f64)> {
-    let total = vol(&idx.region);
-    let mut acc: Vec<(String, usize, f64)> = Vec::new();
-    for (b, l) in idx.leaves() {
-        let v = vol(&b) / total;
-        match acc.iter_mut().find(|(k, _, _)| k == l.t.name()) {
-            Some(e) => {
-                e.1 += 1;
-                e.2 += v;
-            }
-            None => acc.push((l.t.name().to_string(), 1, v)),
+/// What the report computed itself (evidence and estimates, not claims).
+pub(super) struct Evidence {
+    pub trajs: Vec<Trajectory>,
+    pub reference: Option<ReferenceEstimate>,
+    /// Share of the reference estimate's cells whose centre is in the certified set.
+    pub covered: Option<f64>,
+}
+
+fn evidence(ctrl: &Controller, opts: &ReportOptions, warnings: &mut Vec<String>) -> Evidence {
+    let trajs = match &opts.trajectories {
+        Some(t) => t.clone(),
+        None => {
+            let x0s = simulate::sample_for_report(ctrl, opts.samples, opts.seed, 20_000);
+            simulate::simulate_with(ctrl, &x0s, opts.steps, Policy::Certified, 1e-3)
         }
+    };
+    let reference = if let Some(e) = &opts.reference_estimate {
+        Some(e.clone())
+    } else if opts.reference && ctrl.n <= 3 {
+        match reference::estimate_for_controller(ctrl, &ReferenceSettings::default()) {
+            Ok(e) => Some(e),
+            Err(e) => {
+                warnings.push(format!("reference estimate: {e}"));
+                None
+            }
+        }
+    } else {
+        None
+    };
+    let covered = reference
+        .as_ref()
+        .map(|e| e.covered_fraction(|x| ctrl.in_certified_set(x)));
+    Evidence {
+        trajs,
+        reference,
+        covered,
     }
-    acc.sort_by(|a, b| a.0.cmp(&b.0));
-    acc
 }
-
-pub(super) fn unproved(l: &Leaf) -> bool {
-    l.t == LeafKind::Unknown || l.t == LeafKind::Refuted
-}
-
-// ---------------------------------------------------------------------------------------------
-// The report.
 
 /// Write the report for `cert` into `dir` (created if needed).
 pub fn write_report(
@@ -137,36 +159,12 @@ pub fn write_report(
     };
     let mut files = Vec::new();
     let mut warnings = Vec::new();
-    let th = &cert.theorem;
-    let sm = &cert.summary;
-    let sys = &ctrl.system;
-    let spec = &sys.spec;
-
-    // Evidence computed here.
-    let trajs = match &opts.trajectories {
-        Some(t) => t.clone(),
-        None => {
-            let x0s = simulate::sample_for_report(&ctrl, opts.samples, opts.seed, 20_000);
-            simulate::simulate_with(&ctrl, &x0s, opts.steps, Policy::Certified, 1e-3)
-        }
-    };
+    let spec = &ctrl.system.spec;
+    let auto = ctrl.m == 0;
+    let set = ctrl.set_name();
+    let ev = evidence(&ctrl, opts, &mut warnings);
+    let trajs = &ev.trajs;
     let traj_ok = trajs.iter().filter(|t| t.ok()).count();
-    let reference = if let Some(e) = &opts.reference_estimate {
-        Some(e.clone())
-    } else if opts.reference && ctrl.n <= 3 {
-        match reference::estimate_for_controller(&ctrl, &ReferenceSettings::default()) {
-            Ok(e) => Some(e),
-            Err(e) => {
-                warnings.push(format!("reference estimate: {e}"));
-                None
-            }
-        }
-    } else {
-        None
-    };
-    let covered = reference
-        .as_ref()
-        .map(|e| e.covered_fraction(|x| ctrl.in_certified_set(x)));
 
     let mut b: Vec<Block> = Vec::new();
     let title = format!("dosverify report: {}", spec.name);
@@ -185,407 +183,30 @@ pub fn write_report(
             opts.cert_name
         ),
     }));
-
-    // The theorem.
-    let bound_steps = ((th.omega2 - th.omega1) / th.delta_omega).ceil().max(0.0)
-        + ((th.c2 - th.c1) / th.delta_nu).ceil().max(0.0);
-    let ubox = spec
-        .input_box
-        .iter()
-        .map(|[a, c]| format!("[{}, {}]", num(*a), num(*c)))
-        .collect::<Vec<_>>()
-        .join(" × ");
-    b.push(Block::H(2, "The theorem".into()));
-    b.push(Block::P(format!(
-        "System `{}`: x+ = f(x, u) with states ({}) and inputs ({}), f = ({}), inputs in U = {}, states in X = {}.",
-        spec.name,
-        spec.states.join(", "),
-        spec.inputs.join(", "),
-        spec.dynamics.join("; "),
-        ubox,
-        boxs(&spec.domain)
-    )));
-    b.push(Block::P(format!(
-        "**Claim.** Every initial state in D = {{x ∈ X : ω(x) ≤ ω2}} ∪ E_c2, where ω is the certificate's neural network evaluated at (x, x) and E_c = {{x : (x−x*)ᵀP(x−x*) ≤ c}}, is steered to x* = {} by the switching controller — u = u* + K(x−x*) while ν(x) ≤ c1, the witness input of the C2 leaf containing x while c1 < ν(x) ≤ c2, and the witness input of the C4 leaf containing x otherwise — with every input in U and every state in X. It enters E_c1 within at most ⌈(ω2−ω1)/δω⌉ + ⌈(c2−c1)/δν⌉ = {} steps, after which ν decreases by the factor 1−κ = {} per step. D covers at least **{}** of X (sound lower bound from the proved C4 leaves marked `d`).",
-        vecs(&th.x_eq),
-        num(bound_steps),
-        num(1.0 - th.kappa),
-        pct(sm.certified_volume_fraction)
-    )));
-    b.push(Block::Table(
-        vec!["quantity".into(), "value".into(), "meaning".into()],
-        vec![
-            vec![
-                "x*, u*".into(),
-                format!("{}, {}", vecs(&th.x_eq), vecs(&th.u_eq)),
-                "equilibrium, f(x*, u*) = x*".into(),
-            ],
-            vec!["P".into(), mat(&th.p), "ν(x) = (x−x*)ᵀP(x−x*)".into()],
-            vec![
-                "K".into(),
-                mat(&th.k),
-                "local linear feedback u = u* + K(x−x*)".into(),
-            ],
-            vec![
-                "c1".into(),
-                num(th.c1),
-                "C1: linear feedback contracts ν on E_c1".into(),
-            ],
-            vec!["κ".into(), num(th.kappa), "C1 contraction margin".into()],
-            vec![
-                "c2".into(),
-                num(th.c2),
-                "C2: a witness decreases ν on E_c2 \\ E_c1".into(),
-            ],
-            vec!["δν".into(), num(th.delta_nu), "C2 decrease per step".into()],
-            vec![
-                "ω1".into(),
-                num(th.omega1),
-                "C3: ω ≤ ω1 implies ν ≤ c2".into(),
-            ],
-            vec![
-                "ω2".into(),
-                num(th.omega2),
-                "C4: a witness decreases ω on ω1 ≤ ω ≤ ω2".into(),
-            ],
-            vec![
-                "δω".into(),
-                num(th.delta_omega),
-                "C4 decrease per step".into(),
-            ],
-        ],
-    ));
-
-    // Conditions.
-    b.push(Block::H(2, "Conditions".into()));
-    let parts: [(&str, &Partition, &str); 4] = [
-        (
-            "c1",
-            &cert.conditions.c1.partition,
-            "linear feedback on E_c1",
-        ),
-        ("c2", &cert.conditions.c2, "ellipsoid annulus c1 ≤ ν ≤ c2"),
-        ("c3", &cert.conditions.c3, "inclusion {ω ≤ ω1} ⊆ E_c2"),
-        (
-            "c4",
-            &cert.conditions.c4,
-            "value-function annulus ω1 ≤ ω ≤ ω2",
-        ),
-    ];
-    let mut rows = Vec::new();
-    let mut vrows = Vec::new();
-    let mut indices = Vec::new();
-    for (name, p, what) in parts {
-        let idx = PartitionIndex::new(p, ctrl.n, &opts.cert_name, &format!("conditions.{name}"))?;
-        let s = sm.conditions.get(name);
-        rows.push(vec![
-            name.to_uppercase(),
-            what.into(),
-            s.map(|s| s.status.clone()).unwrap_or_else(|| "?".into()),
-            s.map(|s| s.proved.to_string()).unwrap_or_default(),
-            s.map(|s| s.excluded.to_string()).unwrap_or_default(),
-            s.map(|s| s.unknown.to_string()).unwrap_or_default(),
-            s.map(|s| s.refuted.to_string()).unwrap_or_default(),
-            s.map(|s| num(s.target_level)).unwrap_or_default(),
-            s.map(|s| num(s.certified_level)).unwrap_or_default(),
-        ]);
-        let kv = kind_volumes(&idx);
-        let g = |k: &str| kv.iter().find(|e| e.0 == k).map(|e| e.2).unwrap_or(0.0);
-        vrows.push(vec![
-            name.to_uppercase(),
-            boxs(&p.region),
-            pct(g("proved") + g("local")),
-            pct(g("excluded")),
-            pct(g("unknown")),
-            pct(g("refuted")),
-        ]);
-        indices.push((name, idx));
+    sections::theorem(&mut b, cert, &ctrl);
+    let (indices, vrows) = sections::conditions(&mut b, cert, &ctrl, &opts.cert_name)?;
+    sections::volumes(&mut b, cert, &ctrl, &ev, vrows);
+    let bands = Bands::new(ctrl.extension_layers);
+    if let Some((_, idx)) = indices.iter().find(|(name, _)| *name == "c5") {
+        let facts = extension::analyse(idx, ctrl.extension_layers, ctrl.system.domain_volume());
+        extension::section(&mut b, cert, &ctrl, &facts, &bands);
     }
-    b.push(Block::Table(
-        [
-            "condition",
-            "statement",
-            "status",
-            "proved",
-            "excluded",
-            "unknown",
-            "refuted",
-            "target level",
-            "certified level",
-        ]
-        .map(String::from)
-        .to_vec(),
-        rows,
-    ));
-    b.push(Block::P(format!(
-        "C1 proves the contraction ν(f) ≤ (1−κ)ν on the local box x* ± {} from an interval closed-loop Jacobian (LMI with margin), and on the rest of E_c1 by boxes.",
-        vecs(&cert.conditions.c1.local_radius)
-    )));
-    b.push(Block::P(
-        "Leaf counts as the certificate states them (`proved` includes C1's `local` leaves). Excluded leaves lie outside the condition's level band; unknown and refuted leaves are admissible only because they are excluded at the certified (shrunk) levels.".into(),
-    ));
-
-    // Volumes.
-    b.push(Block::H(2, "Volumes".into()));
-    b.push(Block::P(
-        "Share of each condition's region by leaf kind:".into(),
-    ));
-    b.push(Block::Table(
-        [
-            "condition",
-            "region",
-            "proved",
-            "excluded",
-            "unknown",
-            "refuted",
-        ]
-        .map(String::from)
-        .to_vec(),
-        vrows,
-    ));
-    let mut vol_rows = vec![
-        vec![
-            "certified D (C4 leaves proved inside ω ≤ ω2)".into(),
-            pct(sm.certified_volume_fraction),
-            "**proved** lower bound".into(),
-        ],
-        vec![
-            "{ω ≤ ω2} ∪ E_c2, Monte Carlo".into(),
-            pct(sm.estimated_volume_fraction),
-            "estimate (certifier)".into(),
-        ],
-        vec![
-            "ellipsoid E_c2".into(),
-            pct(sm.ellipsoid_volume_fraction),
-            "analytic".into(),
-        ],
-    ];
-    if let (Some(e), Some(c)) = (&reference, covered) {
-        vol_rows.push(vec![
-            format!(
-                "reference DOS estimate ({} grid, {} seed cells)",
-                e.cells
-                    .iter()
-                    .map(|c| c.to_string())
-                    .collect::<Vec<_>>()
-                    .join("×"),
-                e.seed_cells
-            ),
-            pct(e.volume_fraction),
-            "**non-formal** estimate".into(),
-        ]);
-        vol_rows.push(vec![
-            "share of the reference estimate inside D".into(),
-            pct(c),
-            "f64 evaluation at cell centres".into(),
-        ]);
-    }
-    b.push(Block::P("Fractions of vol(X):".into()));
-    b.push(Block::Table(
-        vec!["set".into(), "fraction".into(), "kind".into()],
-        vol_rows,
-    ));
-    if let Some(e) = &reference {
-        b.push(Block::P(format!(
-            "The reference estimate is a grid dynamic program, not a proof: a cell of X joins when the image of its centre under some input of a grid of U (sized from the interval hull of f(x, U)) lands in a cell already in the set, starting from the cells in E_c1; deepest cell {} steps. It shows how much of the true domain of stabilization the certified set covers.",
-            e.max_depth
-        )));
-    }
-
-    // Unproved regions.
-    b.push(Block::H(2, "Unproved regions".into()));
-    let mut any_unproved = false;
-    for (name, idx) in &indices {
-        let leaves: Vec<(Vec<[f64; 2]>, &Leaf)> = idx
-            .leaves()
-            .into_iter()
-            .filter(|(_, l)| unproved(l))
-            .collect();
-        if leaves.is_empty() {
-            continue;
-        }
-        any_unproved = true;
-        let xvol = sys.domain_volume();
-        let total: f64 = leaves.iter().map(|(b, _)| vol(b)).sum();
-        let mut hull: Vec<[f64; 2]> = leaves[0].0.clone();
-        for (bx, _) in &leaves {
-            for (h, v) in hull.iter_mut().zip(bx) {
-                h[0] = h[0].min(v[0]);
-                h[1] = h[1].max(v[1]);
-            }
-        }
-        b.push(Block::H(
-            3,
-            format!("{}: {} leaves", name.to_uppercase(), leaves.len()),
-        ));
-        b.push(Block::P(format!(
-            "Total volume {} of X, all within {}.",
-            pct(total / xvol),
-            boxs(&hull)
-        )));
-        let mut reasons: Vec<(String, usize, f64)> = Vec::new();
-        for (bx, l) in &leaves {
-            let why = format!(
-                "{}: {}",
-                l.t,
-                l.why.clone().unwrap_or_else(|| "(no reason given)".into())
-            );
-            match reasons.iter_mut().find(|r| r.0 == why) {
-                Some(r) => {
-                    r.1 += 1;
-                    r.2 += vol(bx);
-                }
-                None => reasons.push((why, 1, vol(bx))),
-            }
-        }
-        reasons.sort_by(|a, c| c.2.total_cmp(&a.2).then(a.0.cmp(&c.0)));
-        b.push(Block::Table(
-            vec!["why".into(), "leaves".into(), "volume (of X)".into()],
-            reasons
-                .iter()
-                .map(|(w, c, v)| vec![w.clone(), c.to_string(), pct(v / xvol)])
-                .collect(),
-        ));
-        let mut largest = leaves.clone();
-        largest.sort_by(|a, c| vol(&c.0).total_cmp(&vol(&a.0)));
-        let shown = largest.len().min(20);
-        b.push(Block::P(format!(
-            "The {shown} largest (ν and ω at the centre in f64, to show where they sit relative to the levels):"
-        )));
-        b.push(Block::Table(
-            [
-                "box",
-                "volume (of X)",
-                "kind",
-                "ν(centre)",
-                "ω(centre)",
-                "why",
-                "counterexample x",
-            ]
-            .map(String::from)
-            .to_vec(),
-            largest[..shown]
-                .iter()
-                .map(|(bx, l)| {
-                    let c: Vec<f64> = bx.iter().map(|[a, d]| 0.5 * (a + d)).collect();
-                    vec![
-                        boxs(bx),
-                        pct(vol(bx) / xvol),
-                        l.t.name().to_string(),
-                        num(ctrl.nu(&c)),
-                        num(ctrl.omega(&c)),
-                        l.why.clone().unwrap_or_default(),
-                        l.x.as_ref().map(|x| vecs(x)).unwrap_or_default(),
-                    ]
-                })
-                .collect(),
-        ));
-    }
-    if !cert.unproved.is_empty() {
-        any_unproved = true;
-        let xvol = sys.domain_volume();
-        let ub = |r: &crate::schema::UnprovedRegion| -> Vec<[f64; 2]> {
-            r.lo.iter().zip(&r.hi).map(|(a, c)| [*a, *c]).collect()
-        };
-        b.push(Block::H(
-            3,
-            format!(
-                "Boxes the certifier gave up on: {} (listed in the certificate's `unproved`)",
-                cert.unproved.len()
-            ),
-        ));
-        let mut groups: Vec<(String, usize, f64, f64)> = Vec::new();
-        for r in &cert.unproved {
-            let key = format!("{} {}: {}", r.condition, r.kind, r.why);
-            let v = vol(&ub(r));
-            match groups.iter_mut().find(|g| g.0 == key) {
-                Some(g) => {
-                    g.1 += 1;
-                    g.2 += v;
-                    g.3 = g.3.min(r.forced_level);
-                }
-                None => groups.push((key, 1, v, r.forced_level)),
-            }
-        }
-        groups.sort_by(|a, c| c.2.total_cmp(&a.2).then(a.0.cmp(&c.0)));
-        b.push(Block::Table(
-            [
-                "condition, kind: why",
-                "boxes",
-                "volume (of X)",
-                "lowest forced level",
-            ]
-            .map(String::from)
-            .to_vec(),
-            groups
-                .iter()
-                .map(|(k, c, v, f)| vec![k.clone(), c.to_string(), pct(v / xvol), num(*f)])
-                .collect(),
-        ));
-        let mut largest: Vec<&crate::schema::UnprovedRegion> = cert.unproved.iter().collect();
-        largest.sort_by(|a, c| vol(&ub(c)).total_cmp(&vol(&ub(a))));
-        let shown = largest.len().min(20);
-        b.push(Block::P(format!(
-            "The {shown} largest; each lies outside the certified set at the final levels (the checker verifies this), and `forced level` is the bound that made the level shrink:"
-        )));
-        b.push(Block::Table(
-            [
-                "condition",
-                "box",
-                "volume (of X)",
-                "kind",
-                "forced level",
-                "ω(centre)",
-                "why",
-            ]
-            .map(String::from)
-            .to_vec(),
-            largest[..shown]
-                .iter()
-                .map(|r| {
-                    let bx = ub(r);
-                    let c: Vec<f64> = bx.iter().map(|[a, d]| 0.5 * (a + d)).collect();
-                    vec![
-                        r.condition.clone(),
-                        boxs(&bx),
-                        pct(vol(&bx) / xvol),
-                        r.kind.name().to_string(),
-                        num(r.forced_level),
-                        if c.len() == ctrl.n {
-                            num(ctrl.omega(&c))
-                        } else {
-                            "(wrong dimension)".into()
-                        },
-                        r.why.clone(),
-                    ]
-                })
-                .collect(),
-        ));
-    }
-    if !any_unproved {
-        b.push(Block::P(
-            "None: every leaf of every condition is proved or excluded.".into(),
-        ));
-    } else {
-        b.push(Block::P(
-            "These regions are not part of the certified set: the levels were shrunk until every unproved leaf is excluded, so they do not weaken the theorem, only the size of D.".into(),
-        ));
-    }
+    sections::unproved_regions(&mut b, cert, &ctrl, &indices);
 
     // Figures.
     b.push(Block::H(2, "Figures".into()));
-    let panels = build_panels(
+    let panels = panels::build_panels(
         &ctrl,
         &indices[0].1,
         &cert.unproved,
-        reference.as_ref(),
-        &trajs,
+        ev.reference.as_ref(),
+        trajs,
+        &bands,
     );
     if !panels.is_empty() {
-        let w = 720 * panels.len() as u32;
-        let hgt = if panels.len() == 1 { 788 } else { 740 };
-        let svg = figure!(figdir, "dos", (w, hgt), files, warnings, |root| draw_dos(
-            root, &panels
+        let size = dos_size(&panels, &bands, auto);
+        let svg = figure!(figdir, "dos", size, files, warnings, |root| draw_dos(
+            root, &panels, &bands, auto
         ));
         let what = if ctrl.n == 2 {
             "the state plane".to_string()
@@ -595,10 +216,22 @@ pub fn write_report(
                 spec.states[2..].join(", ")
             )
         };
+        let layers = if bands.count() > 0 {
+            format!(
+                ", the C5 reach leaves outside the proved parts of D by layer (purple, dark for the layers next to D; {} band{} of {} layer{})",
+                bands.count(),
+                if bands.count() == 1 { "" } else { "s" },
+                bands.width,
+                if bands.width == 1 { "" } else { "s" }
+            )
+        } else {
+            String::new()
+        };
         b.push(Block::Figure {
             file: "figures/dos.png".into(),
             caption: format!(
-                "Domain-of-stabilization estimates in {what}: neural estimate boundary ω = ω2 (black), ellipsoid E_c2 (red; E_c1 light red), proved C4 leaves (green: dark where ω ≤ ω2 is proved), unknown leaves (orange) and refuted leaves (magenta), the non-formal reference estimate (blue outline){}.",
+                "{} estimates in {what}: neural estimate boundary ω = ω2 (black), ellipsoid E_c2 (red; E_c1 light red), proved C4 leaves (green: dark where ω ≤ ω2 is proved){layers}, unknown leaves (orange) and refuted leaves (magenta), the non-formal reference estimate (blue outline){}.",
+                if auto { "Domain-of-attraction" } else { "Domain-of-stabilization" },
                 if ctrl.n == 2 { ", closed-loop trajectories (grey, dots at the start)" } else { "" }
             ),
             svg,
@@ -610,49 +243,41 @@ pub fn write_report(
     }
     if !trajs.is_empty() {
         let svg = figure!(figdir, "norms", (900, 500), files, warnings, |root| {
-            draw_norms(root, &ctrl, &trajs)
+            draw_norms(root, &ctrl, trajs)
         });
         b.push(Block::Figure {
             file: "figures/norms.png".into(),
             caption: format!(
-                "State-norm profiles |x_k − x*| of {} closed-loop trajectories from states sampled in D (seed {}).",
+                "State-norm profiles |x_k − x*| of {} closed-loop trajectories from states sampled in {set} (seed {}).",
                 trajs.len(),
                 opts.seed
             ),
             svg,
         });
-        let svg = figure!(
-            figdir,
-            "inputs",
-            (900, 420 * ctrl.m as u32),
-            files,
-            warnings,
-            |root| draw_inputs(root, &ctrl, &trajs)
-        );
-        b.push(Block::Figure {
-            file: "figures/inputs.png".into(),
-            caption:
-                "Control inputs of the same trajectories; dashed red lines are the bounds of U."
-                    .into(),
-            svg,
-        });
+        if auto {
+            b.push(Block::P(
+                "No inputs figure: the system has no inputs (x+ = f(x)).".into(),
+            ));
+        } else {
+            let svg = figure!(
+                figdir,
+                "inputs",
+                (900, 420 * ctrl.m as u32),
+                files,
+                warnings,
+                |root| draw_inputs(root, &ctrl, trajs)
+            );
+            b.push(Block::Figure {
+                file: "figures/inputs.png".into(),
+                caption:
+                    "Control inputs of the same trajectories; dashed red lines are the bounds of U."
+                        .into(),
+                svg,
+            });
+        }
     }
 
-    // Simulation.
-    b.push(Block::H(2, "Closed-loop simulation".into()));
-    if trajs.is_empty() {
-        b.push(Block::P(
-            "No initial state of D was found by sampling X; nothing simulated.".into(),
-        ));
-    } else {
-        b.push(Block::P(format!(
-            "{} initial states drawn uniformly in X and kept when the controller has an input there (x ∈ D in f64; for the figures, half of them from D \\ E_c2 when possible), {} steps each under the certified switching controller: **{traj_ok} of {} converged** (|x_T − x*| < 1e-3) with every input in U and every state in X (`ν↓`: after entering E_c1, ν shrank by the factor 1−κ at every step, as C1 promises). Simulation is evidence, not proof. All steps are in `trajectories.csv`.",
-            trajs.len(),
-            opts.steps,
-            trajs.len()
-        )));
-        b.push(Block::Pre(simulate::table(&trajs)));
-    }
+    simulation(&mut b, &ctrl, opts, trajs, traj_ok);
 
     // Timings.
     if let Some(t) = &opts.timings {
@@ -665,9 +290,11 @@ pub fn write_report(
         ));
     }
     b.push(Block::H(2, "Files".into()));
-    b.push(Block::P(
-        "`report.html` (this page, self-contained), `report.md`, `figures/*.svg` and `figures/*.png`, `controller.json` (the switching controller as data: K, the levels, every witness box with its input), `trajectories.csv`.".into(),
-    ));
+    b.push(Block::P(if auto {
+        "`report.html` (this page, self-contained), `report.md`, `figures/*.svg` and `figures/*.png`, `controller.json` (the certified set as data: the levels and every box of C2, C4 and C5, with empty inputs since the system has none), `trajectories.csv`.".into()
+    } else {
+        "`report.html` (this page, self-contained), `report.md`, `figures/*.svg` and `figures/*.png`, `controller.json` (the switching controller as data: K, the levels, every witness box with its input, the C5 boxes with their layers), `trajectories.csv`.".into()
+    }));
     if !warnings.is_empty() {
         b.push(Block::H(2, "Warnings".into()));
         b.push(Block::Pre(warnings.join("\n")));
@@ -683,19 +310,77 @@ pub fn write_report(
         &serde_json::to_string_pretty(&ctrl.to_json()).expect("json"),
     )?;
     let csv = dir.join("trajectories.csv");
-    write(&csv, &simulate::to_csv(&ctrl, &trajs))?;
+    write(&csv, &simulate::to_csv(&ctrl, trajs))?;
     files.extend([md.clone(), html.clone(), cj, csv]);
     files.sort();
     Ok(ReportOutput {
         html,
         markdown: md,
         files,
-        reference_fraction: reference.as_ref().map(|e| e.volume_fraction),
-        reference_covered: covered,
+        reference_fraction: ev.reference.as_ref().map(|e| e.volume_fraction),
+        reference_covered: ev.covered,
         trajectories: trajs.len(),
         trajectories_ok: traj_ok,
         warnings,
     })
+}
+
+/// "Closed-loop simulation": what was simulated, the checks, the table.
+fn simulation(
+    b: &mut Vec<Block>,
+    ctrl: &Controller,
+    opts: &ReportOptions,
+    trajs: &[Trajectory],
+    traj_ok: usize,
+) {
+    let set = ctrl.set_name();
+    b.push(Block::H(2, "Closed-loop simulation".into()));
+    if trajs.is_empty() {
+        b.push(Block::P(format!(
+            "No initial state of {set} was found by sampling X; nothing simulated."
+        )));
+        return;
+    }
+    let picks = if ctrl.has_extension() {
+        "for the figures, a third of them from D⁺ \\ D (the C5 reach leaves) and half of the rest from D \\ E_c2 when possible"
+    } else {
+        "for the figures, half of them from D \\ E_c2 when possible"
+    };
+    let under = if ctrl.m == 0 {
+        "under x+ = f(x) (no inputs; the modes name the condition that applies)"
+    } else {
+        "under the certified switching controller"
+    };
+    let inputs = if ctrl.m == 0 {
+        "every state in X"
+    } else {
+        "every input in U and every state in X"
+    };
+    b.push(Block::P(format!(
+        "{} initial states drawn in X and kept when the certified set contains them (x ∈ {set} in f64; {picks}), {} steps each {under}: **{traj_ok} of {} converged** (|x_T − x*| < 1e-3) with {inputs} (`ν↓`: after entering E_c1, ν shrank by the factor 1−κ at every step, as C1 promises). Simulation is evidence, not proof. All steps are in `trajectories.csv`.",
+        trajs.len(),
+        opts.steps,
+        trajs.len()
+    )));
+    let checked: usize = trajs.iter().map(|t| t.extension_checked).sum();
+    if ctrl.has_extension() {
+        let bad: usize = trajs.iter().map(|t| t.layer_violations.len()).sum();
+        let started = trajs
+            .iter()
+            .filter(|t| {
+                t.modes
+                    .first()
+                    .is_some_and(|m| m.is_some_and(|m| !m.in_d()))
+            })
+            .count();
+        let most = trajs.iter().map(|t| t.mode_counts().c5).max().unwrap_or(0);
+        b.push(Block::P(format!(
+            "Extension (C5): {started} trajectories started in D⁺ \\ D; **{} of {checked} extension steps reached D or a strictly lower layer** (`L↓`; C5 promises all of them), at most {most} steps were spent in the extension (the theorem allows {}). `c5` counts extension steps, `L0` is the starting layer, `→D` the first step in D.",
+            checked - bad,
+            ctrl.extension_layers
+        )));
+    }
+    b.push(Block::Pre(simulate::table(trajs)));
 }
 
 /// Read a timings file: a JSON object of stage name → seconds.

@@ -467,3 +467,195 @@ pub fn synthetic_certificate_3d(depth: usize) -> Certificate {
     cert.summary.omega_volume_fraction = v / 8.0;
     cert
 }
+
+/// Add a C5 extension of at most `max_layers` layers to a synthetic certificate: a uniform tree
+/// of `depth` levels over X (nested in the C4 tree when `depth` ≥ its depth). A leaf is `in_d`
+/// when the controller's D holds on all of it (`ν ≤ c2` on the box, or the C4 leaf containing it
+/// is proved and marked `d` or has `ω ≤ ω2` on the box); a leaf joins layer `k` when, for
+/// one candidate input (a few constants of U and the clipped linear feedback; none without
+/// inputs), the interval image of the whole box lies in X and meets only `in_d` leaves and
+/// leaves of layers below `k` — the C5 rule with the tool's interval arithmetic, so every point
+/// of a layer-`k` leaf is mapped into D or a lower layer (D as the controller sees it).
+/// Everything else is `none`. Only for the 2-D synthetic systems (`ν = |x|²`, the diamond ω).
+/// The theorem's
+/// `extension_layers` and the summary are updated.
+pub fn with_extension(mut cert: Certificate, depth: usize, max_layers: u32) -> Certificate {
+    use dosverify::interval::Interval;
+    use dosverify::partition::PartitionIndex;
+    let sys = dosverify::system::System::from_spec_autonomous_ok(cert.model.system.clone(), "s")
+        .expect("system");
+    let m = sys.m;
+    let region = cert.model.system.domain.clone();
+    let c4 = PartitionIndex::of(&cert.conditions.c4).unwrap();
+    let (c2, omega2) = (cert.theorem.c2, cert.theorem.omega2);
+    let in_d = |b: &[[f64; 2]]| {
+        let c: Vec<f64> = b.iter().map(|[lo, hi]| 0.5 * (lo + hi)).collect();
+        nu_range(b).1 <= c2
+            || c4.find(&c, |_| true).is_some_and(|(_, l, _)| {
+                l.t == LeafKind::Proved && (l.d == Some(true) || omega_range(b).1 <= omega2)
+            })
+    };
+    // Start with in_d / none, then grow layers on the same tree.
+    let mut tree = uniform(region.clone(), depth, &|b| {
+        if in_d(b) {
+            leaf("in_d")
+        } else {
+            leaf("none")
+        }
+    });
+    let candidates: Vec<Option<f64>> = if m == 0 {
+        vec![None]
+    } else {
+        vec![
+            Some(-0.5),
+            Some(-0.25),
+            Some(0.0),
+            Some(0.25),
+            Some(0.5),
+            None, // the clipped linear feedback at the centre
+        ]
+    };
+    let mut layers = 0;
+    for k in 1..=max_layers {
+        let idx = PartitionIndex::of(&tree).unwrap();
+        let boxes = idx.leaves();
+        let mut joined: Vec<(usize, Vec<f64>)> = Vec::new();
+        for (i, (b, l)) in boxes.iter().enumerate() {
+            if l.t != LeafKind::None {
+                continue;
+            }
+            let xb: Vec<Interval> = b.iter().map(|[lo, hi]| Interval::new(*lo, *hi)).collect();
+            for cand in &candidates {
+                let u: Vec<f64> = match (m, cand) {
+                    (0, _) => vec![],
+                    (_, Some(v)) => vec![*v],
+                    (_, None) => linear_witness(b),
+                };
+                let ui: Vec<Interval> = u.iter().map(|v| Interval::point(*v)).collect();
+                let mut y = vec![Interval::point(0.0); sys.n];
+                sys.step_interval(&xb, &ui, &mut y);
+                let yb: Vec<[f64; 2]> = y.iter().map(|v| [v.lo, v.hi]).collect();
+                let inside = yb
+                    .iter()
+                    .zip(&region)
+                    .all(|(v, r)| r[0] <= v[0] && v[1] <= r[1]);
+                let ok = inside
+                    && idx.intersecting(&yb).iter().all(|(_, l2, _)| {
+                        l2.t == LeafKind::InD
+                            || (l2.t == LeafKind::Reach && l2.k.unwrap_or(u32::MAX) < k)
+                    });
+                if ok {
+                    joined.push((i, u));
+                    break;
+                }
+            }
+        }
+        if joined.is_empty() {
+            break;
+        }
+        layers = k;
+        // Leaves are numbered in preorder: rewrite the node list in place.
+        let mut leaf_no = 0;
+        let mut next = joined.into_iter().peekable();
+        for node in tree.nodes.iter_mut() {
+            if let Node::Leaf(l) = node {
+                if next.peek().is_some_and(|(i, _)| *i == leaf_no) {
+                    let (_, u) = next.next().unwrap();
+                    *l = Leaf {
+                        k: Some(k),
+                        u: if m == 0 { None } else { Some(u) },
+                        ..leaf("reach")
+                    };
+                }
+                leaf_no += 1;
+            }
+        }
+    }
+    let mut per_layer = vec![0u64; layers as usize];
+    let (mut inside, mut reach_vol, mut none, mut proved) = (0.0, 0.0, 0u64, 0u64);
+    for (b, l) in leaf_boxes(&tree) {
+        let v: f64 = b.iter().map(|[lo, hi]| hi - lo).product();
+        match l.t {
+            LeafKind::Reach => {
+                per_layer[l.k.unwrap() as usize - 1] += 1;
+                reach_vol += v;
+                proved += 1;
+            }
+            LeafKind::InD => {
+                inside += v;
+                proved += 1;
+            }
+            _ => none += 1,
+        }
+    }
+    let xvol: f64 = region.iter().map(|[lo, hi]| hi - lo).product();
+    cert.theorem.extension_layers = layers;
+    cert.conditions.c5 = Some(tree);
+    let s = &mut cert.summary;
+    s.certified_volume_fraction = s.certified_volume_fraction.max((inside + reach_vol) / xvol);
+    s.conditions.insert(
+        "c5".into(),
+        ConditionSummary {
+            status: "proved".into(),
+            proved,
+            excluded: none,
+            unknown: 0,
+            refuted: 0,
+            target_level: layers as f64,
+            certified_level: layers as f64,
+        },
+    );
+    s.extension = Some(ExtensionSummary {
+        layers,
+        reach_per_layer: per_layer,
+        reach_volume_fraction: reach_vol / xvol,
+        stop: if layers == max_layers {
+            "layer limit".into()
+        } else {
+            "no frontier box joined".into()
+        },
+    });
+    cert
+}
+
+/// The synthetic 2-D certificate (`depth` levels for C2/C4) with a two-layer C5 extension on a
+/// tree of 12 levels (leaves of 1/64 × 1/32: a step of the paper system moves a state by up
+/// to 0.1, so finer leaves are needed for images to leave their own box).
+pub fn synthetic_certificate_c5(depth: usize) -> Certificate {
+    with_extension(synthetic_certificate(depth), 12.max(depth), 2)
+}
+
+/// `autonomous_certificate` with a two-layer C5 extension on a tree of 14 levels.
+pub fn autonomous_certificate_c5(depth: usize) -> Certificate {
+    with_extension(autonomous_certificate(depth), 14.max(depth), 2)
+}
+
+/// The closed loop of the synthetic certificate as a system without inputs:
+/// `x+ = f(x, clip(K x))`, `m = 0`, `U` empty, `u* = []`, `K` with no rows, and proved leaves
+/// without witnesses.
+pub fn autonomous_certificate(depth: usize) -> Certificate {
+    let mut cert = synthetic_certificate(depth);
+    let sys = &mut cert.model.system;
+    sys.name = "paper-2d-closed-loop".into();
+    sys.inputs = vec![];
+    sys.input_box = vec![];
+    sys.dynamics[1] = format!(
+        "x2 + dt*(x1 + x1^3 + x2 + max(-0.5, min(0.5, {}*x1 + {}*x2)))",
+        K[0], K[1]
+    );
+    sys.equilibrium = Some(EquilibriumSpec {
+        x: vec![0.0, 0.0],
+        u: vec![],
+    });
+    cert.model.baseline.k = vec![];
+    cert.theorem.k = vec![];
+    cert.theorem.u_eq = vec![];
+    for p in [&mut cert.conditions.c2, &mut cert.conditions.c4] {
+        for n in p.nodes.iter_mut() {
+            if let Node::Leaf(l) = n {
+                l.u = None;
+            }
+        }
+    }
+    cert
+}
