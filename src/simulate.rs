@@ -352,7 +352,7 @@ pub fn sample_extension(
         total += b.iter().map(|[lo, hi]| hi - lo).product::<f64>();
         cum.push(total);
     }
-    if leaves.is_empty() || !(total > 0.0) {
+    if leaves.is_empty() || total.is_nan() || total <= 0.0 {
         return Vec::new();
     }
     (0..count)

@@ -165,3 +165,201 @@ fn three_dimensional_report_draws_sections() {
     assert!(f > 0.3 && f < 0.9, "{f}");
     std::fs::remove_dir_all(&dir).ok();
 }
+
+fn assert_files(dir: &std::path::Path, names: &[&str]) {
+    for f in names {
+        let len = std::fs::metadata(dir.join(f)).map(|m| m.len()).unwrap_or(0);
+        assert!(len > 500, "{f} has {len} bytes");
+    }
+}
+
+#[test]
+fn extension_section_legend_and_theorem_with_d_plus() {
+    let dir = tmp("c5");
+    let cert = synthetic_certificate_c5(8);
+    let opts = ReportOptions {
+        samples: 6,
+        steps: 150,
+        reference: false,
+        ..Default::default()
+    };
+    let out = write_report(&cert, &dir, &opts).unwrap();
+    assert!(out.warnings.is_empty(), "{:?}", out.warnings);
+    assert_files(
+        &dir,
+        &[
+            "report.html",
+            "report.md",
+            "controller.json",
+            "trajectories.csv",
+            "figures/dos.svg",
+            "figures/dos.png",
+            "figures/norms.svg",
+            "figures/norms.png",
+            "figures/inputs.svg",
+            "figures/inputs.png",
+        ],
+    );
+    let md = std::fs::read_to_string(&out.markdown).unwrap();
+    for s in [
+        "## The extension (C5)",
+        "extension_layers = **2**",
+        "| layers | reach leaves | volume | cumulative |",
+        "| all |",
+        "certified D⁺ = D ∪ reach leaves",
+        "**Frontier left unproved:**",
+        "Why it stopped: `layer limit`",
+        "Every initial state in D⁺ = D ∪ (the C5 reach leaves)",
+        "the witness input of the leaf of lowest layer containing x",
+        "extension_layers + ⌈(ω2−ω1)/δω⌉ + ⌈(c2−c1)/δν⌉ = 2 + ",
+        "D⁺ covers at least",
+        "| C5 | extension: reach leaves map into D or a lower layer |",
+        "| extension_layers | 2 |",
+        "extension steps reached D or a strictly lower layer",
+        "C5 reach leaves outside the proved parts of D by layer",
+        "x̂ = x* = (0, 0)",
+    ] {
+        assert!(md.contains(s), "missing {s:?}");
+    }
+    // The per-layer rows match the tree.
+    let reach = leaf_boxes(cert.conditions.c5.as_ref().unwrap());
+    for k in [1u32, 2] {
+        let n = reach
+            .iter()
+            .filter(|(_, l)| l.t == dosverify::schema::LeafKind::Reach && l.k == Some(k))
+            .count();
+        assert!(md.contains(&format!("| {k} | {n} | ")), "layer {k}: {n}");
+    }
+    let svg = std::fs::read_to_string(dir.join("figures/dos.svg")).unwrap();
+    for s in ["C5 layer 1", "C5 layer 2", "neural estimate boundary"] {
+        assert!(svg.contains(s), "legend misses {s}");
+    }
+    let cj: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("controller.json")).unwrap())
+            .unwrap();
+    assert!(!cj["c5_boxes"].as_array().unwrap().is_empty());
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn many_layers_are_shaded_in_bands() {
+    // Six layers on a finer tree: the figure groups them (⌈6/8⌉ = 1 layer per band) and a
+    // relabelled certificate with 37 layers uses bands of 5.
+    let dir = tmp("bands");
+    let mut cert = with_extension(synthetic_certificate(8), 14, 6);
+    assert_eq!(cert.theorem.extension_layers, 6);
+    // Spread the layers: k ↦ 6k + 1 (layers 7, 13, …, 37).
+    for n in cert.conditions.c5.as_mut().unwrap().nodes.iter_mut() {
+        if let dosverify::schema::Node::Leaf(l) = n {
+            if let Some(k) = l.k.as_mut() {
+                *k = 6 * *k + 1;
+            }
+        }
+    }
+    cert.theorem.extension_layers = 37;
+    let opts = ReportOptions {
+        samples: 2,
+        steps: 60,
+        reference: false,
+        ..Default::default()
+    };
+    let out = write_report(&cert, &dir, &opts).unwrap();
+    let md = std::fs::read_to_string(&out.markdown).unwrap();
+    assert!(md.contains("(bands of 5 layers, as shaded in the DOS figure)"));
+    assert!(
+        md.contains("| 1–5 | 0 | 0.00 % |"),
+        "empty bands are listed"
+    );
+    assert!(md.contains("| 36–37 |"));
+    let svg = std::fs::read_to_string(dir.join("figures/dos.svg")).unwrap();
+    assert!(svg.contains("C5 layers 6–10"), "legend names the bands");
+    assert!(
+        !svg.contains("C5 layers 1–5"),
+        "only drawn bands are in the legend"
+    );
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn systems_without_inputs_are_reported_as_domains_of_attraction() {
+    let dir = tmp("doa");
+    let cert = autonomous_certificate_c5(8);
+    let opts = ReportOptions {
+        samples: 4,
+        steps: 150,
+        ..Default::default()
+    };
+    let out = write_report(&cert, &dir, &opts).unwrap();
+    assert!(out.warnings.is_empty(), "{:?}", out.warnings);
+    assert_files(
+        &dir,
+        &[
+            "report.html",
+            "report.md",
+            "controller.json",
+            "trajectories.csv",
+            "figures/dos.svg",
+            "figures/dos.png",
+            "figures/norms.svg",
+            "figures/norms.png",
+        ],
+    );
+    assert!(!dir.join("figures/inputs.svg").exists());
+    assert!(!dir.join("figures/inputs.png").exists());
+    let md = std::fs::read_to_string(&out.markdown).unwrap();
+    for s in [
+        "**no inputs**",
+        "x+ = f(x)",
+        "**Claim (domain of attraction).** Every state of D⁺",
+        "converges to x̂ = x* = (0, 0)",
+        "is an inner estimate of the domain of attraction of x̂",
+        "No inputs figure: the system has no inputs",
+        "## The extension (C5)",
+        "the dynamics map, as a whole",
+        "reference DOA estimate",
+    ] {
+        assert!(md.contains(s), "missing {s:?}");
+    }
+    for s in [
+        "| K |",
+        "switching controller —",
+        "inputs in U =",
+        "figures/inputs.png",
+    ] {
+        assert!(!md.contains(s), "unexpected {s:?}");
+    }
+    let html = std::fs::read_to_string(&out.html).unwrap();
+    assert_eq!(html.matches("<svg").count(), 2, "dos and norms inlined");
+    let svg = std::fs::read_to_string(dir.join("figures/dos.svg")).unwrap();
+    assert!(svg.contains("Domain of attraction estimates"));
+    let csv = std::fs::read_to_string(dir.join("trajectories.csv")).unwrap();
+    assert!(csv.starts_with("traj,k,x1,x2,mode,nu,omega\n"));
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn krawczyk_centre_box_is_named() {
+    let dir = tmp("krawczyk");
+    let mut cert = synthetic_certificate(6);
+    cert.theorem.fixed_point = dosverify::schema::FixedPoint::Krawczyk {
+        y: vec![vec![1.0, 0.0], vec![0.0, 1.0]],
+    };
+    cert.theorem.centre = vec![[-1e-9, 1e-9], [-2e-9, 2e-9]];
+    let opts = ReportOptions {
+        samples: 2,
+        steps: 60,
+        reference: false,
+        ..Default::default()
+    };
+    let out = write_report(&cert, &dir, &opts).unwrap();
+    let md = std::fs::read_to_string(&out.markdown).unwrap();
+    assert!(
+        md.contains(
+            "steered to the unique equilibrium x̂ of the closed loop in B̂ = [-1.0000e-9, 1.0000e-9] × [-2.0000e-9, 2.0000e-9] (width 4.0000e-9)"
+        ),
+        "{md}"
+    );
+    assert!(md.contains("Krawczyk test proves"));
+    assert!(md.contains("centre box: holds the unique equilibrium x̂ (Krawczyk)"));
+    std::fs::remove_dir_all(&dir).ok();
+}

@@ -180,3 +180,140 @@ fn report_sampling_prefers_states_beyond_the_ellipsoid() {
     assert_eq!(mixed[..3], beyond[..3]);
     assert_eq!(mixed[3..], sample_initial_states(&c, 4, 3, 20_000)[..]);
 }
+
+#[test]
+fn extension_layers_drop_at_every_step() {
+    let cert = synthetic_certificate_c5(8);
+    let c = Controller::from_certificate(&cert).unwrap();
+    let x0s = sample_extension(&c, 40, 5, 20_000);
+    assert_eq!(x0s.len(), 40);
+    assert_eq!(x0s, sample_extension(&c, 40, 5, 20_000), "deterministic");
+    let trajs = simulate_with(&c, &x0s, 150, Policy::Certified, 1e-3);
+    let (mut checked, mut steps, mut from2, mut through1) = (0, 0, 0, 0);
+    for t in &trajs {
+        let layers = t.layers();
+        assert_eq!(layers.len(), t.inputs.len());
+        let l0 = layers[0].expect("starts in D⁺ \\ D");
+        assert!((1..=2).contains(&l0));
+        // The first run of extension steps: strictly decreasing layers, then D.
+        let run: Vec<u32> = layers.iter().map_while(|l| *l).collect();
+        assert!(run.windows(2).all(|w| w[1] < w[0]), "{run:?}");
+        assert!(run.len() as u32 <= l0);
+        assert_eq!(t.steps_to_d, Some(run.len()));
+        assert!(t.layer_violations.is_empty(), "{:?}", t.layer_violations);
+        assert!(t.layers_drop());
+        assert_eq!(t.extension_checked, t.mode_counts().c5);
+        checked += t.extension_checked;
+        steps += t.mode_counts().c5;
+        from2 += usize::from(l0 == 2);
+        through1 += usize::from(run == [2, 1]);
+        let mc = t.mode_counts();
+        assert_eq!(mc.linear + mc.c2 + mc.c4 + mc.c5, t.inputs.len());
+    }
+    // What was checked: every extension step, from both layers, some through layer 1.
+    eprintln!(
+        "extension: {} trajectories, {checked} extension steps checked, {from2} from layer 2, \
+         {through1} through layer 1",
+        trajs.len()
+    );
+    assert_eq!(checked, steps);
+    assert!(checked >= 40, "{checked}");
+    assert!(from2 >= 5 && through1 >= 1, "{from2} {through1}");
+    let tab = table(&trajs);
+    assert!(tab.lines().next().unwrap().contains("L↓"));
+    assert!(!tab.contains("C5 violation"));
+    // CSV names the layer.
+    assert!(to_csv(&c, &trajs).contains(",c5_witness_layer_"));
+}
+
+#[test]
+fn a_witness_that_does_not_drop_the_layer_is_a_violation() {
+    let mut cert = synthetic_certificate_c5(8);
+    let c = Controller::from_certificate(&cert).unwrap();
+    // A reach leaf whose centre is outside D, and an input of U under which the centre's image
+    // is neither in D nor in a lower layer.
+    let leaves = leaf_boxes(cert.conditions.c5.as_ref().unwrap());
+    let mut found = None;
+    'search: for (i, (b, l)) in leaves.iter().enumerate() {
+        if l.t != dosverify::schema::LeafKind::Reach {
+            continue;
+        }
+        let x: Vec<f64> = b.iter().map(|[lo, hi]| 0.5 * (lo + hi)).collect();
+        if !matches!(c.input(&x), Ok((_, Mode::Extension { .. }))) {
+            continue;
+        }
+        let k = l.k.unwrap();
+        for j in 0..=20 {
+            let u = vec![-0.5 + 0.05 * j as f64];
+            let mut y = [0.0; 2];
+            c.system.step(&x, &u, &mut y);
+            let drops = match c.input(&y) {
+                Ok((_, m)) => m.layer().is_none_or(|l| l < k),
+                Err(_) => false,
+            };
+            if !drops {
+                found = Some((i, x, u, k));
+                break 'search;
+            }
+        }
+    }
+    let (i, x, u, k) = found.expect("a tamperable leaf");
+    let nodes = &mut cert.conditions.c5.as_mut().unwrap().nodes;
+    let mut n = 0;
+    for node in nodes.iter_mut() {
+        if let dosverify::schema::Node::Leaf(l) = node {
+            if n == i {
+                l.u = Some(u.clone());
+            }
+            n += 1;
+        }
+    }
+    let c = Controller::from_certificate(&cert).unwrap();
+    let t = simulate_one(&c, &x, 50, Policy::Certified, 1e-3);
+    assert_eq!(t.modes[0], Some(Mode::Extension { layer: k }));
+    assert_eq!(t.inputs[0], u);
+    assert!(t.extension_checked >= 1);
+    let v = t.layer_violations[0];
+    assert_eq!((v.step, v.from), (0, k));
+    assert!(v.to.is_none_or(|l| l >= k), "{v:?}");
+    assert!(!t.layers_drop() && !t.ok());
+    let tab = table(std::slice::from_ref(&t));
+    assert!(tab.contains("C5 violation: step 0: from C5 layer"), "{tab}");
+}
+
+#[test]
+fn report_sampling_includes_the_extension() {
+    let c = Controller::from_certificate(&synthetic_certificate_c5(8)).unwrap();
+    let xs = sample_for_report(&c, 8, 3, 20_000);
+    assert_eq!(xs.len(), 8);
+    let ext = sample_extension(&c, 3, 3, 20_000);
+    assert_eq!(xs[..3], ext[..]);
+    for x in &xs[..3] {
+        assert!(matches!(c.input(x), Ok((_, Mode::Extension { .. }))));
+    }
+    // Then D \ E_c2 (D's controller), then D⁺.
+    for x in &xs[3..5] {
+        assert!(c.in_d(x) && c.nu(x) > c.c2);
+    }
+    assert!(xs.iter().all(|x| c.in_certified_set(x)));
+    // Without an extension there is nothing to sample there.
+    assert!(sample_extension(&ctrl(), 3, 3, 100).is_empty());
+}
+
+#[test]
+fn systems_without_inputs_simulate_with_empty_inputs() {
+    let c = Controller::from_certificate(&autonomous_certificate_c5(8)).unwrap();
+    let xs = sample_for_report(&c, 6, 1, 20_000);
+    assert_eq!(xs.len(), 6);
+    let trajs = simulate_with(&c, &xs, 200, Policy::Certified, 1e-3);
+    for t in &trajs {
+        assert!(t.inputs.iter().all(|u| u.is_empty()));
+        assert!(t.inputs_in_u);
+        assert!(t.layers_drop(), "{:?}", t.layer_violations);
+    }
+    assert!(trajs.iter().any(|t| t.mode_counts().c5 > 0));
+    let csv = to_csv(&c, &trajs);
+    assert_eq!(csv.lines().next().unwrap(), "traj,k,x1,x2,mode,nu,omega");
+    let row: Vec<&str> = csv.lines().nth(1).unwrap().split(',').collect();
+    assert_eq!(row.len(), 7);
+}

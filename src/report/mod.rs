@@ -375,8 +375,9 @@ fn simulation(
             .count();
         let most = trajs.iter().map(|t| t.mode_counts().c5).max().unwrap_or(0);
         b.push(Block::P(format!(
-            "Extension (C5): {started} trajectories started in D⁺ \\ D; **{} of {checked} extension steps reached D or a strictly lower layer** (`L↓`; C5 promises all of them), at most {most} steps were spent in the extension (the theorem allows {}). `c5` counts extension steps, `L0` is the starting layer, `→D` the first step in D.",
+            "Extension (C5): {started} trajectories started in D⁺ \\ D; **{} of {checked} extension steps reached D or a strictly lower layer** (`L↓`; C5 promises all of them), at most {most} step{} spent in the extension (the theorem allows {}). `c5` counts extension steps, `L0` is the starting layer, `→D` the first step in D.",
             checked - bad,
+            if most == 1 { " was" } else { "s were" },
             ctrl.extension_layers
         )));
     }

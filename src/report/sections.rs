@@ -225,6 +225,9 @@ pub(super) fn theorem(b: &mut Vec<Block>, cert: &Certificate, ctrl: &Controller)
     ));
 }
 
+/// The partitions by condition name (`"c1"` … `"c5"`).
+pub(super) type Indices = Vec<(&'static str, PartitionIndex)>;
+
 /// "Conditions": leaf counts per condition as stated, and the volume shares by kind. Returns the
 /// indices of the partitions (C1–C4, then C5 if present) for the unproved-regions section.
 pub(super) fn conditions(
@@ -232,7 +235,7 @@ pub(super) fn conditions(
     cert: &Certificate,
     ctrl: &Controller,
     cert_name: &str,
-) -> Result<(Vec<(&'static str, PartitionIndex)>, Vec<Vec<String>>), crate::error::InputError> {
+) -> Result<(Indices, Vec<Vec<String>>), crate::error::InputError> {
     let sm = &cert.summary;
     b.push(Block::H(2, "Conditions".into()));
     let mut parts = vec![
