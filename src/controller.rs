@@ -550,16 +550,17 @@ impl Controller {
         };
         json!({
             "format": "dosverify-controller",
-            "rule": "with e = x - x_eq and nu = e'Pe (centred at the centre box's midpoint): \
+            "rule": "with e = x - x_eq and nu = (x - c)'P(x - c), c the midpoint of centre: \
                      x is in D if nu <= c1 (then u = u_eq + K e), else if nu <= c2 and a c2 box \
-                     contains x (then u = its input), else if omega(x) <= omega2 (omega = the \
-                     certificate's network at (x, x)) and a c4 box contains x (then u = its \
-                     input). Otherwise, if c5 boxes contain x, u = the input of the one of lowest \
+                     contains x (then u = its input), else if a c4 box contains x and is marked \
+                     in_d or has omega(x) <= omega2 (omega = the certificate's network at \
+                     (x, x)), then u = its input. Otherwise, if c5 boxes contain x, u = the input of the one of lowest \
                      layer (its image is in D or in a lower layer); else x is outside the \
                      certified set. Boxes are closed; on a shared face any containing box works \
                      (for c5: any of the lowest layer). A system without inputs has u = [].",
             "x_eq": self.x_eq,
             "u_eq": self.u_eq,
+            "centre": self.nu.centre.iter().map(|c| [c.lo, c.hi]).collect::<Vec<_>>(),
             "P": self.nu.p,
             "K": self.feedback.k,
             "c1": self.c1,

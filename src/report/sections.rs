@@ -238,11 +238,16 @@ pub(super) fn conditions(
 ) -> Result<(Indices, Vec<Vec<String>>), crate::error::InputError> {
     let sm = &cert.summary;
     b.push(Block::H(2, "Conditions".into()));
+    let auto = ctrl.m == 0;
     let mut parts = vec![
         (
             "c1",
             &cert.conditions.c1.partition,
-            "linear feedback on E_c1",
+            if auto {
+                "contraction of ν on E_c1"
+            } else {
+                "linear feedback on E_c1"
+            },
         ),
         ("c2", &cert.conditions.c2, "ellipsoid annulus c1 ≤ ν ≤ c2"),
         ("c3", &cert.conditions.c3, "inclusion {ω ≤ ω1} ⊆ E_c2"),
@@ -309,8 +314,9 @@ pub(super) fn conditions(
         crate::schema::LocalMethod::Vertices => "vertex LMIs",
     };
     b.push(Block::P(format!(
-        "C1 proves the contraction ν(f) ≤ (1−κ)ν on the local box x* ± {} from an interval closed-loop Jacobian ({method}), and on the rest of E_c1 by boxes.",
-        vecs(&cert.conditions.c1.local_radius)
+        "C1 proves the contraction ν(f) ≤ (1−κ)ν on the local box x* ± {} from an interval {}Jacobian ({method}), and on the rest of E_c1 by boxes.",
+        vecs(&cert.conditions.c1.local_radius),
+        if auto { "" } else { "closed-loop " }
     )));
     b.push(Block::P(format!(
         "Leaf counts as the certificate states them (`proved` includes C1's `local` leaves{}). Excluded leaves lie outside the condition's level band; unknown and refuted leaves are admissible only because they are excluded at the certified (shrunk) levels.",
