@@ -40,6 +40,7 @@ fn main() {
         max_layers: 2000,
         tries: 4,
         time_limit: None,
+        max_nodes: dosverify::settings::leaf_budget(None, sys.n),
     };
     let t = std::time::Instant::now();
     let r = prob.run(None);

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Regenerate the golden certificates in certs/ ON PURPOSE ONLY: set DOSVERIFY_BLESS=1.
-# For each paper system: copy the system file, train (fixed seed), certify, check; then write
+# For each paper system: certify the committed model, check; then write
 # the tampered set certs/bad/ from the 2-D certificate (each with the reason it must produce; the
 # tampering code is a test helper of the checker crate, run through its make_bad example).
 set -euo pipefail
@@ -12,9 +12,13 @@ fi
 bash scripts/deps.sh
 cargo build --release --workspace
 bin=target/release/dosverify
+# The models are inputs: a certifier change re-certifies them as they are. Retrain (seed 1, from
+# examples/) only with DOSVERIFY_RETRAIN=1 -- a new network changes every figure in the README.
 for s in paper_2d paper_3d; do
-  cp "examples/$s.json" "certs/$s.system.json"
-  "$bin" train "certs/$s.system.json" -o "certs/$s.model.json" --seed 1 --quiet
+  if [ "${DOSVERIFY_RETRAIN:-}" = 1 ] || [ ! -f "certs/$s.model.json" ]; then
+    cp "examples/$s.json" "certs/$s.system.json"
+    "$bin" train "certs/$s.system.json" -o "certs/$s.model.json" --seed 1 --quiet
+  fi
   "$bin" certify "certs/$s.model.json" -o "certs/$s.cert.json" --quiet --facts "target/$s.facts.json"
   "$bin" check "certs/$s.cert.json" | head -1
 done

@@ -73,6 +73,10 @@ pub struct Budget {
     /// deterministic (a failure exists iff the full search has one); which leaves are listed is
     /// not. Used by level searches that only need pass/fail.
     pub stop_on_failure: bool,
+    /// The memory budget as a number of leaves (see `settings::leaf_budget`): once this many
+    /// leaves exist, every box not yet assessed becomes `Unknown("memory budget")`. Like the
+    /// time limit, which boxes are cut depends on scheduling; the outcome stays sound.
+    pub max_leaves: Option<u64>,
 }
 
 impl Default for Budget {
@@ -81,6 +85,7 @@ impl Default for Budget {
             max_depth: 30,
             time_limit: None,
             stop_on_failure: false,
+            max_leaves: None,
         }
     }
 }
@@ -109,6 +114,8 @@ pub enum StopReason {
     TimeLimit,
     /// `stop_on_failure` cut the search at the first failure.
     StoppedOnFailure,
+    /// The leaf (memory) budget turned remaining boxes into unknowns.
+    MemoryBudget,
 }
 
 /// Counts and volumes of an outcome.
@@ -156,6 +163,7 @@ struct Ctx<'a, C: Condition> {
     budget: &'a Budget,
     start: Instant,
     timed_out: AtomicBool,
+    out_of_memory: AtomicBool,
     failed: AtomicBool,
     leaves: AtomicU64,
     progress: Option<&'a indicatif::ProgressBar>,
@@ -203,6 +211,13 @@ fn rec<C: Condition>(ctx: &Ctx<C>, b: Vec<Interval>, depth: usize) -> Vec<BnbNod
     {
         ctx.timed_out.store(true, Ordering::Relaxed);
         Verdict::Unknown("time limit".into())
+    } else if ctx
+        .budget
+        .max_leaves
+        .is_some_and(|m| ctx.leaves.load(Ordering::Relaxed) >= m)
+    {
+        ctx.out_of_memory.store(true, Ordering::Relaxed);
+        Verdict::Unknown("memory budget".into())
     } else {
         ctx.cond.assess(&b, depth)
     };
@@ -258,6 +273,7 @@ pub fn solve<C: Condition>(
         budget,
         start: Instant::now(),
         timed_out: AtomicBool::new(false),
+        out_of_memory: AtomicBool::new(false),
         failed: AtomicBool::new(false),
         leaves: AtomicU64::new(0),
         progress,
@@ -269,6 +285,8 @@ pub fn solve<C: Condition>(
     stats.leaves_per_sec = stats.leaves() as f64 / elapsed.as_secs_f64().max(1e-9);
     let stop = if ctx.timed_out.load(Ordering::Relaxed) {
         StopReason::TimeLimit
+    } else if ctx.out_of_memory.load(Ordering::Relaxed) {
+        StopReason::MemoryBudget
     } else if budget.stop_on_failure && ctx.failed.load(Ordering::Relaxed) {
         StopReason::StoppedOnFailure
     } else if stats.unknown + stats.refuted > 0 {
@@ -495,9 +513,39 @@ mod tests {
             max_depth: 40,
             time_limit: Some(Duration::ZERO),
             stop_on_failure: false,
+            max_leaves: None,
         };
         let a = solve(&Ring, &region(), &budget, None);
         assert_eq!(a.stop, StopReason::TimeLimit);
         assert_eq!(a.stats.leaves(), 1);
+    }
+
+    #[test]
+    fn leaf_budget_cuts_the_search_and_keeps_the_region_covered() {
+        let full = solve(
+            &Ring,
+            &region(),
+            &Budget {
+                max_depth: 14,
+                ..Budget::default()
+            },
+            None,
+        );
+        let cap = full.stats.leaves() / 10;
+        let budget = Budget {
+            max_depth: 14,
+            max_leaves: Some(cap),
+            ..Budget::default()
+        };
+        let a = solve(&Ring, &region(), &budget, None);
+        assert_eq!(a.stop, StopReason::MemoryBudget);
+        // Boxes already split when the budget ran out still get their two children: the tree
+        // exceeds the cap by at most one leaf per open branch (bounded by the depth per thread).
+        assert!(a.stats.leaves() <= cap + 2 * 14 * rayon::current_num_threads() as u64 + 2);
+        assert!(a.stats.unknown > 0 && a.stats.proved > 0);
+        let p = to_partition(&Ring, &region(), &a);
+        let mut vol = 0.0;
+        for_each_leaf(&p, |b, _| vol += (b[0].hi - b[0].lo) * (b[1].hi - b[1].lo)).unwrap();
+        assert!((vol - 4.0).abs() < 1e-12);
     }
 }

@@ -20,6 +20,7 @@ pub mod interval;
 pub mod linalg;
 pub mod nn;
 pub mod partition;
+pub mod progress;
 pub mod quadratic;
 pub mod reference;
 pub mod report;

@@ -70,6 +70,10 @@ pub struct BaselineSettings {
     pub time_limit_s: Option<f64>,
     /// How many of the best candidates (by the cheap sampled measure) get the full C1/C2 proof.
     pub full_candidates: usize,
+    /// Memory budget of each branch-and-bound run in MiB (default: a quarter of the machine's
+    /// memory). When a tree would outgrow it, the rest of its boxes become unknown and the level
+    /// shrinks below them.
+    pub memory_budget_mb: Option<u64>,
     /// Search `c1` beyond the local box by branch-and-bound (default: `c1` is the largest level
     /// whose ellipsoid lies in the local box, so C1 is the matrix argument alone).
     pub c1_search: bool,
@@ -95,6 +99,7 @@ impl Default for BaselineSettings {
             dense_grid: 201,
             time_limit_s: None,
             full_candidates: 2,
+            memory_budget_mb: None,
             c1_search: false,
         }
     }
@@ -186,6 +191,9 @@ impl BaselineSettings {
                 return err("time_limit_s", format!("{t} must be positive"));
             }
         }
+        if self.memory_budget_mb.is_some_and(|m| m < 16) {
+            return err("memory_budget_mb", "must be at least 16 (MiB)".to_string());
+        }
         if !(1..=32).contains(&self.full_candidates) {
             return err(
                 "full_candidates",
@@ -195,12 +203,14 @@ impl BaselineSettings {
         Ok(())
     }
 
-    /// The budget of one C1/C2 level attempt (pass/fail only: stops at the first failure).
-    pub fn budget(&self, depth: usize) -> Budget {
+    /// The budget of one C1/C2 level attempt in `n` dimensions (pass/fail only: stops at the
+    /// first failure).
+    pub fn budget(&self, depth: usize, n: usize) -> Budget {
         Budget {
             max_depth: depth,
             time_limit: self.time_limit_s.map(std::time::Duration::from_secs_f64),
             stop_on_failure: true,
+            max_leaves: Some(leaf_budget(self.memory_budget_mb, n)),
         }
     }
 }
@@ -242,17 +252,22 @@ pub struct CertifySettings {
     pub passes: usize,
     /// Condition C5: grow the certified set by backward reachability (`false`: D alone).
     pub extension: bool,
-    /// Splits per dimension of the extension's base grid (default by dimension: 6 in 2-D, 5 in
-    /// 3-D, 4 in 4-D, 3 above).
+    /// Bisections per dimension of the extension's base grid, i.e. `2^base` cells per dimension
+    /// (default by dimension: 6 in 2-D, 4 in 3-D, 3 above).
     pub extension_base: Option<usize>,
-    /// Further splits per dimension inside a base cell at the frontier (default 4).
-    pub extension_refine: usize,
+    /// Further bisections per dimension inside a base cell at the frontier (default by
+    /// dimension: 4 in 2-D, 3 in 3-D, 2 above; the cost grows like `2^(refine·n)` per cell).
+    pub extension_refine: Option<usize>,
     /// Layer limit (each layer is one step of the controller towards D).
     pub extension_layers: usize,
     /// Witness candidates fully bounded per box.
     pub extension_tries: usize,
     /// Wall-clock limit of the extension in seconds (breaks run-to-run identity when hit).
     pub extension_time_limit_s: Option<f64>,
+    /// Memory budget of each search (C3, C4 trees; the extension's boxes) in MiB (default: a
+    /// quarter of the machine's memory). A search that would outgrow it stops growing: the rest
+    /// is unknown, the levels shrink below it and the extension stops with what it proved.
+    pub memory_budget_mb: Option<u64>,
 }
 
 impl Default for CertifySettings {
@@ -275,10 +290,11 @@ impl Default for CertifySettings {
             passes: 3,
             extension: true,
             extension_base: None,
-            extension_refine: 4,
+            extension_refine: None,
             extension_layers: 2000,
             extension_tries: 4,
             extension_time_limit_s: None,
+            memory_budget_mb: None,
         }
     }
 }
@@ -318,11 +334,14 @@ impl CertifySettings {
         if self.extension_base.is_some_and(|b| b == 0 || b > 12) {
             return field("extension_base", "must be in 1..=12");
         }
-        if self.extension_refine > 16 {
+        if self.extension_refine.is_some_and(|r| r > 16) {
             return field("extension_refine", "must be in 0..=16");
         }
         if self.extension_layers == 0 || self.extension_layers > 1_000_000 {
             return field("extension_layers", "must be in 1..=1000000");
+        }
+        if self.memory_budget_mb.is_some_and(|m| m < 16) {
+            return field("memory_budget_mb", "must be at least 16 (MiB)");
         }
         if self.extension_tries == 0 {
             return field("extension_tries", "must be at least 1");
@@ -351,6 +370,33 @@ impl CertifySettings {
 }
 
 /// Both sections of a model's embedded system file (errors name `file`).
+/// The default memory budget in MiB: a quarter of the machine's memory (`MemTotal` of
+/// `/proc/meminfo`), 4 GiB where that cannot be read.
+pub fn default_memory_mb() -> u64 {
+    std::fs::read_to_string("/proc/meminfo")
+        .ok()
+        .and_then(|t| {
+            t.lines()
+                .find(|l| l.starts_with("MemTotal:"))
+                .and_then(|l| l.split_whitespace().nth(1)?.parse::<u64>().ok())
+        })
+        .map(|kib| (kib / 1024 / 4).max(64))
+        .unwrap_or(4096)
+}
+
+/// Bytes one leaf of an `n`-dimensional branch-and-bound tree costs at peak: the engine's node
+/// and its two corner vectors, its share of the split nodes, the child vectors being merged, and
+/// the certificate partition built from it (measured ~250 B in 2-D, rounded up).
+pub fn bytes_per_leaf(n: usize) -> u64 {
+    4 * (96 + 16 * n as u64)
+}
+
+/// How many leaves fit in the memory budget `mb` (MiB; `None`: the default budget).
+pub fn leaf_budget(mb: Option<u64>, n: usize) -> u64 {
+    let mb = mb.unwrap_or_else(default_memory_mb);
+    (mb << 20) / bytes_per_leaf(n)
+}
+
 pub fn from_model(
     model: &ModelFile,
     file: &str,

@@ -11,7 +11,6 @@ use crate::error::{CliError, InputError};
 use crate::nn::{Adam, Mlp};
 use crate::schema::{AlphaSpec, BaselineSpec, ModelFile, MODEL_SCHEMA_VERSION};
 use crate::system::System;
-use indicatif::{ProgressBar, ProgressStyle};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
@@ -329,20 +328,6 @@ pub fn derive_seed(seed: u64, tag: u64) -> u64 {
     z ^ (z >> 31)
 }
 
-fn bar(len: u64, msg: &str, quiet: bool) -> ProgressBar {
-    if quiet {
-        return ProgressBar::hidden();
-    }
-    let pb = ProgressBar::new(len);
-    pb.set_style(
-        ProgressStyle::with_template("{msg:>10} [{bar:40}] {pos}/{len} {per_sec} ETA {eta}")
-            .expect("template")
-            .progress_chars("=> "),
-    );
-    pb.set_message(msg.to_string());
-    pb
-}
-
 /// Training samples in the embedding space.
 struct Samples {
     /// Data: `z = (x, x)` and target `W̃(x)`.
@@ -618,7 +603,7 @@ pub fn train_model(
             }),
     );
     let pts_p = data::sample_domain(sys, settings.n_pi, seed, 1);
-    let pb = bar(pts_d.len() as u64, "data", quiet);
+    let pb = crate::progress::bar(pts_d.len() as u64, "data", quiet);
     let w_all = data::value_data(
         sys,
         &alpha,
@@ -688,7 +673,7 @@ pub fn train_model(
     let mut perm_p: Vec<usize> = (0..settings.n_pi).collect();
     let mut best = (f64::INFINITY, net.clone(), 0usize);
     let mut stop = "max_epochs";
-    let pb = bar(settings.epochs as u64, "train", quiet);
+    let pb = crate::progress::bar(settings.epochs as u64, "train", quiet);
     let mut epochs_run = 0;
     let ug = crate::grid::input_grid(&sys.input_box, settings.u_grid);
     // The decrease term starts once the fit has a shape (a random network's arg-min inputs mean

@@ -291,6 +291,7 @@ fn cli_writes_a_baseline_file() {
         output: Some(out.clone()),
         json: true,
         design: None,
+        quiet: true,
     };
     dosverify::cli::run_baseline(&args).unwrap();
     let v: serde_json::Value =

@@ -107,8 +107,14 @@ pub fn compute(sys: &System, settings: &BaselineSettings) -> Result<BaselineResu
     settings.validate(&sys.file)?;
     let t0 = Instant::now();
     check_designable(sys)?;
+    crate::progress::line("baseline: designing candidates (SDP, LQR)");
     let cands = design::candidates(sys, settings);
     let seconds_design = t0.elapsed().as_secs_f64();
+    crate::progress::line(&format!(
+        "baseline: {} candidates in {seconds_design:.1}s; proving the best {} by sampled volume",
+        cands.len(),
+        settings.full_candidates
+    ));
     let mut reports: Vec<CandidateReport> = cands
         .iter()
         .map(|c| {
@@ -142,6 +148,7 @@ pub fn compute(sys: &System, settings: &BaselineSettings) -> Result<BaselineResu
     for &i in order.iter().take(settings.full_candidates) {
         let c = &cands[i];
         let t = Instant::now();
+        crate::progress::line(&format!("baseline: proving C1/C2 for {}", c.name));
         match prove_for(sys, &c.p, &c.k, settings) {
             Ok(r) => {
                 let v = r.report.volume_fraction_c2;

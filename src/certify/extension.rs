@@ -41,6 +41,9 @@ pub struct ExtensionProblem<'a> {
     pub max_layers: usize,
     pub tries: usize,
     pub time_limit: Option<Duration>,
+    /// The memory budget as tree nodes over all cells: checked after every layer, so the
+    /// extension stops (keeping every proved layer) before it outgrows it by more than a layer.
+    pub max_nodes: u64,
 }
 
 /// A leaf of a cell's tree.
@@ -585,7 +588,7 @@ impl<'a> ExtensionProblem<'a> {
         let mut gained = false;
         for (i, b, depth, outside, tried) in todo {
             let sub = self.join(grid, &b, depth, max, k, outside, tried);
-                // A failed search still records its layer (the next one prunes against it).
+            // A failed search still records its layer (the next one prunes against it).
             gained |= sub.gained();
             graft(&mut nodes, i, sub);
         }
@@ -660,6 +663,13 @@ impl<'a> ExtensionProblem<'a> {
         for k in 1..=self.max_layers as u32 {
             if self.time_limit.is_some_and(|t| t0.elapsed() > t) {
                 stop = "time limit".into();
+                break;
+            }
+            if grid.cells.iter().map(|c| c.len() as u64).sum::<u64>() > self.max_nodes {
+                stop = "memory budget".into();
+                crate::progress::line(&format!(
+                    "C5: memory budget reached before layer {k}; the layers proved so far are kept"
+                ));
                 break;
             }
             let mut frontier: Vec<usize> = changed

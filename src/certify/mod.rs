@@ -61,37 +61,6 @@ fn sample_points(sys: &System, count: usize, seed: u64) -> Vec<Vec<f64>> {
         .collect()
 }
 
-fn progress(quiet: bool, msg: &str) -> Option<indicatif::ProgressBar> {
-    if quiet {
-        return None;
-    }
-    let pb = indicatif::ProgressBar::new_spinner();
-    pb.set_style(
-        indicatif::ProgressStyle::with_template(
-            "{spinner} {msg} {pos} leaves ({per_sec}) {elapsed}",
-        )
-        .expect("template"),
-    );
-    pb.set_message(msg.to_string());
-    Some(pb)
-}
-
-/// Branch-and-bound with a spinner (cleared when done).
-fn solve_with_progress<C: bnb::Condition>(
-    cond: &C,
-    region: &[Interval],
-    budget: &Budget,
-    quiet: bool,
-    msg: &str,
-) -> Outcome<C::Witness> {
-    let pb = progress(quiet, msg);
-    let out = bnb::solve(cond, region, budget, pb.as_ref());
-    if let Some(pb) = pb {
-        pb.finish_and_clear();
-    }
-    out
-}
-
 /// What every condition needs, prepared once: the system, `ν`, the network, the samples.
 struct Problem<'a> {
     model: &'a ModelFile,
@@ -171,6 +140,10 @@ impl<'a> Problem<'a> {
                 .time_limit_s
                 .map(std::time::Duration::from_secs_f64),
             stop_on_failure: false,
+            max_leaves: Some(crate::settings::leaf_budget(
+                self.settings.memory_budget_mb,
+                self.region.len(),
+            )),
         }
     }
 
@@ -238,7 +211,7 @@ impl<'a> Problem<'a> {
             s.passes,
             slack::strictly_below,
             |k, omega1| {
-                let out = solve_with_progress(
+                let out = crate::progress::solve(
                     &self.c3_at(c2, omega1),
                     &self.region,
                     &budget,
@@ -326,7 +299,7 @@ impl<'a> Problem<'a> {
                 if omega2 < omega1.get() {
                     omega1.set(omega2);
                 }
-                let out = solve_with_progress(
+                let out = crate::progress::solve(
                     &self.c4_at(omega1.get(), omega2),
                     &self.region,
                     &budget,
@@ -393,9 +366,13 @@ impl<'a> Problem<'a> {
         let base = s.extension_base.unwrap_or(match n {
             1 => 10,
             2 => 6,
-            3 => 5,
-            4 => 4,
+            3 => 4,
             _ => 3,
+        });
+        let refine = s.extension_refine.unwrap_or(match n {
+            1 | 2 => 4,
+            3 => 3,
+            _ => 2,
         });
         let prob = extension::ExtensionProblem {
             sys: &self.sys,
@@ -405,22 +382,15 @@ impl<'a> Problem<'a> {
             omega2,
             candidates: crate::grid::input_grid(&self.sys.input_box, s.u_grid),
             base,
-            refine: s.extension_refine,
+            refine,
             max_layers: s.extension_layers,
             tries: s.extension_tries,
             time_limit: s
                 .extension_time_limit_s
                 .map(std::time::Duration::from_secs_f64),
+            max_nodes: crate::settings::leaf_budget(s.memory_budget_mb, self.region.len()),
         };
-        let pb = (!self.quiet).then(|| {
-            let pb = indicatif::ProgressBar::new_spinner();
-            pb.set_style(
-                indicatif::ProgressStyle::with_template("{spinner} {msg} {elapsed}")
-                    .expect("template"),
-            );
-            pb.set_message("C5 layer 0 (the parts of X in D)");
-            pb
-        });
+        let pb = crate::progress::status(self.quiet, "C5 layer 0 (the parts of X in D)");
         let r = prob.run(pb.as_ref());
         if let Some(pb) = pb {
             pb.finish_and_clear();

@@ -757,7 +757,7 @@ pub fn run_c1(
 ) -> Option<(Vec<Interval>, Outcome<Vec<f64>>)> {
     let region = region_in_domain(q, c)?;
     let cond = C1Cond::new(q, c, kappa, r);
-    let out = bnb::solve(&cond, &region, budget, None);
+    let out = crate::progress::solve(&cond, &region, budget, false, &format!("C1 at c = {c:.4e}"));
     Some((region, out))
 }
 
@@ -786,7 +786,13 @@ pub fn run_c2(
         prm.witness_grid,
         prm.dense_grid,
     );
-    let out = bnb::solve(&cond, &region, budget, None);
+    let out = crate::progress::solve(
+        &cond,
+        &region,
+        budget,
+        false,
+        &format!("C2 at c = {c2:.4e}"),
+    );
     Some((region, out))
 }
 
@@ -975,7 +981,7 @@ pub fn prove_ellipsoids(
     }
     let c1_hint = (start.is_none() && settings.c1_search).then(|| sampled_c1(&q, kappa, c_hi, gp));
     let d1 = settings.max_depth_c1.unwrap_or(10 * n).min(200);
-    let b1 = settings.budget(d1);
+    let b1 = settings.budget(d1, n);
     let mut c1_attempts = Vec::new();
     let c1_hi = match start {
         Some((c1, _)) => c1.min(c_hi),
@@ -1009,7 +1015,7 @@ pub fn prove_ellipsoids(
     // C2: from the grid hint (capped by bbox(E_c2) ⊆ X) down to c1.
     let t = std::time::Instant::now();
     let d2 = settings.max_depth_c2.unwrap_or(12 * n).min(200);
-    let b2 = settings.budget(d2);
+    let b2 = settings.budget(d2, n);
     let delta_nu = settings.delta_nu.unwrap_or(settings.delta_nu_rel * c1);
     let prm = C2Params {
         c1,

@@ -19,6 +19,9 @@ pub struct BaselineArgs {
     /// Override the design of the system file's `baseline` section.
     #[arg(long, value_enum)]
     pub design: Option<Design>,
+    /// No progress output.
+    #[arg(long)]
+    pub quiet: bool,
 }
 
 fn fmt_rows(m: &[Vec<f64>]) -> String {

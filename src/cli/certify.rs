@@ -25,6 +25,9 @@ pub struct CertifyArgs {
     /// Seed for level sampling and the Monte Carlo estimate.
     #[arg(long)]
     pub seed: Option<u64>,
+    /// Skip the extension C5: the certificate proves D = {ω ≤ ω2} ∪ E_c2 only (C1–C4).
+    #[arg(long)]
+    pub no_extension: bool,
     /// No progress output.
     #[arg(long)]
     pub quiet: bool,
@@ -55,12 +58,30 @@ pub fn print_outcome(out: &CertifyOutcome, path: &std::path::Path) {
             c.target_level
         );
     }
-    println!(
-        "volume       certified D ≥ {:.2}% of X (sound lower bound), estimated {:.2}%, ellipsoid E_c2 {:.2}%",
-        100.0 * s.certified_volume_fraction,
-        100.0 * s.estimated_volume_fraction,
-        100.0 * s.ellipsoid_volume_fraction
-    );
+    match &s.extension {
+        Some(e) => {
+            println!(
+                "volume       certified D⁺ ≥ {:.2}% of X (sound lower bound; D alone ≥ {:.2}%), estimated D {:.2}%, ellipsoid E_c2 {:.2}%",
+                100.0 * s.certified_volume_fraction,
+                100.0 * s.omega_volume_fraction,
+                100.0 * s.estimated_volume_fraction,
+                100.0 * s.ellipsoid_volume_fraction
+            );
+            println!(
+                "extension    {} layers, {} reach leaves ({:.2}% of X), stopped: {}",
+                e.layers,
+                e.reach_per_layer.iter().sum::<u64>(),
+                100.0 * e.reach_volume_fraction,
+                e.stop
+            );
+        }
+        None => println!(
+            "volume       certified D ≥ {:.2}% of X (sound lower bound), estimated {:.2}%, ellipsoid E_c2 {:.2}%",
+            100.0 * s.certified_volume_fraction,
+            100.0 * s.estimated_volume_fraction,
+            100.0 * s.ellipsoid_volume_fraction
+        ),
+    }
     let t: Vec<String> = out
         .timings
         .iter()
@@ -119,6 +140,9 @@ pub fn run(args: &CertifyArgs) -> Result<(), CliError> {
     }
     if let Some(s) = args.seed {
         cs.seed = s;
+    }
+    if args.no_extension {
+        cs.extension = false;
     }
     cs.validate(&file)?;
     let out = crate::certify::certify(&model, &cs, &bs, args.quiet)?;

@@ -239,6 +239,13 @@ fn in_model_file(e: CliError, file: &std::path::Path) -> CliError {
 
 /// Run the parsed command; the caller maps the error to an exit code.
 pub fn dispatch(cli: &Cli) -> Result<(), CliError> {
+    crate::progress::set_quiet(match &cli.command {
+        Command::Baseline(a) => a.quiet || a.json,
+        Command::Train(a) => a.quiet,
+        Command::Certify(a) => a.quiet,
+        Command::Run(a) => a.quiet,
+        _ => false,
+    });
     match &cli.command {
         Command::System(a) => run_system(a),
         Command::Baseline(a) => baseline::run(a),

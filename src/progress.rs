@@ -1,0 +1,92 @@
+//! Progress display for every stage that can take more than a second: spinners over
+//! branch-and-bound leaves, bars over known amounts of work, and plain lines for what a budget cut
+//! short. Quiet is a process-wide switch (`--quiet`, and tests, which never see a terminal).
+
+use indicatif::{ProgressBar, ProgressStyle};
+use std::sync::atomic::{AtomicBool, Ordering};
+
+static QUIET: AtomicBool = AtomicBool::new(false);
+
+/// Silence every spinner, bar and progress line of this process.
+pub fn set_quiet(q: bool) {
+    QUIET.store(q, Ordering::Relaxed);
+}
+
+pub fn quiet() -> bool {
+    QUIET.load(Ordering::Relaxed)
+}
+
+/// A spinner counting branch-and-bound leaves (`None` when quiet).
+pub fn spinner(quiet: bool, msg: &str) -> Option<ProgressBar> {
+    if quiet || self::quiet() {
+        return None;
+    }
+    let pb = ProgressBar::new_spinner();
+    pb.set_style(
+        ProgressStyle::with_template("{spinner} {msg} {pos} leaves ({per_sec}) {elapsed}")
+            .expect("template"),
+    );
+    pb.set_message(msg.to_string());
+    Some(pb)
+}
+
+/// A spinner whose message the caller updates (`None` when quiet).
+pub fn status(quiet: bool, msg: &str) -> Option<ProgressBar> {
+    if quiet || self::quiet() {
+        return None;
+    }
+    let pb = ProgressBar::new_spinner();
+    pb.set_style(ProgressStyle::with_template("{spinner} {msg} {elapsed}").expect("template"));
+    pb.set_message(msg.to_string());
+    Some(pb)
+}
+
+/// A bar over `len` units of work (hidden when quiet).
+pub fn bar(len: u64, msg: &str, quiet: bool) -> ProgressBar {
+    if quiet || self::quiet() {
+        return ProgressBar::hidden();
+    }
+    let pb = ProgressBar::new(len);
+    pb.set_style(
+        ProgressStyle::with_template("{msg:>10} [{bar:40}] {pos}/{len} {per_sec} ETA {eta}")
+            .expect("template")
+            .progress_chars("=> "),
+    );
+    pb.set_message(msg.to_string());
+    pb
+}
+
+/// One line on stderr (not when quiet): a stage starting or ending, a budget that cut a search.
+pub fn line(msg: &str) {
+    if !quiet() {
+        eprintln!("{msg}");
+    }
+}
+
+/// Branch-and-bound of `cond` over `region` with a spinner (cleared when done); a line says so
+/// when the time or memory budget cut the search short.
+pub fn solve<C: crate::bnb::Condition>(
+    cond: &C,
+    region: &[crate::interval::Interval],
+    budget: &crate::bnb::Budget,
+    quiet: bool,
+    msg: &str,
+) -> crate::bnb::Outcome<C::Witness> {
+    let pb = spinner(quiet, msg);
+    let out = crate::bnb::solve(cond, region, budget, pb.as_ref());
+    if let Some(pb) = pb {
+        pb.finish_and_clear();
+    }
+    let cut = match out.stop {
+        crate::bnb::StopReason::TimeLimit => Some("time limit"),
+        crate::bnb::StopReason::MemoryBudget => Some("memory budget"),
+        _ => None,
+    };
+    if let (Some(why), false) = (cut, quiet) {
+        line(&format!(
+            "  {msg}: {why} reached after {} leaves; the rest of the boxes are unknown",
+            out.stats.leaves()
+        ));
+    }
+    out
+}
