@@ -23,7 +23,7 @@ fn main() {
         "C1 lvs",
         "C2 lvs"
     );
-    for name in ["paper_2d", "paper_3d", "pendulum"] {
+    for name in ["paper_2d", "paper_3d", "pendulum", "chain_4d", "cartpole"] {
         if !only.is_empty() && !only.iter().any(|o| o == name) {
             continue;
         }
