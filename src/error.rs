@@ -57,6 +57,22 @@ impl CliError {
     }
 }
 
+/// Write `bytes` to `path` atomically: into a temporary file beside it, then renamed over it, so
+/// a run that is killed or fails never leaves a truncated file or loses the previous one.
+pub fn write_atomic(path: &std::path::Path, bytes: impl AsRef<[u8]>) -> Result<(), CliError> {
+    let name = path
+        .file_name()
+        .map_or_else(|| "out".into(), |n| n.to_string_lossy().into_owned());
+    let tmp = path.with_file_name(format!(".{name}.tmp{}", std::process::id()));
+    let fail =
+        |e: std::io::Error| CliError::Failed(format!("cannot write {}: {e}", path.display()));
+    std::fs::write(&tmp, bytes).map_err(fail)?;
+    std::fs::rename(&tmp, path).map_err(|e| {
+        let _ = std::fs::remove_file(&tmp);
+        fail(e)
+    })
+}
+
 /// Read a JSON file into `T`, naming the file and the failing field on error.
 pub fn read_json<T: serde::de::DeserializeOwned>(path: &std::path::Path) -> Result<T, InputError> {
     let file = path.display().to_string();

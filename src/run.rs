@@ -99,8 +99,7 @@ fn write_json<T: serde::Serialize>(path: &Path, v: &T, pretty: bool) -> Result<(
         serde_json::to_string(v)
     }
     .map_err(|e| CliError::Failed(format!("cannot serialize {}: {e}", path.display())))?;
-    std::fs::write(path, text)
-        .map_err(|e| CliError::Failed(format!("cannot write {}: {e}", path.display())))
+    crate::error::write_atomic(path, text)
 }
 
 struct Progress {
@@ -184,8 +183,7 @@ pub fn run(args: &RunArgs) -> Result<(), CliError> {
         None => {
             let (base, btext) = pg.stage("baseline", || stage_baseline(&sys))?;
             let bpath = args.out.join("baseline.json");
-            std::fs::write(&bpath, btext)
-                .map_err(|e| CliError::Failed(format!("cannot write {}: {e}", bpath.display())))?;
+            crate::error::write_atomic(&bpath, btext)?;
             let mut best: Option<(ModelFile, Certificate)> = None;
             for k in 0..args.seeds {
                 let seed = args.seed + k;
@@ -219,8 +217,7 @@ pub fn run(args: &RunArgs) -> Result<(), CliError> {
             }
             let (model, cert) = best.expect("at least one seed");
             let mpath = args.out.join("model.json");
-            std::fs::write(&mpath, crate::train::model_to_string(&model))
-                .map_err(|e| CliError::Failed(format!("cannot write {}: {e}", mpath.display())))?;
+            crate::error::write_atomic(&mpath, crate::train::model_to_string(&model))?;
             crate::certify::write_certificate(&cert, &cert_path)?;
             cert
         }

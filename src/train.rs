@@ -895,8 +895,7 @@ pub fn run(args: &TrainArgs) -> Result<(), CliError> {
     let settings = settings_from_args(&sys, args)?;
     let baseline = baseline_for_training(&sys)?;
     let model = train_model(&sys, &baseline, &settings, args.seed, args.quiet)?;
-    std::fs::write(&args.output, model_to_string(&model))
-        .map_err(|e| CliError::Failed(format!("cannot write {}: {e}", args.output.display())))?;
+    crate::error::write_atomic(&args.output, model_to_string(&model))?;
     if !args.quiet {
         let t = &model.training;
         println!("model      {}", args.output.display());

@@ -149,6 +149,5 @@ pub fn model_hash(model: &ModelFile) -> String {
 /// Write a certificate as compact JSON (floats read back bit for bit).
 pub fn write_certificate(cert: &Certificate, path: &std::path::Path) -> Result<(), CliError> {
     let text = serde_json::to_string(cert).expect("certificate serializes");
-    std::fs::write(path, text)
-        .map_err(|e| CliError::Failed(format!("cannot write {}: {e}", path.display())))
+    crate::error::write_atomic(path, text)
 }

@@ -46,8 +46,7 @@ pub fn run(args: &BaselineArgs) -> Result<(), CliError> {
     if let Some(path) = &args.output {
         let f = res.file(&sys.spec.name);
         let text = serde_json::to_string(&f).map_err(|e| CliError::Failed(e.to_string()))?;
-        std::fs::write(path, text)
-            .map_err(|e| CliError::Failed(format!("cannot write {}: {e}", path.display())))?;
+        crate::error::write_atomic(path, text)?;
     }
     if args.json {
         let v = serde_json::json!({"baseline": res.spec, "report": rep});
