@@ -142,6 +142,42 @@ pub mod round {
             down(s).max(0.0)
         }
     }
+    /// Whether `fl(a·b) = p` is provably the exact product (Dekker's TwoProduct by a fused
+    /// multiply-add; trusted only away from underflow, where the error term is representable),
+    /// and on which side the exact value lies: `Some(e)` with `a·b = p + e` exactly.
+    #[inline]
+    fn two_prod_err(a: f64, b: f64, p: f64) -> Option<f64> {
+        if !p.is_finite() {
+            return None;
+        }
+        if p == 0.0 {
+            return (a == 0.0 || b == 0.0).then_some(0.0);
+        }
+        // 2^-969: below it the error term of the product may underflow.
+        if p.abs() < f64::MIN_POSITIVE * 9007199254740992.0 {
+            return None;
+        }
+        Some(a.mul_add(b, -p))
+    }
+    /// `mul_up` that skips the widening when TwoProduct shows the product exact or rounded up
+    /// already (as tight as possible; used on point operands, where exactness matters).
+    #[inline]
+    pub fn mul_up_tight(a: f64, b: f64) -> f64 {
+        let p = a * b;
+        match two_prod_err(a, b, p) {
+            Some(e) if e <= 0.0 => p,
+            _ => mul_up(a, b),
+        }
+    }
+    /// `mul_down` with the TwoProduct test (see `mul_up_tight`).
+    #[inline]
+    pub fn mul_down_tight(a: f64, b: f64) -> f64 {
+        let p = a * b;
+        match two_prod_err(a, b, p) {
+            Some(e) if e >= 0.0 => p,
+            _ => mul_down(a, b),
+        }
+    }
     /// Upper bound on `Σ a_i b_i`.
     pub fn dot_up(a: &[f64], b: &[f64]) -> f64 {
         a.iter()
@@ -276,6 +312,9 @@ impl Interval {
     pub fn sqr(self) -> Interval {
         let a = self.mig();
         let b = self.mag();
+        if self.is_point() {
+            return Interval::new(round::mul_down_tight(a, a), round::mul_up_tight(b, b));
+        }
         Interval::new(round::mul_down(a, a), round::mul_up(b, b))
     }
 
@@ -292,6 +331,22 @@ impl Interval {
         }
         if k == 2 {
             return self.sqr();
+        }
+        if self.is_point() && self.lo.is_finite() {
+            // A point stays a point while every product is exact (e.g. 0.25³).
+            let x = self.lo;
+            let (a, neg) = (x.abs(), x < 0.0 && k % 2 == 1);
+            let (mut lo, mut hi) = (1.0f64, 1.0f64);
+            for _ in 0..k {
+                lo = round::mul_down_tight(lo, a);
+                hi = round::mul_up_tight(hi, a);
+            }
+            let lo = lo.max(0.0);
+            return if neg {
+                Interval::new(-hi, -lo)
+            } else {
+                Interval::new(lo, hi)
+            };
         }
         if k % 2 == 0 {
             let lo = pow_down(self.mig(), k as u32);
@@ -508,6 +563,11 @@ impl Interval {
         if c == 0.0 {
             // 0 · x = 0 for every real x in the interval (ends may be infinite).
             return Interval::ZERO;
+        }
+        if self.is_point() {
+            // Point times point: exact products stay points (TwoProduct).
+            let x = self.lo;
+            return Interval::new(round::mul_down_tight(c, x), round::mul_up_tight(c, x));
         }
         if c > 0.0 {
             Interval::new(round::mul_down(c, self.lo), round::mul_up(c, self.hi))

@@ -156,6 +156,8 @@ pub fn imat_transpose(a: &IMat) -> IMat {
 pub fn scale(a: f64, x: Interval) -> Interval {
     if a == 0.0 {
         Interval::ZERO
+    } else if x.is_point() {
+        Interval::new(round::mul_down_tight(a, x.lo), round::mul_up_tight(a, x.lo))
     } else if a > 0.0 {
         Interval::new(round::mul_down(a, x.lo), round::mul_up(a, x.hi))
     } else {

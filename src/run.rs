@@ -21,7 +21,7 @@ pub struct RunArgs {
     /// System description (JSON).
     pub file: PathBuf,
     /// Output directory.
-    #[arg(long, default_value = "out")]
+    #[arg(short = 'o', long, default_value = "out")]
     pub out: PathBuf,
     /// Seed of every random choice (data, training, sampling, simulation).
     #[arg(long, default_value_t = 0)]

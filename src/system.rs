@@ -151,14 +151,22 @@ fn affine_once(e: &Expr, v: usize) -> bool {
 impl System {
     /// Read and validate a system file.
     pub fn load(path: &Path) -> Result<System, InputError> {
-        let spec: SystemSpec = crate::error::read_json(path)?;
+        let mut spec: SystemSpec = crate::error::read_json(path)?;
+        if spec.name.is_empty() {
+            // `name` is optional: the file's stem.
+            spec.name = path
+                .file_stem()
+                .map(|s| s.to_string_lossy().into_owned())
+                .unwrap_or_else(|| "system".into());
+        }
         System::from_spec(spec, &path.display().to_string())
     }
 
-    /// Validate a parsed description; `file` is used in messages. The pipeline's stages
-    /// (baseline, train, certify) need at least one input.
+    /// Validate a parsed description; `file` is used in messages. A system without inputs
+    /// (`x+ = f(x)`, SCHEMA.md "Systems without inputs") is accepted: every stage handles
+    /// `m = 0` (a domain of attraction).
     pub fn from_spec(spec: SystemSpec, file: &str) -> Result<System, InputError> {
-        Self::build(spec, file, false)
+        Self::build(spec, file, true)
     }
 
     /// Like `from_spec`, but a system without inputs (`x+ = f(x)`, SCHEMA.md "Systems without
@@ -285,19 +293,33 @@ impl System {
         };
         let mut fx = vec![0.0; n];
         sys.step(&sys.x_eq.clone(), &sys.u_eq.clone(), &mut fx);
-        let res = fx
+        let (worst, res) = fx
             .iter()
             .zip(&sys.x_eq)
             .map(|(a, b)| (a - b).abs())
-            .fold(0.0, f64::max);
+            .enumerate()
+            .fold(
+                (0, 0.0f64),
+                |(wi, w), (i, r)| {
+                    if !(r <= w) {
+                        (i, r)
+                    } else {
+                        (wi, w)
+                    }
+                },
+            );
         let scale = 1.0 + sys.x_eq.iter().map(|x| x.abs()).fold(0.0, f64::max);
         if !res.is_finite() || res > EQUILIBRIUM_TOL * scale {
             return Err(InputError::new(
                 file,
-                "equilibrium",
+                format!("equilibrium.x[{worst}]"),
                 format!(
-                    "f(x*, u*) differs from x* by {res:.3e} (tolerance {:.1e}·(1+|x*|))",
-                    EQUILIBRIUM_TOL
+                    "(x*, u*) is not an equilibrium: f(x*, u*) differs from x* in state \
+                     component {worst} ('{}') by {res:.3e}, beyond the rounding tolerance \
+                     {:.1e}·(1+|x*|∞) = {:.1e}",
+                    sys.spec.states[worst],
+                    EQUILIBRIUM_TOL,
+                    EQUILIBRIUM_TOL * scale
                 ),
             ));
         }

@@ -585,7 +585,7 @@ impl<'a> ExtensionProblem<'a> {
         let mut gained = false;
         for (i, b, depth, outside, tried) in todo {
             let sub = self.join(grid, &b, depth, max, k, outside, tried);
-                // A failed search still records its layer (the next one prunes against it).
+            // A failed search still records its layer (the next one prunes against it).
             gained |= sub.gained();
             graft(&mut nodes, i, sub);
         }

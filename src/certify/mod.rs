@@ -8,6 +8,7 @@
 
 pub mod certificate;
 pub mod extension;
+pub mod fixed_point;
 pub mod levels;
 pub mod lp;
 pub mod net;
@@ -23,8 +24,7 @@ use crate::error::{CliError, InputError};
 use crate::interval::{round, volume_down, Interval};
 use crate::quadratic::Quadratic;
 use crate::schema::{
-    Certificate, Conditions, FixedPoint, LeafKind, ModelFile, Partition, Summary, Theorem,
-    CERT_SCHEMA_VERSION,
+    Certificate, Conditions, LeafKind, ModelFile, Partition, Summary, Theorem, CERT_SCHEMA_VERSION,
 };
 use crate::settings::BaselineSettings;
 use crate::system::System;
@@ -196,6 +196,11 @@ impl<'a> Problem<'a> {
         };
         self.timings
             .push(("c1+c2".to_string(), t.elapsed().as_secs_f64()));
+        // ν is centred on the proved centre box B̂ from here on (C3, C4, C5, the volumes).
+        self.nu = Quadratic::new(&spec.p, ell.centre.centre.clone());
+        if !self.quiet {
+            eprintln!("fixed point  {}", ell.centre.describe());
+        }
         if !(ell.c1 > 0.0 && ell.c2 >= ell.c1) {
             return Err(CliError::Failed(format!(
                 "the baseline proved no ellipsoid (c1 = {}, c2 = {}): nothing to build on",
@@ -556,7 +561,7 @@ impl<'a> Problem<'a> {
                 omega2,
                 delta_omega: self.settings.delta_omega,
                 centre: self.nu.centre.iter().map(|c| [c.lo, c.hi]).collect(),
-                fixed_point: FixedPoint::Exact,
+                fixed_point: ell.centre.fixed_point.clone(),
                 extension_layers: c5.as_ref().map_or(0, |r| r.layers),
             },
             conditions: Conditions {

@@ -97,7 +97,13 @@ fn dot(a: &[f64], b: &[f64]) -> f64 {
 }
 
 /// Midpoint–radius form of a box: `b ⊆ c ± r` (radius rounded up), `|c|`, `|c| + r`.
-fn mid_rad(b: &[Interval], c: &mut Vec<f64>, r: &mut Vec<f64>, ca: &mut Vec<f64>, am: &mut Vec<f64>) {
+fn mid_rad(
+    b: &[Interval],
+    c: &mut Vec<f64>,
+    r: &mut Vec<f64>,
+    ca: &mut Vec<f64>,
+    am: &mut Vec<f64>,
+) {
     c.clear();
     r.clear();
     ca.clear();

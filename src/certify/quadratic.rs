@@ -46,6 +46,21 @@ impl<'a> Quad<'a> {
         }
     }
 
+    /// `ν` centred anywhere in the box `centre` (a Krawczyk box of the equilibrium), feedback
+    /// `u* + K(x − x*)` with the nominal `x*`, `u*`.
+    pub fn with_centre(
+        sys: &'a System,
+        p: &[Vec<f64>],
+        k: &[Vec<f64>],
+        centre: Vec<crate::interval::Interval>,
+    ) -> Quad<'a> {
+        Quad {
+            sys,
+            nu: Quadratic::new(p, centre),
+            fb: LinearFeedback::new(k, &sys.x_eq, &sys.u_eq),
+        }
+    }
+
     pub fn n(&self) -> usize {
         self.sys.n
     }
@@ -868,6 +883,8 @@ pub struct EllipsoidProof {
     pub delta_nu: f64,
     pub c1_proof: crate::schema::C1Proof,
     pub c2_proof: crate::schema::Partition,
+    /// The centre box `B̂` of `ν` and its fixed-point proof.
+    pub centre: super::fixed_point::Centre,
     pub facts: EllipsoidFacts,
 }
 
@@ -928,18 +945,10 @@ pub fn prove_ellipsoids(
     if !k.iter().flatten().all(|v| v.is_finite()) {
         return Err("K has non-finite entries".into());
     }
-    // f(x*, u*) = x* exactly in interval arithmetic (the local argument relies on it).
-    let xi: Vec<Interval> = sys.x_eq.iter().map(|&v| Interval::point(v)).collect();
-    let ui: Vec<Interval> = sys.u_eq.iter().map(|&v| Interval::point(v)).collect();
-    let mut fe = vec![Interval::ZERO; n];
-    sys.step_interval(&xi, &ui, &mut fe);
-    if fe.iter().zip(&xi).any(|(a, b)| a != b) {
-        return Err(
-            "f(x*, u*) = x* does not hold exactly in interval arithmetic, so C1 cannot be proved"
-                .into(),
-        );
-    }
-    let q = Quad::new(sys, p, k);
+    // The equilibrium: f(x*, u*) = x* exactly in interval arithmetic, or a Krawczyk box B̂
+    // holding the unique fixed point x̂ of the closed loop (the local argument is centred on it).
+    let centre = super::fixed_point::prove_centre(sys, k)?;
+    let q = Quad::with_centre(sys, p, k, centre.centre.clone());
     let kappa = settings.kappa;
     let c_dom = c_domain_cap(&q);
     let c_in = c_input_cap(&q);
@@ -1062,6 +1071,7 @@ pub fn prove_ellipsoids(
             partition: c1_partition,
         },
         c2_proof: c2_partition,
+        centre,
         facts: EllipsoidFacts {
             local_radius: r,
             local_level: c_l,

@@ -42,6 +42,15 @@ pub fn print_outcome(out: &CertifyOutcome, path: &std::path::Path) {
         "levels       c1 = {:.6}  c2 = {:.6}  ω1 = {:.6}  ω2 = {:.6}  (κ = {}, δν = {:.1e}, δω = {:.1e})",
         th.c1, th.c2, th.omega1, th.omega2, th.kappa, th.delta_nu, th.delta_omega
     );
+    let centre: Vec<crate::interval::Interval> = th
+        .centre
+        .iter()
+        .map(|[lo, hi]| crate::interval::Interval::new(*lo, *hi))
+        .collect();
+    println!(
+        "fixed point  {}",
+        crate::certify::fixed_point::describe(&centre, &th.fixed_point)
+    );
     for (name, c) in &s.conditions {
         println!(
             "{:<4} {:<8} proved {:>7}  excluded {:>7}  unknown {:>5}  refuted {:>5}  level {:.6} (target {:.6})",
