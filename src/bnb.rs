@@ -379,7 +379,9 @@ pub fn to_partition_with<W>(
                 };
                 match verdict {
                     Verdict::Proved { witness: w, method } => {
-                        l.u = w.as_ref().map(&witness);
+                        // An empty witness (a system without inputs) is written as no `u`,
+                        // as SCHEMA.md requires.
+                        l.u = w.as_ref().map(&witness).filter(|u| !u.is_empty());
                         l.m = Some(*method);
                     }
                     Verdict::Unknown(why) => l.why = Some(why.clone()),

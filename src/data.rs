@@ -310,7 +310,8 @@ impl<'a> Simulator<'a> {
         // times); the corner comes from the low bits of the same 32-bit draw.
         let p_switch = 1.0 / self.settings.mean_dwell.max(1.0);
         let thresh = (p_switch * 4294967296.0).min(4294967295.0) as u32;
-        let mut remaining = self.settings.n_traj;
+        // Without inputs every trajectory from x0 is the same one: simulate it once.
+        let mut remaining = if m == 0 { 1 } else { self.settings.n_traj };
         while remaining > 0 {
             let len = remaining.min(CHUNK);
             remaining -= len;
