@@ -197,6 +197,20 @@ fn check_designable(sys: &System) -> Result<(), CliError> {
         )));
     }
     let (a, b) = sys.linearization();
+    if sys.m == 0 {
+        // No inputs: nothing to design; the Lyapunov inequality needs A Schur stable.
+        let eig = crate::system::eigenvalues(&a);
+        let rho = eig.iter().map(|c| c.norm()).fold(0.0, f64::max);
+        if !(rho < 1.0) {
+            return Err(CliError::Failed(format!(
+                "{}: the system has no inputs and its linearization at the equilibrium is not \
+                 Schur stable (spectral radius {rho:.6}), so x* has no domain of attraction to \
+                 certify",
+                sys.file
+            )));
+        }
+        return Ok(());
+    }
     if !crate::system::stabilizable(&a, &b) {
         return Err(CliError::Failed(format!(
             "{}: the linearization (A, B) at the equilibrium is not stabilizable",

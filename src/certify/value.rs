@@ -181,8 +181,9 @@ impl Condition for C4<'_> {
                 };
             }
         }
-        // Hard box: ask the LP for a candidate around the best sampled input.
-        if depth >= self.lp_depth {
+        // Hard box: ask the LP for a candidate around the best sampled input (not without
+        // inputs: the one trajectory has nothing to choose).
+        if depth >= self.lp_depth && self.sys.m > 0 {
             let u0 = scored
                 .first()
                 .map(|&(_, k)| self.candidates[k].clone())

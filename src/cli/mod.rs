@@ -147,6 +147,19 @@ fn run_system(args: &SystemArgs) -> Result<(), CliError> {
         eig.iter().map(|c| c.norm()).fold(0.0, f64::max)
     );
     let unstable = eig.iter().any(|c| c.norm() >= 1.0);
+    if sys.m == 0 {
+        println!(
+            "autonomous system (no inputs): x* is {} by its linearization; the certified set is \
+             an inner estimate of its domain of attraction",
+            if unstable {
+                "NOT asymptotically stable"
+            } else {
+                "asymptotically stable"
+            }
+        );
+        println!("F{{x}} = {{f(x)}} (a point: no inputs)");
+        return Ok(());
+    }
     println!(
         "x* is {} without control; (A, B) is {}",
         if unstable { "unstable" } else { "stable" },
