@@ -5,6 +5,9 @@
 //! each ACCEPTED by `dosverify check`; and the bad inputs of these features (exit 2, file and
 //! field named, no panic).
 
+#[path = "../check/tests/common/tamper.rs"]
+mod tamper;
+
 use dosverify::schema::{Certificate, FixedPoint, Node, Partition};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
@@ -79,6 +82,36 @@ fn leaves(p: &Partition) -> impl Iterator<Item = &dosverify::schema::Leaf> {
     })
 }
 
+/// The equilibrium variants of the checker's tamper helpers on a generated certificate: each
+/// must be REJECTED for its stated reason (by the library and, for the first, by the binary);
+/// the expected ones must all be there. Returns how many were checked.
+fn tampered_rejected(cert: &Certificate, dir: &Path, want: &[&str]) -> usize {
+    let vs = tamper::equilibrium_variants(cert);
+    let names: Vec<&str> = vs.iter().map(|v| v.name).collect();
+    for w in want {
+        assert!(names.contains(w), "variant {w} missing: {names:?}");
+    }
+    for v in &vs {
+        let r = dosverify_check::check(&v.cert);
+        let f = r.failure.clone().unwrap_or_default();
+        assert!(!r.accepted, "{} was accepted", v.name);
+        assert!(
+            f.contains(&v.reason),
+            "{}: \"{f}\" lacks \"{}\"",
+            v.name,
+            v.reason
+        );
+    }
+    let first = &vs[0];
+    let p = dir.join(format!("{}.json", first.name));
+    std::fs::write(&p, serde_json::to_string(&first.cert).unwrap()).unwrap();
+    let o = bin().arg("check").arg(&p).output().unwrap();
+    let t = text(&o);
+    assert_eq!(o.status.code(), Some(1), "{t}");
+    assert!(t.contains("REJECTED") && t.contains(&first.reason), "{t}");
+    vs.len()
+}
+
 fn centre_width(cert: &Certificate) -> f64 {
     cert.theorem
         .centre
@@ -129,6 +162,18 @@ fn shifted_inexact_equilibrium_gets_a_krawczyk_box() {
     assert!(out.contains("fixed point  Krawczyk"), "{out}");
     assert!(out.contains("width"), "{out}");
     assert!(cert.summary.certified_volume_fraction > 0.05, "{out}");
+    let n = tampered_rejected(
+        &cert,
+        &d,
+        &[
+            "krawczyk_shifted_centre",
+            "centre_too_small",
+            "centre_misses_fixed_point",
+            "krawczyk_negated_y",
+            "exact_claimed",
+        ],
+    );
+    assert_eq!(n, 5);
     std::fs::remove_dir_all(&d).ok();
 }
 
@@ -244,6 +289,12 @@ fn reversed_van_der_pol_domain_of_attraction_stage_by_stage() {
         "{}",
         cert.summary.certified_volume_fraction
     );
+    let n = tampered_rejected(
+        &cert,
+        &d,
+        &["autonomous_with_witness", "autonomous_with_input_witness"],
+    );
+    assert_eq!(n, 2);
     let o = bin()
         .arg("simulate")
         .arg(&cert_path)

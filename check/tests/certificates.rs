@@ -128,11 +128,17 @@ fn every_tampered_variant_is_rejected_for_its_reason() {
                 "krawczyk_shifted_centre",
                 "centre_too_small",
                 "exact_claimed",
+                "krawczyk_negated_y",
+                "centre_misses_fixed_point",
             ],
         ),
         (
             "autonomous",
-            &["autonomous_with_witness", "c5_image_in_none"],
+            &[
+                "autonomous_with_witness",
+                "autonomous_with_input_witness",
+                "c5_image_in_none",
+            ],
         ),
         (
             "c5",

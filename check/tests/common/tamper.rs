@@ -156,7 +156,6 @@ pub fn variants(c: &Certificate) -> Vec<Variant> {
         })
     };
     let m = c.model.system.inputs.len();
-    let krawczyk = matches!(c.theorem.fixed_point, FixedPoint::Krawczyk { .. });
 
     // A changed weight with the old hash: the hash no longer matches.
     let mut t = c.clone();
@@ -293,6 +292,27 @@ pub fn variants(c: &Certificate) -> Vec<Variant> {
             );
         }
     }
+    out.extend(equilibrium_variants(c));
+    out
+}
+
+/// The variants of the equilibrium features (cheap: a few checks each), also used by the
+/// tool's end-to-end tests on the certificates it generates: for a Krawczyk certificate, a centre
+/// box shifted off its fixed point (the box no longer contains its image), one shrunk to the
+/// point `x*` and one halved to one side of `x*` in every component (too small to hold the
+/// fixed point), a negated preconditioner `Y`, and the claim that the equilibrium is exact; for a
+/// certificate without inputs, a witness on a leaf (empty, and with one entry).
+pub fn equilibrium_variants(c: &Certificate) -> Vec<Variant> {
+    let mut out = Vec::new();
+    let mut push = |name: &'static str, cert: Certificate, reason: &str| {
+        out.push(Variant {
+            name,
+            cert,
+            reason: reason.to_string(),
+        })
+    };
+    let m = c.model.system.inputs.len();
+    let krawczyk = matches!(c.theorem.fixed_point, FixedPoint::Krawczyk { .. });
     // Krawczyk: a centre box shifted off its fixed point, one shrunk to the point x*, and the
     // claim that the equilibrium is exact.
     if krawczyk {
@@ -313,6 +333,32 @@ pub fn variants(c: &Certificate) -> Vec<Variant> {
         push("centre_too_small", t.clone(), "Krawczyk test fails");
         t.theorem.fixed_point = FixedPoint::Exact;
         push("exact_claimed", t, "not exactly x_eq");
+        // A box too small to hold the fixed point: in every component only the half of B̂ on
+        // one side of x* (x* stays in it). The half boxes that miss x̂ cannot pass the test
+        // (passing proves a fixed point inside); the first rejected one is kept.
+        let n = c.theorem.centre.len();
+        for mask in 0..(1usize << n.min(6)) {
+            let mut t = c.clone();
+            for (i, (b, x)) in t.theorem.centre.iter_mut().zip(&c.theorem.x_eq).enumerate() {
+                *b = if mask >> i & 1 == 0 {
+                    [b[0], *x]
+                } else {
+                    [*x, b[1]]
+                };
+            }
+            if failure(&t).is_some_and(|f| f.contains("Krawczyk test fails")) {
+                push("centre_misses_fixed_point", t, "Krawczyk test fails");
+                break;
+            }
+        }
+        // The preconditioner negated: I − Y·J_F is about 2I, no contraction.
+        let mut t = c.clone();
+        if let FixedPoint::Krawczyk { y } = &mut t.theorem.fixed_point {
+            for v in y.iter_mut().flatten() {
+                *v = -*v;
+            }
+        }
+        push("krawczyk_negated_y", t, "Krawczyk test fails");
     }
     // An autonomous certificate with a witness.
     if m == 0 {
@@ -331,6 +377,18 @@ pub fn variants(c: &Certificate) -> Vec<Variant> {
                 t,
                 "witness on a system without inputs",
             );
+            let mut t = c.clone();
+            leaf_mut(&mut t, cond, ni).u = Some(vec![0.0]);
+            if let Some(f) = failure(&t) {
+                if f.contains("no inputs") || f.contains("without inputs") {
+                    let why = if f.contains("witness on a system without inputs") {
+                        "witness on a system without inputs"
+                    } else {
+                        "no inputs"
+                    };
+                    push("autonomous_with_input_witness", t, why);
+                }
+            }
         }
     }
     out
