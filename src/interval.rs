@@ -700,6 +700,43 @@ mod tests {
     use super::*;
 
     #[test]
+    fn exact_point_products_stay_points_and_inexact_ones_enclose() {
+        // 0.25³ = 0.015625 and 0.1·0 = 0 are exact: points stay points.
+        assert_eq!(Interval::point(0.25).powi(3), Interval::point(0.015625));
+        assert_eq!(Interval::point(-0.5).powi(3), Interval::point(-0.125));
+        assert_eq!(Interval::point(0.25).sqr(), Interval::point(0.0625));
+        assert_eq!(
+            Interval::point(0.1) * Interval::point(0.0),
+            Interval::ZERO
+        );
+        assert_eq!(
+            Interval::point(3.0) * Interval::point(-0.5),
+            Interval::point(-1.5)
+        );
+        // Inexact products are widened to the side of the exact value (checked by FMA: the
+        // sign of a·b − end is exact).
+        let mut seed = 0x9e3779b97f4a7c15u64;
+        let mut next = || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            (seed >> 11) as f64 / (1u64 << 53) as f64 * 8.0 - 4.0
+        };
+        for _ in 0..10_000 {
+            let (a, b) = (next(), next());
+            let r = Interval::point(a) * Interval::point(b);
+            assert!(a.mul_add(b, -r.lo) >= 0.0 && a.mul_add(b, -r.hi) <= 0.0);
+            assert!(r.hi == r.lo || r.hi == r.lo.next_up() || r.hi == r.lo.next_up().next_up());
+            let p = Interval::point(a).powi(3);
+            let exact = a * a * a;
+            assert!(p.lo <= exact && exact <= p.hi);
+        }
+        // Tiny products near underflow are widened (the error term is not trusted there).
+        let t = Interval::point(1e-160) * Interval::point(1e-160);
+        assert!(t.lo < t.hi);
+    }
+
+    #[test]
     fn sqr_is_tighter_than_mul() {
         let x = Interval::new(-1.0, 2.0);
         assert_eq!(x.sqr().lo, 0.0);
