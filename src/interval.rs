@@ -705,10 +705,7 @@ mod tests {
         assert_eq!(Interval::point(0.25).powi(3), Interval::point(0.015625));
         assert_eq!(Interval::point(-0.5).powi(3), Interval::point(-0.125));
         assert_eq!(Interval::point(0.25).sqr(), Interval::point(0.0625));
-        assert_eq!(
-            Interval::point(0.1) * Interval::point(0.0),
-            Interval::ZERO
-        );
+        assert_eq!(Interval::point(0.1) * Interval::point(0.0), Interval::ZERO);
         assert_eq!(
             Interval::point(3.0) * Interval::point(-0.5),
             Interval::point(-1.5)

@@ -1094,11 +1094,11 @@ mod tests {
             } else {
                 // Well-formed, sometimes with one character changed.
                 random_expr(&mut rng, 5, &mut src);
-                if rng.next() % 3 == 0 {
+                if rng.next().is_multiple_of(3) {
                     let mut chars: Vec<char> = src.chars().collect();
                     let at = (rng.next() % chars.len() as u64) as usize;
                     let c = ['(', ')', ',', '^', '-', '*', ' ', 'x'][(rng.next() % 8) as usize];
-                    if rng.next() % 2 == 0 {
+                    if rng.next().is_multiple_of(2) {
                         chars[at] = c;
                     } else {
                         chars.insert(at, c);
