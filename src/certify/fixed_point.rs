@@ -211,3 +211,66 @@ pub fn krawczyk(
     }
     Ok(kb)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn sys(x: &str, u: &str) -> System {
+        let text = format!(
+            r#"{{"states": ["x1", "x2"], "inputs": ["u"], "params": {{"dt": 0.1}},
+                "dynamics": ["x1 + dt*x2", "x2 + dt*(x1 + x1^3 + x2 + u)"],
+                "input_box": [[-0.5, 0.5]], "domain": [[-1, 1], [-1, 1]],
+                "equilibrium": {{"x": {x}, "u": {u}}}}}"#
+        );
+        System::from_spec(serde_json::from_str(&text).unwrap(), "t.json").unwrap()
+    }
+
+    const K: [[f64; 2]; 1] = [[-3.0, -2.5]];
+
+    fn k() -> Vec<Vec<f64>> {
+        K.iter().map(|r| r.to_vec()).collect()
+    }
+
+    #[test]
+    fn binary_fractions_are_exact() {
+        let c = prove_centre(&sys("[0.25, 0]", "[-0.265625]"), &k()).unwrap();
+        assert_eq!(c.fixed_point, FixedPoint::Exact);
+        assert_eq!(c.centre, vec![Interval::point(0.25), Interval::ZERO]);
+        assert_eq!(c.width(), 0.0);
+    }
+
+    #[test]
+    fn decimal_equilibria_get_a_tiny_krawczyk_box() {
+        let s = sys("[0.2, 0]", "[-0.208]");
+        let c = prove_centre(&s, &k()).unwrap();
+        let FixedPoint::Krawczyk { y } = &c.fixed_point else {
+            panic!("{c:?}")
+        };
+        assert!(c.width() > 0.0 && c.width() < 1e-12, "{}", c.width());
+        assert!(c.centre.iter().zip(&s.x_eq).all(|(b, x)| b.contains(*x)));
+        // K(B̂) is well inside B̂, and a negated preconditioner does not contract.
+        assert!(c.image.iter().zip(&c.centre).all(|(k, b)| k.subset_of(b)));
+        let fb = LinearFeedback::new(&k(), &s.x_eq, &s.u_eq);
+        let neg: Vec<Vec<f64>> = y.iter().map(|r| r.iter().map(|v| -v).collect()).collect();
+        assert!(krawczyk(&s, &fb, &c.centre, &neg).is_err());
+        assert!(c.describe().contains("Krawczyk") && c.describe().contains("width"));
+    }
+
+    #[test]
+    fn eigenvalue_one_is_a_clear_error() {
+        // g(x) = x + 1e-30·sin(x): not exact at 0.5, and J_g − I = 0 in f64.
+        let text = r#"{"states": ["x1"], "dynamics": ["x1 + 1e-30*sin(x1)"],
+                       "domain": [[-1, 1]], "equilibrium": {"x": [0.5], "u": []}}"#;
+        let s = System::from_spec(serde_json::from_str(text).unwrap(), "t.json").unwrap();
+        let e = prove_centre(&s, &[]).unwrap_err();
+        assert!(e.contains("eigenvalue 1"), "{e}");
+        // At 0 it is exact (sin(0) = 0 exactly).
+        let mut s0 = s.clone();
+        s0.x_eq = vec![0.0];
+        assert_eq!(
+            prove_centre(&s0, &[]).unwrap().fixed_point,
+            FixedPoint::Exact
+        );
+    }
+}
