@@ -55,6 +55,7 @@ pub fn run(args: &BaselineArgs) -> Result<(), CliError> {
     println!("design     {}  ({})", rep.design, rep.design_status);
     println!("K = {}", fmt_rows(&res.spec.k));
     println!("P = {}", fmt_rows(&res.spec.p));
+    println!("fixed pt   {}", res.proof.centre.describe());
     println!(
         "local box  x* ± {:?}  (level {:.6})",
         rep.local_radius, rep.local_level
