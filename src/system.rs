@@ -1,6 +1,7 @@
 //! The system `x+ = f(x, u)` a user describes in JSON: loading, validation and compiled
-//! evaluation. Guarantees: a `System` that loads has finite, non-empty boxes `U` and `X`, an
-//! equilibrium inside them whose residual `|f(x*, u*) − x*|` is within the stated tolerance, and
+//! evaluation. Guarantees: a `System` that loads has finite, non-empty boxes `U` and `X` (`U`
+//! has no intervals exactly when there are no inputs: an autonomous system), an equilibrium
+//! inside them whose residual `|f(x*, u*) − x*|` is within the stated tolerance, and
 //! dynamics that parse and have a finite Jacobian at the equilibrium; every error names the file
 //! and the field.
 
