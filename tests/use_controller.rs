@@ -417,6 +417,7 @@ fn systems_without_inputs_use_empty_inputs_in_every_mode() {
         e.field.starts_with("conditions.c4.nodes[") && e.field.ends_with("].u"),
         "{e}"
     );
-    // The pipeline's own reader still requires an input.
-    assert!(dosverify::system::System::from_spec(cert.model.system.clone(), "s").is_err());
+    // The pipeline's own reader accepts it too (every stage handles m = 0).
+    let sys = dosverify::system::System::from_spec(cert.model.system.clone(), "s").unwrap();
+    assert_eq!(sys.m, 0);
 }
