@@ -19,7 +19,9 @@ pub struct Attempt {
 /// Search a large level in `[lo, hi]` for which `run(level)` is complete: first `hi`, then
 /// descending `hi·(1 − step·2^k)` for `k = 0, 1, ...` while above `lo`, then `lo`. Failing
 /// attempts are cheap (`stop_on_failure`), so the first success is taken: the result is within
-/// a factor `1 − step·2^k` of the largest provable level below `hi` for the `k` reached.
+/// a factor `1 − step·2^k` of the largest provable level below `hi` for the `k` reached. An
+/// attempt cut by its time or memory budget (not by a failure) ends the descent: the levels just
+/// below cost about as much, so the search goes straight to `lo`.
 pub fn level_search<W>(
     lo: f64,
     hi: f64,
@@ -27,10 +29,17 @@ pub fn level_search<W>(
     mut run: impl FnMut(f64) -> Option<Outcome<W>>,
     attempts: &mut Vec<Attempt>,
 ) -> Option<(f64, Outcome<W>)> {
-    let mut try_level = |c: f64, attempts: &mut Vec<Attempt>| {
+    let mut cut = false;
+    let mut try_level = |c: f64, attempts: &mut Vec<Attempt>, cut: &mut bool| {
         let t = std::time::Instant::now();
         let out = run(c);
         let ok = out.as_ref().is_some_and(|o| o.complete());
+        *cut |= out.as_ref().is_some_and(|o| {
+            matches!(
+                o.stop,
+                crate::bnb::StopReason::MemoryBudget | crate::bnb::StopReason::TimeLimit
+            )
+        });
         attempts.push(Attempt {
             level: c,
             proved: ok,
@@ -44,22 +53,22 @@ pub fn level_search<W>(
         }
     };
     if hi > lo {
-        if let Some(o) = try_level(hi, attempts) {
+        if let Some(o) = try_level(hi, attempts, &mut cut) {
             return Some((hi, o));
         }
         let mut f = step;
-        while f < 1.0 {
+        while f < 1.0 && !cut {
             let c = hi * (1.0 - f);
             if c <= lo {
                 break;
             }
-            if let Some(o) = try_level(c, attempts) {
+            if let Some(o) = try_level(c, attempts, &mut cut) {
                 return Some((c, o));
             }
             f *= 2.0;
         }
     }
-    try_level(lo, attempts).map(|o| (lo, o))
+    try_level(lo, attempts, &mut cut).map(|o| (lo, o))
 }
 
 /// The result of one pass of a shrink search.

@@ -473,6 +473,11 @@ impl Condition for C2Cond<'_> {
     type Witness = Vec<f64>;
     fn assess(&self, b: &[Interval], _depth: usize) -> Verdict<Vec<f64>> {
         let q = self.q;
+        // c2 = c1: C2 is vacuous (the level set ν = c1 lies in E_c1, proved by C1), the fallback
+        // of the level search when larger levels outgrow their budget.
+        if self.c2 == self.c1 {
+            return Verdict::Excluded;
+        }
         let nu = q.nu_i(b);
         if nu.lo > self.c2 * (1.0 + slack::NU) || nu.hi < self.c1 * (1.0 - slack::NU) {
             return Verdict::Excluded;

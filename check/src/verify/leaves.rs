@@ -101,9 +101,11 @@ pub(crate) fn excluded(
         }
         Cond::C2 => {
             let nu = ctx.nu(b);
-            if !(nu.lo > ctx.c2 || nu.hi < ctx.c1) {
+            // c2 = c1: the annulus is the level set ν = c1 ⊆ E_c1, where C1 already proves the
+            // contraction, so C2 claims nothing and every leaf may be excluded.
+            if !(nu.lo > ctx.c2 || nu.hi < ctx.c1 || ctx.c1 == ctx.c2) {
                 return Err(format!(
-                    "{t} leaf needs ν_lo(B) > c2 or ν_hi(B) < c1, but ν(B) ⊆ [{:e}, {:e}], c1 = {:e}, c2 = {:e}",
+                    "{t} leaf needs ν_lo(B) > c2 or ν_hi(B) < c1 (or c2 = c1), but ν(B) ⊆ [{:e}, {:e}], c1 = {:e}, c2 = {:e}",
                     nu.lo, nu.hi, ctx.c1, ctx.c2
                 ));
             }
