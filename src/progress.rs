@@ -73,9 +73,21 @@ pub fn solve<C: crate::bnb::Condition>(
     msg: &str,
 ) -> crate::bnb::Outcome<C::Witness> {
     let pb = spinner(quiet, msg);
+    // Without a terminal (logs, CI) the spinner is invisible: a line per search instead.
+    let log = !quiet && !self::quiet() && !std::io::IsTerminal::is_terminal(&std::io::stderr());
+    if log {
+        line(&format!("  {msg} ..."));
+    }
     let out = crate::bnb::solve(cond, region, budget, pb.as_ref());
     if let Some(pb) = pb {
         pb.finish_and_clear();
+    }
+    if log {
+        line(&format!(
+            "  {msg}: {} leaves in {:.1} s",
+            out.stats.leaves(),
+            out.stats.elapsed.as_secs_f64()
+        ));
     }
     let cut = match out.stop {
         crate::bnb::StopReason::TimeLimit => Some("time limit"),

@@ -709,10 +709,15 @@ impl<'a> ExtensionProblem<'a> {
             }
             per_layer.push(joined);
             if let Some(p) = progress {
-                p.set_message(format!(
+                let msg = format!(
                     "C5 layer {k}: {} frontier cells, {joined} boxes joined",
                     frontier.len()
-                ));
+                );
+                // Without a terminal the spinner is invisible: every tenth layer as a line.
+                if k % 10 == 1 && !std::io::IsTerminal::is_terminal(&std::io::stderr()) {
+                    crate::progress::line(&format!("  {msg}, {:.1} s", t0.elapsed().as_secs_f64()));
+                }
+                p.set_message(msg);
                 p.set_position(k as u64);
             }
             if k as usize == self.max_layers {

@@ -221,7 +221,7 @@ impl<'a> Problem<'a> {
                     &self.region,
                     &budget,
                     self.quiet,
-                    &format!("C3 pass {} (ω ≤ ω1 ⇒ ν ≤ c2)", k + 1),
+                    &format!("C3 pass {} at ω1 = {omega1:.6} (ω ≤ ω1 ⇒ ν ≤ c2)", k + 1),
                 );
                 let forced = record_failures(&self.net, &out, "C3", &mut unproved);
                 Pass { out, forced }
@@ -309,7 +309,11 @@ impl<'a> Problem<'a> {
                     &self.region,
                     &budget,
                     self.quiet,
-                    &format!("C4 pass {} (ω decreases on ω1 ≤ ω ≤ ω2)", k + 1),
+                    &format!(
+                        "C4 pass {} at ω1 = {:.6}, ω2 = {omega2:.6} (ω decreases on the band)",
+                        k + 1,
+                        omega1.get()
+                    ),
                 );
                 let forced = record_failures(&self.net, &out, "C4", &mut unproved);
                 Pass { out, forced }
