@@ -316,3 +316,27 @@ fn a_model_without_any_provable_band_falls_back_to_the_ellipsoid() {
     assert!(s.certified_volume_fraction >= s.omega_volume_fraction);
     assert!(cert.unproved.iter().any(|u| u.condition == "C4"));
 }
+
+/// A tiny memory budget cuts the extension short: the certificate is partial (fewer layers, less
+/// volume), says why it stopped, and is still ACCEPTED.
+#[test]
+fn memory_budget_gives_a_partial_accepted_certificate() {
+    let m = model();
+    let (mut cs, bs) = settings();
+    let full = certify::certify(&m, &cs, &bs, true).expect("certify");
+    cs.memory_budget_mb = Some(16);
+    // 16 MiB hold fewer extension nodes than the full run needs (checked, so the cut is real).
+    let cap = dosverify::settings::leaf_budget(Some(16), 2);
+    let c5 = full.cert.conditions.c5.as_ref().expect("C5 ran");
+    let full_nodes = c5.nodes.len() as u64;
+    assert!(full_nodes > cap, "the budget ({cap}) does not cut ({full_nodes} nodes)");
+    let cut = certify::certify(&m, &cs, &bs, true).expect("certify within the budget");
+    let rep = dosverify_check::verify::check(&cut.cert);
+    assert!(rep.accepted, "checker rejected: {:?}", rep.failure);
+    let (fs, cs_) = (&full.cert.summary, &cut.cert.summary);
+    let ext = cs_.extension.as_ref().expect("extension summary");
+    assert_eq!(ext.stop, "memory budget");
+    assert!(ext.layers < fs.extension.as_ref().unwrap().layers);
+    assert!(cs_.certified_volume_fraction < fs.certified_volume_fraction);
+    assert!(cs_.certified_volume_fraction >= cs_.omega_volume_fraction);
+}
