@@ -329,7 +329,10 @@ fn memory_budget_gives_a_partial_accepted_certificate() {
     let cap = dosverify::settings::leaf_budget(Some(16), 2);
     let c5 = full.cert.conditions.c5.as_ref().expect("C5 ran");
     let full_nodes = c5.nodes.len() as u64;
-    assert!(full_nodes > cap, "the budget ({cap}) does not cut ({full_nodes} nodes)");
+    assert!(
+        full_nodes > cap,
+        "the budget ({cap}) does not cut ({full_nodes} nodes)"
+    );
     let cut = certify::certify(&m, &cs, &bs, true).expect("certify within the budget");
     let rep = dosverify_check::verify::check(&cut.cert);
     assert!(rep.accepted, "checker rejected: {:?}", rep.failure);

@@ -397,6 +397,16 @@ pub fn equilibrium_variants(c: &Certificate) -> Vec<Variant> {
 /// Write every variant of the (accepted) certificate at `cert_path` to `dir` as `NAME.json`
 /// with its expected reason in `NAME.reason`; each written file is re-checked.
 pub fn write_bad_set(cert_path: &Path, dir: &Path) -> Result<Vec<String>, String> {
+    write_bad_set_of(cert_path, dir, variants)
+}
+
+/// As `write_bad_set`, with the variants chosen by `which` (e.g. `equilibrium_variants` for a
+/// Krawczyk or autonomous certificate, whose generic variants would only repeat the 2-D set).
+pub fn write_bad_set_of(
+    cert_path: &Path,
+    dir: &Path,
+    which: fn(&Certificate) -> Vec<Variant>,
+) -> Result<Vec<String>, String> {
     let rep = check_file(cert_path)?;
     if !rep.accepted {
         return Err(format!(
@@ -413,7 +423,7 @@ pub fn write_bad_set(cert_path: &Path, dir: &Path) -> Result<Vec<String>, String
         .map(|s| s.to_string_lossy().to_string())
         .unwrap_or_else(|| "cert".into());
     let mut names = Vec::new();
-    for v in variants(&cert) {
+    for v in which(&cert) {
         let base = format!("{stem}.{}", v.name);
         let jp = dir.join(format!("{base}.json"));
         let json = serde_json::to_string(&v.cert).map_err(|e| e.to_string())?;
