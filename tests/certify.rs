@@ -223,6 +223,20 @@ fn bad_settings_are_named() {
             },
             "certification.volume_depth",
         ),
+        (
+            CertifySettings {
+                memory_budget_mb: Some(1),
+                ..CertifySettings::default()
+            },
+            "certification.memory_budget_mb",
+        ),
+        (
+            CertifySettings {
+                extension_refine: Some(40),
+                ..CertifySettings::default()
+            },
+            "certification.extension_refine",
+        ),
     ] {
         let e = cs.validate("m.json").unwrap_err().to_string();
         assert!(e.contains(field), "{e}");
@@ -231,6 +245,12 @@ fn bad_settings_are_named() {
     m.system.certification = Some(serde_json::json!({"delta_omegaa": 1e-4}));
     let e = dosverify::settings::from_model(&m, "m.json").unwrap_err();
     assert!(e.to_string().contains("delta_omegaa"), "{e}");
+    let bs = BaselineSettings {
+        memory_budget_mb: Some(2),
+        ..BaselineSettings::default()
+    };
+    let e = bs.validate("s.json").unwrap_err().to_string();
+    assert!(e.contains("baseline.memory_budget_mb"), "{e}");
 }
 
 #[test]
