@@ -261,12 +261,22 @@ pub fn run(args: &RunArgs) -> Result<(), CliError> {
     // Summary.
     let sm = &cert.summary;
     println!("dosverify run: {} ({})", sys.spec.name, sys.file);
-    println!(
-        "  certified D       {:.2} % of X (sound lower bound; ω2 = {}, c2 = {})",
-        100.0 * sm.certified_volume_fraction,
-        report::num(sm.omega2),
-        report::num(sm.c2)
-    );
+    match &sm.extension {
+        Some(e) => println!(
+            "  certified D⁺      {:.2} % of X (sound lower bound; D alone {:.2} %, ω2 = {}, c2 = {}; {} C5 layers)",
+            100.0 * sm.certified_volume_fraction,
+            100.0 * sm.omega_volume_fraction,
+            report::num(sm.omega2),
+            report::num(sm.c2),
+            e.layers
+        ),
+        None => println!(
+            "  certified D       {:.2} % of X (sound lower bound; ω2 = {}, c2 = {})",
+            100.0 * sm.certified_volume_fraction,
+            report::num(sm.omega2),
+            report::num(sm.c2)
+        ),
+    }
     println!(
         "  ellipsoid E_c2    {:.2} % of X",
         100.0 * sm.ellipsoid_volume_fraction
