@@ -162,32 +162,24 @@ impl PartitionIndex {
 
     /// All leaves with their boxes, in preorder.
     pub fn leaves(&self) -> Vec<(Vec<[f64; 2]>, &Leaf)> {
-        let mut out = Vec::new();
-        let mut stack = vec![(0usize, self.region.clone())];
-        while let Some((pos, bx)) = stack.pop() {
-            match &self.nodes[pos] {
-                Node::Leaf(l) => out.push((bx, l)),
-                Node::Split(d) => {
-                    let d = *d;
-                    let [lo, hi] = bx[d];
-                    let mid = 0.5 * (lo + hi);
-                    let mut up = bx.clone();
-                    up[d] = [mid, hi];
-                    let mut low = bx;
-                    low[d] = [lo, mid];
-                    stack.push((self.end[pos + 1], up));
-                    stack.push((pos + 1, low));
-                }
-            }
-        }
-        out
+        self.walk(|_| true)
+            .into_iter()
+            .map(|(_, l, bx)| (bx, l))
+            .collect()
     }
 
     /// Every leaf whose closed box meets the closed box `b`, with its node index and box.
     pub fn intersecting(&self, b: &[[f64; 2]]) -> Vec<(usize, &Leaf, Vec<[f64; 2]>)> {
-        let meets = |bx: &[[f64; 2]]| bx.iter().zip(b).all(|(x, y)| x[0] <= y[1] && y[0] <= x[1]);
+        if b.len() != self.region.len() {
+            return Vec::new();
+        }
+        self.walk(|bx| bx.iter().zip(b).all(|(x, y)| x[0] <= y[1] && y[0] <= x[1]))
+    }
+
+    /// The leaves, in preorder, of the subtrees whose boxes pass `keep` (the root included).
+    fn walk(&self, keep: impl Fn(&[[f64; 2]]) -> bool) -> Vec<(usize, &Leaf, Vec<[f64; 2]>)> {
         let mut out = Vec::new();
-        if b.len() != self.region.len() || !meets(&self.region) {
+        if !keep(&self.region) {
             return out;
         }
         let mut stack = vec![(0usize, self.region.clone())];
@@ -202,10 +194,10 @@ impl PartitionIndex {
                     up[d] = [mid, hi];
                     let mut low = bx;
                     low[d] = [lo, mid];
-                    if meets(&up) {
+                    if keep(&up) {
                         stack.push((self.end[pos + 1], up));
                     }
-                    if meets(&low) {
+                    if keep(&low) {
                         stack.push((pos + 1, low));
                     }
                 }
