@@ -40,6 +40,8 @@ pub struct System {
 thread_local! {
     static SCRATCH: RefCell<Vec<f64>> = const { RefCell::new(Vec::new()) };
     static ISCRATCH: RefCell<Vec<Interval>> = const { RefCell::new(Vec::new()) };
+    // The interval Jacobian runs in the extension's inner loop: its scratch is reused.
+    static GSCRATCH: RefCell<GradScratch<Interval>> = RefCell::new(GradScratch::new());
 }
 
 fn check_box(
@@ -418,8 +420,10 @@ impl System {
         let v: Vec<Interval> = x.iter().chain(u).copied().collect();
         let mut fx = vec![Interval::ZERO; self.n];
         let mut jac = vec![Interval::ZERO; self.n * nv];
-        self.tape
-            .eval_grad(&v, &mut GradScratch::new(), &mut fx, &mut jac);
+        GSCRATCH.with(|g| {
+            self.tape
+                .eval_grad(&v, &mut g.borrow_mut(), &mut fx, &mut jac)
+        });
         split_jac(&jac, self.n, self.m, fx)
     }
 

@@ -124,6 +124,53 @@ impl Sub {
     }
 }
 
+/// Per box, what its centre's images under the candidates are, as far as it does not change
+/// from layer to layer: `ω` there (NaN: the image leaves `X`) and whether the image lies in `D`
+/// by the f64 hint (`ν ≤ c2` or `ω ≤ ω2`). A failed box is searched again in later layers (most
+/// searches are), and without this every search would evaluate the network once per candidate.
+/// Only a hint for the ranking is stored (pure values, so the result does not depend on which
+/// thread stored what); bounded by a number of entries.
+struct CentreMemo {
+    shards:
+        Vec<std::sync::Mutex<std::collections::HashMap<Vec<u64>, std::sync::Arc<[(f64, bool)]>>>>,
+    per_shard: usize,
+}
+
+impl CentreMemo {
+    fn new(capacity: u64) -> CentreMemo {
+        let shards = 64;
+        CentreMemo {
+            shards: (0..shards).map(|_| Default::default()).collect(),
+            per_shard: (capacity / shards as u64).max(1) as usize,
+        }
+    }
+
+    fn get_or(
+        &self,
+        b: &[Interval],
+        compute: impl FnOnce() -> Vec<(f64, bool)>,
+    ) -> std::sync::Arc<[(f64, bool)]> {
+        let key: Vec<u64> = b
+            .iter()
+            .flat_map(|x| [x.lo.to_bits(), x.hi.to_bits()])
+            .collect();
+        let h = key.iter().fold(0xcbf2_9ce4_8422_2325u64, |a, &v| {
+            (a ^ v).wrapping_mul(0x100_0000_01b3)
+        });
+        let shard = &self.shards[(h >> 58) as usize % self.shards.len()];
+        if let Some(v) = shard.lock().ok().and_then(|m| m.get(&key).cloned()) {
+            return v;
+        }
+        let v: std::sync::Arc<[(f64, bool)]> = compute().into();
+        if let Ok(mut m) = shard.lock() {
+            if m.len() < self.per_shard {
+                m.insert(key, v.clone());
+            }
+        }
+        v
+    }
+}
+
 /// The result: the partition of `X` and its facts.
 pub struct ExtensionResult {
     pub partition: Partition,
@@ -263,27 +310,50 @@ impl Grid {
 
     /// The cells whose closed boxes meet `y`, in index order.
     fn cells_meeting(&self, y: &[Interval]) -> Vec<usize> {
-        let mut ranges = Vec::with_capacity(self.n);
+        let mut out = Vec::new();
+        self.each_cell_meeting(y, |c| {
+            out.push(c);
+            true
+        });
+        out
+    }
+
+    /// Call `visit(cell)` for the cells whose closed boxes meet `y`, in index order; stops early
+    /// when `visit` returns false (and then returns false). No allocation up to 16 dimensions.
+    fn each_cell_meeting(&self, y: &[Interval], mut visit: impl FnMut(usize) -> bool) -> bool {
+        let n = self.n;
+        let (mut rbuf, mut cbuf) = ([(0usize, 0usize); 16], [0usize; 16]);
+        let (mut rheap, mut cheap) = (Vec::new(), Vec::new());
+        let (ranges, cur): (&mut [(usize, usize)], &mut [usize]) = if n <= 16 {
+            (&mut rbuf[..n], &mut cbuf[..n])
+        } else {
+            rheap.resize(n, (0, 0));
+            cheap.resize(n, 0);
+            (&mut rheap, &mut cheap)
+        };
         for (j, v) in y.iter().enumerate() {
             match self.range(j, *v) {
-                Some(r) => ranges.push(r),
-                None => return Vec::new(),
+                Some(r) => ranges[j] = r,
+                None => return true,
             }
         }
-        let mut out = Vec::new();
-        let mut cur: Vec<usize> = ranges.iter().map(|r| r.0).collect();
+        for (c, r) in cur.iter_mut().zip(ranges.iter()) {
+            *c = r.0;
+        }
         loop {
             let mut idx = 0;
             let mut stride = 1;
-            for c in &cur {
+            for c in cur.iter() {
                 idx += c * stride;
                 stride *= self.per_dim;
             }
-            out.push(idx);
+            if !visit(idx) {
+                return false;
+            }
             let mut j = 0;
             loop {
-                if j == self.n {
-                    return out;
+                if j == n {
+                    return true;
                 }
                 if cur[j] < ranges[j].1 {
                     cur[j] += 1;
@@ -296,29 +366,49 @@ impl Grid {
     }
 
     /// Call `visit(leaf, box)` for every leaf of cell `c` whose closed box meets `y`; stops early
-    /// when `visit` returns false (and then returns false).
+    /// when `visit` returns false (and then returns false). The boxes of the pending nodes live
+    /// in one stack of frames (no allocation per node: this is the extension's inner loop).
     fn leaves_meeting(
         &self,
         c: usize,
         y: &[Interval],
         mut visit: impl FnMut(&CLeaf, &[Interval]) -> bool,
     ) -> bool {
+        let n = self.n;
         let nodes = &self.cells[c];
-        let mut stack = vec![(0usize, self.cell_box(c))];
-        while let Some((i, b)) = stack.pop() {
+        let mut frames = self.cell_box(c);
+        if !meets(&frames, y) {
+            return true;
+        }
+        let mut pending = vec![0usize];
+        let mut parent: Vec<Interval> = Vec::with_capacity(n);
+        while let Some(i) = pending.pop() {
+            let off = pending.len() * n;
             match &nodes[i] {
                 CNode::Leaf(l) => {
-                    if !visit(l, &b) {
+                    if !visit(l, &frames[off..off + n]) {
                         return false;
                     }
+                    frames.truncate(off);
                 }
                 CNode::Split { dim, lo, hi } => {
-                    let (bl, bh) = halves(&b, *dim).expect("the tree was built by valid splits");
-                    if meets(&bh, y) {
-                        stack.push((*hi, bh));
+                    let d = *dim;
+                    parent.clear();
+                    parent.extend_from_slice(&frames[off..off + n]);
+                    frames.truncate(off);
+                    let m = split_point(parent[d].lo, parent[d].hi)
+                        .expect("the tree was built by valid splits");
+                    // The parent meets y: a child does iff its side along `d` does.
+                    if m <= y[d].hi && y[d].lo <= parent[d].hi {
+                        frames.extend_from_slice(&parent);
+                        frames[off + d].lo = m;
+                        pending.push(*hi);
                     }
-                    if meets(&bl, y) {
-                        stack.push((*lo, bl));
+                    if parent[d].lo <= y[d].hi && y[d].lo <= m {
+                        let o = pending.len() * n;
+                        frames.extend_from_slice(&parent);
+                        frames[o + d].hi = m;
+                        pending.push(*lo);
                     }
                 }
             }
@@ -326,10 +416,24 @@ impl Grid {
         true
     }
 
+    /// The cell containing the point `x` (the lowest index on a shared face), if any.
+    fn cell_of(&self, x: &[f64]) -> Option<usize> {
+        let k = self.per_dim;
+        let mut idx = 0;
+        let mut stride = 1;
+        for (br, &v) in self.breaks.iter().zip(x) {
+            if !(v >= br[0] && v <= br[k]) {
+                return None;
+            }
+            idx += br[1..].partition_point(|&h| h < v).min(k - 1) * stride;
+            stride *= k;
+        }
+        Some(idx)
+    }
+
     /// The leaf containing the point `x` (the first found), if any.
     fn leaf_at(&self, x: &[f64]) -> Option<&CLeaf> {
-        let y: Vec<Interval> = x.iter().map(|&v| Interval::point(v)).collect();
-        let c = *self.cells_meeting(&y).first()?;
+        let c = self.cell_of(x)?;
         let nodes = &self.cells[c];
         let mut i = 0;
         let mut b = self.cell_box(c);
@@ -337,13 +441,13 @@ impl Grid {
             match &nodes[i] {
                 CNode::Leaf(l) => return Some(l),
                 CNode::Split { dim, lo, hi } => {
-                    let (bl, bh) = halves(&b, *dim)?;
-                    if x[*dim] <= bl[*dim].hi {
+                    let m = split_point(b[*dim].lo, b[*dim].hi)?;
+                    if x[*dim] <= m {
                         i = *lo;
-                        b = bl;
+                        b[*dim].hi = m;
                     } else {
                         i = *hi;
-                        b = bh;
+                        b[*dim].lo = m;
                     }
                 }
             }
@@ -409,34 +513,51 @@ impl<'a> ExtensionProblem<'a> {
         }
     }
 
-    /// Whether the point `y` is certified for layer `k` (a hint for ranking: f64 evaluation;
-    /// the cheap tests first, the network last).
-    fn point_served(&self, grid: &Grid, y: &[f64], k: u32) -> bool {
-        if !self.sys.in_domain(y) {
-            return false;
-        }
-        self.nu.eval(y) <= self.c2
-            || grid.leaf_at(y).is_some_and(|l| l.serves(k))
-            || self.net.eval(y) <= self.omega2
-    }
-
     /// Candidate witnesses for box `b`, best first: only those whose image of the centre is
     /// certified (an image containing an uncertified point cannot pass), by the greedy rule
     /// (least `ω` there); `None` when no candidate maps the centre or a corner into the
     /// certified set (the box is not worth splitting either).
-    fn ranked(&self, grid: &Grid, b: &[Interval], k: u32) -> Option<Vec<usize>> {
+    fn ranked(
+        &self,
+        grid: &Grid,
+        memo: &CentreMemo,
+        b: &[Interval],
+        k: u32,
+        corners: bool,
+    ) -> Option<Vec<usize>> {
         let n = self.n();
         let c: Vec<f64> = b.iter().map(|x| x.mid()).collect();
         let mut y = vec![0.0; n];
-        let mut scored: Vec<(bool, f64, usize)> = Vec::with_capacity(self.candidates.len());
-        for (i, u) in self.candidates.iter().enumerate() {
-            self.sys.step(&c, u, &mut y);
-            if self.point_served(grid, &y, k) {
-                scored.push((false, self.net.eval(&y), i));
+        let fixed = memo.get_or(b, || {
+            self.candidates
+                .iter()
+                .map(|u| {
+                    self.sys.step(&c, u, &mut y);
+                    if !self.sys.in_domain(&y) {
+                        return (f64::NAN, false);
+                    }
+                    // One network evaluation per candidate: it is the score, and a test.
+                    let w = self.net.eval(&y);
+                    (w, w <= self.omega2 || self.nu.eval(&y) <= self.c2)
+                })
+                .collect()
+        });
+        let mut scored: Vec<(f64, usize)> = Vec::with_capacity(self.candidates.len());
+        for (i, (u, &(w, in_d))) in self.candidates.iter().zip(fixed.iter()).enumerate() {
+            if w.is_nan() {
+                continue;
+            }
+            if in_d || {
+                self.sys.step(&c, u, &mut y);
+                grid.leaf_at(&y).is_some_and(|l| l.serves(k))
+            } {
+                scored.push((w, i));
             }
         }
-        let any_centre = scored.iter().any(|s| !s.0);
-        if !any_centre {
+        if scored.is_empty() {
+            if !corners {
+                return None;
+            }
             // A corner that reaches the set keeps the box worth splitting.
             let corners = 1usize << n.min(6);
             let mut x = vec![0.0; n];
@@ -455,9 +576,8 @@ impl<'a> ExtensionProblem<'a> {
                 return None;
             }
         }
-        scored.retain(|s| !s.0);
-        scored.sort_by(|a, b| a.1.total_cmp(&b.1).then(a.2.cmp(&b.2)));
-        Some(scored.into_iter().map(|s| s.2).collect())
+        scored.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+        Some(scored.into_iter().map(|s| s.1).collect())
     }
 
     /// The `reach` rule of SCHEMA.md for box `b`, witness `u`, layer `k` against `grid`.
@@ -470,8 +590,7 @@ impl<'a> ExtensionProblem<'a> {
         // The cheap verdicts first: a leaf disjoint from D that the image meets fails it; only
         // then the pieces in other uncertified leaves get the (costly) in-D bound.
         let mut pieces: Vec<Vec<Interval>> = Vec::new();
-        let cells = grid.cells_meeting(&y);
-        let cheap_ok = cells.iter().all(|&c| {
+        let cheap_ok = grid.each_cell_meeting(&y, |c| {
             grid.leaves_meeting(c, &y, |leaf, lb| {
                 if leaf.serves(k) {
                     return true;
@@ -506,6 +625,7 @@ impl<'a> ExtensionProblem<'a> {
     fn join(
         &self,
         grid: &Grid,
+        memo: &CentreMemo,
         b: &[Interval],
         depth: usize,
         max: usize,
@@ -518,9 +638,10 @@ impl<'a> ExtensionProblem<'a> {
             return none();
         }
         JOINS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-        let Some(order) = self.ranked(grid, b, k) else {
+        let Some(order) = self.ranked(grid, memo, b, k, depth < max) else {
             return none();
         };
+
         for &i in order.iter().take(self.tries) {
             let u = &self.candidates[i];
             if self.reaches(grid, b, u, k) {
@@ -540,8 +661,8 @@ impl<'a> ExtensionProblem<'a> {
             return none();
         };
         let (l, h) = halves(b, d).expect("split_dim checked");
-        let sl = self.join(grid, &l, depth + 1, max, k, outside, since);
-        let sh = self.join(grid, &h, depth + 1, max, k, outside, since);
+        let sl = self.join(grid, memo, &l, depth + 1, max, k, outside, since);
+        let sh = self.join(grid, memo, &h, depth + 1, max, k, outside, since);
         if sl.is_none() && sh.is_none() {
             none()
         } else {
@@ -551,16 +672,17 @@ impl<'a> ExtensionProblem<'a> {
 
     /// Whether the image hull `f(b, U)` (over all inputs) meets a box that joined at layer
     /// `since` or later: otherwise a search of `b` now sees the same set as its failed search
-    /// at `since` and fails again.
+    /// at `since` and fails again. (Testing each candidate's image `f(b, u)` instead prunes
+    /// nothing more on the paper's 3-D system, measured, at several times the cost.)
     fn fresh(&self, grid: &Grid, b: &[Interval], since: u32) -> bool {
         let mut y = vec![Interval::ZERO; self.n()];
         self.sys.step_interval(b, &self.sys.input_box, &mut y);
         if !y.iter().all(|v| v.is_finite()) {
             return true;
         }
-        grid.cells_meeting(&y).into_iter().any(|c| {
-            grid.max_layer[c] >= since
-                && !grid.leaves_meeting(c, &y, |l, _| {
+        !grid.each_cell_meeting(&y, |c| {
+            grid.max_layer[c] < since
+                || grid.leaves_meeting(c, &y, |l, _| {
                     !(l.kind == LeafKind::Reach && l.layer >= since)
                 })
         })
@@ -568,7 +690,14 @@ impl<'a> ExtensionProblem<'a> {
 
     /// Every `none` leaf of cell `c` that may gain tries to join layer `k`; the new tree if
     /// anything joined.
-    fn grow_cell(&self, grid: &Grid, c: usize, max: usize, k: u32) -> Option<Vec<CNode>> {
+    fn grow_cell(
+        &self,
+        grid: &Grid,
+        memo: &CentreMemo,
+        c: usize,
+        max: usize,
+        k: u32,
+    ) -> Option<Vec<CNode>> {
         let mut nodes = grid.cells[c].clone();
         let mut stack = vec![(0usize, grid.cell_box(c), 0usize)];
         let mut todo = Vec::new();
@@ -587,7 +716,7 @@ impl<'a> ExtensionProblem<'a> {
         }
         let mut gained = false;
         for (i, b, depth, outside, tried) in todo {
-            let sub = self.join(grid, &b, depth, max, k, outside, tried);
+            let sub = self.join(grid, memo, &b, depth, max, k, outside, tried);
             // A failed search still records its layer (the next one prunes against it).
             gained |= sub.gained();
             graft(&mut nodes, i, sub);
@@ -660,6 +789,14 @@ impl<'a> ExtensionProblem<'a> {
         drop(hulls);
         let mut per_layer: Vec<u64> = Vec::new();
         let mut stop = String::from("no frontier box joined");
+        // An eighth of the memory budget (the nodes take the rest).
+        let entry = (16 * (self.candidates.len() + n) + 128) as u64;
+        let memo = CentreMemo::new(
+            self.max_nodes
+                .saturating_mul(crate::settings::bytes_per_leaf(n))
+                / 8
+                / entry,
+        );
         for k in 1..=self.max_layers as u32 {
             if self.time_limit.is_some_and(|t| t0.elapsed() > t) {
                 stop = "time limit".into();
@@ -686,7 +823,7 @@ impl<'a> ExtensionProblem<'a> {
             }
             let results: Vec<(usize, Option<Vec<CNode>>)> = frontier
                 .par_iter()
-                .map(|&c| (c, self.grow_cell(&grid, c, max, k)))
+                .map(|&c| (c, self.grow_cell(&grid, &memo, c, max, k)))
                 .collect();
             changed = vec![false; total];
             let mut joined = 0u64;
@@ -703,6 +840,15 @@ impl<'a> ExtensionProblem<'a> {
                         grid.max_layer[c] = k;
                     }
                 }
+            }
+            if std::env::var_os("DOSVERIFY_DEBUG").is_some() {
+                eprintln!(
+                    "C5 layer {k}: {} frontier cells, {joined} joined, {:.2}s, joins {}, reaches {}",
+                    frontier.len(),
+                    t0.elapsed().as_secs_f64(),
+                    JOINS.load(std::sync::atomic::Ordering::Relaxed),
+                    REACHES.load(std::sync::atomic::Ordering::Relaxed)
+                );
             }
             if joined == 0 {
                 break;

@@ -36,7 +36,7 @@ use rand::{Rng, SeedableRng};
 use std::cell::Cell;
 use std::collections::BTreeMap;
 use std::time::Instant;
-use value::{C3, C4};
+use value::{WitnessMemo, C3, C4};
 
 /// Everything `certify` produces: the certificate plus run facts that stay out of it.
 pub struct CertifyOutcome {
@@ -242,7 +242,7 @@ impl<'a> Problem<'a> {
         }
     }
 
-    fn c4_at(&self, omega1: f64, omega2: f64) -> C4<'_> {
+    fn c4_at<'m>(&'m self, omega1: f64, omega2: f64, memo: &'m WitnessMemo) -> C4<'m> {
         let s = &self.settings;
         C4 {
             net: &self.net,
@@ -255,6 +255,7 @@ impl<'a> Problem<'a> {
             refute_depth: s.refute_depth,
             lp_depth: s.lp_depth,
             volume_depth: s.volume_depth.unwrap_or(0),
+            memo: Some(memo),
         }
     }
 
@@ -293,6 +294,9 @@ impl<'a> Problem<'a> {
         let budget = self.budget(s.max_depth_c4);
         let omega1 = Cell::new(c3.omega1);
         let mut unproved = Vec::new();
+        // The witness searches do not depend on the levels: a pass after a failing one reuses
+        // them (same verdicts, so the same tree as a fresh pass, in a fraction of the time).
+        let memo = WitnessMemo::new(budget.max_leaves.unwrap_or(u64::MAX).min(1 << 24) as usize);
         let found = shrink_search(
             target,
             s.passes,
@@ -305,7 +309,7 @@ impl<'a> Problem<'a> {
                     omega1.set(omega2);
                 }
                 let out = crate::progress::solve(
-                    &self.c4_at(omega1.get(), omega2),
+                    &self.c4_at(omega1.get(), omega2, &memo),
                     &self.region,
                     &budget,
                     self.quiet,
@@ -345,7 +349,12 @@ impl<'a> Problem<'a> {
                 |_: &()| Vec::new(),
                 |_, _, _| {},
             ));
-            result.out = bnb::solve(&self.c4_at(floor, floor), &self.region, &budget, None);
+            result.out = bnb::solve(
+                &self.c4_at(floor, floor, &memo),
+                &self.region,
+                &budget,
+                None,
+            );
             leaves += result.out.stats.leaves();
             result.omega1 = floor;
             result.omega2 = floor;

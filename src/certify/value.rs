@@ -63,6 +63,68 @@ pub struct C4<'a> {
     /// not needed for the proof, but the certified lower bound on `vol(D)` only counts boxes
     /// wholly below `ω2`, so the boundary layer it loses thins with the depth.
     pub volume_depth: usize,
+    /// The witness searches by box, shared by the passes of a level search.
+    pub memo: Option<&'a WitnessMemo>,
+}
+
+/// What the witness search (sampled candidates, then the LP) found for one box. It depends on
+/// the box, its depth and the settings, never on the levels `ω1`, `ω2`: so a later pass at a
+/// lower level reuses it and gets exactly the verdicts a fresh search would give (the
+/// certificate is the same; only the time changes).
+#[derive(Clone, Debug)]
+enum WitnessSearch {
+    Proved(Vec<f64>, Method),
+    /// No witness; whether the best sampled candidate already fails at the centre, and `ω` there.
+    Failed {
+        centre_fails: bool,
+        omega_centre: f64,
+    },
+}
+
+/// What is known of a box from an earlier pass: the bound of `ω` on it, and the witness search
+/// if one ran.
+#[derive(Clone, Debug)]
+struct Known {
+    omega: Interval,
+    search: Option<WitnessSearch>,
+}
+
+/// The level-independent results of C4 by box (exact bounds and depth), up to a number of
+/// entries.
+pub struct WitnessMemo {
+    map: std::sync::Mutex<std::collections::HashMap<Vec<u64>, Known>>,
+    capacity: usize,
+}
+
+impl WitnessMemo {
+    /// A memo of at most `capacity` entries (later results are computed, not stored).
+    pub fn new(capacity: usize) -> WitnessMemo {
+        WitnessMemo {
+            map: Default::default(),
+            capacity,
+        }
+    }
+
+    fn key(b: &[Interval], depth: usize) -> Vec<u64> {
+        let mut k: Vec<u64> = b
+            .iter()
+            .flat_map(|x| [x.lo.to_bits(), x.hi.to_bits()])
+            .collect();
+        k.push(depth as u64);
+        k
+    }
+
+    fn get(&self, key: &[u64]) -> Option<Known> {
+        self.map.lock().ok()?.get(key).cloned()
+    }
+
+    fn put(&self, key: Vec<u64>, v: Known) {
+        if let Ok(mut m) = self.map.lock() {
+            if m.len() < self.capacity || m.contains_key(&key) {
+                m.insert(key, v);
+            }
+        }
+    }
 }
 
 impl C4<'_> {
@@ -80,6 +142,62 @@ impl C4<'_> {
             return None;
         }
         Some(self.net.eval(&y) - wx)
+    }
+
+    /// The level-independent part of `assess`: the sampled candidates in the order of their
+    /// decrease at the centre, each bounded in full, then the LP's proposal on deep boxes.
+    fn witness_search(&self, b: &[Interval], depth: usize, xs: &BoxSide) -> WitnessSearch {
+        // Rank candidate inputs by the sampled change at the centre and the corners.
+        let c: Vec<f64> = b.iter().map(|i| 0.5 * (i.lo + i.hi)).collect();
+        let wc = self.net.eval(&c);
+        let mut scored: Vec<(f64, usize)> = self
+            .candidates
+            .iter()
+            .enumerate()
+            .filter_map(|(k, u)| self.sampled_change(&c, wc, u).map(|h| (h, k)))
+            .collect();
+        scored.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+        let target = -self.delta_omega;
+        // Deep boxes are the hard ones, and few: there every candidate that decreases ω at the
+        // centre gets a full bound, not only the best `tries`.
+        let tries = if depth >= self.lp_depth {
+            scored.len()
+        } else {
+            self.tries
+        };
+        for &(h, k) in scored.iter().take(tries) {
+            if h > target {
+                break;
+            }
+            let u = &self.candidates[k];
+            let sb = step_bound_with(self.net, self.sys, b, xs, u);
+            if !self.image_in_domain(&sb.image) {
+                continue;
+            }
+            let margin = slack::LEVEL_REL * target.abs() + 0.02 * sb.spread;
+            if sb.sup + margin <= target {
+                return WitnessSearch::Proved(u.clone(), sb.method);
+            }
+        }
+        // Hard box: ask the LP for a candidate around the best sampled input (not without
+        // inputs: the one trajectory has nothing to choose).
+        if depth >= self.lp_depth && self.sys.m > 0 {
+            let u0 = scored
+                .first()
+                .map(|&(_, k)| self.candidates[k].clone())
+                .unwrap_or_else(|| self.sys.u_eq.clone());
+            if let Some(u) = super::lp::lp_witness(self.net, self.sys, &c, &u0, 0.25) {
+                let sb = step_bound_with(self.net, self.sys, b, xs, &u);
+                let margin = slack::LEVEL_REL * target.abs() + 0.02 * sb.spread;
+                if self.image_in_domain(&sb.image) && sb.sup + margin <= target {
+                    return WitnessSearch::Proved(u, sb.method);
+                }
+            }
+        }
+        WitnessSearch::Failed {
+            centre_fails: scored.first().is_none_or(|&(h, _)| h > target),
+            omega_centre: wc,
+        }
     }
 
     /// Proved: at point `x`, no `u ∈ U` has `f(x,u) ∈ X` and `ω(f(x,u)) ≤ ω(x) − δω`
@@ -138,68 +256,56 @@ impl Condition for C4<'_> {
     type Witness = Vec<f64>;
 
     fn assess(&self, b: &[Interval], depth: usize) -> Verdict<Vec<f64>> {
-        let xs = BoxSide::new(self.net, b);
-        let w = xs.omega;
+        let key = self.memo.map(|_| WitnessMemo::key(b, depth));
+        let known = match (self.memo, &key) {
+            (Some(m), Some(k)) => m.get(k),
+            _ => None,
+        };
+        // The bound of ω on the box, and its full side (gradient, centre) only when needed.
+        let mut xs = None;
+        let w = match &known {
+            Some(e) => e.omega,
+            None => xs.insert(BoxSide::new(self.net, b)).omega,
+        };
+        let remember = |search: Option<WitnessSearch>| {
+            if let (Some(m), Some(k)) = (self.memo, &key) {
+                m.put(k.clone(), Known { omega: w, search });
+            }
+        };
         if below(w.hi, self.omega1) || above(w.lo, self.omega2) {
+            if known.is_none() {
+                remember(None);
+            }
             return Verdict::Excluded;
         }
         if depth < self.volume_depth && w.hi > self.omega2 {
+            if known.is_none() {
+                remember(None);
+            }
             return Verdict::Split(widest_dim(b));
         }
-        // Rank candidate inputs by the sampled change at the centre and the corners.
-        let c: Vec<f64> = b.iter().map(|i| 0.5 * (i.lo + i.hi)).collect();
-        let wc = self.net.eval(&c);
-        let mut scored: Vec<(f64, usize)> = self
-            .candidates
-            .iter()
-            .enumerate()
-            .filter_map(|(k, u)| self.sampled_change(&c, wc, u).map(|h| (h, k)))
-            .collect();
-        scored.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
-        let target = -self.delta_omega;
-        // Deep boxes are the hard ones, and few: there every candidate that decreases ω at the
-        // centre gets a full bound, not only the best `tries`.
-        let tries = if depth >= self.lp_depth {
-            scored.len()
-        } else {
-            self.tries
+        let search = match known.and_then(|e| e.search) {
+            Some(s) => s,
+            None => {
+                let xs = xs.get_or_insert_with(|| BoxSide::new(self.net, b));
+                let r = self.witness_search(b, depth, xs);
+                remember(Some(r.clone()));
+                r
+            }
         };
-        for &(h, k) in scored.iter().take(tries) {
-            if h > target {
-                break;
-            }
-            let u = &self.candidates[k];
-            let sb = step_bound_with(self.net, self.sys, b, &xs, u);
-            if !self.image_in_domain(&sb.image) {
-                continue;
-            }
-            let margin = slack::LEVEL_REL * target.abs() + 0.02 * sb.spread;
-            if sb.sup + margin <= target {
+        let (centre_fails, wc) = match search {
+            WitnessSearch::Proved(u, method) => {
                 return Verdict::Proved {
-                    witness: Some(u.clone()),
-                    method: sb.method,
-                };
-            }
-        }
-        // Hard box: ask the LP for a candidate around the best sampled input (not without
-        // inputs: the one trajectory has nothing to choose).
-        if depth >= self.lp_depth && self.sys.m > 0 {
-            let u0 = scored
-                .first()
-                .map(|&(_, k)| self.candidates[k].clone())
-                .unwrap_or_else(|| self.sys.u_eq.clone());
-            if let Some(u) = super::lp::lp_witness(self.net, self.sys, &c, &u0, 0.25) {
-                let sb = step_bound_with(self.net, self.sys, b, &xs, &u);
-                let margin = slack::LEVEL_REL * target.abs() + 0.02 * sb.spread;
-                if self.image_in_domain(&sb.image) && sb.sup + margin <= target {
-                    return Verdict::Proved {
-                        witness: Some(u),
-                        method: sb.method,
-                    };
+                    witness: Some(u),
+                    method,
                 }
             }
-        }
-        let centre_fails = scored.first().is_none_or(|&(h, _)| h > target);
+            WitnessSearch::Failed {
+                centre_fails,
+                omega_centre,
+            } => (centre_fails, omega_centre),
+        };
+        let c: Vec<f64> = b.iter().map(|i| 0.5 * (i.lo + i.hi)).collect();
         let centre_in_band = wc >= self.omega1 && wc <= self.omega2;
         if centre_fails && centre_in_band && depth >= self.refute_depth && self.no_input_works(&c) {
             return Verdict::Refuted {
