@@ -28,6 +28,12 @@ fn main() {
         |s| s.parse().expect("base"),
     );
     let refine = args.get(2).map_or(4, |s| s.parse().expect("refine"));
+    // Optional: the depths of the earlier stages, comma-separated ("3" or "2,3").
+    let stages: Vec<usize> = args.get(3).map_or(Vec::new(), |s| {
+        s.split(',')
+            .map(|v| v.parse().expect("stage depth"))
+            .collect()
+    });
     let prob = ExtensionProblem {
         sys: &sys,
         nu: &nu,
@@ -37,6 +43,7 @@ fn main() {
         candidates: dosverify::grid::input_grid(&sys.input_box, 11),
         base,
         refine,
+        stages,
         max_layers: 2000,
         tries: 4,
         time_limit: None,

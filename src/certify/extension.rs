@@ -38,6 +38,11 @@ pub struct ExtensionProblem<'a> {
     /// Splits per dimension of the base grid, further splits per dimension inside a cell.
     pub base: usize,
     pub refine: usize,
+    /// Refine in stages: converge at these depths (each below `refine`, ascending) first, then
+    /// at `refine`. A stage ends when no frontier box joins; the next one re-classifies the
+    /// undecided boxes deeper and searches every `none` box again at its depth. Most layers
+    /// then run on coarse boxes, and only the final frontier is searched at the finest depth.
+    pub stages: Vec<usize>,
     pub max_layers: usize,
     pub tries: usize,
     pub time_limit: Option<Duration>,
@@ -125,14 +130,12 @@ impl Sub {
 }
 
 /// Per box, what its centre's images under the candidates are, as far as it does not change
-/// from layer to layer: `ω` there (NaN: the image leaves `X`) and whether the image lies in `D`
-/// by the f64 hint (`ν ≤ c2` or `ω ≤ ω2`). A failed box is searched again in later layers (most
+/// from layer to layer: `ω` there (NaN: the image leaves `X`). A failed box is searched again in later layers (most
 /// searches are), and without this every search would evaluate the network once per candidate.
 /// Only a hint for the ranking is stored (pure values, so the result does not depend on which
 /// thread stored what); bounded by a number of entries.
 struct CentreMemo {
-    shards:
-        Vec<std::sync::Mutex<std::collections::HashMap<Vec<u64>, std::sync::Arc<[(f64, bool)]>>>>,
+    shards: Vec<std::sync::Mutex<std::collections::HashMap<Vec<u64>, std::sync::Arc<[f64]>>>>,
     per_shard: usize,
 }
 
@@ -145,11 +148,7 @@ impl CentreMemo {
         }
     }
 
-    fn get_or(
-        &self,
-        b: &[Interval],
-        compute: impl FnOnce() -> Vec<(f64, bool)>,
-    ) -> std::sync::Arc<[(f64, bool)]> {
+    fn get_or(&self, b: &[Interval], compute: impl FnOnce() -> Vec<f64>) -> std::sync::Arc<[f64]> {
         let key: Vec<u64> = b
             .iter()
             .flat_map(|x| [x.lo.to_bits(), x.hi.to_bits()])
@@ -161,7 +160,7 @@ impl CentreMemo {
         if let Some(v) = shard.lock().ok().and_then(|m| m.get(&key).cloned()) {
             return v;
         }
-        let v: std::sync::Arc<[(f64, bool)]> = compute().into();
+        let v: std::sync::Arc<[f64]> = compute().into();
         if let Ok(mut m) = shard.lock() {
             if m.len() < self.per_shard {
                 m.insert(key, v.clone());
@@ -534,22 +533,21 @@ impl<'a> ExtensionProblem<'a> {
                 .map(|u| {
                     self.sys.step(&c, u, &mut y);
                     if !self.sys.in_domain(&y) {
-                        return (f64::NAN, false);
+                        return f64::NAN;
                     }
                     // One network evaluation per candidate: it is the score, and a test.
-                    let w = self.net.eval(&y);
-                    (w, w <= self.omega2 || self.nu.eval(&y) <= self.c2)
+                    self.net.eval(&y)
                 })
                 .collect()
         });
         let mut scored: Vec<(f64, usize)> = Vec::with_capacity(self.candidates.len());
-        for (i, (u, &(w, in_d))) in self.candidates.iter().zip(fixed.iter()).enumerate() {
+        for (i, (u, &w)) in self.candidates.iter().zip(fixed.iter()).enumerate() {
             if w.is_nan() {
                 continue;
             }
-            if in_d || {
+            if w <= self.omega2 || {
                 self.sys.step(&c, u, &mut y);
-                grid.leaf_at(&y).is_some_and(|l| l.serves(k))
+                self.nu.eval(&y) <= self.c2 || grid.leaf_at(&y).is_some_and(|l| l.serves(k))
             } {
                 scored.push((w, i));
             }
@@ -724,12 +722,58 @@ impl<'a> ExtensionProblem<'a> {
         (gained || searched_any(&grid.cells[c], &nodes)).then_some(nodes)
     }
 
+    /// The start of a deeper stage: undecided boxes (neither in `D` nor proved outside it) are
+    /// classified down to the new depth `max`, and every `none` box counts as never searched
+    /// (its failed searches were at the old depth). Returns the cells to take as changed: all.
+    fn deepen(&self, grid: &mut Grid, max: usize) -> Vec<bool> {
+        let cells: Vec<Vec<CNode>> = (0..grid.cells.len())
+            .into_par_iter()
+            .map(|c| {
+                let mut nodes = grid.cells[c].clone();
+                let mut stack = vec![(0usize, grid.cell_box(c), 0usize)];
+                let mut todo = Vec::new();
+                while let Some((i, b, depth)) = stack.pop() {
+                    match &mut nodes[i] {
+                        CNode::Leaf(l) if l.kind == LeafKind::None => {
+                            l.tried = 0;
+                            if !l.outside && depth < max {
+                                todo.push((i, b, depth));
+                            }
+                        }
+                        CNode::Leaf(_) => {}
+                        CNode::Split { dim, lo, hi } => {
+                            let (bl, bh) = halves(&b, *dim).expect("valid split");
+                            stack.push((*hi, bh, depth + 1));
+                            stack.push((*lo, bl, depth + 1));
+                        }
+                    }
+                }
+                for (i, b, depth) in todo {
+                    let sub = self.classify(&b, depth, max);
+                    if sub.gained() {
+                        graft(&mut nodes, i, sub);
+                    }
+                }
+                nodes
+            })
+            .collect();
+        grid.cells = cells;
+        vec![true; grid.cells.len()]
+    }
+
     /// Run the extension: layer 0 (`in_d`), then layers until nothing joins or a limit is hit.
     pub fn run(&self, progress: Option<&indicatif::ProgressBar>) -> ExtensionResult {
         let t0 = Instant::now();
         let n = self.n();
         let per_dim = 1usize << self.base;
-        let max = self.refine * n;
+        let mut depths = self
+            .stages
+            .iter()
+            .copied()
+            .filter(|&r| r < self.refine)
+            .chain([self.refine])
+            .map(|r| r * n);
+        let mut max = depths.next().expect("at least the final depth");
         let breaks: Vec<Vec<f64>> = self
             .sys
             .domain
@@ -790,14 +834,15 @@ impl<'a> ExtensionProblem<'a> {
         let mut per_layer: Vec<u64> = Vec::new();
         let mut stop = String::from("no frontier box joined");
         // An eighth of the memory budget (the nodes take the rest).
-        let entry = (16 * (self.candidates.len() + n) + 128) as u64;
+        let entry = (8 * self.candidates.len() + 16 * n + 128) as u64;
         let memo = CentreMemo::new(
             self.max_nodes
                 .saturating_mul(crate::settings::bytes_per_leaf(n))
                 / 8
                 / entry,
         );
-        for k in 1..=self.max_layers as u32 {
+        let mut k = 1u32;
+        while k as usize <= self.max_layers {
             if self.time_limit.is_some_and(|t| t0.elapsed() > t) {
                 stop = "time limit".into();
                 break;
@@ -819,7 +864,14 @@ impl<'a> ExtensionProblem<'a> {
             frontier.dedup();
             frontier.retain(|&c| grid.has_none(c));
             if frontier.is_empty() {
-                break;
+                match depths.next() {
+                    Some(d) => {
+                        max = d;
+                        changed = self.deepen(&mut grid, max);
+                        continue;
+                    }
+                    None => break,
+                }
             }
             let results: Vec<(usize, Option<Vec<CNode>>)> = frontier
                 .par_iter()
@@ -851,7 +903,14 @@ impl<'a> ExtensionProblem<'a> {
                 );
             }
             if joined == 0 {
-                break;
+                match depths.next() {
+                    Some(d) => {
+                        max = d;
+                        changed = self.deepen(&mut grid, max);
+                        continue;
+                    }
+                    None => break,
+                }
             }
             per_layer.push(joined);
             if let Some(p) = progress {
@@ -869,6 +928,7 @@ impl<'a> ExtensionProblem<'a> {
             if k as usize == self.max_layers {
                 stop = "layer limit".into();
             }
+            k += 1;
         }
         if std::env::var_os("DOSVERIFY_DEBUG").is_some() {
             eprintln!(
