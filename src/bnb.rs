@@ -4,7 +4,10 @@
 //! preorder (lower half first). Guarantees: the leaves cover the region exactly; with no time
 //! limit the output is identical for any thread count (recursion by `rayon::join`, results
 //! concatenated in tree order); a box that still wants to split at `max_depth` becomes
-//! `Unknown("depth limit")`. The engine claims nothing itself: a leaf is as sound as the
+//! `Unknown("depth limit")`. A tree can also be built in pieces for sharding: `top` (the nodes
+//! above a cut depth and the boxes at it), `solve_units` (the subtrees of some of those boxes,
+//! possibly in another process) and `splice`, which rebuild exactly `solve`'s node list (same
+//! decision per box, `step`). The engine claims nothing itself: a leaf is as sound as the
 //! `Condition` that judged it.
 
 use crate::interval::{self, Interval};
@@ -14,7 +17,7 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
 /// What a condition says about one box.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub enum Verdict<W> {
     /// The box lies outside the set where the condition is asked (leaf `"excluded"`).
     Excluded,
@@ -91,7 +94,7 @@ impl Default for Budget {
 }
 
 /// One node of the preorder bisection tree.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub enum BnbNode<W> {
     /// Bisect along this dimension; the two subtrees follow (lower half first).
     Split(usize),
@@ -199,7 +202,17 @@ fn leaf<W>(b: &[Interval], verdict: Verdict<W>) -> BnbNode<W> {
     }
 }
 
-fn rec<C: Condition>(ctx: &Ctx<C>, b: Vec<Interval>, depth: usize) -> Vec<BnbNode<C::Witness>> {
+/// What the engine does with one box: bisect it (dimension, lower half, upper half), or make it
+/// a leaf with this verdict.
+enum Step<W> {
+    Split(usize, Vec<Interval>, Vec<Interval>),
+    Leaf(Vec<Interval>, Verdict<W>),
+}
+
+/// The budget checks, the condition's verdict and the split rule for box `b` at `depth`: the
+/// one decision that `rec` (whole trees) and `rec_top` (the top of a sharded tree) share.
+#[inline]
+fn step<C: Condition>(ctx: &Ctx<C>, b: Vec<Interval>, depth: usize) -> Step<C::Witness> {
     let verdict = if ctx.timed_out.load(Ordering::Relaxed) {
         Verdict::Unknown("time limit".into())
     } else if ctx.budget.stop_on_failure && ctx.failed.load(Ordering::Relaxed) {
@@ -233,15 +246,7 @@ fn rec<C: Condition>(ctx: &Ctx<C>, b: Vec<Interval>, depth: usize) -> Vec<BnbNod
                     let mut hi_box = b;
                     lo_box[d].hi = m;
                     hi_box[d].lo = m;
-                    let (mut l, r) = rayon::join(
-                        || rec(ctx, lo_box, depth + 1),
-                        || rec(ctx, hi_box, depth + 1),
-                    );
-                    let mut out = Vec::with_capacity(1 + l.len() + r.len());
-                    out.push(BnbNode::Split(d));
-                    out.append(&mut l);
-                    out.extend(r);
-                    return out;
+                    return Step::Split(d, lo_box, hi_box);
                 }
                 Some(_) => Verdict::Unknown("depth limit".into()),
                 None => Verdict::Unknown("box too small to bisect".into()),
@@ -249,6 +254,16 @@ fn rec<C: Condition>(ctx: &Ctx<C>, b: Vec<Interval>, depth: usize) -> Vec<BnbNod
         }
         v => v,
     };
+    Step::Leaf(b, verdict)
+}
+
+/// A decided box as a leaf node, counted (leaf budget, progress, the failure flag).
+#[inline]
+fn leaf_node<C: Condition>(
+    ctx: &Ctx<C>,
+    b: &[Interval],
+    verdict: Verdict<C::Witness>,
+) -> BnbNode<C::Witness> {
     if verdict.is_failure() {
         ctx.failed.store(true, Ordering::Relaxed);
     }
@@ -258,7 +273,83 @@ fn rec<C: Condition>(ctx: &Ctx<C>, b: Vec<Interval>, depth: usize) -> Vec<BnbNod
             p.set_position(n);
         }
     }
-    vec![leaf(&b, verdict)]
+    leaf(b, verdict)
+}
+
+fn rec<C: Condition>(ctx: &Ctx<C>, b: Vec<Interval>, depth: usize) -> Vec<BnbNode<C::Witness>> {
+    match step(ctx, b, depth) {
+        Step::Split(d, lo_box, hi_box) => {
+            let (mut l, r) = rayon::join(
+                || rec(ctx, lo_box, depth + 1),
+                || rec(ctx, hi_box, depth + 1),
+            );
+            let mut out = Vec::with_capacity(1 + l.len() + r.len());
+            out.push(BnbNode::Split(d));
+            out.append(&mut l);
+            out.extend(r);
+            out
+        }
+        Step::Leaf(b, verdict) => vec![leaf_node(ctx, &b, verdict)],
+    }
+}
+
+fn context<'a, C: Condition>(
+    cond: &'a C,
+    budget: &'a Budget,
+    progress: Option<&'a indicatif::ProgressBar>,
+) -> Ctx<'a, C> {
+    Ctx {
+        cond,
+        budget,
+        start: Instant::now(),
+        timed_out: AtomicBool::new(false),
+        out_of_memory: AtomicBool::new(false),
+        failed: AtomicBool::new(false),
+        leaves: AtomicU64::new(0),
+        progress,
+    }
+}
+
+/// Why a search ended, from the flags its context raised and its leaves.
+fn stop_reason(
+    timed_out: bool,
+    out_of_memory: bool,
+    stopped: bool,
+    stats: &Stats,
+) -> StopReason {
+    if timed_out {
+        StopReason::TimeLimit
+    } else if out_of_memory {
+        StopReason::MemoryBudget
+    } else if stopped {
+        StopReason::StoppedOnFailure
+    } else if stats.unknown + stats.refuted > 0 {
+        StopReason::Incomplete
+    } else {
+        StopReason::Complete
+    }
+}
+
+/// The outcome of a search that ran in `ctx` and produced `nodes`.
+fn outcome_of<C: Condition>(ctx: &Ctx<C>, nodes: Vec<BnbNode<C::Witness>>) -> Outcome<C::Witness> {
+    let elapsed = ctx.start.elapsed();
+    let mut stats = stats_of(&nodes);
+    stats.elapsed = elapsed;
+    stats.leaves_per_sec = stats.leaves() as f64 / elapsed.as_secs_f64().max(1e-9);
+    let stop = stop_reason(
+        ctx.timed_out.load(Ordering::Relaxed),
+        ctx.out_of_memory.load(Ordering::Relaxed),
+        ctx.budget.stop_on_failure && ctx.failed.load(Ordering::Relaxed),
+        &stats,
+    );
+    if let Some(p) = ctx.progress {
+        p.set_position(stats.leaves());
+    }
+    Outcome {
+        partition_nodes: nodes,
+        stats,
+        stop,
+    }
 }
 
 /// Run branch-and-bound of `cond` over `region` within `budget`.
@@ -268,35 +359,167 @@ pub fn solve<C: Condition>(
     budget: &Budget,
     progress: Option<&indicatif::ProgressBar>,
 ) -> Outcome<C::Witness> {
-    let ctx = Ctx {
-        cond,
-        budget,
-        start: Instant::now(),
-        timed_out: AtomicBool::new(false),
-        out_of_memory: AtomicBool::new(false),
-        failed: AtomicBool::new(false),
-        leaves: AtomicU64::new(0),
-        progress,
-    };
+    let ctx = context(cond, budget, progress);
     let nodes = rec(&ctx, region.to_vec(), 0);
-    let elapsed = ctx.start.elapsed();
-    let mut stats = stats_of(&nodes);
-    stats.elapsed = elapsed;
-    stats.leaves_per_sec = stats.leaves() as f64 / elapsed.as_secs_f64().max(1e-9);
-    let stop = if ctx.timed_out.load(Ordering::Relaxed) {
-        StopReason::TimeLimit
-    } else if ctx.out_of_memory.load(Ordering::Relaxed) {
-        StopReason::MemoryBudget
-    } else if budget.stop_on_failure && ctx.failed.load(Ordering::Relaxed) {
-        StopReason::StoppedOnFailure
-    } else if stats.unknown + stats.refuted > 0 {
-        StopReason::Incomplete
-    } else {
-        StopReason::Complete
-    };
-    if let Some(p) = progress {
-        p.set_position(stats.leaves());
+    outcome_of(&ctx, nodes)
+}
+
+/// A box at the cut depth of a sharded tree: its subtree is solved apart (`solve_units`) and
+/// goes into the top's preorder before `nodes[at]`.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Unit {
+    pub at: usize,
+    pub depth: usize,
+    pub region: Vec<Interval>,
+}
+
+/// The top of the tree that `solve` would build, cut at a depth: the nodes above the cut in
+/// preorder (boxes decided above it are leaves here) and the boxes at the cut (the units).
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Top<W> {
+    pub nodes: Vec<BnbNode<W>>,
+    pub units: Vec<Unit>,
+}
+
+fn rec_top<C: Condition>(
+    ctx: &Ctx<C>,
+    b: Vec<Interval>,
+    depth: usize,
+    cut: usize,
+    top: &mut Top<C::Witness>,
+) {
+    if depth >= cut {
+        top.units.push(Unit {
+            at: top.nodes.len(),
+            depth,
+            region: b,
+        });
+        return;
     }
+    match step(ctx, b, depth) {
+        Step::Split(d, lo_box, hi_box) => {
+            top.nodes.push(BnbNode::Split(d));
+            rec_top(ctx, lo_box, depth + 1, cut, top);
+            rec_top(ctx, hi_box, depth + 1, cut, top);
+        }
+        Step::Leaf(b, verdict) => top.nodes.push(leaf_node(ctx, &b, verdict)),
+    }
+}
+
+/// The top of `solve(cond, region, budget)`'s tree down to depth `cut` (sequential: at most
+/// `2^cut − 1` boxes are assessed). With the subtrees of its units from `solve_units`,
+/// `splice` rebuilds exactly the node list of `solve` (no time limit, no budget cut).
+pub fn top<C: Condition>(
+    cond: &C,
+    region: &[Interval],
+    budget: &Budget,
+    cut: usize,
+) -> Top<C::Witness> {
+    let ctx = context(cond, budget, None);
+    let mut t = Top {
+        nodes: Vec::new(),
+        units: Vec::new(),
+    };
+    rec_top(&ctx, region.to_vec(), 0, cut, &mut t);
+    t
+}
+
+/// Solve the subtrees of `units` (each from its box and depth, in parallel, as `solve` would
+/// below the cut) within one budget: the outcome's nodes are the subtrees concatenated in the
+/// order of `units`.
+pub fn solve_units<C: Condition>(
+    cond: &C,
+    units: &[&Unit],
+    budget: &Budget,
+    progress: Option<&indicatif::ProgressBar>,
+) -> Outcome<C::Witness> {
+    use rayon::prelude::*;
+    let ctx = context(cond, budget, progress);
+    let trees: Vec<Vec<BnbNode<C::Witness>>> = units
+        .par_iter()
+        .map(|u| rec(&ctx, u.region.clone(), u.depth))
+        .collect();
+    outcome_of(&ctx, trees.into_iter().flatten().collect())
+}
+
+/// Split a concatenation of complete preorder subtrees into the subtrees (`None` if `nodes` is
+/// not such a concatenation).
+pub fn split_subtrees<W>(nodes: Vec<BnbNode<W>>) -> Option<Vec<Vec<BnbNode<W>>>> {
+    let mut out = Vec::new();
+    let mut cur = Vec::new();
+    let mut open = 0usize;
+    for n in nodes {
+        if cur.is_empty() {
+            open = 1;
+        }
+        match n {
+            BnbNode::Split(_) => open += 1,
+            BnbNode::Leaf { .. } => open -= 1,
+        }
+        cur.push(n);
+        if open == 0 {
+            out.push(std::mem::take(&mut cur));
+        }
+    }
+    cur.is_empty().then_some(out)
+}
+
+/// Whether `nodes` is one complete preorder tree over `region` whose leaves carry exactly the
+/// boxes the bisection rule gives (a subtree read back from a shard's file is checked so).
+pub fn tiles(region: &[Interval], nodes: &[BnbNode<impl Sized>]) -> bool {
+    let mut stack = vec![region.to_vec()];
+    for (i, n) in nodes.iter().enumerate() {
+        let Some(b) = stack.pop() else {
+            return false;
+        };
+        match n {
+            BnbNode::Split(d) => {
+                let Some(m) = b.get(*d).and_then(|x| split_point(x.lo, x.hi)) else {
+                    return false;
+                };
+                let mut lo_box = b.clone();
+                let mut hi_box = b;
+                lo_box[*d].hi = m;
+                hi_box[*d].lo = m;
+                stack.push(hi_box);
+                stack.push(lo_box);
+            }
+            BnbNode::Leaf { lo, hi, verdict } => {
+                let same = lo.len() == b.len()
+                    && hi.len() == b.len()
+                    && b.iter()
+                        .zip(lo.iter().zip(hi))
+                        .all(|(x, (l, h))| x.lo.to_bits() == l.to_bits() && x.hi.to_bits() == h.to_bits());
+                if !same || verdict.kind().is_none() {
+                    return false;
+                }
+            }
+        }
+        if stack.is_empty() {
+            return i + 1 == nodes.len();
+        }
+    }
+    false
+}
+
+/// The tree of `top` with the units' subtrees (`subtrees[j]` for `top.units[j]`) put in place,
+/// as the outcome of one search; `memory_cut` says that a budget cut some subtree short.
+pub fn splice<W>(top: Top<W>, subtrees: Vec<Vec<BnbNode<W>>>, memory_cut: bool) -> Outcome<W> {
+    assert_eq!(top.units.len(), subtrees.len(), "one subtree per unit");
+    let total = top.nodes.len() + subtrees.iter().map(Vec::len).sum::<usize>();
+    let mut nodes = Vec::with_capacity(total);
+    let mut units = top.units.iter().zip(subtrees).peekable();
+    for (i, n) in top.nodes.into_iter().enumerate() {
+        while let Some((_, t)) = units.next_if(|(u, _)| u.at == i) {
+            nodes.extend(t);
+        }
+        nodes.push(n);
+    }
+    for (_, t) in units {
+        nodes.extend(t);
+    }
+    let stats = stats_of(&nodes);
+    let stop = stop_reason(false, memory_cut, false, &stats);
     Outcome {
         partition_nodes: nodes,
         stats,
@@ -500,6 +723,43 @@ mod tests {
             })
             .collect();
         assert_eq!(boxes, engine);
+    }
+
+    #[test]
+    fn top_units_and_splice_rebuild_the_tree_of_solve() {
+        let budget = Budget {
+            max_depth: 10,
+            ..Budget::default()
+        };
+        let whole = solve(&Ring, &region(), &budget, None);
+        for cut in [0, 1, 3, 6, 10, 14] {
+            let t = top(&Ring, &region(), &budget, cut);
+            if cut > 0 && cut < 10 {
+                assert!(!t.units.is_empty() && !t.nodes.is_empty(), "cut {cut}");
+            }
+            // Units solved in two groups (as two shards would), then reassembled.
+            let (even, odd): (Vec<&Unit>, Vec<&Unit>) = t.units.iter().partition(|u| u.at % 2 == 0);
+            let mut trees = std::collections::BTreeMap::new();
+            for group in [&even, &odd] {
+                let out = solve_units(&Ring, group, &budget, None);
+                let subs = split_subtrees(out.partition_nodes).expect("complete subtrees");
+                assert_eq!(subs.len(), group.len());
+                for (u, s) in group.iter().zip(subs) {
+                    assert!(tiles(&u.region, &s));
+                    trees.insert(t.units.iter().position(|v| v == *u).unwrap(), s);
+                }
+            }
+            let subtrees: Vec<_> = trees.into_values().collect();
+            let merged = splice(t.clone(), subtrees, false);
+            assert_eq!(merged.partition_nodes, whole.partition_nodes, "cut {cut}");
+            assert_eq!(merged.stop, whole.stop);
+            assert_eq!(merged.stats.leaves(), whole.stats.leaves());
+        }
+        assert!(tiles(&region(), &whole.partition_nodes));
+        let mut broken = whole.partition_nodes.clone();
+        broken.pop();
+        assert!(!tiles(&region(), &broken));
+        assert!(split_subtrees(broken).is_none());
     }
 
     #[test]

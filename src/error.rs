@@ -39,20 +39,28 @@ impl fmt::Display for InputError {
 
 impl std::error::Error for InputError {}
 
-/// Errors of a command: bad input (exit 2) or a failure while running (exit 1).
+/// Errors of a command: bad input (exit 2), a failure while running (exit 1), or a sharded
+/// certification that needs another round of shard jobs (exit 3: `dosverify merge` wrote the
+/// next plan instead of a certificate; not a failure).
 #[derive(Debug, thiserror::Error)]
 pub enum CliError {
     #[error("{0}")]
     Input(#[from] InputError),
     #[error("{0}")]
     Failed(String),
+    #[error("{0}")]
+    NextRound(String),
 }
+
+/// The exit code of `dosverify merge` when a level must shrink and the next plan was written.
+pub const EXIT_NEXT_ROUND: i32 = 3;
 
 impl CliError {
     pub fn exit_code(&self) -> i32 {
         match self {
             CliError::Input(_) => 2,
             CliError::Failed(_) => 1,
+            CliError::NextRound(_) => EXIT_NEXT_ROUND,
         }
     }
 }

@@ -72,13 +72,24 @@ pub fn solve<C: crate::bnb::Condition>(
     quiet: bool,
     msg: &str,
 ) -> crate::bnb::Outcome<C::Witness> {
+    search(quiet, msg, |pb| crate::bnb::solve(cond, region, budget, pb))
+}
+
+/// A branch-and-bound search `run` (given the spinner to count leaves on) with the progress
+/// display of `solve`: a spinner, or without a terminal a line before and after, and a line
+/// when a budget cut it short.
+pub fn search<W>(
+    quiet: bool,
+    msg: &str,
+    run: impl FnOnce(Option<&ProgressBar>) -> crate::bnb::Outcome<W>,
+) -> crate::bnb::Outcome<W> {
     let pb = spinner(quiet, msg);
     // Without a terminal (logs, CI) the spinner is invisible: a line per search instead.
     let log = !quiet && !self::quiet() && !std::io::IsTerminal::is_terminal(&std::io::stderr());
     if log {
         line(&format!("  {msg} ..."));
     }
-    let out = crate::bnb::solve(cond, region, budget, pb.as_ref());
+    let out = run(pb.as_ref());
     if let Some(pb) = pb {
         pb.finish_and_clear();
     }

@@ -14,7 +14,8 @@ use crate::system::System;
 use nalgebra::DMatrix;
 
 /// The centre box and how it is proved to hold the equilibrium.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Centre {
     pub centre: Vec<Interval>,
     pub fixed_point: FixedPoint,

@@ -91,10 +91,68 @@ pub struct Shrunk<W> {
     pub passes: usize,
 }
 
+/// Where a shrink search stands between passes: the one bookkeeping of the loop, kept as data
+/// so that a sharded certification (`certify/shard.rs`) can run one pass per round of shard
+/// jobs and resume the search from its plan file.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ShrinkState {
+    /// The level of the next pass; once the search is over, its result.
+    pub level: f64,
+    /// Passes run so far (the next one is pass `k`, counted from 0).
+    pub k: usize,
+    /// Passes granted: `passes`, plus `passes` once more if `extend` granted them.
+    pub limit: usize,
+    pub passes: usize,
+    pub extended: bool,
+    /// Whether the last pass run was clean (no failing leaf).
+    pub clean: bool,
+    /// Leaves over all passes run.
+    pub leaves: u64,
+}
+
+impl ShrinkState {
+    pub fn new(target: f64, passes: usize) -> Self {
+        ShrinkState {
+            level: target,
+            k: 0,
+            limit: passes,
+            passes,
+            extended: false,
+            clean: false,
+            leaves: 0,
+        }
+    }
+
+    /// Account for the pass just run at `self.level` (`forced`: its least failing bound, `+∞`
+    /// when clean): a failing pass moves the level to `min(level, shrink(forced))`, and if
+    /// passes are left `extend(new_level)` may grant `passes` more, once. Returns whether the
+    /// search is over (the pass was clean, or no pass is left).
+    pub fn record(
+        &mut self,
+        forced: f64,
+        leaves: u64,
+        shrink: impl Fn(f64) -> f64,
+        mut extend: impl FnMut(f64) -> bool,
+    ) -> bool {
+        self.k += 1;
+        self.leaves += leaves;
+        self.clean = forced.is_infinite();
+        if !self.clean {
+            self.level = self.level.min(shrink(forced));
+            if self.k < self.limit && !self.extended && extend(self.level) {
+                self.extended = true;
+                self.limit += self.passes;
+            }
+        }
+        self.clean || self.k >= self.limit
+    }
+}
+
 /// Shrink-and-search: pass `k` runs `run(k, level)`; a failing pass moves the level to
 /// `min(level, shrink(forced))` and runs again, up to `passes` passes. After a failing pass that
 /// is not the last, `extend(new_level)` may grant `passes` more, once (e.g. when a band collapses
-/// and a fresh search begins).
+/// and a fresh search begins). The loop over `ShrinkState`.
 pub fn shrink_search<W>(
     target: f64,
     passes: usize,
@@ -102,30 +160,16 @@ pub fn shrink_search<W>(
     mut run: impl FnMut(usize, f64) -> Pass<W>,
     mut extend: impl FnMut(f64) -> bool,
 ) -> Shrunk<W> {
-    let mut level = target;
-    let mut limit = passes;
-    let mut extended = false;
-    let mut leaves = 0;
-    let mut k = 0;
+    let mut s = ShrinkState::new(target, passes);
     loop {
-        let p = run(k, level);
-        k += 1;
-        leaves += p.out.stats.leaves();
-        let clean = p.forced.is_infinite();
-        if !clean {
-            level = level.min(shrink(p.forced));
-            if k < limit && !extended && extend(level) {
-                extended = true;
-                limit += passes;
-            }
-        }
-        if clean || k >= limit {
+        let p = run(s.k, s.level);
+        if s.record(p.forced, p.out.stats.leaves(), &shrink, &mut extend) {
             return Shrunk {
-                level,
+                level: s.level,
                 out: p.out,
-                clean,
-                leaves,
-                passes: k,
+                clean: s.clean,
+                leaves: s.leaves,
+                passes: s.k,
             };
         }
     }

@@ -13,6 +13,7 @@ pub mod levels;
 pub mod lp;
 pub mod net;
 pub mod quadratic;
+pub mod shard;
 pub mod slack;
 pub mod value;
 
@@ -29,11 +30,10 @@ use crate::schema::{
 use crate::settings::BaselineSettings;
 use crate::system::System;
 use certificate::{condition_summary, record_failures, trim_unproved};
-use levels::{shrink_search, Pass};
+use levels::{shrink_search, Pass, ShrinkState};
 use net::StateNet;
 use quadratic::EllipsoidProof;
 use rand::{Rng, SeedableRng};
-use std::cell::Cell;
 use std::collections::BTreeMap;
 use std::time::Instant;
 use value::{C3, C4};
@@ -79,10 +79,65 @@ struct Problem<'a> {
 }
 
 /// C3's result: the level `ω1` and its partition.
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
 struct C3Result {
     target: f64,
     omega1: f64,
     partition: Partition,
+}
+
+/// Where C4's level search stands between passes (a plan file records it between rounds of
+/// shard jobs).
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct C4Search {
+    /// The target of `ω2` (the sampled hint or the setting).
+    target: f64,
+    /// `ω1` as the search left it (a collapsing band lowers it with `ω2`).
+    omega1: f64,
+    /// The search over `ω2`.
+    shrink: ShrinkState,
+    /// The failing boxes of the passes run so far.
+    unproved: Vec<Unproved>,
+}
+
+/// One pass of C4: its number (from 0) and band.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct C4Pass {
+    pass: usize,
+    omega1: f64,
+    omega2: f64,
+}
+
+impl C4Search {
+    /// The next pass: at the search's `ω2`; a band that collapsed (`ω2 < ω1`) lowers `ω1`
+    /// with it (C3 stays valid for a smaller `ω1`: its leaves are excluded above the old `ω1`
+    /// or inside `E_c2`), and the pass proves C4 on the level set `{ω = ω2}`.
+    fn next_pass(&self) -> C4Pass {
+        let omega2 = self.shrink.level;
+        C4Pass {
+            pass: self.shrink.k,
+            omega1: if omega2 < self.omega1 {
+                omega2
+            } else {
+                self.omega1
+            },
+            omega2,
+        }
+    }
+}
+
+impl C4Pass {
+    fn message(&self) -> String {
+        format!(
+            "C4 pass {} at ω1 = {:.6}, ω2 = {:.6} (ω decreases on the band)",
+            self.pass + 1,
+            self.omega1,
+            self.omega2
+        )
+    }
 }
 
 /// C4's result: the band `[ω1, ω2]` (ω1 may have been lowered with a collapsing band), its
@@ -258,14 +313,11 @@ impl<'a> Problem<'a> {
         }
     }
 
-    /// C4 (decrease of `ω` on the band `ω1 ≤ ω ≤ ω2`): `ω2` from the sampled hint, shrunk below
-    /// every failing box; a collapsing band lowers `ω1` with it, and if no band survives the
-    /// certificate falls back to the empty band below `ω` on all of `X`.
-    fn c4(&mut self, c2: f64, c3: &C3Result) -> C4Result {
-        let t = Instant::now();
+    /// C4's level search at its start: the target `ω2` (the sampled hint: the smallest sampled
+    /// `ω` in the band where no grid input decreases `ω` by `2δω`, backed off; or the setting).
+    fn c4_start(&self, c3: &C3Result) -> C4Search {
         let s = &self.settings;
         let n = self.sys.n;
-        // ω2 hint: the smallest sampled ω in the band where no grid input decreases ω by 2δω.
         let grid = crate::grid::input_grid(&self.sys.input_box, s.u_grid);
         let mut sampled = f64::INFINITY;
         let mut y = vec![0.0; n];
@@ -290,47 +342,50 @@ impl<'a> Problem<'a> {
             }
         });
         let target = target.max(c3.omega1);
-        let budget = self.budget(s.max_depth_c4);
-        let omega1 = Cell::new(c3.omega1);
-        let mut unproved = Vec::new();
-        let found = shrink_search(
+        C4Search {
             target,
-            s.passes,
+            omega1: c3.omega1,
+            shrink: ShrinkState::new(target, s.passes),
+            unproved: Vec::new(),
+        }
+    }
+
+    /// Account for C4 pass `pass` (its outcome `out`): failures are listed, the level search
+    /// moves on. Returns whether the search is over.
+    fn c4_record(&self, search: &mut C4Search, pass: &C4Pass, out: &Outcome<Vec<f64>>) -> bool {
+        search.omega1 = pass.omega1;
+        let forced = record_failures(&self.net, out, "C4", &mut search.unproved);
+        let omega1 = search.omega1;
+        // A collapse of the band earns the passes of a fresh level search.
+        search.shrink.record(
+            forced,
+            out.stats.leaves(),
             slack::strictly_below,
-            |k, omega2| {
-                // A collapsed band lowers ω1 with ω2: C3 stays valid for a smaller ω1 (its leaves
-                // are excluded above the old ω1 or inside E_c2), and this pass proves C4 on the
-                // level set {ω = ω2} at the new, lower level.
-                if omega2 < omega1.get() {
-                    omega1.set(omega2);
-                }
-                let out = crate::progress::solve(
-                    &self.c4_at(omega1.get(), omega2),
-                    &self.region,
-                    &budget,
-                    self.quiet,
-                    &format!(
-                        "C4 pass {} at ω1 = {:.6}, ω2 = {omega2:.6} (ω decreases on the band)",
-                        k + 1,
-                        omega1.get()
-                    ),
-                );
-                let forced = record_failures(&self.net, &out, "C4", &mut unproved);
-                Pass { out, forced }
-            },
-            // A collapse of the band earns the passes of a fresh level search.
-            |omega2| omega2 < omega1.get(),
-        );
-        let collapsed = !found.clean && found.level < omega1.get();
-        self.unproved.extend(unproved);
+            |omega2| omega2 < omega1,
+        )
+    }
+
+    /// C4's result from its finished search and the outcome of its last pass; if no band could
+    /// be proved, the fallback to the empty band below `ω` on all of `X` (run here: two trees
+    /// decided at their roots).
+    fn c4_finish(
+        &mut self,
+        c2: f64,
+        search: C4Search,
+        out: Outcome<Vec<f64>>,
+        started: Instant,
+    ) -> C4Result {
+        let s = &self.settings;
+        let collapsed = !search.shrink.clean && search.shrink.level < search.omega1;
+        self.unproved.extend(search.unproved);
         let mut result = C4Result {
-            target,
-            omega1: omega1.get(),
-            omega2: found.level,
-            out: found.out,
+            target: search.target,
+            omega1: search.omega1,
+            omega2: search.shrink.level,
+            out,
             c3_replacement: None,
         };
-        let mut leaves = found.leaves;
+        let mut leaves = search.shrink.leaves;
         if collapsed {
             // No band could be proved (the last pass lowered ω1 after it ran, so its "below ω1"
             // leaves are void). Fall back to the empty band below the least value of ω on X: C3
@@ -345,6 +400,7 @@ impl<'a> Problem<'a> {
                 |_: &()| Vec::new(),
                 |_, _, _| {},
             ));
+            let budget = self.budget(s.max_depth_c4);
             result.out = bnb::solve(&self.c4_at(floor, floor), &self.region, &budget, None);
             leaves += result.out.stats.leaves();
             result.omega1 = floor;
@@ -357,11 +413,35 @@ impl<'a> Problem<'a> {
                 );
             }
         }
-        let dt = t.elapsed().as_secs_f64();
+        let dt = started.elapsed().as_secs_f64();
         self.timings.push(("c4".to_string(), dt));
         self.rates
             .push(("c4".to_string(), leaves as f64 / dt.max(1e-9)));
         result
+    }
+
+    /// C4 (decrease of `ω` on the band `ω1 ≤ ω ≤ ω2`): `ω2` from the sampled hint, shrunk below
+    /// every failing box; a collapsing band lowers `ω1` with it, and if no band survives the
+    /// certificate falls back to the empty band below `ω` on all of `X`. One pass after the
+    /// other in this process (a sharded certification runs the same passes as rounds of shard
+    /// jobs, `shard.rs`).
+    fn c4(&mut self, c2: f64, c3: &C3Result) -> C4Result {
+        let t = Instant::now();
+        let mut search = self.c4_start(c3);
+        let budget = self.budget(self.settings.max_depth_c4);
+        loop {
+            let pass = search.next_pass();
+            let out = crate::progress::solve(
+                &self.c4_at(pass.omega1, pass.omega2),
+                &self.region,
+                &budget,
+                self.quiet,
+                &pass.message(),
+            );
+            if self.c4_record(&mut search, &pass, &out) {
+                return self.c4_finish(c2, search, out, t);
+            }
+        }
     }
 
     /// C5: the backward-reachable extension of `D = {ω ≤ ω2} ∪ E_c2` (none when switched off).
@@ -593,9 +673,20 @@ pub fn certify_with(
     let ell = pr.c1_c2(baseline, ellipsoids)?; // C1, C2: the ellipsoids E_c1 ⊆ E_c2
     let c3 = pr.c3(ell.c2); // C3: ω ≤ ω1 ⇒ ν ≤ c2
     let c4 = pr.c4(ell.c2, &c3); // C4: ω decreases on the band ω1 ≤ ω ≤ ω2
-    let c5 = pr.c5(ell.c2, c4.omega2); // C5: D⁺ = D ∪ layers reaching D
-    let mut out = pr.assemble(baseline, ell, c3, c4, c5);
+    let mut out = certify_finish(pr, baseline, ell, c3, c4);
     out.timings
         .push(("total".to_string(), t_all.elapsed().as_secs_f64()));
     Ok(out)
+}
+
+/// After C4 (in `certify`, or in the merge of a sharded certification): C5 and the certificate.
+fn certify_finish(
+    mut pr: Problem<'_>,
+    baseline: &BaselineSettings,
+    ell: EllipsoidProof,
+    c3: C3Result,
+    c4: C4Result,
+) -> CertifyOutcome {
+    let c5 = pr.c5(ell.c2, c4.omega2); // C5: D⁺ = D ∪ layers reaching D
+    pr.assemble(baseline, ell, c3, c4, c5)
 }

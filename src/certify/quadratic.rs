@@ -882,8 +882,10 @@ impl LeafCounts {
     }
 }
 
-/// What the C1/C2 proofs established, with run facts (informational).
-#[derive(Clone, Debug)]
+/// What the C1/C2 proofs established, with run facts (informational; a plan file of a sharded
+/// certification stores the proof without them).
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct EllipsoidProof {
     /// The `P` and `K` it is for.
     pub p: Vec<Vec<f64>>,
@@ -896,6 +898,7 @@ pub struct EllipsoidProof {
     pub c2_proof: crate::schema::Partition,
     /// The centre box `B̂` of `ν` and its fixed-point proof.
     pub centre: super::fixed_point::Centre,
+    #[serde(skip)]
     pub facts: EllipsoidFacts,
 }
 

@@ -1,6 +1,8 @@
 //! `dosverify certify`: read a model, prove the theorem's conditions, write the certificate and
-//! print what was proved and what was not.
+//! print what was proved and what was not; with `--plan` / `--plan FILE --shard i/N`, the plan
+//! and the shard jobs of a sharded certification (`certify/shard.rs`, merged by `merge.rs`).
 
+use crate::certify::shard;
 use crate::certify::{write_certificate, CertifyOutcome};
 use crate::error::{CliError, InputError};
 use crate::schema::ModelFile;
@@ -10,9 +12,21 @@ use std::path::PathBuf;
 pub struct CertifyArgs {
     /// Model file written by `dosverify train`.
     pub file: PathBuf,
-    /// Where to write the certificate.
-    #[arg(short = 'o', long, default_value = "cert.json")]
-    pub output: PathBuf,
+    /// Where to write the certificate (default `cert.json`; with `--plan`: the plan,
+    /// default `plan.json`; with `--shard i/N`: the part, default `part_i.json`).
+    #[arg(short = 'o', long)]
+    pub output: Option<PathBuf>,
+    /// Sharded certification: without a value, prove C1–C3 and write the plan of the first
+    /// round (`-o plan.json`); with a plan file and `--shard i/N`, run one shard of its round.
+    #[arg(long, value_name = "PLAN", num_args = 0..=1)]
+    pub plan: Option<Option<PathBuf>>,
+    /// Which shard of the plan to run: `i/N` with `0 ≤ i < N` (e.g. `$SLURM_ARRAY_TASK_ID/4`).
+    #[arg(long, value_name = "I/N")]
+    pub shard: Option<String>,
+    /// With `--plan`: depth of the cut between the plan's top tree and the shards' units (at
+    /// most `2^D` units; the same for any number of shards).
+    #[arg(long, value_name = "D")]
+    pub unit_depth: Option<usize>,
     /// Required decrease of ω per step (overrides the model's certification settings).
     #[arg(long)]
     pub delta_omega: Option<f64>,
@@ -137,6 +151,23 @@ pub fn run(args: &CertifyArgs) -> Result<(), CliError> {
     if model.format != "dosverify-model" {
         return Err(InputError::new(&file, "format", "not a dosverify model file").into());
     }
+    let cli = |field: &str, m: &str| CliError::Input(InputError::new("command line", field, m));
+    if args.unit_depth.is_some() && !matches!(args.plan, Some(None)) {
+        return Err(cli("--unit-depth", "only goes with --plan (making a plan)"));
+    }
+    match (&args.plan, &args.shard) {
+        (Some(Some(plan)), Some(spec)) => return run_shard(args, &model, plan, spec),
+        (Some(Some(_)), None) => {
+            return Err(cli(
+                "--plan",
+                "a plan file needs --shard i/N (make a plan with --plan and no file)",
+            ))
+        }
+        (Some(None), Some(_)) | (None, Some(_)) => {
+            return Err(cli("--shard", "needs --plan PLAN (the plan file to shard)"))
+        }
+        _ => {}
+    }
     let (mut cs, bs) = crate::settings::from_model(&model, &file)?;
     if let Some(d) = args.delta_omega {
         cs.delta_omega = d;
@@ -154,13 +185,79 @@ pub fn run(args: &CertifyArgs) -> Result<(), CliError> {
         cs.extension = false;
     }
     cs.validate(&file)?;
-    let out = crate::certify::certify(&model, &cs, &bs, args.quiet)?;
-    write_certificate(&out.cert, &args.output)?;
-    print_outcome(&out, &args.output);
-    if let Some(f) = &args.facts {
-        let v = serde_json::json!({"timings": out.timings, "rates": out.rates, "unproved": out.unproved});
-        std::fs::write(f, serde_json::to_string_pretty(&v).expect("json"))
-            .map_err(|e| CliError::Failed(format!("cannot write {}: {e}", f.display())))?;
+    if matches!(args.plan, Some(None)) {
+        let output = args.output.clone().unwrap_or_else(|| "plan.json".into());
+        let depth = args.unit_depth.unwrap_or(shard::DEFAULT_UNIT_DEPTH);
+        let plan = shard::make_plan(&model, &cs, &bs, depth, &file, args.quiet)?;
+        shard::write_plan(&plan, &output)?;
+        println!("plan         {}", output.display());
+        println!("             {}", shard::describe(&plan));
+        println!(
+            "next         dosverify certify {file} --plan {} --shard i/N -o part_i.json   (i = 0..N-1)",
+            output.display()
+        );
+        println!(
+            "             dosverify merge {} part_*.json -o CERT.json",
+            output.display()
+        );
+        return Ok(());
     }
+    let out = crate::certify::certify(&model, &cs, &bs, args.quiet)?;
+    let output = args.output.clone().unwrap_or_else(|| "cert.json".into());
+    write_certificate(&out.cert, &output)?;
+    print_outcome(&out, &output);
+    if let Some(f) = &args.facts {
+        write_facts(&out, f)?;
+    }
+    Ok(())
+}
+
+/// Run facts (timings, rates, unproved boxes) as JSON.
+pub fn write_facts(out: &CertifyOutcome, f: &std::path::Path) -> Result<(), CliError> {
+    let v = serde_json::json!({"timings": out.timings, "rates": out.rates, "unproved": out.unproved});
+    std::fs::write(f, serde_json::to_string_pretty(&v).expect("json"))
+        .map_err(|e| CliError::Failed(format!("cannot write {}: {e}", f.display())))
+}
+
+/// `certify MODEL --plan PLAN --shard i/N`: the settings come from the plan, so the flags that
+/// set them are refused.
+fn run_shard(
+    args: &CertifyArgs,
+    model: &ModelFile,
+    plan_path: &std::path::Path,
+    spec: &str,
+) -> Result<(), CliError> {
+    let cli = |field: &str, m: String| CliError::Input(InputError::new("command line", field, m));
+    let (i, n) = shard::parse_shard(spec).map_err(|m| cli("--shard", m))?;
+    let flags = [
+        ("--delta-omega", args.delta_omega.is_some()),
+        ("--max-depth", args.max_depth.is_some()),
+        ("--volume-depth", args.volume_depth.is_some()),
+        ("--seed", args.seed.is_some()),
+        ("--no-extension", args.no_extension),
+        ("--facts", args.facts.is_some()),
+    ];
+    if let Some((flag, _)) = flags.iter().find(|(_, set)| *set) {
+        return Err(cli(
+            flag,
+            "a shard takes its settings from the plan: give the flag when making the plan".into(),
+        ));
+    }
+    let (plan, sha) = shard::read_plan(plan_path)?;
+    shard::check_model(&plan, model, &args.file.display().to_string())?;
+    let part = shard::run_shard(&plan, &sha, i, n, args.quiet)?;
+    let output = args
+        .output
+        .clone()
+        .unwrap_or_else(|| format!("part_{i}.json").into());
+    shard::write_part(&part, &output)?;
+    println!(
+        "part         {} (shard {i}/{n} of round {}: {} units, {} leaves, {:.2} s)",
+        output.display(),
+        plan.round,
+        part.units.len(),
+        part.leaves,
+        part.seconds
+    );
     Ok(())
 }

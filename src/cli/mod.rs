@@ -1,14 +1,17 @@
 //! Command-line interface: the subcommands of the pipeline and their exit codes (0 success,
-//! 1 failure while running, 2 bad input). The glue of `baseline`, `certify` and `diff` lives in
-//! this module's files (so the library modules never import each other upwards); `train`,
-//! `simulate`, `report` and `run` own their argument structs.
+//! 1 failure while running, 2 bad input, 3 a sharded certification's next round). The glue of
+//! `baseline`, `certify`, `merge` and `diff` lives in this module's files (so the library modules
+//! never import each other upwards); `train`, `simulate`, `report` and `run` own their argument
+//! structs.
 
 mod baseline;
 mod certify;
 mod diff;
+mod merge;
 pub use baseline::{run as run_baseline, BaselineArgs};
 pub use certify::{print_outcome, run as run_certify, CertifyArgs};
 pub use diff::{run as run_diff, DiffArgs};
+pub use merge::{run as run_merge, MergeArgs};
 
 use crate::error::CliError;
 use crate::system::{self, System};
@@ -34,8 +37,12 @@ pub enum Command {
     Baseline(baseline::BaselineArgs),
     /// Generate value-function data and train the neural value function.
     Train(crate::train::TrainArgs),
-    /// Prove conditions C1–C4 for a trained model and write a certificate.
+    /// Prove conditions C1–C5 for a trained model and write a certificate (or, with --plan and
+    /// --shard, the plan and the shard jobs of a sharded certification).
     Certify(certify::CertifyArgs),
+    /// Merge the parts of a round of sharded certification into the certificate (exit 0), or
+    /// write the next round's plan when a level must shrink (exit 3).
+    Merge(merge::MergeArgs),
     /// Re-verify a certificate with the independent checker.
     Check(CheckArgs),
     /// Compare two certificates (what got worse?) with optional regression gates.
@@ -256,6 +263,7 @@ pub fn dispatch(cli: &Cli) -> Result<(), CliError> {
         Command::Baseline(a) => a.quiet || a.json,
         Command::Train(a) => a.quiet,
         Command::Certify(a) => a.quiet,
+        Command::Merge(a) => a.quiet,
         Command::Run(a) => a.quiet,
         _ => false,
     });
@@ -264,6 +272,7 @@ pub fn dispatch(cli: &Cli) -> Result<(), CliError> {
         Command::Baseline(a) => baseline::run(a),
         Command::Train(a) => crate::train::run(a),
         Command::Certify(a) => certify::run(a).map_err(|e| in_model_file(e, &a.file)),
+        Command::Merge(a) => merge::run(a),
         Command::Check(a) => run_check(a),
         Command::Diff(a) => diff::run(a),
         Command::Simulate(a) => crate::simulate::run(a),
