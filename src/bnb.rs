@@ -311,12 +311,7 @@ fn context<'a, C: Condition>(
 }
 
 /// Why a search ended, from the flags its context raised and its leaves.
-fn stop_reason(
-    timed_out: bool,
-    out_of_memory: bool,
-    stopped: bool,
-    stats: &Stats,
-) -> StopReason {
+fn stop_reason(timed_out: bool, out_of_memory: bool, stopped: bool, stats: &Stats) -> StopReason {
     if timed_out {
         StopReason::TimeLimit
     } else if out_of_memory {
@@ -487,9 +482,9 @@ pub fn tiles(region: &[Interval], nodes: &[BnbNode<impl Sized>]) -> bool {
             BnbNode::Leaf { lo, hi, verdict } => {
                 let same = lo.len() == b.len()
                     && hi.len() == b.len()
-                    && b.iter()
-                        .zip(lo.iter().zip(hi))
-                        .all(|(x, (l, h))| x.lo.to_bits() == l.to_bits() && x.hi.to_bits() == h.to_bits());
+                    && b.iter().zip(lo.iter().zip(hi)).all(|(x, (l, h))| {
+                        x.lo.to_bits() == l.to_bits() && x.hi.to_bits() == h.to_bits()
+                    });
                 if !same || verdict.kind().is_none() {
                     return false;
                 }

@@ -446,7 +446,11 @@ pub fn merge(
             "parts",
             format!(
                 "no part for shard {}: give the parts of all shards of this round",
-                if n == 0 { "?".into() } else { missing.join(", ") }
+                if n == 0 {
+                    "?".into()
+                } else {
+                    missing.join(", ")
+                }
             ),
         )
         .into());
@@ -474,12 +478,17 @@ pub fn merge(
         }
         for (j, tree) in part.units.iter().zip(trees) {
             if !bnb::tiles(&plan.top.units[*j].region, &tree) {
-                return Err(err(format!("the subtree of unit {j} does not tile its box")));
+                return Err(err(format!(
+                    "the subtree of unit {j} does not tile its box"
+                )));
             }
             subtrees[*j] = Some(tree);
         }
     }
-    let subtrees: Vec<_> = subtrees.into_iter().map(|s| s.expect("all units")).collect();
+    let subtrees: Vec<_> = subtrees
+        .into_iter()
+        .map(|s| s.expect("all units"))
+        .collect();
     let out = bnb::splice(plan.top.clone(), subtrees, memory_cut);
     facts.leaves = out.stats.leaves();
     facts.failures = (out.stats.unknown + out.stats.refuted) as usize;
