@@ -182,9 +182,10 @@ fn one_round_when_no_level_shrinks() {
     m["system"]["certification"] = serde_json::json!({ "omega2": omega2 });
     let model = d.join("fixed.model.json");
     std::fs::write(&model, serde_json::to_vec(&m).unwrap()).unwrap();
-    let reference = single(&model, &d.join("single.json"), &[]);
+    // Without C5 (it runs in the merge as in certify, and is tested above): a shorter test.
+    let reference = single(&model, &d.join("single.json"), &["--no-extension"]);
     let p = d.join("plan.json");
-    plan(&model, &p, &[]);
+    plan(&model, &p, &["--no-extension"]);
     let (cert, plans) = sharded(&model, &p, 2, &d);
     assert_eq!(plans.len(), 1, "one round");
     assert!(cert == reference, "merged certificate differs");

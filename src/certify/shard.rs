@@ -494,6 +494,14 @@ pub fn merge(
     facts.failures = (out.stats.unknown + out.stats.refuted) as usize;
 
     let (mut pr, ell) = problem(plan, quiet)?;
+    if !bnb::tiles(&pr.region, &out.partition_nodes) {
+        return Err(InputError::new(
+            plan_file,
+            "top",
+            "the top tree with its units does not tile X",
+        )
+        .into());
+    }
     pr.unproved = plan.unproved.clone();
     let mut search = plan.c4.clone();
     if !pr.c4_record(&mut search, &plan.pass, &out) {

@@ -155,6 +155,12 @@ pub fn run(args: &CertifyArgs) -> Result<(), CliError> {
     if args.unit_depth.is_some() && !matches!(args.plan, Some(None)) {
         return Err(cli("--unit-depth", "only goes with --plan (making a plan)"));
     }
+    if args.facts.is_some() && args.plan.is_some() {
+        return Err(cli(
+            "--facts",
+            "goes with certify or merge, not with --plan or --shard",
+        ));
+    }
     match (&args.plan, &args.shard) {
         (Some(Some(plan)), Some(spec)) => return run_shard(args, &model, plan, spec),
         (Some(Some(_)), None) => {
@@ -236,7 +242,6 @@ fn run_shard(
         ("--volume-depth", args.volume_depth.is_some()),
         ("--seed", args.seed.is_some()),
         ("--no-extension", args.no_extension),
-        ("--facts", args.facts.is_some()),
     ];
     if let Some((flag, _)) = flags.iter().find(|(_, set)| *set) {
         return Err(cli(
