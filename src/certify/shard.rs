@@ -388,7 +388,7 @@ pub fn merge(
 ) -> Result<(Merged, RoundFacts), CliError> {
     let t = Instant::now();
     let n = parts.first().map(|(_, p)| p.shards).unwrap_or(0);
-    let mut by_shard: Vec<Option<(String, Part)>> = (0..n).map(|_| None).collect();
+    let mut by_shard: std::collections::BTreeMap<usize, (String, Part)> = Default::default();
     for (file, part) in parts {
         let err = |field: &str, m: String| CliError::Input(InputError::new(&file, field, m));
         if part.plan_sha256 != plan_sha256 {
@@ -419,7 +419,7 @@ pub fn merge(
         if part.shard >= n {
             return Err(err("shard", format!("{} is not below {n}", part.shard)));
         }
-        if let Some((other, _)) = &by_shard[part.shard] {
+        if let Some((other, _)) = by_shard.get(&part.shard) {
             return Err(err(
                 "shard",
                 format!("shard {}/{n} is also given by {other}", part.shard),
@@ -431,25 +431,25 @@ pub fn merge(
                 format!("are not the units of shard {}/{n}", part.shard),
             ));
         }
-        let k = part.shard;
-        by_shard[k] = Some((file, part));
+        by_shard.insert(part.shard, (file, part));
     }
-    let missing: Vec<String> = by_shard
-        .iter()
-        .enumerate()
-        .filter(|(_, p)| p.is_none())
-        .map(|(i, _)| format!("{i}/{n}"))
-        .collect();
-    if n == 0 || !missing.is_empty() {
+    if by_shard.len() < n {
+        // The first few missing shards (n may be large: no table of n entries is built).
+        let missing: Vec<String> = (0..n)
+            .filter(|i| !by_shard.contains_key(i))
+            .take(8)
+            .map(|i| format!("{i}/{n}"))
+            .collect();
         return Err(InputError::new(
             plan_file,
             "parts",
             format!(
-                "no part for shard {}: give the parts of all shards of this round",
-                if n == 0 {
-                    "?".into()
+                "no part for shard {}{}: give the parts of all shards of this round",
+                missing.join(", "),
+                if n - by_shard.len() > missing.len() {
+                    " and more"
                 } else {
-                    missing.join(", ")
+                    ""
                 }
             ),
         )
@@ -463,7 +463,7 @@ pub fn merge(
         leaves: 0,
         failures: 0,
     };
-    for (file, part) in by_shard.into_iter().flatten() {
+    for (file, part) in by_shard.into_values() {
         let err = |m: String| CliError::Input(InputError::new(&file, "nodes", m));
         memory_cut |= part.memory_cut;
         facts.shards.push((part.seconds, part.leaves));
