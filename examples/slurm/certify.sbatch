@@ -69,7 +69,10 @@ submit)
     submit_round "$model" "$dir" 1 "${plan%%;*}"
     ;;
 shard)
-    # One array task: shard i of N of round $ROUND.
+    # One array task: shard i of N of round $ROUND, on the CPUs Slurm gave it.
+    if [ -n "${SLURM_CPUS_PER_TASK:-}" ]; then
+        export RAYON_NUM_THREADS=$SLURM_CPUS_PER_TASK
+    fi
     i=$SLURM_ARRAY_TASK_ID
     n=$SLURM_ARRAY_TASK_COUNT
     exec "$DOSVERIFY" certify "$MODEL" --plan "$DIR/plan.round$ROUND.json" --shard "$i/$n" \

@@ -1,10 +1,11 @@
 //! Certifier: proves the conditions of the theorem in `DESIGN.md` for a trained model — C1 and
 //! C2 (`quadratic.rs`), C3 and C4 (`value.rs`) — and assembles the certificate of
-//! `certs/SCHEMA.md` (`certificate.rs`). Guarantees: levels are chosen by sampling (hints) and
-//! then proved by branch-and-bound; whatever is not proved shrinks the level it would have
-//! violated (`levels.rs`, so the certificate stays true) and is listed as unproved; the
-//! certificate is a pure function of the model and the settings (no timings inside,
-//! byte-identical for any thread count).
+//! `certs/SCHEMA.md` (`certificate.rs`); `shard.rs` runs the same C4 passes as rounds of shard
+//! jobs (plan, shards, merge) with the same level search. Guarantees: levels are chosen by
+//! sampling (hints) and then proved by branch-and-bound; whatever is not proved shrinks the level
+//! it would have violated (`levels.rs`, so the certificate stays true) and is listed as unproved;
+//! the certificate is a pure function of the model and the settings (no timings inside,
+//! byte-identical for any thread count and any number of shards).
 
 pub mod certificate;
 pub mod extension;
