@@ -8,6 +8,11 @@ use dosverify::quadratic::Quadratic;
 use dosverify::schema::Certificate;
 use dosverify::system::System;
 
+/// A setting from the environment (for trade-off runs), else the certifier's default.
+fn env_or(name: &str, default: usize) -> usize {
+    std::env::var(name).map_or(default, |v| v.parse().expect("a number"))
+}
+
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let path = args
@@ -40,12 +45,12 @@ fn main() {
         net: &net,
         c2: th.c2,
         omega2: th.omega2,
-        candidates: dosverify::grid::input_grid(&sys.input_box, 11),
+        candidates: dosverify::grid::input_grid(&sys.input_box, env_or("BENCH_U_GRID", 11)),
         base,
         refine,
         stages,
         max_layers: 2000,
-        tries: 4,
+        tries: env_or("BENCH_TRIES", 4),
         time_limit: None,
         max_nodes: dosverify::settings::leaf_budget(None, sys.n),
     };

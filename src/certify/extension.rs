@@ -129,26 +129,40 @@ impl Sub {
     }
 }
 
-/// Per box, what its centre's images under the candidates are, as far as it does not change
-/// from layer to layer: `ω` there (NaN: the image leaves `X`). A failed box is searched again in later layers (most
-/// searches are), and without this every search would evaluate the network once per candidate.
-/// Only a hint for the ranking is stored (pure values, so the result does not depend on which
-/// thread stored what); bounded by a number of entries.
+/// Per box, what does not change from layer to layer about its centre's images under the
+/// candidates: `ω` there, computed the first time a ranking needs it. A failed box is searched
+/// again in later layers (most searches are), and without this every search would evaluate the
+/// network once per candidate. Only a hint for the ranking is stored, as pure values (so the
+/// result does not depend on which thread stored what); bounded by a number of entries.
 struct CentreMemo {
-    shards: Vec<std::sync::Mutex<std::collections::HashMap<Vec<u64>, std::sync::Arc<[f64]>>>>,
+    shards: Vec<std::sync::Mutex<std::collections::HashMap<Vec<u64>, Scores>>>,
     per_shard: usize,
+    candidates: usize,
 }
 
+/// `ω` at the centre's image per candidate, as f64 bits; `UNKNOWN` until computed.
+type Scores = std::sync::Arc<[std::sync::atomic::AtomicU64]>;
+
+/// A NaN payload no evaluation produces (a network's NaN is the canonical one).
+const UNKNOWN: u64 = 0x7ff4_0000_0000_0001;
+
 impl CentreMemo {
-    fn new(capacity: u64) -> CentreMemo {
+    fn new(capacity: u64, candidates: usize) -> CentreMemo {
         let shards = 64;
         CentreMemo {
             shards: (0..shards).map(|_| Default::default()).collect(),
             per_shard: (capacity / shards as u64).max(1) as usize,
+            candidates,
         }
     }
 
-    fn get_or(&self, b: &[Interval], compute: impl FnOnce() -> Vec<f64>) -> std::sync::Arc<[f64]> {
+    /// The scores of box `b` (a fresh, unstored set when the memo is full).
+    fn scores(&self, b: &[Interval]) -> Scores {
+        let fresh = || -> Scores {
+            (0..self.candidates)
+                .map(|_| std::sync::atomic::AtomicU64::new(UNKNOWN))
+                .collect()
+        };
         let key: Vec<u64> = b
             .iter()
             .flat_map(|x| [x.lo.to_bits(), x.hi.to_bits()])
@@ -157,14 +171,15 @@ impl CentreMemo {
             (a ^ v).wrapping_mul(0x100_0000_01b3)
         });
         let shard = &self.shards[(h >> 58) as usize % self.shards.len()];
-        if let Some(v) = shard.lock().ok().and_then(|m| m.get(&key).cloned()) {
-            return v;
+        let Ok(mut m) = shard.lock() else {
+            return fresh();
+        };
+        if let Some(v) = m.get(&key) {
+            return v.clone();
         }
-        let v: std::sync::Arc<[f64]> = compute().into();
-        if let Ok(mut m) = shard.lock() {
-            if m.len() < self.per_shard {
-                m.insert(key, v.clone());
-            }
+        let v = fresh();
+        if m.len() < self.per_shard {
+            m.insert(key, v.clone());
         }
         v
     }
@@ -527,28 +542,33 @@ impl<'a> ExtensionProblem<'a> {
         let n = self.n();
         let c: Vec<f64> = b.iter().map(|x| x.mid()).collect();
         let mut y = vec![0.0; n];
-        let fixed = memo.get_or(b, || {
-            self.candidates
-                .iter()
-                .map(|u| {
-                    self.sys.step(&c, u, &mut y);
-                    if !self.sys.in_domain(&y) {
-                        return f64::NAN;
-                    }
-                    // One network evaluation per candidate: it is the score, and a test.
-                    self.net.eval(&y)
-                })
-                .collect()
-        });
+        let scores = memo.scores(b);
+        let omega_at = |i: usize, y: &[f64]| {
+            use std::sync::atomic::Ordering::Relaxed;
+            let known = scores[i].load(Relaxed);
+            if known != UNKNOWN {
+                return f64::from_bits(known);
+            }
+            let w = self.net.eval(y);
+            scores[i].store(w.to_bits(), Relaxed);
+            w
+        };
         let mut scored: Vec<(f64, usize)> = Vec::with_capacity(self.candidates.len());
-        for (i, (u, &w)) in self.candidates.iter().zip(fixed.iter()).enumerate() {
-            if w.is_nan() {
+        for (i, u) in self.candidates.iter().enumerate() {
+            self.sys.step(&c, u, &mut y);
+            if !self.sys.in_domain(&y) {
                 continue;
             }
-            if w <= self.omega2 || {
-                self.sys.step(&c, u, &mut y);
-                self.nu.eval(&y) <= self.c2 || grid.leaf_at(&y).is_some_and(|l| l.serves(k))
-            } {
+            // The network is evaluated only where it decides or ranks: not for an image in a
+            // box proved outside D that has not joined (it cannot be served).
+            let served = self.nu.eval(&y) <= self.c2
+                || match grid.leaf_at(&y) {
+                    Some(l) if l.serves(k) => true,
+                    Some(l) if l.kind == LeafKind::None && l.outside => continue,
+                    _ => false,
+                };
+            let w = omega_at(i, &y);
+            if served || w <= self.omega2 {
                 scored.push((w, i));
             }
         }
@@ -840,6 +860,7 @@ impl<'a> ExtensionProblem<'a> {
                 .saturating_mul(crate::settings::bytes_per_leaf(n))
                 / 8
                 / entry,
+            self.candidates.len(),
         );
         let mut k = 1u32;
         while k as usize <= self.max_layers {
