@@ -258,6 +258,12 @@ pub struct CertifySettings {
     /// Further bisections per dimension inside a base cell at the frontier (default by
     /// dimension: 4 in 2-D, 3 in 3-D, 2 above; the cost grows like `2^(refine·n)` per cell).
     pub extension_refine: Option<usize>,
+    /// Refinement in stages: the extension first converges with these refinements (ascending,
+    /// each below `extension_refine`; larger ones are skipped), then re-classifies the undecided
+    /// boxes deeper and goes on at `extension_refine`. E.g. `[3]` with refine 4 in 3-D gives the
+    /// coverage of refine 4 in a third less time. Default: none.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub extension_stages: Vec<usize>,
     /// Layer limit (each layer is one step of the controller towards D).
     pub extension_layers: usize,
     /// Witness candidates fully bounded per box.
@@ -291,6 +297,7 @@ impl Default for CertifySettings {
             extension: true,
             extension_base: None,
             extension_refine: None,
+            extension_stages: Vec::new(),
             extension_layers: 2000,
             extension_tries: 4,
             extension_time_limit_s: None,
@@ -336,6 +343,17 @@ impl CertifySettings {
         }
         if self.extension_refine.is_some_and(|r| r > 16) {
             return field("extension_refine", "must be in 0..=16");
+        }
+        if self.extension_stages.windows(2).any(|w| w[0] >= w[1])
+            || self.extension_stages.iter().any(|&r| r > 16)
+            || self
+                .extension_refine
+                .is_some_and(|r| self.extension_stages.iter().any(|&s| s >= r))
+        {
+            return field(
+                "extension_stages",
+                "must ascend strictly, each below extension_refine (and at most 16)",
+            );
         }
         if self.extension_layers == 0 || self.extension_layers > 1_000_000 {
             return field("extension_layers", "must be in 1..=1000000");

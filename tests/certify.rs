@@ -237,6 +237,21 @@ fn bad_settings_are_named() {
             },
             "certification.extension_refine",
         ),
+        (
+            CertifySettings {
+                extension_refine: Some(4),
+                extension_stages: vec![2, 4],
+                ..CertifySettings::default()
+            },
+            "certification.extension_stages",
+        ),
+        (
+            CertifySettings {
+                extension_stages: vec![3, 2],
+                ..CertifySettings::default()
+            },
+            "certification.extension_stages",
+        ),
     ] {
         let e = cs.validate("m.json").unwrap_err().to_string();
         assert!(e.contains(field), "{e}");

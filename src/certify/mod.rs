@@ -480,7 +480,7 @@ impl<'a> Problem<'a> {
             candidates: crate::grid::input_grid(&self.sys.input_box, s.u_grid),
             base,
             refine,
-            stages: Vec::new(),
+            stages: s.extension_stages.clone(),
             max_layers: s.extension_layers,
             tries: s.extension_tries,
             time_limit: s
