@@ -378,3 +378,51 @@ fn memory_budget_gives_a_partial_accepted_certificate() {
     assert!(cs_.certified_volume_fraction < fs.certified_volume_fraction);
     assert!(cs_.certified_volume_fraction >= cs_.omega_volume_fraction);
 }
+
+/// Refinement in stages (coarse first, then the undecided boxes deeper): the certificate is the
+/// same for 1 and 2 threads, ACCEPTED, its reach leaves hold at sampled points, it has layers
+/// from both stages, and it covers about what the final refinement alone covers on 2-D (within
+/// 0.2 % of X: the stages reach the same frontier by another path).
+#[test]
+fn staged_extension_is_thread_independent_and_accepted() {
+    let m = model();
+    let (mut cs, bs) = settings();
+    cs.extension_refine = Some(4);
+    cs.extension_stages = vec![3];
+    let run = |threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        let out = pool
+            .install(|| certify::certify(&m, &cs, &bs, true))
+            .expect("certify");
+        serde_json::to_vec(&out.cert).unwrap()
+    };
+    let one = run(1);
+    assert!(
+        one == run(2),
+        "staged certificates differ between 1 and 2 threads"
+    );
+    let cert: dosverify::schema::Certificate = serde_json::from_slice(&one).unwrap();
+    let rep = dosverify_check::verify::check(&cert);
+    assert!(rep.accepted, "checker rejected: {:?}", rep.failure);
+    let plain: dosverify::schema::Certificate =
+        serde_json::from_slice(&run_with_threads(&m, 2)).unwrap();
+    let ext = cert.summary.extension.as_ref().expect("an extension ran");
+    let ext_plain = plain.summary.extension.as_ref().expect("an extension ran");
+    // The coarse stage alone converges in fewer layers than the whole staged run has.
+    assert!(
+        ext.layers > ext_plain.layers,
+        "staged run has {} layers, plain {}",
+        ext.layers,
+        ext_plain.layers
+    );
+    assert!(
+        cert.summary.certified_volume_fraction >= plain.summary.certified_volume_fraction - 2e-3,
+        "staged {} < plain {}",
+        cert.summary.certified_volume_fraction,
+        plain.summary.certified_volume_fraction
+    );
+    reach_leaves_hold_at_sampled_points(&cert);
+}
