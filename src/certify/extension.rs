@@ -884,16 +884,6 @@ impl<'a> ExtensionProblem<'a> {
             frontier.sort_unstable();
             frontier.dedup();
             frontier.retain(|&c| grid.has_none(c));
-            if frontier.is_empty() {
-                match depths.next() {
-                    Some(d) => {
-                        max = d;
-                        changed = self.deepen(&mut grid, max);
-                        continue;
-                    }
-                    None => break,
-                }
-            }
             let results: Vec<(usize, Option<Vec<CNode>>)> = frontier
                 .par_iter()
                 .map(|&c| (c, self.grow_cell(&grid, &memo, c, max, k)))
@@ -923,6 +913,8 @@ impl<'a> ExtensionProblem<'a> {
                     REACHES.load(std::sync::atomic::Ordering::Relaxed)
                 );
             }
+            // Nothing joined (or no frontier was left): the stage has converged; the next,
+            // deeper one starts at the same layer, or the extension ends.
             if joined == 0 {
                 match depths.next() {
                     Some(d) => {
