@@ -49,7 +49,7 @@ fn main() {
         base,
         refine,
         stages,
-        max_layers: 2000,
+        max_layers: env_or("BENCH_LAYERS", 2000),
         tries: env_or("BENCH_TRIES", 4),
         time_limit: None,
         max_nodes: dosverify::settings::leaf_budget(None, sys.n),

@@ -10,7 +10,9 @@
 //! Layout: `X` is cut into a uniform base grid of cells by midpoint bisection (the top of the C5
 //! tree); each cell holds its own small bisection tree, refined only where boxes join. A layer
 //! only revisits the frontier: cells whose one-step image hull `f(cell, U)` meets a cell that
-//! changed in the previous layer.
+//! changed in the previous layer. A failed search keeps its splits (a later search starts at
+//! the boxes that failed instead of re-exploring their parents); they are merged back into one
+//! `none` leaf when the partition is written.
 
 use super::net::StateNet;
 use super::slack;
@@ -104,8 +106,32 @@ impl CLeaf {
 /// A node of a cell's tree (an arena; the root is node 0).
 #[derive(Clone, Debug, PartialEq)]
 enum CNode {
-    Split { dim: usize, lo: usize, hi: usize },
+    /// `newest`: the largest layer of the `reach` leaves below (0: none), so that the search for
+    /// boxes joined since a layer skips the subtrees that have none.
+    Split {
+        dim: usize,
+        lo: usize,
+        hi: usize,
+        newest: u32,
+    },
     Leaf(CLeaf),
+}
+
+/// Recompute every split's `newest` (children sit after their parent in the arena).
+fn stamp(nodes: &mut [CNode]) {
+    for i in (0..nodes.len()).rev() {
+        if let CNode::Split { lo, hi, .. } = nodes[i] {
+            let of = |n: &CNode| match n {
+                CNode::Split { newest, .. } => *newest,
+                CNode::Leaf(l) if l.kind == LeafKind::Reach => l.layer,
+                CNode::Leaf(_) => 0,
+            };
+            let v = of(&nodes[lo]).max(of(&nodes[hi]));
+            if let CNode::Split { newest, .. } = &mut nodes[i] {
+                *newest = v;
+            }
+        }
+    }
 }
 
 /// A small tree built by a search, grafted into a cell when it gained something.
@@ -163,10 +189,22 @@ impl CentreMemo {
                 .map(|_| std::sync::atomic::AtomicU64::new(UNKNOWN))
                 .collect()
         };
-        let key: Vec<u64> = b
-            .iter()
-            .flat_map(|x| [x.lo.to_bits(), x.hi.to_bits()])
-            .collect();
+        // The key on the stack up to 16 dimensions (allocated only when stored).
+        let mut buf = [0u64; 32];
+        let heap: Vec<u64>;
+        let key: &[u64] = if b.len() <= 16 {
+            for (k, x) in buf.chunks_exact_mut(2).zip(b) {
+                k[0] = x.lo.to_bits();
+                k[1] = x.hi.to_bits();
+            }
+            &buf[..2 * b.len()]
+        } else {
+            heap = b
+                .iter()
+                .flat_map(|x| [x.lo.to_bits(), x.hi.to_bits()])
+                .collect();
+            &heap
+        };
         let h = key.iter().fold(0xcbf2_9ce4_8422_2325u64, |a, &v| {
             (a ^ v).wrapping_mul(0x100_0000_01b3)
         });
@@ -174,12 +212,12 @@ impl CentreMemo {
         let Ok(mut m) = shard.lock() else {
             return fresh();
         };
-        if let Some(v) = m.get(&key) {
+        if let Some(v) = m.get(key) {
             return v.clone();
         }
         let v = fresh();
         if m.len() < self.per_shard {
-            m.insert(key, v.clone());
+            m.insert(key.to_vec(), v.clone());
         }
         v
     }
@@ -382,10 +420,12 @@ impl Grid {
     /// Call `visit(leaf, box)` for every leaf of cell `c` whose closed box meets `y`; stops early
     /// when `visit` returns false (and then returns false). The boxes of the pending nodes live
     /// in one stack of frames (no allocation per node: this is the extension's inner loop).
+    /// `since`: only subtrees with a `reach` leaf of at least that layer (0: all).
     fn leaves_meeting(
         &self,
         c: usize,
         y: &[Interval],
+        since: u32,
         mut visit: impl FnMut(&CLeaf, &[Interval]) -> bool,
     ) -> bool {
         let n = self.n;
@@ -405,7 +445,8 @@ impl Grid {
                     }
                     frames.truncate(off);
                 }
-                CNode::Split { dim, lo, hi } => {
+                CNode::Split { newest, .. } if *newest < since => frames.truncate(off),
+                CNode::Split { dim, lo, hi, .. } => {
                     let d = *dim;
                     parent.clear();
                     parent.extend_from_slice(&frames[off..off + n]);
@@ -454,7 +495,7 @@ impl Grid {
         loop {
             match &nodes[i] {
                 CNode::Leaf(l) => return Some(l),
-                CNode::Split { dim, lo, hi } => {
+                CNode::Split { dim, lo, hi, .. } => {
                     let m = split_point(b[*dim].lo, b[*dim].hi)?;
                     if x[*dim] <= m {
                         i = *lo;
@@ -480,6 +521,44 @@ fn searched_any(before: &[CNode], after: &[CNode]) -> bool {
     before != after
 }
 
+/// A cell's tree with every subtree of `none` leaves proved outside `D` merged into one `none`
+/// leaf. Failed searches keep their splits while the extension runs, so that a later search
+/// starts at the boxes that failed instead of re-exploring their parents; the partition does not
+/// need them where no proof used them. Only outside leaves are merged: an image meeting one fails
+/// at once, so no `reach` proof rests on them, while a piece of an image proved inside `D` in an
+/// undecided leaf may not be provable in a merged, larger one (the checker redoes the pieces
+/// against the written leaves).
+fn compact(nodes: &[CNode]) -> Vec<CNode> {
+    fn all_none(nodes: &[CNode], i: usize) -> bool {
+        match &nodes[i] {
+            CNode::Leaf(l) => l.kind == LeafKind::None && l.outside,
+            CNode::Split { lo, hi, .. } => all_none(nodes, *lo) && all_none(nodes, *hi),
+        }
+    }
+    fn rebuild(nodes: &[CNode], i: usize, out: &mut Vec<CNode>) -> usize {
+        let at = out.len();
+        match &nodes[i] {
+            CNode::Split { dim, lo, hi, .. } if !all_none(nodes, i) => {
+                out.push(CNode::Leaf(CLeaf::none()));
+                let lo = rebuild(nodes, *lo, out);
+                let hi = rebuild(nodes, *hi, out);
+                out[at] = CNode::Split {
+                    dim: *dim,
+                    lo,
+                    hi,
+                    newest: 0,
+                };
+            }
+            CNode::Split { .. } => out.push(CNode::Leaf(CLeaf::unreached(true))),
+            CNode::Leaf(l) => out.push(CNode::Leaf(l.clone())),
+        }
+        at
+    }
+    let mut out = Vec::with_capacity(nodes.len());
+    rebuild(nodes, 0, &mut out);
+    out
+}
+
 /// Graft a search result into a cell's arena at node `at`.
 fn graft(nodes: &mut Vec<CNode>, at: usize, sub: Sub) {
     match sub {
@@ -489,7 +568,12 @@ fn graft(nodes: &mut Vec<CNode>, at: usize, sub: Sub) {
             nodes.push(CNode::Leaf(CLeaf::none()));
             let hi = nodes.len();
             nodes.push(CNode::Leaf(CLeaf::none()));
-            nodes[at] = CNode::Split { dim, lo, hi };
+            nodes[at] = CNode::Split {
+                dim,
+                lo,
+                hi,
+                newest: 0,
+            };
             graft(nodes, lo, *a);
             graft(nodes, hi, *b);
         }
@@ -607,29 +691,29 @@ impl<'a> ExtensionProblem<'a> {
         }
         // The cheap verdicts first: a leaf disjoint from D that the image meets fails it; only
         // then the pieces in other uncertified leaves get the (costly) in-D bound.
-        let mut pieces: Vec<Vec<Interval>> = Vec::new();
+        // The pieces one after another, `n` intervals each (one allocation, not one per piece).
+        let n = self.n();
+        let mut pieces: Vec<Interval> = Vec::new();
         let cheap_ok = grid.each_cell_meeting(&y, |c| {
-            grid.leaves_meeting(c, &y, |leaf, lb| {
+            grid.leaves_meeting(c, &y, 0, |leaf, lb| {
                 if leaf.serves(k) {
                     return true;
                 }
                 if leaf.kind == LeafKind::None && leaf.outside {
                     return false;
                 }
-                pieces.push(
-                    y.iter()
-                        .zip(lb)
-                        .map(|(a, l)| a.intersect(l).unwrap_or(*a))
-                        .collect(),
-                );
+                pieces.extend(y.iter().zip(lb).map(|(a, l)| a.intersect(l).unwrap_or(*a)));
                 true
             })
         });
         // A piece whose centre lies outside D (f64) cannot be proved inside it: fail before the
         // bound (failing is always safe).
+        let mut c = vec![0.0; n];
         cheap_ok
-            && pieces.iter().all(|p| {
-                let c: Vec<f64> = p.iter().map(|x| x.mid()).collect();
+            && pieces.chunks_exact(n).all(|p| {
+                for (m, x) in c.iter_mut().zip(p) {
+                    *m = x.mid();
+                }
                 (self.nu.eval(&c) <= self.c2 || self.net.eval(&c) <= self.omega2) && self.in_d(p)
             })
     }
@@ -681,11 +765,8 @@ impl<'a> ExtensionProblem<'a> {
         let (l, h) = halves(b, d).expect("split_dim checked");
         let sl = self.join(grid, memo, &l, depth + 1, max, k, outside, since);
         let sh = self.join(grid, memo, &h, depth + 1, max, k, outside, since);
-        if sl.is_none() && sh.is_none() {
-            none()
-        } else {
-            Sub::Split(d, Box::new(sl), Box::new(sh))
-        }
+        // Kept split even when both halves failed: their next searches start there.
+        Sub::Split(d, Box::new(sl), Box::new(sh))
     }
 
     /// Whether the image hull `f(b, U)` (over all inputs) meets a box that joined at layer
@@ -700,7 +781,7 @@ impl<'a> ExtensionProblem<'a> {
         }
         !grid.each_cell_meeting(&y, |c| {
             grid.max_layer[c] < since
-                || grid.leaves_meeting(c, &y, |l, _| {
+                || grid.leaves_meeting(c, &y, since, |l, _| {
                     !(l.kind == LeafKind::Reach && l.layer >= since)
                 })
         })
@@ -725,7 +806,7 @@ impl<'a> ExtensionProblem<'a> {
                     todo.push((i, b, depth, l.outside, l.tried))
                 }
                 CNode::Leaf(_) => {}
-                CNode::Split { dim, lo, hi } => {
+                CNode::Split { dim, lo, hi, .. } => {
                     let (bl, bh) = halves(&b, *dim).expect("valid split");
                     stack.push((*hi, bh, depth + 1));
                     stack.push((*lo, bl, depth + 1));
@@ -738,6 +819,9 @@ impl<'a> ExtensionProblem<'a> {
             // A failed search still records its layer (the next one prunes against it).
             gained |= sub.gained();
             graft(&mut nodes, i, sub);
+        }
+        if gained {
+            stamp(&mut nodes);
         }
         (gained || searched_any(&grid.cells[c], &nodes)).then_some(nodes)
     }
@@ -761,7 +845,7 @@ impl<'a> ExtensionProblem<'a> {
                             }
                         }
                         CNode::Leaf(_) => {}
-                        CNode::Split { dim, lo, hi } => {
+                        CNode::Split { dim, lo, hi, .. } => {
                             let (bl, bh) = halves(&b, *dim).expect("valid split");
                             stack.push((*hi, bh, depth + 1));
                             stack.push((*lo, bl, depth + 1));
@@ -962,6 +1046,10 @@ impl<'a> ExtensionProblem<'a> {
         stop: String,
         t0: Instant,
     ) -> ExtensionResult {
+        let mut grid = grid;
+        for c in grid.cells.iter_mut() {
+            *c = compact(c);
+        }
         let n = grid.n;
         let mut nodes = Vec::new();
         let mut volume = 0.0;
@@ -974,7 +1062,7 @@ impl<'a> ExtensionProblem<'a> {
             let mut stack = vec![(0usize, b.to_vec())];
             while let Some((i, bx)) = stack.pop() {
                 match &cell[i] {
-                    CNode::Split { dim, lo, hi } => {
+                    CNode::Split { dim, lo, hi, .. } => {
                         nodes.push(Node::Split(*dim));
                         let (bl, bh) = halves(&bx, *dim).expect("valid split");
                         stack.push((*hi, bh));
@@ -1081,6 +1169,44 @@ mod tests {
         let b = breakpoints(0.1, 0.7, 2);
         assert_eq!(b.len(), 5);
         assert_eq!(b[2], 0.5 * (0.1 + 0.7));
+    }
+
+    #[test]
+    fn compaction_merges_only_subtrees_proved_outside() {
+        let split = |lo, hi| CNode::Split {
+            dim: 0,
+            lo,
+            hi,
+            newest: 0,
+        };
+        let out = || CNode::Leaf(CLeaf::unreached(true));
+        let undecided = || CNode::Leaf(CLeaf::none());
+        // Root split: an all-outside subtree (merged) and a subtree with an undecided leaf (kept,
+        // a proof may rest on its pieces).
+        let nodes = vec![
+            split(1, 2),
+            split(3, 4),
+            split(5, 6),
+            out(),
+            out(),
+            out(),
+            undecided(),
+        ];
+        let c = compact(&nodes);
+        assert_eq!(c.len(), 5, "{c:?}");
+        assert!(matches!(&c[1], CNode::Leaf(l) if l.kind == LeafKind::None && l.outside));
+        assert!(matches!(&c[2], CNode::Split { .. }));
+        // A reach leaf keeps its path.
+        let mut nodes = nodes;
+        nodes[3] = CNode::Leaf(CLeaf {
+            kind: LeafKind::Reach,
+            layer: 3,
+            ..CLeaf::none()
+        });
+        stamp(&mut nodes);
+        assert!(matches!(nodes[0], CNode::Split { newest: 3, .. }));
+        assert!(matches!(nodes[2], CNode::Split { newest: 0, .. }));
+        assert_eq!(compact(&nodes).len(), 7);
     }
 
     #[test]
