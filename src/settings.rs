@@ -264,6 +264,15 @@ pub struct CertifySettings {
     /// coverage of refine 4 in a third less time. Default: none.
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub extension_stages: Vec<usize>,
+    /// The window of the extension: C5's grid covers only a box `Z ⊆ X` of cells of the
+    /// level-`extension_base` grid of X (the rest of X is `none`, and an image leaving `Z`
+    /// fails). A number `f ≥ 1`: the bounding box of `D`'s sampled hull, scaled by `f` about
+    /// `x*`; a box `[[lo, hi], …]` inside X. Either way `Z` is snapped outward to the grid and,
+    /// unless `extension_base` is given, the base is raised while `Z` has at most as many cells
+    /// as the default grid of X. Default: the factor 2 when that raises the base (a `D` small
+    /// against X), else all of X.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub extension_window: Option<ExtensionWindow>,
     /// Layer limit (each layer is one step of the controller towards D).
     pub extension_layers: usize,
     /// Witness candidates fully bounded per box.
@@ -298,6 +307,7 @@ impl Default for CertifySettings {
             extension_base: None,
             extension_refine: None,
             extension_stages: Vec::new(),
+            extension_window: None,
             extension_layers: 2000,
             extension_tries: 4,
             extension_time_limit_s: None,
@@ -355,6 +365,20 @@ impl CertifySettings {
                 "must ascend strictly, each below extension_refine (and at most 16)",
             );
         }
+        match &self.extension_window {
+            Some(ExtensionWindow::Factor(f)) if !(f.is_finite() && *f >= 1.0) => {
+                return field("extension_window", "a factor must be a finite number ≥ 1");
+            }
+            Some(ExtensionWindow::Box(b))
+                if b.is_empty() || b.iter().any(|r| !(r[0].is_finite() && r[1].is_finite() && r[0] < r[1])) =>
+            {
+                return field(
+                    "extension_window",
+                    "a box must be one finite [lo, hi] with lo < hi per state",
+                );
+            }
+            _ => {}
+        }
         if self.extension_layers == 0 || self.extension_layers > 1_000_000 {
             return field("extension_layers", "must be in 1..=1000000");
         }
@@ -387,7 +411,38 @@ impl CertifySettings {
     }
 }
 
-/// Both sections of a model's embedded system file (errors name `file`).
+/// The window of the extension C5 (`certification.extension_window`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum ExtensionWindow {
+    /// Scale the bounding box of `D`'s sampled hull about `x*` by this factor.
+    Factor(f64),
+    /// An explicit box, one `[lo, hi]` per state, inside X.
+    Box(Vec<[f64; 2]>),
+}
+
+impl CertifySettings {
+    /// The checks that need the system: a window box has one interval per state and lies in X.
+    pub fn validate_for(&self, file: &str, domain: &[[f64; 2]]) -> Result<(), InputError> {
+        self.validate(file)?;
+        if let Some(ExtensionWindow::Box(b)) = &self.extension_window {
+            let inside = b.len() == domain.len()
+                && b.iter().zip(domain).all(|(w, x)| x[0] <= w[0] && w[1] <= x[1]);
+            if !inside {
+                return Err(InputError::new(
+                    file,
+                    "certification.extension_window",
+                    format!(
+                        "the box must have {} intervals, each inside the domain X",
+                        domain.len()
+                    ),
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
 /// The default memory budget in MiB: a quarter of the machine's memory (`MemTotal` of
 /// `/proc/meminfo`), 4 GiB where that cannot be read.
 pub fn default_memory_mb() -> u64 {
@@ -415,13 +470,14 @@ pub fn leaf_budget(mb: Option<u64>, n: usize) -> u64 {
     (mb << 20) / bytes_per_leaf(n)
 }
 
+/// Both sections of a model's embedded system file (errors name `file`).
 pub fn from_model(
     model: &ModelFile,
     file: &str,
 ) -> Result<(CertifySettings, BaselineSettings), InputError> {
     let cs: CertifySettings =
         crate::error::parse_section(model.system.certification.as_ref(), file, "certification")?;
-    cs.validate(file)?;
+    cs.validate_for(file, &model.system.domain)?;
     let bs = BaselineSettings::from_spec(&model.system, file)?;
     Ok((cs, bs))
 }

@@ -8,9 +8,10 @@
 //! ranks the witness candidates (the paper's greedy controller), it proves nothing by itself.
 //!
 //! Layout: `X` is cut into a uniform base grid of cells by midpoint bisection (the top of the C5
-//! tree); each cell holds its own small bisection tree, refined only where boxes join. A layer
-//! only revisits the frontier: cells whose one-step image hull `f(cell, U)` meets a cell that
-//! changed in the previous layer.
+//! tree); the extension works on the cells of a window `Z ⊆ X` (`window.rs`; all of X by
+//! default), the rest of X is `none` and an image leaving `Z` fails. Each cell holds its own
+//! small bisection tree, refined only where boxes join. A layer only revisits the frontier:
+//! cells whose one-step image hull `f(cell, U)` meets a cell that changed in the previous layer.
 
 use super::net::StateNet;
 use super::slack;
@@ -35,8 +36,9 @@ pub struct ExtensionProblem<'a> {
     pub omega2: f64,
     /// Witness candidates (a grid of `U`; the single empty input without inputs).
     pub candidates: Vec<Vec<f64>>,
-    /// Splits per dimension of the base grid, further splits per dimension inside a cell.
-    pub base: usize,
+    /// The cells of the base grid the extension works on (`window.base` splits per dimension);
+    /// further splits per dimension inside a cell.
+    pub window: super::window::Window,
     pub refine: usize,
     /// Refine in stages: converge at these depths (each below `refine`, ascending) first, then
     /// at `refine`. A stage ends when no frontier box joins; the next one re-classifies the
@@ -201,7 +203,7 @@ pub struct ExtensionResult {
 }
 
 /// Breakpoints of `levels` midpoint bisections of `[lo, hi]` (by the SCHEMA.md rule).
-fn breakpoints(lo: f64, hi: f64, levels: usize) -> Vec<f64> {
+pub(super) fn breakpoints(lo: f64, hi: f64, levels: usize) -> Vec<f64> {
     fn rec(lo: f64, hi: f64, levels: usize, out: &mut Vec<f64>) {
         if levels == 0 {
             out.push(hi);
@@ -287,10 +289,13 @@ impl<'a> ExtensionProblem<'a> {
     }
 }
 
-/// The frozen set after a layer: the base grid and every cell's tree.
+/// The frozen set after a layer: the window's cells and every cell's tree.
 struct Grid {
     n: usize,
-    per_dim: usize,
+    /// Cells per dimension of the window, and its first cell's index in X's base grid.
+    per_dim: Vec<usize>,
+    offset: Vec<usize>,
+    /// Per dimension, the window's breakpoints (`per_dim[j] + 1` of them).
     breaks: Vec<Vec<f64>>,
     cells: Vec<Vec<CNode>>,
     /// Per cell: the largest layer of its `reach` leaves (0 if none).
@@ -302,17 +307,24 @@ impl Grid {
         let mut r = idx;
         (0..self.n)
             .map(|j| {
-                let i = r % self.per_dim;
-                r /= self.per_dim;
+                let i = r % self.per_dim[j];
+                r /= self.per_dim[j];
                 Interval::new(self.breaks[j][i], self.breaks[j][i + 1])
             })
             .collect()
     }
 
+    /// The box `y` lies in the window (outside it nothing is certified).
+    fn covers(&self, y: &[Interval]) -> bool {
+        y.iter()
+            .zip(&self.breaks)
+            .all(|(v, br)| br[0] <= v.lo && v.hi <= br[br.len() - 1])
+    }
+
     /// Index range (inclusive) of the cells whose closed boxes meet `[lo, hi]` along `j`.
     fn range(&self, j: usize, y: Interval) -> Option<(usize, usize)> {
         let br = &self.breaks[j];
-        let k = self.per_dim;
+        let k = self.per_dim[j];
         if y.hi < br[0] || y.lo > br[k] {
             return None;
         }
@@ -357,9 +369,9 @@ impl Grid {
         loop {
             let mut idx = 0;
             let mut stride = 1;
-            for c in cur.iter() {
+            for (c, k) in cur.iter().zip(&self.per_dim) {
                 idx += c * stride;
-                stride *= self.per_dim;
+                stride *= k;
             }
             if !visit(idx) {
                 return false;
@@ -432,10 +444,9 @@ impl Grid {
 
     /// The cell containing the point `x` (the lowest index on a shared face), if any.
     fn cell_of(&self, x: &[f64]) -> Option<usize> {
-        let k = self.per_dim;
         let mut idx = 0;
         let mut stride = 1;
-        for (br, &v) in self.breaks.iter().zip(x) {
+        for ((br, &v), &k) in self.breaks.iter().zip(x).zip(&self.per_dim) {
             if !(v >= br[0] && v <= br[k]) {
                 return None;
             }
@@ -602,7 +613,8 @@ impl<'a> ExtensionProblem<'a> {
     fn reaches(&self, grid: &Grid, b: &[Interval], u: &[f64], k: u32) -> bool {
         REACHES.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
         let y = self.image(b, u);
-        if !inside(&y, &self.sys.domain) {
+        // Outside the window nothing is certified (and no cell would be visited).
+        if !inside(&y, &self.sys.domain) || !grid.covers(&y) {
             return false;
         }
         // The cheap verdicts first: a leaf disjoint from D that the image meets fails it; only
@@ -785,7 +797,6 @@ impl<'a> ExtensionProblem<'a> {
     pub fn run(&self, progress: Option<&indicatif::ProgressBar>) -> ExtensionResult {
         let t0 = Instant::now();
         let n = self.n();
-        let per_dim = 1usize << self.base;
         let mut depths = self
             .stages
             .iter()
@@ -794,16 +805,20 @@ impl<'a> ExtensionProblem<'a> {
             .chain([self.refine])
             .map(|r| r * n);
         let mut max = depths.next().expect("at least the final depth");
+        let w = &self.window;
         let breaks: Vec<Vec<f64>> = self
             .sys
             .domain
             .iter()
-            .map(|d| breakpoints(d.lo, d.hi, self.base))
+            .zip(&w.cells)
+            .map(|(d, &(f, c))| breakpoints(d.lo, d.hi, w.base)[f..=f + c].to_vec())
             .collect();
-        let total = per_dim.pow(n as u32);
+        let per_dim: Vec<usize> = w.cells.iter().map(|c| c.1).collect();
+        let total = per_dim.iter().product();
         let mut grid = Grid {
             n,
             per_dim,
+            offset: w.cells.iter().map(|c| c.0).collect(),
             breaks,
             cells: vec![vec![CNode::Leaf(CLeaf::none())]; total],
             max_layer: vec![0; total],
@@ -1013,22 +1028,49 @@ impl<'a> ExtensionProblem<'a> {
             }
         };
         // Base tree: split dimension `depth mod n` until every dimension has `base` splits;
-        // cells are then visited in preorder, which maps to their multi-indices.
-        fn base_tree(
-            grid: &Grid,
-            depth: usize,
+        // cells are then visited in preorder, which maps to their multi-indices. A node that
+        // misses the window is one `none` leaf.
+        struct Base<'g> {
+            grid: &'g Grid,
             total_depth: usize,
+            base: usize,
+        }
+        fn base_tree(
+            t: &Base,
+            depth: usize,
             idx: &mut [usize],
             nodes: &mut Vec<Node>,
+            leaves: &mut u64,
             emit: &mut dyn FnMut(&[CNode], &[Interval], &mut Vec<Node>),
         ) {
+            let grid = t.grid;
             let n = grid.n;
-            if depth == total_depth {
+            // Splits done so far along `j`: the node spans `2^(base − splits)` cells there.
+            let misses = (0..n).any(|j| {
+                let splits = depth / n + usize::from(j < depth % n);
+                let span = 1usize << (t.base - splits);
+                let (f, c) = (grid.offset[j], grid.per_dim[j]);
+                idx[j] + span <= f || idx[j] >= f + c
+            });
+            if misses {
+                *leaves += 1;
+                nodes.push(Node::Leaf(Leaf {
+                    t: LeafKind::None,
+                    u: None,
+                    d: None,
+                    m: None,
+                    k: None,
+                    why: None,
+                    x: None,
+                }));
+                return;
+            }
+            if depth == t.total_depth {
                 let mut c = 0;
                 let mut stride = 1;
-                for &i in idx.iter() {
-                    c += i * stride;
-                    stride *= grid.per_dim;
+                for j in 0..n {
+                    c += (idx[j] - grid.offset[j]) * stride;
+                    stride *= grid.per_dim[j];
                 }
                 let b = grid.cell_box(c);
                 emit(&grid.cells[c], &b, nodes);
@@ -1037,15 +1079,29 @@ impl<'a> ExtensionProblem<'a> {
             let d = depth % n;
             nodes.push(Node::Split(d));
             let level = depth / n;
-            let step = grid.per_dim >> (level + 1);
+            let step = 1usize << (t.base - level - 1);
             let base = idx[d];
-            base_tree(grid, depth + 1, total_depth, idx, nodes, emit);
+            base_tree(t, depth + 1, idx, nodes, leaves, emit);
             idx[d] = base + step;
-            base_tree(grid, depth + 1, total_depth, idx, nodes, emit);
+            base_tree(t, depth + 1, idx, nodes, leaves, emit);
             idx[d] = base;
         }
         let mut idx = vec![0usize; n];
-        base_tree(&grid, 0, self.base * n, &mut idx, &mut nodes, &mut emit);
+        let mut outside_leaves = 0u64;
+        let t = Base {
+            grid: &grid,
+            total_depth: self.window.base * n,
+            base: self.window.base,
+        };
+        base_tree(
+            &t,
+            0,
+            &mut idx,
+            &mut nodes,
+            &mut outside_leaves,
+            &mut emit,
+        );
+        leaves += outside_leaves;
         let vol_x = crate::interval::volume_up(&self.sys.domain);
         let layers = per_layer.len() as u32;
         ExtensionResult {
@@ -1087,7 +1143,8 @@ mod tests {
     fn cell_ranges_cover_closed_boxes() {
         let g = Grid {
             n: 2,
-            per_dim: 4,
+            per_dim: vec![4, 4],
+            offset: vec![0, 0],
             breaks: vec![breakpoints(0.0, 1.0, 2), breakpoints(0.0, 1.0, 2)],
             cells: vec![vec![CNode::Leaf(CLeaf::none())]; 16],
             max_layer: vec![0; 16],

@@ -17,6 +17,7 @@ pub mod quadratic;
 pub mod shard;
 pub mod slack;
 pub mod value;
+pub mod window;
 
 pub use crate::settings::CertifySettings;
 pub use certificate::{leaf_counts, model_hash, write_certificate, Unproved, MAX_LISTED};
@@ -452,6 +453,30 @@ impl<'a> Problem<'a> {
         }
     }
 
+    /// A box around `D` (a hint for C5's window): the bounding box of `E_c2` and of the sampled
+    /// points with `ω ≤ ω2`.
+    fn d_hull(&self, c2: f64, omega2: f64) -> Vec<[f64; 2]> {
+        let mut hull: Vec<[f64; 2]> = match self.nu.half_widths(c2) {
+            Some(r) => self
+                .sys
+                .x_eq
+                .iter()
+                .zip(&r)
+                .map(|(&c, &ri)| [c - ri, c + ri])
+                .collect(),
+            None => self.sys.domain.iter().map(|d| [d.lo, d.hi]).collect(),
+        };
+        for (x, &w) in self.pts.iter().zip(&self.omegas) {
+            if w <= omega2 {
+                for (h, &v) in hull.iter_mut().zip(x) {
+                    h[0] = h[0].min(v);
+                    h[1] = h[1].max(v);
+                }
+            }
+        }
+        hull
+    }
+
     /// C5: the backward-reachable extension of `D = {ω ≤ ω2} ∪ E_c2` (none when switched off).
     fn c5(&mut self, c2: f64, omega2: f64) -> Option<extension::ExtensionResult> {
         let s = &self.settings;
@@ -460,12 +485,32 @@ impl<'a> Problem<'a> {
         }
         let t = Instant::now();
         let n = self.sys.n;
-        let base = s.extension_base.unwrap_or(match n {
+        let default_base = match n {
             1 => 10,
             2 => 6,
             3 => 4,
             _ => 3,
-        });
+        };
+        let window = window::choose(
+            &self.sys.domain,
+            &self.sys.x_eq,
+            &self.d_hull(c2, omega2),
+            s.extension_window.as_ref(),
+            s.extension_base,
+            default_base,
+        );
+        if !window.is_full() {
+            let r = window.region(&self.sys.domain);
+            crate::progress::line(&format!(
+                "C5 window: {} cells at base {} ({})",
+                window.len(),
+                window.base,
+                r.iter()
+                    .map(|v| format!("[{:.4}, {:.4}]", v.lo, v.hi))
+                    .collect::<Vec<_>>()
+                    .join(" × ")
+            ));
+        }
         let refine = s.extension_refine.unwrap_or(match n {
             1 | 2 => 4,
             3 => 3,
@@ -478,7 +523,7 @@ impl<'a> Problem<'a> {
             c2,
             omega2,
             candidates: crate::grid::input_grid(&self.sys.input_box, s.u_grid),
-            base,
+            window,
             refine,
             stages: s.extension_stages.clone(),
             max_layers: s.extension_layers,
