@@ -7,6 +7,7 @@ use dosverify::baseline::BaselineSettings;
 use dosverify::certify::{self, CertifySettings};
 use dosverify::schema::{LayerSpec, ModelFile};
 use std::path::Path;
+use dosverify::settings::ExtensionWindow;
 
 fn model() -> ModelFile {
     let text =
@@ -252,11 +253,38 @@ fn bad_settings_are_named() {
             },
             "certification.extension_stages",
         ),
+        (
+            CertifySettings {
+                extension_window: Some(ExtensionWindow::Factor(0.5)),
+                ..CertifySettings::default()
+            },
+            "certification.extension_window",
+        ),
+        (
+            CertifySettings {
+                extension_window: Some(ExtensionWindow::Box(vec![[0.5, 0.1]])),
+                ..CertifySettings::default()
+            },
+            "certification.extension_window",
+        ),
     ] {
         let e = cs.validate("m.json").unwrap_err().to_string();
         assert!(e.contains(field), "{e}");
     }
+    // A window box must have one interval per state, inside X (checked against the system).
     let mut m = model();
+    for w in [
+        serde_json::json!([[-0.5, 0.5]]),
+        serde_json::json!([[-0.5, 0.5], [-0.5, 9.0]]),
+        serde_json::json!("wide"),
+    ] {
+        m.system.certification = Some(serde_json::json!({ "extension_window": w }));
+        let e = dosverify::settings::from_model(&m, "m.json").unwrap_err();
+        assert!(e.to_string().contains("extension_window"), "{e}");
+    }
+    m.system.certification = Some(serde_json::json!({"extension_window": 3}));
+    let (cs, _) = dosverify::settings::from_model(&m, "m.json").unwrap();
+    assert_eq!(cs.extension_window, Some(ExtensionWindow::Factor(3.0)));
     m.system.certification = Some(serde_json::json!({"delta_omegaa": 1e-4}));
     let e = dosverify::settings::from_model(&m, "m.json").unwrap_err();
     assert!(e.to_string().contains("delta_omegaa"), "{e}");
@@ -424,5 +452,55 @@ fn staged_extension_is_thread_independent_and_accepted() {
         cert.summary.certified_volume_fraction,
         plain.summary.certified_volume_fraction
     );
+    reach_leaves_hold_at_sampled_points(&cert);
+}
+
+/// The C5 window (`extension_window` as a box, the middle of X around `x*`, at a deeper base):
+/// the certificate is the same for 1 and 2 threads, ACCEPTED, its reach leaves hold at sampled
+/// points, no certified C5 leaf lies outside the window, and the parts of X outside it are a few
+/// `none` leaves.
+#[test]
+fn windowed_extension_is_thread_independent_and_accepted() {
+    use dosverify::schema::LeafKind;
+    let m = model();
+    let (mut cs, bs) = settings();
+    let window = vec![[-0.75, 0.75], [-0.75, 0.75]];
+    cs.extension_window = Some(ExtensionWindow::Box(window.clone()));
+    cs.extension_base = Some(7);
+    cs.extension_refine = Some(3);
+    let run = |threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        let out = pool
+            .install(|| certify::certify(&m, &cs, &bs, true))
+            .expect("certify");
+        serde_json::to_vec(&out.cert).unwrap()
+    };
+    let one = run(1);
+    assert!(
+        one == run(2),
+        "windowed certificates differ between 1 and 2 threads"
+    );
+    let cert: dosverify::schema::Certificate = serde_json::from_slice(&one).unwrap();
+    let rep = dosverify_check::verify::check(&cert);
+    assert!(rep.accepted, "checker rejected: {:?}", rep.failure);
+    let s = &cert.summary;
+    assert!(s.certified_volume_fraction > s.ellipsoid_volume_fraction);
+    let c5 = cert.conditions.c5.as_ref().expect("a C5 partition");
+    let idx = dosverify::partition::PartitionIndex::of(c5).unwrap();
+    let mut outside = 0;
+    for (b, l) in idx.leaves() {
+        let within = b
+            .iter()
+            .zip(&window)
+            .all(|(v, w)| w[0] <= v[0] && v[1] <= w[1]);
+        if !within {
+            assert_eq!(l.t, LeafKind::None, "certified leaf {b:?} outside the window");
+            outside += 1;
+        }
+    }
+    assert!((1..=4 * 7).contains(&outside), "{outside} leaves outside the window");
     reach_leaves_hold_at_sampled_points(&cert);
 }

@@ -499,7 +499,7 @@ impl<'a> Problem<'a> {
             s.extension_base,
             default_base,
         );
-        if !window.is_full() {
+        if !window.is_full() && !self.quiet {
             let r = window.region(&self.sys.domain);
             crate::progress::line(&format!(
                 "C5 window: {} cells at base {} ({})",
