@@ -34,6 +34,9 @@ pub struct ExtensionProblem<'a> {
     /// `D = {ν ≤ c2} ∪ {ω ≤ ω2}`.
     pub c2: f64,
     pub omega2: f64,
+    /// `ω2` lies below a sound lower bound of `ω` on X: `{ω ≤ ω2}` is empty, `D = E_c2`, and the
+    /// in-`D` tests skip the network (its bounds could not pass there).
+    pub omega_empty: bool,
     /// Witness candidates (a grid of `U`; the single empty input without inputs).
     pub candidates: Vec<Vec<f64>>,
     /// The cells of the base grid the extension works on (`window.base` splits per dimension);
@@ -243,15 +246,21 @@ impl<'a> ExtensionProblem<'a> {
     /// The box lies in `D`: `ν_hi ≤ c2` or `ω_hi ≤ ω2` (with the level slack).
     fn in_d(&self, b: &[Interval]) -> bool {
         slack::at_most(self.nu.bound(b).hi, self.c2)
-            || self
-                .net
-                .upper_at_most(b, |w| slack::at_most(w, self.omega2))
+            || !self.omega_empty
+                && self
+                    .net
+                    .upper_at_most(b, |w| slack::at_most(w, self.omega2))
+    }
+
+    /// The point lies in `D` (f64: a hint of which proof can succeed).
+    fn centre_in_d(&self, c: &[f64]) -> bool {
+        self.nu.eval(c) <= self.c2 || !self.omega_empty && self.net.eval(c) <= self.omega2
     }
 
     /// The box lies outside `D` for sure (`ν_lo > c2` and `ω_lo > ω2`).
     fn outside_d(&self, b: &[Interval]) -> bool {
         slack::above(self.nu.bound(b).lo, self.c2)
-            && self.net.lower_passes(b, |w| slack::above(w, self.omega2))
+            && (self.omega_empty || self.net.lower_passes(b, |w| slack::above(w, self.omega2)))
     }
 
     /// Sound enclosure of `f(B, u)`: the natural extension intersected with the mean-value form.
@@ -515,7 +524,7 @@ impl<'a> ExtensionProblem<'a> {
         // outside D, one with its centre outside cannot be inside (f64 hints; the proofs are
         // the interval tests).
         let c: Vec<f64> = b.iter().map(|x| x.mid()).collect();
-        let centre_in = self.nu.eval(&c) <= self.c2 || self.net.eval(&c) <= self.omega2;
+        let centre_in = self.centre_in_d(&c);
         if centre_in && self.in_d(b) {
             return Sub::Leaf(CLeaf::in_d());
         }
@@ -642,7 +651,7 @@ impl<'a> ExtensionProblem<'a> {
         cheap_ok
             && pieces.iter().all(|p| {
                 let c: Vec<f64> = p.iter().map(|x| x.mid()).collect();
-                (self.nu.eval(&c) <= self.c2 || self.net.eval(&c) <= self.omega2) && self.in_d(p)
+                self.centre_in_d(&c) && self.in_d(p)
             })
     }
 

@@ -522,6 +522,7 @@ impl<'a> Problem<'a> {
             net: &self.net,
             c2,
             omega2,
+            omega_empty: omega2 < self.net.bounds(&self.region).lo,
             candidates: crate::grid::input_grid(&self.sys.input_box, s.u_grid),
             window,
             refine,

@@ -1,0 +1,87 @@
+//! The two 4-D examples (`examples/chain_4d.json`, `examples/cartpole.json`) end to end with
+//! `dosverify run` at CI size (small data and training, small budgets, the C5 window over a box
+//! around `E_c2`): the certificate is ACCEPTED, C5 certifies more than the ellipsoid, and the
+//! sampled trajectories were checked.
+
+use std::process::Command;
+
+fn tmp(name: &str) -> std::path::PathBuf {
+    let d = std::env::temp_dir().join(format!("four_states_{}_{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// Run `examples/NAME.json` with CI-size settings in place of the file's own; returns the
+/// certificate.
+fn run_small(name: &str, certification: serde_json::Value) -> dosverify::schema::Certificate {
+    let d = tmp(name);
+    let path = format!("{}/examples/{name}.json", env!("CARGO_MANIFEST_DIR"));
+    let mut sys: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
+    sys["training"] = serde_json::json!({
+        "n_traj": 200, "n_d": 600, "n_pi": 1200, "n_holdout": 100, "epochs": 40,
+        "grid": 5, "record_times": false
+    });
+    sys["baseline"] = serde_json::json!({"memory_budget_mb": 16, "full_candidates": 1});
+    sys["certification"] = certification;
+    let f = d.join("sys.json");
+    std::fs::write(&f, serde_json::to_string(&sys).unwrap()).unwrap();
+    let out = d.join("out");
+    let o = Command::new(env!("CARGO_BIN_EXE_dosverify"))
+        .arg("run")
+        .arg(&f)
+        .args(["--samples", "4", "--steps", "300", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(0), "{stdout}\n{stderr}");
+    assert!(stdout.contains("ACCEPTED"), "{stdout}");
+    // "simulation  k/N trajectories from D converged": some were checked.
+    let sim = stdout
+        .lines()
+        .find_map(|l| l.trim().strip_prefix("simulation"))
+        .expect("a simulation line");
+    let checked: usize = sim.trim().split('/').nth(1).unwrap().split(' ').next().unwrap().parse().unwrap();
+    assert!(checked > 0, "{sim}");
+    assert!(stderr.contains("C5 window"), "no window: {stderr}");
+    let cert: dosverify::schema::Certificate =
+        serde_json::from_str(&std::fs::read_to_string(out.join("cert.json")).unwrap()).unwrap();
+    // The independent checker once more, on the file as written.
+    let rep = dosverify_check::verify::check(&cert);
+    assert!(rep.accepted, "checker rejected: {:?}", rep.failure);
+    let s = &cert.summary;
+    assert!(
+        s.certified_volume_fraction > s.ellipsoid_volume_fraction,
+        "C5 added nothing: {} vs E_c2 {}",
+        s.certified_volume_fraction,
+        s.ellipsoid_volume_fraction
+    );
+    assert!(cert.theorem.extension_layers > 0);
+    std::fs::remove_dir_all(&d).ok();
+    cert
+}
+
+#[test]
+fn chain_4d_small_run_is_accepted_and_extends_the_ellipsoid() {
+    run_small(
+        "chain_4d",
+        serde_json::json!({
+            "memory_budget_mb": 16, "passes": 1, "samples": 2000,
+            "extension_window": 2, "extension_base": 4, "extension_refine": 2
+        }),
+    );
+}
+
+#[test]
+fn cartpole_small_run_is_accepted_and_extends_the_ellipsoid() {
+    run_small(
+        "cartpole",
+        serde_json::json!({
+            "memory_budget_mb": 16, "passes": 1, "samples": 2000,
+            "extension_window": 2, "extension_base": 4, "extension_refine": 2
+        }),
+    );
+}
