@@ -269,8 +269,8 @@ pub struct CertifySettings {
     /// fails). A number `f ≥ 1`: the bounding box of `D`'s sampled hull, scaled by `f` about
     /// `x*`; a box `[[lo, hi], …]` inside X. Either way `Z` is snapped outward to the grid and,
     /// unless `extension_base` is given, the base is raised while `Z` has at most as many cells
-    /// as the default grid of X. Default: the factor 2 when that raises the base (a `D` small
-    /// against X), else all of X.
+    /// as the default grid of X one level finer. Default: the factor 2 when that raises the base
+    /// (a `D` small against X), else all of X.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub extension_window: Option<ExtensionWindow>,
     /// Layer limit (each layer is one step of the controller towards D).
@@ -370,7 +370,9 @@ impl CertifySettings {
                 return field("extension_window", "a factor must be a finite number ≥ 1");
             }
             Some(ExtensionWindow::Box(b))
-                if b.is_empty() || b.iter().any(|r| !(r[0].is_finite() && r[1].is_finite() && r[0] < r[1])) =>
+                if b.is_empty()
+                    || b.iter()
+                        .any(|r| !(r[0].is_finite() && r[1].is_finite() && r[0] < r[1])) =>
             {
                 return field(
                     "extension_window",
@@ -427,7 +429,9 @@ impl CertifySettings {
         self.validate(file)?;
         if let Some(ExtensionWindow::Box(b)) = &self.extension_window {
             let inside = b.len() == domain.len()
-                && b.iter().zip(domain).all(|(w, x)| x[0] <= w[0] && w[1] <= x[1]);
+                && b.iter()
+                    .zip(domain)
+                    .all(|(w, x)| x[0] <= w[0] && w[1] <= x[1]);
             if !inside {
                 return Err(InputError::new(
                     file,

@@ -6,8 +6,8 @@
 use dosverify::baseline::BaselineSettings;
 use dosverify::certify::{self, CertifySettings};
 use dosverify::schema::{LayerSpec, ModelFile};
-use std::path::Path;
 use dosverify::settings::ExtensionWindow;
+use std::path::Path;
 
 fn model() -> ModelFile {
     let text =
@@ -497,10 +497,17 @@ fn windowed_extension_is_thread_independent_and_accepted() {
             .zip(&window)
             .all(|(v, w)| w[0] <= v[0] && v[1] <= w[1]);
         if !within {
-            assert_eq!(l.t, LeafKind::None, "certified leaf {b:?} outside the window");
+            assert_eq!(
+                l.t,
+                LeafKind::None,
+                "certified leaf {b:?} outside the window"
+            );
             outside += 1;
         }
     }
-    assert!((1..=4 * 7).contains(&outside), "{outside} leaves outside the window");
+    assert!(
+        (1..=4 * 7).contains(&outside),
+        "{outside} leaves outside the window"
+    );
     reach_leaves_hold_at_sampled_points(&cert);
 }

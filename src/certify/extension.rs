@@ -1102,14 +1102,7 @@ impl<'a> ExtensionProblem<'a> {
             total_depth: self.window.base * n,
             base: self.window.base,
         };
-        base_tree(
-            &t,
-            0,
-            &mut idx,
-            &mut nodes,
-            &mut outside_leaves,
-            &mut emit,
-        );
+        base_tree(&t, 0, &mut idx, &mut nodes, &mut outside_leaves, &mut emit);
         leaves += outside_leaves;
         let vol_x = crate::interval::volume_up(&self.sys.domain);
         let layers = per_layer.len() as u32;

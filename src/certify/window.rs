@@ -34,7 +34,9 @@ impl Window {
     }
 
     pub fn is_full(&self) -> bool {
-        self.cells.iter().all(|&(f, c)| f == 0 && c == 1 << self.base)
+        self.cells
+            .iter()
+            .all(|&(f, c)| f == 0 && c == 1 << self.base)
     }
 
     /// Number of cells (saturating).
@@ -76,7 +78,8 @@ fn snap(domain: &[Interval], t: &[[f64; 2]], base: usize) -> Window {
 
 /// The window C5 runs on. `setting`: `certification.extension_window`; `base`: the explicit
 /// `extension_base` if any, else `default_base` (the default by dimension), which the window may
-/// raise while `Z` has at most `2^(default_base·n)` cells. `hull`: a box around `D` (the
+/// raise while `Z` has at most `2^((default_base + 1)·n)` cells (the default grid one level
+/// finer: the cost of C5 goes with the cells near `D`, not with their count). `hull`: a box around `D` (the
 /// bounding box of `E_c2` and of the sampled points of `{ω ≤ ω2}`). Without a setting the window
 /// is used only when it raises the base (else all of X, the grid of earlier versions).
 pub fn choose(
@@ -103,8 +106,11 @@ pub fn choose(
     if let Some(b) = base {
         return snap(domain, &target, b);
     }
-    let cap = 1u64 << (default_base * n).min(62);
+    let cap = 1u64 << ((default_base + 1) * n).min(62);
     let mut w = snap(domain, &target, default_base);
+    if setting.is_none() && w.is_full() {
+        return w;
+    }
     while w.base < MAX_BASE {
         let next = snap(domain, &target, w.base + 1);
         if next.len() > cap {
@@ -132,7 +138,10 @@ mod tests {
         // Cells of width 1/4: [-0.5, 0.25] and [0.5, 0.75] (a point on a breakpoint: one cell).
         assert_eq!(w.cells, vec![(2, 3), (6, 1)]);
         let r = w.region(&unit(2));
-        assert_eq!((r[0].lo, r[0].hi, r[1].lo, r[1].hi), (-0.5, 0.25, 0.5, 0.75));
+        assert_eq!(
+            (r[0].lo, r[0].hi, r[1].lo, r[1].hi),
+            (-0.5, 0.25, 0.5, 0.75)
+        );
         // Clipped to X.
         let w = snap(&unit(1), &[[-5.0, 5.0]], 2);
         assert!(w.is_full());
@@ -144,14 +153,27 @@ mod tests {
         // D large against X: all of X at the default base.
         let w = choose(&x, &[0.0, 0.0], &[[-0.6, 0.6], [-0.6, 0.6]], None, None, 3);
         assert_eq!(w, Window::full(2, 3));
-        // D small: a deeper base, no more cells than the default grid.
-        let w = choose(&x, &[0.0, 0.0], &[[-0.1, 0.1], [-0.05, 0.05]], None, None, 3);
-        assert!(w.base > 3 && w.len() <= 64 && !w.is_full(), "{w:?}");
+        // D small: a deeper base, no more cells than the default grid one level finer.
+        let w = choose(
+            &x,
+            &[0.0, 0.0],
+            &[[-0.1, 0.1], [-0.05, 0.05]],
+            None,
+            None,
+            3,
+        );
+        assert!(w.base > 4 && w.len() <= 256 && !w.is_full(), "{w:?}");
         let r = w.region(&x);
-        assert!(r[0].lo <= -0.2 && r[0].hi >= 0.2 && r[1].lo <= -0.1, "{r:?}");
+        assert!(
+            r[0].lo <= -0.2 && r[0].hi >= 0.2 && r[1].lo <= -0.1,
+            "{r:?}"
+        );
         // An explicit base keeps X unless a window is asked for.
         let h = [[-0.1, 0.1], [-0.05, 0.05]];
-        assert_eq!(choose(&x, &[0.0, 0.0], &h, None, Some(4), 3), Window::full(2, 4));
+        assert_eq!(
+            choose(&x, &[0.0, 0.0], &h, None, Some(4), 3),
+            Window::full(2, 4)
+        );
         let f = ExtensionWindow::Factor(1.0);
         let w = choose(&x, &[0.0, 0.0], &h, Some(&f), Some(4), 3);
         assert_eq!(w.base, 4);
