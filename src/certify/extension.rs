@@ -1077,9 +1077,9 @@ impl<'a> ExtensionProblem<'a> {
             if depth == t.total_depth {
                 let mut c = 0;
                 let mut stride = 1;
-                for j in 0..n {
-                    c += (idx[j] - grid.offset[j]) * stride;
-                    stride *= grid.per_dim[j];
+                for ((i, f), k) in idx.iter().zip(&grid.offset).zip(&grid.per_dim) {
+                    c += (i - f) * stride;
+                    stride *= k;
                 }
                 let b = grid.cell_box(c);
                 emit(&grid.cells[c], &b, nodes);

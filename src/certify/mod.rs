@@ -503,7 +503,7 @@ impl<'a> Problem<'a> {
             let r = window.region(&self.sys.domain);
             crate::progress::line(&format!(
                 "C5 window: {} cells at base {} ({})",
-                window.len(),
+                window.cell_count(),
                 window.base,
                 r.iter()
                     .map(|v| format!("[{:.4}, {:.4}]", v.lo, v.hi))

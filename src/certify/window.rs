@@ -40,7 +40,7 @@ impl Window {
     }
 
     /// Number of cells (saturating).
-    pub fn len(&self) -> u64 {
+    pub fn cell_count(&self) -> u64 {
         self.cells
             .iter()
             .fold(1u64, |a, &(_, c)| a.saturating_mul(c as u64))
@@ -113,7 +113,7 @@ pub fn choose(
     }
     while w.base < MAX_BASE {
         let next = snap(domain, &target, w.base + 1);
-        if next.len() > cap {
+        if next.cell_count() > cap {
             break;
         }
         w = next;
@@ -162,7 +162,7 @@ mod tests {
             None,
             3,
         );
-        assert!(w.base > 4 && w.len() <= 256 && !w.is_full(), "{w:?}");
+        assert!(w.base > 4 && w.cell_count() <= 256 && !w.is_full(), "{w:?}");
         let r = w.region(&x);
         assert!(
             r[0].lo <= -0.2 && r[0].hi >= 0.2 && r[1].lo <= -0.1,
