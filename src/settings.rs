@@ -414,13 +414,32 @@ impl CertifySettings {
 }
 
 /// The window of the extension C5 (`certification.extension_window`).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize)]
 #[serde(untagged)]
 pub enum ExtensionWindow {
     /// Scale the bounding box of `D`'s sampled hull about `x*` by this factor.
     Factor(f64),
     /// An explicit box, one `[lo, hi]` per state, inside X.
     Box(Vec<[f64; 2]>),
+}
+
+impl<'de> Deserialize<'de> for ExtensionWindow {
+    /// Either form; otherwise an error that names the setting (serde's untagged error does not).
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        #[derive(Deserialize)]
+        #[serde(untagged)]
+        enum Raw {
+            Factor(f64),
+            Box(Vec<[f64; 2]>),
+        }
+        match Raw::deserialize(d) {
+            Ok(Raw::Factor(f)) => Ok(ExtensionWindow::Factor(f)),
+            Ok(Raw::Box(b)) => Ok(ExtensionWindow::Box(b)),
+            Err(_) => Err(serde::de::Error::custom(
+                "extension_window must be a factor (a number ≥ 1) or a box [[lo, hi], …]",
+            )),
+        }
+    }
 }
 
 impl CertifySettings {
