@@ -71,7 +71,7 @@ fn run_small(
     if extends {
         assert!(
             s.certified_volume_fraction > s.ellipsoid_volume_fraction,
-            "C5 added nothing: {} vs E_c2 {}",
+            "C5 added nothing: {} vs E_c2 {}\n{stdout}\n{stderr}",
             s.certified_volume_fraction,
             s.ellipsoid_volume_fraction
         );

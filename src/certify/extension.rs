@@ -787,8 +787,14 @@ impl<'a> ExtensionProblem<'a> {
         let (l, h) = halves(b, d).expect("split_dim checked");
         let sl = self.join(grid, memo, &l, depth + 1, max, k, outside, since);
         let sh = self.join(grid, memo, &h, depth + 1, max, k, outside, since);
-        // Kept split even when both halves failed: their next searches start there.
-        Sub::Split(d, Box::new(sl), Box::new(sh))
+        // Kept split even when both halves failed: their next searches start there. Up to three
+        // dimensions only: a failed box keeps up to `2^(refine·n)` leaves, and on the 4-D chain
+        // (refine 2) the kept splits filled a 16 MiB budget before layer 2 (measured).
+        if sl.is_none() && sh.is_none() && self.n() > 3 {
+            none()
+        } else {
+            Sub::Split(d, Box::new(sl), Box::new(sh))
+        }
     }
 
     /// Whether the image hull `f(b, U)` (over all inputs) meets a box that joined at layer
