@@ -22,12 +22,22 @@ fn settings() -> (CertifySettings, BaselineSettings) {
 
 fn run_with_threads(m: &ModelFile, threads: usize) -> Vec<u8> {
     let (cs, bs) = settings();
+    run_settings_with_threads(m, &cs, &bs, threads)
+}
+
+/// The certificate's bytes for these settings on a pool of `threads` threads.
+fn run_settings_with_threads(
+    m: &ModelFile,
+    cs: &CertifySettings,
+    bs: &BaselineSettings,
+    threads: usize,
+) -> Vec<u8> {
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
         .build()
         .unwrap();
     let out = pool
-        .install(|| certify::certify(m, &cs, &bs, true))
+        .install(|| certify::certify(m, cs, bs, true))
         .expect("certify");
     serde_json::to_vec(&out.cert).unwrap()
 }
@@ -417,16 +427,7 @@ fn staged_extension_is_thread_independent_and_accepted() {
     let (mut cs, bs) = settings();
     cs.extension_refine = Some(4);
     cs.extension_stages = vec![3];
-    let run = |threads: usize| {
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .build()
-            .unwrap();
-        let out = pool
-            .install(|| certify::certify(&m, &cs, &bs, true))
-            .expect("certify");
-        serde_json::to_vec(&out.cert).unwrap()
-    };
+    let run = |threads: usize| run_settings_with_threads(&m, &cs, &bs, threads);
     let one = run(1);
     assert!(
         one == run(2),
@@ -468,16 +469,7 @@ fn windowed_extension_is_thread_independent_and_accepted() {
     cs.extension_window = Some(ExtensionWindow::Box(window.clone()));
     cs.extension_base = Some(7);
     cs.extension_refine = Some(3);
-    let run = |threads: usize| {
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .build()
-            .unwrap();
-        let out = pool
-            .install(|| certify::certify(&m, &cs, &bs, true))
-            .expect("certify");
-        serde_json::to_vec(&out.cert).unwrap()
-    };
+    let run = |threads: usize| run_settings_with_threads(&m, &cs, &bs, threads);
     let one = run(1);
     assert!(
         one == run(2),
