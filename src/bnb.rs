@@ -604,15 +604,7 @@ pub fn to_partition_with<W>(
         .map(|n| match n {
             BnbNode::Split(d) => Node::Split(*d),
             BnbNode::Leaf { lo, hi, verdict } => {
-                let mut l = Leaf {
-                    t: verdict.kind().expect("leaves never carry Split"),
-                    u: None,
-                    d: None,
-                    m: None,
-                    k: None,
-                    why: None,
-                    x: None,
-                };
+                let mut l = Leaf::bare(verdict.kind().expect("leaves never carry Split"));
                 match verdict {
                     Verdict::Proved { witness: w, method } => {
                         // An empty witness (a system without inputs) is written as no `u`,

@@ -244,15 +244,7 @@ mod tests {
     use crate::schema::LeafKind;
 
     fn leaf(t: LeafKind) -> Node {
-        Node::Leaf(Leaf {
-            t,
-            u: None,
-            d: None,
-            m: None,
-            k: None,
-            why: None,
-            x: None,
-        })
+        Node::Leaf(Leaf::bare(t))
     }
 
     #[test]

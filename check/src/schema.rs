@@ -320,6 +320,21 @@ pub struct Leaf {
     pub x: Option<Vec<f64>>,
 }
 
+impl Leaf {
+    /// A leaf of kind `t` with no witness, hint or annotation.
+    pub fn bare(t: LeafKind) -> Leaf {
+        Leaf {
+            t,
+            u: None,
+            d: None,
+            m: None,
+            k: None,
+            why: None,
+            x: None,
+        }
+    }
+}
+
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Summary {

@@ -1158,15 +1158,7 @@ impl<'a> ExtensionProblem<'a> {
             });
             if misses {
                 *leaves += 1;
-                nodes.push(Node::Leaf(Leaf {
-                    t: LeafKind::None,
-                    u: None,
-                    d: None,
-                    m: None,
-                    k: None,
-                    why: None,
-                    x: None,
-                }));
+                nodes.push(Node::Leaf(Leaf::bare(LeafKind::None)));
                 return;
             }
             if depth == t.total_depth {
