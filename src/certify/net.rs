@@ -240,57 +240,99 @@ impl StateNet {
     /// CROWN bound on `sign·ω` over `b` given hidden pre-activation bounds `pre` (from IBP):
     /// returns an upper bound of `sign·ω(x)` (sign = ±1). Lower ReLU slopes are chosen
     /// adaptively (1 where the neuron is mostly active, else 0); any slope in [0,1] is valid.
-    /// Also returns the linear coefficients over `x` (intervals) and the constant, so callers
-    /// can compose.
+    /// Also returns the linear coefficients over `x` (intervals) and the constant (only its
+    /// upper end is meaningful: the lower end is `−∞`), so callers can compose.
+    ///
+    /// The backward pass runs in f64 with a rounding-error bound instead of interval products
+    /// (the hot loop of every proof): the coefficients over hidden post-activations `a ≥ 0` only
+    /// need an upper end, so each is one f64 `ĉ ≥ Σ λ_i w_ij` (the f64 sum plus `γ·Σ|λ_i w_ij|`,
+    /// as in `Dense::affine`); a relaxed neuron's slope is rounded up, which is still a valid
+    /// upper relaxation `a ≤ s'(z − l)` for any `s' ≥ u/(u − l)`. Only the first layer's
+    /// coefficients over `x` (any sign) are intervals, in midpoint–radius form.
     pub fn crown_linear(&self, pre: &[Vec<Interval>], sign: f64) -> (Vec<Interval>, Interval) {
         let last = self.layers.len() - 1;
-        // Coefficients over the output of layer `last` (one scalar).
-        let mut lam: Vec<Interval> = vec![Interval::point(sign)];
-        let mut cst = Interval::ZERO;
+        // Coefficients over the output of layer `l` (exact f64 numbers).
+        let mut lam: Vec<f64> = vec![sign];
+        let mut cst = 0.0f64;
+        let mut next = Vec::new();
+        let mut abs = Vec::new();
+        let mut rad = Vec::new();
         for l in (0..=last).rev() {
             let d = &self.layers[l];
-            // lam is over this layer's pre-activation z = W a + b.
-            for (i, li) in lam.iter().enumerate() {
-                cst = cst + *li * d.b[i];
-            }
-            let mut next = vec![Interval::ZERO; d.nin];
-            for (i, li) in lam.iter().enumerate() {
-                if li.lo == 0.0 && li.hi == 0.0 {
+            let gamma = 2.0 * (d.nout as f64 + 4.0) * f64::EPSILON * 0.5;
+            // cst += λ·b, rounded up.
+            let (s, sa) = lam.iter().zip(&d.b).fold((0.0, 0.0), |(s, sa), (li, bi)| {
+                (s + li * bi, sa + (li * bi).abs())
+            });
+            let e = round::add_up(round::mul_up(gamma, sa), 1e-300);
+            cst = round::add_up(cst, round::add_up(s, e));
+            // next = Wᵀλ with |W|ᵀ|λ| (and, for interval weights, the radius part).
+            next.clear();
+            next.resize(d.nin, 0.0);
+            abs.clear();
+            abs.resize(d.nin, 0.0);
+            rad.clear();
+            rad.resize(d.nin, 0.0);
+            for (i, &li) in lam.iter().enumerate() {
+                if li == 0.0 {
                     continue;
                 }
-                let row = &d.w[i * d.nin..(i + 1) * d.nin];
-                for (nj, w) in next.iter_mut().zip(row) {
-                    *nj = *nj + *li * *w;
+                let la = li.abs();
+                let k = i * d.nin..(i + 1) * d.nin;
+                for ((nj, aj), (w, wa)) in next
+                    .iter_mut()
+                    .zip(abs.iter_mut())
+                    .zip(d.wm[k.clone()].iter().zip(&d.wa[k.clone()]))
+                {
+                    *nj += li * w;
+                    *aj += la * wa;
+                }
+                if d.radial {
+                    for (rj, wr) in rad.iter_mut().zip(&d.wr[k]) {
+                        *rj += la * wr;
+                    }
                 }
             }
+            // The error bound of each sum: γ·(its absolute sum) + an underflow guard.
+            let err = |j: usize| {
+                round::add_up(round::mul_up(gamma, round::add_up(abs[j], rad[j])), 1e-300)
+            };
             if l == 0 {
-                return (next, cst);
+                let coef = (0..d.nin)
+                    .map(|j| {
+                        let r = round::add_up(rad[j], err(j));
+                        if next[j].is_finite() && r.is_finite() {
+                            Interval::new(round::sub_down(next[j], r), round::add_up(next[j], r))
+                        } else {
+                            Interval::ENTIRE
+                        }
+                    })
+                    .collect();
+                return (coef, Interval::new(f64::NEG_INFINITY, cst));
             }
             // `next` is over the previous layer's post-activations a = relu(z) >= 0, so for an
-            // upper bound the upper end of each coefficient is a valid scalar coefficient.
+            // upper bound any f64 at or above each coefficient is a valid scalar coefficient.
             let zb = &pre[l - 1];
-            lam = next
-                .iter()
-                .zip(zb)
-                .map(|(c, z)| {
-                    let c = c.hi;
+            lam = (0..d.nin)
+                .map(|j| {
+                    let c = round::add_up(next[j], round::add_up(rad[j], err(j)));
+                    let z = zb[j];
                     if z.lo >= 0.0 {
-                        Interval::point(c)
+                        c
                     } else if z.hi <= 0.0 || c == 0.0 {
-                        Interval::ZERO
+                        0.0
                     } else if c > 0.0 {
-                        // a <= s (z - l), s >= u/(u-l) rounded up: the chord or steeper.
+                        // a <= s (z - l) for any s >= u/(u-l): the chord or steeper; c·s is
+                        // rounded up, which only steepens it.
                         let s = round::div_up(z.hi, round::sub_down(z.hi, z.lo));
-                        let cs = Interval::point(c) * s;
-                        cst = cst + cs * Interval::point(-z.lo);
+                        let cs = round::mul_up(c, s);
+                        cst = round::add_up(cst, round::mul_up(cs, -z.lo));
                         cs
-                    } else {
+                    } else if z.hi > -z.lo {
                         // c < 0: a >= alpha z with alpha in {0, 1}.
-                        if z.hi > -z.lo {
-                            Interval::point(c)
-                        } else {
-                            Interval::ZERO
-                        }
+                        c
+                    } else {
+                        0.0
                     }
                 })
                 .collect();
@@ -348,39 +390,77 @@ impl StateNet {
     }
 
     /// Interval enclosure of the (Clarke) gradient of `ω` over `b`, given IBP pre-activations
-    /// (ReLU derivative 0, 1 or [0, 1]).
+    /// (ReLU derivative 0, 1 or [0, 1]). The backward pass runs in midpoint–radius form
+    /// (`g ⊆ m ± r`): per weight three f64 products instead of an interval product, the
+    /// rounding of the f64 sums covered by `γ·(absolute sum)` as in `Dense::affine`.
     pub fn gradient(&self, ibp: &Ibp) -> Vec<Interval> {
         let last = self.layers.len() - 1;
-        let mut g: Vec<Interval> = vec![Interval::ONE];
+        let (mut gm, mut gr) = (vec![1.0f64], vec![0.0f64]);
+        let (mut nm, mut nr, mut na) = (Vec::new(), Vec::new(), Vec::new());
         for l in (0..=last).rev() {
             let d = &self.layers[l];
-            let mut next = vec![Interval::ZERO; d.nin];
-            for (i, gi) in g.iter().enumerate() {
-                if gi.lo == 0.0 && gi.hi == 0.0 {
+            let gamma = 2.0 * (d.nout as f64 + 4.0) * f64::EPSILON * 0.5;
+            for v in [&mut nm, &mut nr, &mut na] {
+                v.clear();
+                v.resize(d.nin, 0.0);
+            }
+            for (i, (&m, &r)) in gm.iter().zip(&gr).enumerate() {
+                if m == 0.0 && r == 0.0 {
                     continue;
                 }
-                let row = &d.w[i * d.nin..(i + 1) * d.nin];
-                for (nj, w) in next.iter_mut().zip(row) {
-                    *nj = *nj + *gi * *w;
+                let ma = m.abs();
+                let k = i * d.nin..(i + 1) * d.nin;
+                // (m ± r)(w ± ρ) ⊆ m·w ± (|m|ρ + r|w| + rρ).
+                for (((mj, rj), aj), (w, wa)) in nm
+                    .iter_mut()
+                    .zip(nr.iter_mut())
+                    .zip(na.iter_mut())
+                    .zip(d.wm[k.clone()].iter().zip(&d.wa[k.clone()]))
+                {
+                    *mj += m * w;
+                    *aj += ma * wa;
+                    *rj += r * wa;
+                }
+                if d.radial {
+                    for (rj, wr) in nr.iter_mut().zip(&d.wr[k]) {
+                        *rj += (ma + r) * wr;
+                    }
                 }
             }
+            // Radii rounded up: the f64 sums' errors are at most γ·(|m|-sum + r-sum).
+            for j in 0..d.nin {
+                let e = round::add_up(round::mul_up(gamma, round::add_up(na[j], nr[j])), 1e-300);
+                nr[j] = round::add_up(nr[j], e);
+            }
+            let enclose = |m: f64, r: f64| {
+                if m.is_finite() && r.is_finite() {
+                    Interval::new(round::sub_down(m, r), round::add_up(m, r))
+                } else {
+                    Interval::ENTIRE
+                }
+            };
             if l == 0 {
-                return next;
+                return (0..d.nin).map(|j| enclose(nm[j], nr[j])).collect();
             }
             let zb = &ibp.pre[l - 1];
-            g = next
-                .iter()
-                .zip(zb)
-                .map(|(c, z)| {
-                    if z.lo > 0.0 {
-                        *c
-                    } else if z.hi < 0.0 {
-                        Interval::ZERO
-                    } else {
-                        *c * Interval::new(0.0, 1.0)
-                    }
-                })
-                .collect();
+            gm.clear();
+            gr.clear();
+            for j in 0..d.nin {
+                let z = zb[j];
+                let (m, r) = if z.lo > 0.0 {
+                    (nm[j], nr[j])
+                } else if z.hi < 0.0 {
+                    (0.0, 0.0)
+                } else {
+                    // [0, 1]·[m − r, m + r] = hull(0, m ± r), back in midpoint–radius form.
+                    let g = enclose(nm[j], nr[j]);
+                    let (lo, hi) = (g.lo.min(0.0), g.hi.max(0.0));
+                    let c = 0.5 * (lo + hi);
+                    (c, round::sub_up(hi, c).max(round::sub_up(c, lo)))
+                };
+                gm.push(m);
+                gr.push(r);
+            }
         }
         unreachable!()
     }
@@ -442,7 +522,8 @@ impl BoxSide {
         };
         let centre: Vec<f64> = b.iter().map(|i| i.mid()).collect();
         let centre_i: Vec<Interval> = centre.iter().map(|&v| Interval::point(v)).collect();
-        let omega_c_lo = net.bounds(&centre_i).lo;
+        // A point box: IBP is as tight as CROWN there, at a third of the cost.
+        let omega_c_lo = net.ibp(&centre_i).out.lo;
         BoxSide {
             ibp,
             omega,
@@ -487,7 +568,8 @@ pub fn step_bound_with(
     // Mean-value form around the centre.
     let mut fc = vec![Interval::ZERO; n];
     sys.step_interval(&xs.centre_i, &ui, &mut fc);
-    let w_fc_hi = net.bounds(&fc).hi;
+    // `fc` is a point up to rounding: IBP alone is as tight as CROWN there.
+    let w_fc_hi = net.ibp(&fc).out.hi;
     // Only the upper end of h(c) enters an upper bound.
     let h_c = Interval::new(f64::NEG_INFINITY, round::sub_up(w_fc_hi, xs.omega_c_lo));
     let gy = net.gradient(&ibp_y);
@@ -612,6 +694,126 @@ mod tests {
                 }
             }
         }
+    }
+
+    /// The interval-arithmetic backward passes that `crown_linear` and `gradient` replaced
+    /// (interval products throughout): the reference the f64 passes must match.
+    fn reference_passes(
+        net: &StateNet,
+        pre: &[Vec<Interval>],
+        sign: f64,
+    ) -> (f64, Vec<Interval>, Vec<Interval>) {
+        let last = net.layers.len() - 1;
+        let mut lam = vec![Interval::point(sign)];
+        let mut cst = Interval::ZERO;
+        let mut g = vec![Interval::ONE];
+        for l in (0..=last).rev() {
+            let d = &net.layers[l];
+            for (i, li) in lam.iter().enumerate() {
+                cst = cst + *li * d.b[i];
+            }
+            let mut next = vec![Interval::ZERO; d.nin];
+            let mut gn = vec![Interval::ZERO; d.nin];
+            for i in 0..d.nout {
+                for j in 0..d.nin {
+                    next[j] = next[j] + lam[i] * d.w[i * d.nin + j];
+                    gn[j] = gn[j] + g[i] * d.w[i * d.nin + j];
+                }
+            }
+            if l == 0 {
+                return (cst.hi, next, gn);
+            }
+            let zb = &pre[l - 1];
+            g = gn
+                .iter()
+                .zip(zb)
+                .map(|(c, z)| {
+                    if z.lo > 0.0 {
+                        *c
+                    } else if z.hi < 0.0 {
+                        Interval::ZERO
+                    } else {
+                        *c * Interval::new(0.0, 1.0)
+                    }
+                })
+                .collect();
+            lam = next
+                .iter()
+                .zip(zb)
+                .map(|(c, z)| {
+                    let c = c.hi;
+                    if z.lo >= 0.0 {
+                        Interval::point(c)
+                    } else if z.hi <= 0.0 || c == 0.0 {
+                        Interval::ZERO
+                    } else if c > 0.0 {
+                        let s = round::div_up(z.hi, round::sub_down(z.hi, z.lo));
+                        let cs = Interval::point(c) * s;
+                        cst = cst + cs * Interval::point(-z.lo);
+                        cs
+                    } else if z.hi > -z.lo {
+                        Interval::point(c)
+                    } else {
+                        Interval::ZERO
+                    }
+                })
+                .collect();
+        }
+        unreachable!()
+    }
+
+    /// The f64 backward passes equal the interval reference up to rounding (so they are neither
+    /// looser nor, which would be unsound, tighter), and contain sampled values; on deep nets,
+    /// boxes from 1e-9 to 1 wide. Counts what it compared.
+    #[test]
+    fn f64_backward_passes_match_the_interval_reference() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        let (mut compared, mut sampled) = (0, 0);
+        for seed in 0..60u64 {
+            let n = 3;
+            let net = StateNet::new(&random_net(n, &[24, 16, 12], seed), n).unwrap();
+            let w = 10f64.powf(rng.gen_range(-9.0..0.0));
+            let b: Vec<Interval> = (0..n)
+                .map(|_| {
+                    let c = rng.gen_range(-1.0..1.0);
+                    Interval::new(c - w, c + w)
+                })
+                .collect();
+            let ibp = net.ibp(&b);
+            let g = net.gradient(&ibp);
+            for sign in [1.0, -1.0] {
+                let (coef, cst) = net.crown_linear(&ibp.pre, sign);
+                let (rcst, rcoef, rg) = reference_passes(&net, &ibp.pre, sign);
+                let tol = |v: f64| 1e-9 * (1.0 + v.abs());
+                assert!(
+                    (cst.hi - rcst).abs() <= tol(rcst),
+                    "constant {} vs {rcst}",
+                    cst.hi
+                );
+                for j in 0..n {
+                    for (a, r) in [(coef[j], rcoef[j]), (g[j], rg[j])] {
+                        assert!(
+                            (a.lo - r.lo).abs() <= tol(r.lo) && (a.hi - r.hi).abs() <= tol(r.hi),
+                            "{a:?} vs {r:?}"
+                        );
+                        assert!(a.lo <= a.hi);
+                    }
+                }
+                let sup = linear_sup(&coef, cst, &b);
+                for _ in 0..50 {
+                    let x: Vec<f64> = b.iter().map(|i| rng.gen_range(i.lo..=i.hi)).collect();
+                    let v = sign * net.eval(&x);
+                    assert!(
+                        v <= sup + 1e-12,
+                        "sign {sign}: {v} above the CROWN bound {sup}"
+                    );
+                    sampled += 1;
+                }
+                compared += 1;
+            }
+        }
+        assert_eq!(compared, 120);
+        assert_eq!(sampled, 6000);
     }
 
     #[test]
