@@ -34,15 +34,27 @@ fn failures<W>(out: &Outcome<W>) -> Vec<(Vec<Interval>, &Verdict<W>)> {
 }
 
 /// Record the failing leaves of a pass; returns the least ω lower bound among them (`inf` if
-/// none).
+/// none): the level must go strictly below it. With `refuted_at_point` a refuted leaf counts at
+/// its point (listed as the degenerate box `[x, x]`, bound `ω(x)`), not over its box: "no input
+/// works at `x`" only forces the level below `ω(x)`, while the rest of a wide box may still be
+/// provable at a level above the box's lower bound. That is a hint for a pass that is not the
+/// last: the last pass's tree is written at the shrunk level, where each failing leaf must be
+/// excluded whole, so there the box bound is used.
 pub fn record_failures<W>(
     net: &super::net::StateNet,
     out: &Outcome<W>,
     condition: &str,
     list: &mut Vec<Unproved>,
+    refuted_at_point: bool,
 ) -> f64 {
     let mut least = f64::INFINITY;
     for (b, v) in failures(out) {
+        let b = match v {
+            Verdict::Refuted { point, .. } if refuted_at_point => {
+                point.iter().map(|&x| Interval::point(x)).collect()
+            }
+            _ => b,
+        };
         let lo = net.bounds(&b).lo;
         least = least.min(lo);
         list.push(Unproved {

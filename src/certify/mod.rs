@@ -286,7 +286,7 @@ impl<'a> Problem<'a> {
                     self.quiet,
                     &format!("C3 pass {} at ω1 = {omega1:.6} (ω ≤ ω1 ⇒ ν ≤ c2)", k + 1),
                 );
-                let forced = record_failures(&self.net, &out, "C3", &mut unproved);
+                let forced = record_failures(&self.net, &out, "C3", &mut unproved, false);
                 Pass { out, forced }
             },
             |_| false,
@@ -363,7 +363,10 @@ impl<'a> Problem<'a> {
     /// moves on. Returns whether the search is over.
     fn c4_record(&self, search: &mut C4Search, pass: &C4Pass, out: &Outcome<Vec<f64>>) -> bool {
         search.omega1 = pass.omega1;
-        let forced = record_failures(&self.net, out, "C4", &mut search.unproved);
+        // A pass that is not the last (and failed) is never written: its refuted leaves may
+        // count at their points.
+        let last = search.shrink.k + 1 >= search.shrink.limit;
+        let forced = record_failures(&self.net, out, "C4", &mut search.unproved, !last);
         let omega1 = search.omega1;
         // A collapse of the band earns the passes of a fresh level search.
         search.shrink.record(
