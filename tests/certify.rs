@@ -503,3 +503,40 @@ fn windowed_extension_is_thread_independent_and_accepted() {
     );
     reach_leaves_hold_at_sampled_points(&cert);
 }
+
+/// A refuted box of a C4 pass that is not the last forces the level only below `ω` at its
+/// refuted point: it is listed as the point `[x, x]`, lies above the final `ω2`, and the
+/// certificate is accepted. Counts the points it checked (the 2-D model has some).
+#[test]
+fn refuted_boxes_of_early_passes_are_listed_at_their_points() {
+    let m = model();
+    let (cs, bs) = settings();
+    let cs = CertifySettings {
+        extension: false,
+        ..cs
+    };
+    let cert = certify::certify(&m, &cs, &bs, true).expect("certify").cert;
+    let rep = dosverify_check::verify::check(&cert);
+    assert!(rep.accepted, "checker rejected: {:?}", rep.failure);
+    let net = dosverify::certify::net::StateNet::new(&m.network, 2).unwrap();
+    let mut points = 0;
+    for u in cert.unproved.iter().filter(|u| u.lo == u.hi) {
+        assert_eq!(u.condition, "C4", "only C4 lists points: {u:?}");
+        assert_eq!(u.kind, dosverify::schema::LeafKind::Refuted, "{u:?}");
+        let x: Vec<_> =
+            u.lo.iter()
+                .map(|&v| dosverify::interval::Interval::point(v))
+                .collect();
+        let lo = net.bounds(&x).lo;
+        assert_eq!(
+            lo, u.forced_level,
+            "the forced level is ω's bound at the point"
+        );
+        assert!(lo > cert.summary.omega2, "{u:?} is not above ω2");
+        points += 1;
+    }
+    assert!(
+        points > 0,
+        "no refuted point listed: the path was not exercised"
+    );
+}
