@@ -2,7 +2,8 @@
 //! propagation (IBP), CROWN backward linear bounds, interval gradients, and the mean-value and
 //! CROWN bounds of the one-step change `h(x) = ω(f(x,u)) − ω(x)` through the composed graph.
 //! Guarantee: every returned interval encloses the exact real value for every point of the box
-//! (all arithmetic outward-rounded; the first layer's folding `W[:, :n] + W[:, n:]` is kept as an
+//! (all arithmetic outward-rounded, or f64 dot products whose rounding is covered by an explicit
+//! error bound `γ·Σ|terms|`; the first layer's folding `W[:, :n] + W[:, n:]` is kept as an
 //! interval matrix so that no rounding of the weights is ever trusted).
 
 use crate::bnb::Method;
