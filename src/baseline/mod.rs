@@ -77,6 +77,9 @@ pub struct CandidateReport {
     pub status: String,
     /// The cheap measure: `vol(E_c)/vol(X)` at the sampled (non-formal) grid level `c`.
     pub sampled_volume_fraction: Option<f64>,
+    /// The cheap floor: `vol(E_c)/vol(X)` at the local level of the matrix argument (what C1
+    /// proves without boxes; a hint until the full proof).
+    pub local_volume_fraction: Option<f64>,
     /// The full proofs (for the best candidates by the cheap measure): certified `c1`, `c2` and
     /// `vol(E_c2)/vol(X)`, or why the proof failed.
     pub c1: Option<f64>,
@@ -86,9 +89,10 @@ pub struct CandidateReport {
     pub seconds: f64,
 }
 
-/// The cheap measure of a candidate: the volume of the ellipsoid at the paper's non-formal grid
-/// level on a coarse grid (about 20 000 points), starting from the local level.
-fn sampled_volume(sys: &System, p: &[Vec<f64>], k: &[Vec<f64>], kappa: f64) -> Option<f64> {
+/// The cheap measures of a candidate: the volume of the ellipsoid at the paper's non-formal grid
+/// level on a coarse grid (about 20 000 points), starting from the local level; and the volume
+/// at the local level itself.
+fn sampled_volume(sys: &System, p: &[Vec<f64>], k: &[Vec<f64>], kappa: f64) -> Option<(f64, f64)> {
     let q = quadratic::Quad::new(sys, p, k);
     if !linalg::is_spd(p) {
         return None;
@@ -98,7 +102,39 @@ fn sampled_volume(sys: &System, p: &[Vec<f64>], k: &[Vec<f64>], kappa: f64) -> O
     let (_, c_l) = quadratic::local_radius(&q, kappa, c_hi)?;
     let pts = ((20_000f64).powf(1.0 / sys.n as f64).floor() as usize).max(3);
     let c2 = quadratic::grid_c2(&q, c_l, pts, 11).min(c_dom);
-    Some(q.nu.volume_fraction(c2.max(c_l), &sys.domain))
+    Some((
+        q.nu.volume_fraction(c2.max(c_l), &sys.domain),
+        q.nu.volume_fraction(c_l, &sys.domain),
+    ))
+}
+
+/// The candidates to prove in full: the best `full` by the sampled measure, plus the best by the
+/// local floor when it is not among them (the sampled level is optimistic where C2 outgrows its
+/// budget: on the 4-D chain the two best by sampled volume certified `E_c2` = 0.01 % of X, while
+/// the best by local volume certifies 1.13 %). Ties: the earlier candidate.
+fn proof_order(reports: &[CandidateReport], full: usize) -> Vec<usize> {
+    let ranked = |key: fn(&CandidateReport) -> Option<f64>| {
+        let mut v: Vec<usize> = (0..reports.len())
+            .filter(|&i| key(&reports[i]).is_some())
+            .collect();
+        v.sort_by(|&a, &b| {
+            let (va, vb) = (key(&reports[a]), key(&reports[b]));
+            vb.unwrap_or(0.0)
+                .total_cmp(&va.unwrap_or(0.0))
+                .then(a.cmp(&b))
+        });
+        v
+    };
+    let mut order: Vec<usize> = ranked(|r| r.sampled_volume_fraction)
+        .into_iter()
+        .take(full)
+        .collect();
+    if let Some(&i) = ranked(|r| r.local_volume_fraction).first() {
+        if full > 0 && !order.contains(&i) {
+            order.push(i);
+        }
+    }
+    order
 }
 
 /// Design candidates, rank them by the cheap sampled measure, prove C1 and C2 for the best
@@ -111,7 +147,7 @@ pub fn compute(sys: &System, settings: &BaselineSettings) -> Result<BaselineResu
     let cands = design::candidates(sys, settings);
     let seconds_design = t0.elapsed().as_secs_f64();
     crate::progress::line(&format!(
-        "baseline: {} candidates in {seconds_design:.1}s; proving the best {} by sampled volume",
+        "baseline: {} candidates in {seconds_design:.1}s; proving the best {} by sampled volume and the best by local volume",
         cands.len(),
         settings.full_candidates
     ));
@@ -125,7 +161,8 @@ pub fn compute(sys: &System, settings: &BaselineSettings) -> Result<BaselineResu
             CandidateReport {
                 name: c.name.clone(),
                 status: c.status.clone(),
-                sampled_volume_fraction: v,
+                sampled_volume_fraction: v.map(|v| v.0),
+                local_volume_fraction: v.map(|v| v.1),
                 c1: None,
                 c2: None,
                 certified_volume_fraction: None,
@@ -134,18 +171,9 @@ pub fn compute(sys: &System, settings: &BaselineSettings) -> Result<BaselineResu
             }
         })
         .collect();
-    let mut order: Vec<usize> = (0..cands.len())
-        .filter(|&i| reports[i].sampled_volume_fraction.is_some())
-        .collect();
-    order.sort_by(|&a, &b| {
-        let (va, vb) = (
-            reports[a].sampled_volume_fraction.unwrap_or(0.0),
-            reports[b].sampled_volume_fraction.unwrap_or(0.0),
-        );
-        vb.total_cmp(&va).then(a.cmp(&b))
-    });
+    let order = proof_order(&reports, settings.full_candidates);
     let mut best: Option<(usize, BaselineResult, f64)> = None;
-    for &i in order.iter().take(settings.full_candidates) {
+    for &i in &order {
         let c = &cands[i];
         let t = Instant::now();
         crate::progress::line(&format!("baseline: proving C1/C2 for {}", c.name));
@@ -311,5 +339,41 @@ impl BaselineResult {
             c2: &self.proof.c2_proof,
             report: &self.report,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn report(sampled: Option<f64>, local: Option<f64>) -> CandidateReport {
+        CandidateReport {
+            name: String::new(),
+            status: String::new(),
+            sampled_volume_fraction: sampled,
+            local_volume_fraction: local,
+            c1: None,
+            c2: None,
+            certified_volume_fraction: None,
+            error: None,
+            seconds: 0.0,
+        }
+    }
+
+    /// The best `full` by the sampled measure, then the best by the local floor if it is not
+    /// among them; ties go to the earlier candidate, and designs without measures are skipped.
+    #[test]
+    fn proof_order_adds_the_best_local_floor() {
+        let r = vec![
+            report(Some(0.9), Some(0.001)),
+            report(None, None),
+            report(Some(0.5), Some(0.2)),
+            report(Some(0.8), Some(0.002)),
+            report(Some(0.5), Some(0.2)),
+        ];
+        assert_eq!(proof_order(&r, 2), vec![0, 3, 2]);
+        assert_eq!(proof_order(&r, 3), vec![0, 3, 2]);
+        assert_eq!(proof_order(&r, 1), vec![0, 2]);
+        assert_eq!(proof_order(&r, 0), Vec::<usize>::new());
     }
 }
