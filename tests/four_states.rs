@@ -13,10 +13,12 @@ fn tmp(name: &str) -> std::path::PathBuf {
     d
 }
 
-/// Run `examples/NAME.json` with CI-size settings in place of the file's own; `extends`: C5 must
-/// certify more than `E_c2`. Returns the certificate.
+/// Run `examples/NAME.json` with CI-size settings in place of the file's own (`design`: the
+/// baseline's `design` setting); `extends`: C5 must certify more than `E_c2`. Returns the
+/// certificate.
 fn run_small(
     name: &str,
+    design: &str,
     certification: serde_json::Value,
     extends: bool,
 ) -> dosverify::schema::Certificate {
@@ -28,7 +30,8 @@ fn run_small(
         "n_traj": 200, "n_d": 600, "n_pi": 1200, "n_holdout": 100, "epochs": 40,
         "grid": 5, "record_times": false
     });
-    sys["baseline"] = serde_json::json!({"memory_budget_mb": 16, "full_candidates": 1});
+    sys["baseline"] =
+        serde_json::json!({"memory_budget_mb": 16, "full_candidates": 1, "design": design});
     sys["certification"] = certification;
     let f = d.join("sys.json");
     std::fs::write(&f, serde_json::to_string(&sys).unwrap()).unwrap();
@@ -83,8 +86,13 @@ fn run_small(
 
 #[test]
 fn chain_4d_small_run_is_accepted_and_extends_the_ellipsoid() {
+    // The SDP design alone (lmi-logdet, a small `E_c2`): this test guards C5's extension in 4-D.
+    // The default choice certifies a 77 times larger `E_c2` (README, "Four states"), which C5
+    // at this size does not extend, and its window of 737 280 cells fills the 16 MiB budget
+    // before layer 1 (about 2.5 minutes).
     run_small(
         "chain_4d",
+        "sdp",
         serde_json::json!({
             "memory_budget_mb": 16, "passes": 1, "samples": 2000,
             "extension_window": 1.3, "extension_base": 5, "extension_refine": 2
@@ -97,6 +105,7 @@ fn chain_4d_small_run_is_accepted_and_extends_the_ellipsoid() {
 fn cartpole_small_run_is_accepted_and_extends_the_ellipsoid() {
     run_small(
         "cartpole",
+        "auto",
         serde_json::json!({
             "memory_budget_mb": 16, "passes": 1, "samples": 2000,
             "extension_window": 1.3, "extension_base": 5, "extension_refine": 2
