@@ -1234,15 +1234,7 @@ fn theorem_holds(c: &Certificate, rng: &mut Rng) -> Result<usize, String> {
                 .zip(&r.hi)
                 .map(|(a, b)| a + rng.unit() * (b - a))
                 .collect();
-        let dummy = Leaf {
-            t: LeafKind::Unknown,
-            u: None,
-            d: None,
-            m: None,
-            k: None,
-            why: None,
-            x: None,
-        };
+        let dummy = Leaf::bare(LeafKind::Unknown);
         prop_excluded(cond)(&o, &dummy, &x).map_err(|e| format!("unproved[{i}]: {e}"))?;
         checked += 1;
     }

@@ -148,19 +148,11 @@ mod tests {
     use rand::{Rng, SeedableRng};
 
     fn leaf(proved: bool) -> Node {
-        Node::Leaf(Leaf {
-            t: if proved {
-                LeafKind::Proved
-            } else {
-                LeafKind::Excluded
-            },
-            u: None,
-            d: None,
-            m: None,
-            k: None,
-            why: None,
-            x: None,
-        })
+        Node::Leaf(Leaf::bare(if proved {
+            LeafKind::Proved
+        } else {
+            LeafKind::Excluded
+        }))
     }
 
     /// A random bisection tree (preorder) of the given maximal depth.

@@ -83,15 +83,7 @@ pub fn uniform(
 }
 
 pub fn leaf(t: &str) -> Leaf {
-    Leaf {
-        t: kind(t),
-        u: None,
-        d: None,
-        m: None,
-        k: None,
-        why: None,
-        x: None,
-    }
+    Leaf::bare(kind(t))
 }
 
 /// The leaf kind of its file name (`"proved"`, `"in_d"`, …).

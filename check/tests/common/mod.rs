@@ -14,15 +14,7 @@ use dosverify_check::schema::*;
 use std::collections::BTreeMap;
 
 pub fn leaf(t: LeafKind) -> Leaf {
-    Leaf {
-        t,
-        u: None,
-        d: None,
-        m: None,
-        k: None,
-        why: None,
-        x: None,
-    }
+    Leaf::bare(t)
 }
 fn s() -> Node {
     Node::Split(0)
