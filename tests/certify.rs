@@ -20,6 +20,18 @@ fn settings() -> (CertifySettings, BaselineSettings) {
     dosverify::settings::from_model(&m, "certs/paper_2d.model.json").expect("settings")
 }
 
+/// The bundled settings with the extension C5 off (tests of C1–C4 alone).
+fn settings_without_extension() -> (CertifySettings, BaselineSettings) {
+    let (cs, bs) = settings();
+    (
+        CertifySettings {
+            extension: false,
+            ..cs
+        },
+        bs,
+    )
+}
+
 fn run_with_threads(m: &ModelFile, threads: usize) -> Vec<u8> {
     let (cs, bs) = settings();
     run_settings_with_threads(m, &cs, &bs, threads)
@@ -151,11 +163,7 @@ fn with_bump(m: &ModelFile, p: [f64; 2], r: f64, height: f64) -> ModelFile {
 #[test]
 fn planted_bump_shrinks_omega2() {
     let m = model();
-    let (cs, bs) = settings();
-    let cs = CertifySettings {
-        extension: false,
-        ..cs
-    };
+    let (cs, bs) = settings_without_extension();
     let honest = certify::certify(&m, &cs, &bs, true).expect("certify").cert;
     // A point in the middle of the certified band, outside the ellipsoid.
     let net = dosverify::certify::net::StateNet::new(&m.network, 2).unwrap();
@@ -333,12 +341,8 @@ fn volume_refinement_tightens_the_certified_volume() {
     // Bisecting the boxes that straddle ω2 is not needed for the proof, only for the volume
     // bound: without it the certified fraction must be lower, and both certificates must check.
     let m = model();
-    let (cs, bs) = settings();
     // D alone (the extension is another test's business).
-    let cs = CertifySettings {
-        extension: false,
-        ..cs
-    };
+    let (cs, bs) = settings_without_extension();
     let coarse = CertifySettings {
         volume_depth: Some(0),
         ..cs.clone()
@@ -510,11 +514,7 @@ fn windowed_extension_is_thread_independent_and_accepted() {
 #[test]
 fn refuted_boxes_of_early_passes_are_listed_at_their_points() {
     let m = model();
-    let (cs, bs) = settings();
-    let cs = CertifySettings {
-        extension: false,
-        ..cs
-    };
+    let (cs, bs) = settings_without_extension();
     let cert = certify::certify(&m, &cs, &bs, true).expect("certify").cert;
     let rep = dosverify_check::verify::check(&cert);
     assert!(rep.accepted, "checker rejected: {:?}", rep.failure);
