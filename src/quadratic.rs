@@ -18,6 +18,8 @@ pub struct Quadratic {
     pub centre: Vec<Interval>,
     /// The f64 centre used by point evaluations (midpoints of `centre`).
     mid: Vec<f64>,
+    /// `P` passes interval Cholesky (so `dᵀPd ≥ 0`, which the centred form uses).
+    pd: bool,
 }
 
 impl Quadratic {
@@ -29,10 +31,12 @@ impl Quadratic {
     /// `ν` centred anywhere in the box `centre`.
     pub fn new(p: &[Vec<f64>], centre: Vec<Interval>) -> Quadratic {
         let mid = centre.iter().map(|c| c.mid()).collect();
+        let pd = linalg::interval_cholesky(&linalg::to_imat(p)).is_some();
         Quadratic {
             p: p.to_vec(),
             centre,
             mid,
+            pd,
         }
     }
 
@@ -88,9 +92,51 @@ impl Quadratic {
         b.iter().zip(&self.centre).map(|(bi, c)| *bi - *c).collect()
     }
 
-    /// `ν` enclosure from an error box by the formula of SCHEMA.md:
-    /// `Σ_i P_ii·sqr(E_i) + Σ_{i<j} (2P_ij)·(E_i·E_j)`, summed in this order.
+    /// `ν` enclosure from an error box by the two forms of SCHEMA.md, intersected: the natural
+    /// one and the centred one. The centred form is what keeps `ν(B)` tight on boxes away from
+    /// `x̂` when `P` is ill-conditioned: there the natural form's cross terms `2P_ij·E_i·E_j`
+    /// overestimate by `O(|e|·w)` (a 1/32-box of the 4-D chain: `[−0.49, 1.29]` for a true
+    /// range of `[0.30, 0.58]`), the centred one by `O(w²)`.
     pub fn of_err(&self, e: &[Interval]) -> Interval {
+        let nat = self.natural(e);
+        match self.centred(e) {
+            Some(c) => nat.intersect(&c).unwrap_or(nat),
+            None => nat,
+        }
+    }
+
+    /// The centred form: with `m` the midpoint of `E` and `D = E − m`,
+    /// `eᵀPe ∈ mᵀPm + Σ_i (2Pm)_i·D_i + [0, Σ_ij |P_ij|·|D_i|·|D_j|]` (`dᵀPd ≥ 0` as `P ≻ 0`).
+    fn centred(&self, e: &[Interval]) -> Option<Interval> {
+        if !self.pd {
+            return None;
+        }
+        let n = e.len();
+        let m: Vec<f64> = e.iter().map(|x| x.mid()).collect();
+        if !m.iter().all(|v| v.is_finite()) {
+            return None;
+        }
+        let mp: Vec<Interval> = m.iter().map(|&v| Interval::point(v)).collect();
+        let d: Vec<Interval> = e.iter().zip(&mp).map(|(x, mi)| *x - *mi).collect();
+        let r: Vec<f64> = d.iter().map(|x| x.mag()).collect();
+        let mut s = self.natural(&mp);
+        let mut q = 0.0;
+        for i in 0..n {
+            let mut g = Interval::ZERO;
+            for j in 0..n {
+                g = g + scale(2.0 * self.p[i][j], mp[j]);
+                q = round::add_up(
+                    q,
+                    round::mul_up(self.p[i][j].abs(), round::mul_up(r[i], r[j])),
+                );
+            }
+            s = s + g * d[i];
+        }
+        Some(s + Interval::new(0.0, q))
+    }
+
+    /// The natural form `Σ_i P_ii·sqr(E_i) + Σ_{i<j} (2P_ij)·(E_i·E_j)`, summed in this order.
+    fn natural(&self, e: &[Interval]) -> Interval {
         let n = e.len();
         let mut s = Interval::ZERO;
         for i in 0..n {
@@ -256,6 +302,107 @@ impl LinearFeedback {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn pt(x: &[f64]) -> Vec<Interval> {
+        x.iter().map(|&v| Interval::point(v)).collect()
+    }
+
+    /// The centred form on the 4-D chain's ill-conditioned `P` (condition about 80): a box of
+    /// width 1/64–1/32 at `ν ≈ 0.3–0.58` got `[−0.49, 1.29]` from the natural form alone.
+    #[test]
+    fn centred_form_keeps_an_ill_conditioned_quadratic_tight() {
+        let p = vec![
+            vec![17.89, 21.23, 17.0, 8.24],
+            vec![21.23, 33.54, 28.04, 11.79],
+            vec![17.0, 28.04, 28.38, 13.17],
+            vec![8.24, 11.79, 13.17, 7.74],
+        ];
+        let q = Quadratic::at_point(&p, &[0.0; 4]);
+        let b = [
+            Interval::new(0.234375, 0.25),
+            Interval::new(-0.203125, -0.1875),
+            Interval::new(0.0, 0.03125),
+            Interval::new(-0.125, -0.09375),
+        ];
+        let nat = q.natural(&q.err(&b));
+        let enc = q.bound(&b);
+        assert!(nat.lo < -0.4 && nat.hi > 1.2, "{nat:?}");
+        // The exact range: the maximum at a corner (ν is convex), the minimum inside.
+        let mut hi = f64::NEG_INFINITY;
+        for mask in 0..16 {
+            let x: Vec<f64> = (0..4)
+                .map(|i| if mask >> i & 1 == 1 { b[i].hi } else { b[i].lo })
+                .collect();
+            hi = hi.max(q.eval(&x));
+        }
+        assert!(enc.hi >= hi && enc.hi < hi + 0.05, "{enc:?} vs max {hi}");
+        assert!(enc.lo > 0.2, "{enc:?}");
+    }
+
+    /// Sampling soundness of `bound` (natural ∩ centred) for random positive definite `P` of
+    /// condition up to about 1e4, interval centres and boxes from 1e-9 to 2 wide; and it is
+    /// strictly tighter than the natural form on most boxes away from the centre.
+    #[test]
+    fn bound_contains_sampled_values_and_beats_the_natural_form() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        let (mut checked, mut tighter, mut boxes) = (0usize, 0usize, 0usize);
+        for _ in 0..300 {
+            let n = rng.gen_range(1..=5);
+            // P = AᵀA + εI with a random, badly scaled A.
+            let a: Vec<Vec<f64>> = (0..n)
+                .map(|i| {
+                    let s = 10f64.powf(-(i as f64) * 0.5);
+                    (0..n).map(|_| s * rng.gen_range(-3.0..3.0)).collect()
+                })
+                .collect();
+            let mut p = vec![vec![0.0; n]; n];
+            for i in 0..n {
+                for j in 0..n {
+                    p[i][j] = (0..n).map(|k| a[k][i] * a[k][j]).sum::<f64>();
+                }
+                p[i][i] += 1e-3;
+            }
+            crate::linalg::symmetrize(&mut p);
+            let xc: Vec<f64> = (0..n).map(|_| rng.gen_range(-1.0..1.0)).collect();
+            let cw = if rng.gen_bool(0.5) { 0.0 } else { 1e-6 };
+            let centre: Vec<Interval> = xc.iter().map(|&c| Interval::new(c, c + cw)).collect();
+            let q = Quadratic::new(&p, centre);
+            for _ in 0..4 {
+                let w = 10f64.powf(rng.gen_range(-9.0..0.3));
+                let b: Vec<Interval> = (0..n)
+                    .map(|_| {
+                        let lo = rng.gen_range(-2.0..2.0);
+                        Interval::new(lo, lo + w * rng.gen_range(0.1..1.0))
+                    })
+                    .collect();
+                let enc = q.bound(&b);
+                let nat = q.natural(&q.err(&b));
+                assert!(enc.subset_of(&nat), "{enc:?} ⊄ {nat:?}");
+                boxes += 1;
+                if enc.hi < nat.hi {
+                    tighter += 1;
+                }
+                for _ in 0..50 {
+                    let x: Vec<f64> = b.iter().map(|i| rng.gen_range(i.lo..=i.hi)).collect();
+                    let ch: Vec<f64> = xc
+                        .iter()
+                        .map(|&c| c + cw * rng.gen_range(0.0..=1.0))
+                        .collect();
+                    // The exact value up to the f64 evaluation error, in the rigorous direction.
+                    let qc = Quadratic::at_point(&p, &ch);
+                    let v = qc.natural(&qc.err(&pt(&x)));
+                    assert!(
+                        v.hi >= enc.lo && v.lo <= enc.hi,
+                        "ν({x:?}) ∈ {v:?} outside {enc:?}"
+                    );
+                    checked += 1;
+                }
+            }
+        }
+        assert_eq!(checked, 60_000);
+        assert!(tighter * 2 > boxes, "tighter on {tighter} of {boxes} boxes");
+    }
 
     #[test]
     fn bbox_contains_sampled_ellipsoid_points() {

@@ -564,3 +564,50 @@ fn which_equilibria_are_exact() {
     c.theorem.fixed_point = FixedPoint::Exact;
     assert!(rejected(&c).contains("is not exactly x_eq[0] = 0.2"));
 }
+
+/// C4 boxes inside `E_c2` are exempt (the ν-controller drives there): with `ω1` lowered to 0.5
+/// the tiny certificate's four excluded C4 leaves of `[−0.75, 0.75]` meet the band (`ω = |x|`)
+/// and are admissible only because `ν_hi ≤ c2`; a band box that reaches outside
+/// `E_c2` may not be excluded.
+#[test]
+fn c4_boxes_inside_e_c2_are_exempt_and_only_those() {
+    let lowered = || {
+        let mut c = tiny_cert();
+        c.theorem.omega1 = 0.5;
+        c.summary.omega1 = 0.5;
+        c
+    };
+    let c = lowered();
+    let ls: Vec<([f64; 2], LeafKind)> = walk(&c.conditions.c4)
+        .iter()
+        .map(|l| (l.bx[0], l.leaf.t))
+        .collect();
+    let (w1, w2, c2) = (c.theorem.omega1, c.theorem.omega2, c.theorem.c2);
+    let mut exempt = 0;
+    for &([lo, hi], kind) in &ls {
+        let (wlo, whi) = if lo < 0.0 && hi > 0.0 {
+            (0.0, lo.abs().max(hi.abs()))
+        } else {
+            (lo.abs().min(hi.abs()), lo.abs().max(hi.abs()))
+        };
+        let in_band = !(wlo > w2 || whi < w1);
+        if kind == LeafKind::Excluded && in_band {
+            assert!(lo * lo <= c2 && hi * hi <= c2, "{lo} {hi}");
+            exempt += 1;
+        }
+    }
+    assert_eq!(exempt, 4, "leaves excluded only by ν_hi ≤ c2");
+    accepted(&c);
+    // [0.875, 0.9375]: in the band, ν_hi = 0.879 > c2 = 0.81.
+    let mut c = lowered();
+    let li = ls.iter().position(|(b, _)| *b == [0.875, 0.9375]).unwrap();
+    *leaf_node(&mut c.conditions.c4, li) = leaf(LeafKind::Excluded);
+    let s = c.summary.conditions.get_mut("c4").unwrap();
+    s.proved -= 1;
+    s.excluded += 1;
+    let f = rejected(&c);
+    assert!(
+        f.contains("condition C4") && f.contains("ν_hi(B) ≤ c2"),
+        "{f}"
+    );
+}

@@ -172,7 +172,12 @@ fn theorem_holds(s: &Sys, c: &Certificate) -> Result<(), String> {
         if w <= t.omega1 && v > t.c2 + tol {
             return Err(format!("C3 false at x = {x:?}"));
         }
-        if t.omega1 <= w && w <= t.omega2 && !decreases(&c4l, &x, &s.omega, t.delta_omega) {
+        // C4 is needed outside E_c2 only (inside it the ν-controller drives).
+        if v > t.c2
+            && t.omega1 <= w
+            && w <= t.omega2
+            && !decreases(&c4l, &x, &s.omega, t.delta_omega)
+        {
             return Err(format!("C4 false at x = {x:?}"));
         }
         let mut plus = in_d(&x);

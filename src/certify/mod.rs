@@ -70,6 +70,9 @@ struct Problem<'a> {
     sys: System,
     net: StateNet,
     nu: Quadratic,
+    /// The proved `c2` (−∞ until C1/C2 are proved): C4 exempts boxes inside `E_c2`, where the
+    /// ν-controller (C1/C2) drives.
+    c2: f64,
     /// `X`, the region of C3 and C4.
     region: Vec<Interval>,
     pts: Vec<Vec<f64>>,
@@ -185,6 +188,7 @@ impl<'a> Problem<'a> {
             sys,
             net,
             nu,
+            c2: f64::NEG_INFINITY,
             pts,
             omegas,
             quiet,
@@ -234,6 +238,7 @@ impl<'a> Problem<'a> {
             .push(("c1+c2".to_string(), t.elapsed().as_secs_f64()));
         // ν is centred on the proved centre box B̂ from here on (C3, C4, C5, the volumes).
         self.nu = Quadratic::new(&spec.p, ell.centre.centre.clone());
+        self.c2 = ell.c2;
         if !self.quiet {
             eprintln!("fixed point  {}", ell.centre.describe());
         }
@@ -310,6 +315,8 @@ impl<'a> Problem<'a> {
         C4 {
             net: &self.net,
             sys: &self.sys,
+            nu: &self.nu,
+            c2: self.c2,
             omega1,
             omega2,
             delta_omega: s.delta_omega,
@@ -323,7 +330,8 @@ impl<'a> Problem<'a> {
     }
 
     /// C4's level search at its start: the target `ω2` (the sampled hint: the smallest sampled
-    /// `ω` in the band where no grid input decreases `ω` by `2δω`, backed off; or the setting).
+    /// `ω` in the band, outside `E_c2` (exempt), where no grid input decreases `ω` by `2δω`,
+    /// backed off; or the setting).
     fn c4_start(&self, c3: &C3Result) -> C4Search {
         let s = &self.settings;
         let n = self.sys.n;
@@ -331,7 +339,7 @@ impl<'a> Problem<'a> {
         let mut sampled = f64::INFINITY;
         let mut y = vec![0.0; n];
         for (x, &w) in self.pts.iter().zip(&self.omegas) {
-            if w <= c3.omega1 || w >= sampled {
+            if w <= c3.omega1 || w >= sampled || self.nu.eval(x) <= self.c2 {
                 continue;
             }
             let ok = grid.iter().any(|u| {

@@ -43,11 +43,16 @@ impl Condition for C3<'_> {
     }
 }
 
-/// C4: every box has `ω < ω1`, `ω > ω2` (excluded), or a witness `u` with `f(B,u) ⊆ X` and
-/// `sup (ω(f(x,u)) − ω(x)) ≤ −δω` (proved).
+/// C4: every box has `ω < ω1`, `ω > ω2` or `ν ≤ c2` (excluded), or a witness `u` with
+/// `f(B,u) ⊆ X` and `sup (ω(f(x,u)) − ω(x)) ≤ −δω` (proved). Boxes inside `E_c2` are exempt:
+/// there the switching controller uses C1/C2, so a state needs C4 only while `ν > c2` (and then
+/// `ω > ω1` by C3), see SCHEMA.md "What the theorem then says".
 pub struct C4<'a> {
     pub net: &'a StateNet,
     pub sys: &'a System,
+    pub nu: &'a Quadratic,
+    /// The proved level of C2 (`−∞`: no exemption).
+    pub c2: f64,
     pub omega1: f64,
     pub omega2: f64,
     pub delta_omega: f64,
@@ -256,6 +261,10 @@ impl Condition for C4<'_> {
     type Witness = Vec<f64>;
 
     fn assess(&self, b: &[Interval], depth: usize) -> Verdict<Vec<f64>> {
+        // Inside E_c2 the ν-controller drives: no decrease of ω is needed (cheap, so first).
+        if slack::at_most(self.nu.bound(b).hi, self.c2) {
+            return Verdict::Excluded;
+        }
         let key = self.memo.map(|_| WitnessMemo::key(b, depth));
         let known = match (self.memo, &key) {
             (Some(m), Some(k)) => m.get(k),

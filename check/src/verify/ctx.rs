@@ -7,7 +7,7 @@
 
 use super::{box_subset, fmt_box, fmt_vec};
 use crate::eval::{Dual, Dynamics, FixedUImage, MAXD};
-use crate::interval::I;
+use crate::interval::{rnd, I};
 use crate::net::{H4Scratch, Net};
 use crate::schema::Leaf;
 
@@ -141,13 +141,44 @@ impl Scratch {
 }
 
 impl Ctx {
-    /// `ν(B) = Σ P_ii sqr(E_i) + Σ_{i<j} (2P_ij)(E_i E_j)`, `E = B − B̂`.
+    /// `ν(B)`, `E = B − B̂`: the natural form `Σ P_ii sqr(E_i) + Σ_{i<j} (2P_ij)(E_i E_j)` met
+    /// with the centred form `mᵀPm + (2Pm)·D + [0, Σ|P_ij||D_i||D_j|]` (`m` = mid `E`,
+    /// `D = E − m`; `dᵀPd ≥ 0` because `P` passed interval Cholesky before any leaf is read).
     pub(crate) fn nu(&self, b: &[I]) -> I {
         let n = self.n;
         let mut e = [I::ZERO; MAXD];
         for i in 0..n {
             e[i] = b[i] - self.centre[i];
         }
+        let nat = self.nu_natural(&e[..n]);
+        let mut m = [I::ZERO; MAXD];
+        let mut d = [I::ZERO; MAXD];
+        for i in 0..n {
+            let mi = e[i].mid();
+            if !mi.is_finite() {
+                return nat;
+            }
+            m[i] = I::point(mi);
+            d[i] = e[i] - mi;
+        }
+        let mut s = self.nu_natural(&m[..n]);
+        let mut q = 0.0;
+        for i in 0..n {
+            let mut g = I::ZERO;
+            for j in 0..n {
+                g = g + I::point(2.0 * self.p[i * n + j]) * m[j];
+                q = rnd::add_up(
+                    q,
+                    rnd::mul_up(self.p[i * n + j].abs(), rnd::mul_up(d[i].mag(), d[j].mag())),
+                );
+            }
+            s = s + g * d[i];
+        }
+        nat.meet(s + I::new(0.0, q))
+    }
+
+    fn nu_natural(&self, e: &[I]) -> I {
+        let n = self.n;
         let mut s = I::ZERO;
         for i in 0..n {
             s = s + I::point(self.p[i * n + i]) * e[i].sqr();

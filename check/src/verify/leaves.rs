@@ -121,12 +121,17 @@ pub(crate) fn excluded(
             }
         }
         Cond::C4 => {
+            // Inside E_c2 the switching controller uses C1/C2: C4 is not needed there.
+            let nu = ctx.nu(b);
+            if nu.hi <= ctx.c2 {
+                return Ok(How::Excluded);
+            }
             let (w1, w2) = (ctx.w1, ctx.w2);
             let (ok, w) = ctx.omega_until(b, sc, |w| w.lo > w2 || w.hi < w1);
             if !ok {
                 return Err(format!(
-                    "{t} leaf needs ω_lo(B) > ω2 or ω_hi(B) < ω1, but ω(B) ⊆ [{:e}, {:e}], ω1 = {:e}, ω2 = {:e}",
-                    w.lo, w.hi, w1, w2
+                    "{t} leaf needs ν_hi(B) ≤ c2, ω_lo(B) > ω2 or ω_hi(B) < ω1, but ν_hi(B) = {:e} > c2 = {:e} and ω(B) ⊆ [{:e}, {:e}], ω1 = {:e}, ω2 = {:e}",
+                    nu.hi, ctx.c2, w.lo, w.hi, w1, w2
                 ));
             }
         }
