@@ -330,8 +330,11 @@ impl<'a> Problem<'a> {
     }
 
     /// C4's level search at its start: the target `ω2` (the sampled hint: the smallest sampled
-    /// `ω` in the band, outside `E_c2` (exempt), where no grid input decreases `ω` by `2δω`,
-    /// backed off; or the setting).
+    /// `ω` in the band where no grid input decreases `ω` by `2δω`, backed off; or the setting).
+    /// Points inside `E_c2` count although C4 exempts them: skipping them raised the
+    /// cart-pole's target from −0.037 to 0.385 (its first pass had not finished after 14
+    /// minutes) and gave a retrained chain the band `[−0.008, 0.132]`, whose first pass took
+    /// 23 minutes and failed to the empty band.
     fn c4_start(&self, c3: &C3Result) -> C4Search {
         let s = &self.settings;
         let n = self.sys.n;
@@ -339,7 +342,7 @@ impl<'a> Problem<'a> {
         let mut sampled = f64::INFINITY;
         let mut y = vec![0.0; n];
         for (x, &w) in self.pts.iter().zip(&self.omegas) {
-            if w <= c3.omega1 || w >= sampled || self.nu.eval(x) <= self.c2 {
+            if w <= c3.omega1 || w >= sampled {
                 continue;
             }
             let ok = grid.iter().any(|u| {
