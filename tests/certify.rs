@@ -368,12 +368,19 @@ fn volume_refinement_tightens_the_certified_volume() {
 
 #[test]
 fn a_model_without_any_provable_band_falls_back_to_the_ellipsoid() {
-    // A fixed 2-D model (tests/data, trained with `alpha_peak` ≈ 1): every band it offers is
-    // refuted or unprovable, and the failures keep pushing ω2 below ω1. The certificate must
-    // still be written and checkable, claim nothing beyond E_c2, and list the failures.
+    // A fixed 2-D model (tests/data, trained with `alpha_peak` ≈ 1). Since C4 exempts E_c2 it
+    // has a provable band at the default settings ([0.057, 0.192]). With δω = 0.5 (more than ω
+    // drops in one step anywhere) no box outside E_c2 can be proved, and with C4's depth limited
+    // to 4 the failing boxes straddle E_c2's boundary and reach below ω1, so the failures keep
+    // pushing ω2 below ω1. The certificate must still be written and checkable, claim nothing
+    // beyond E_c2, and list the failures.
     let text = std::fs::read_to_string(Path::new("tests/data/collapse_2d.model.json")).unwrap();
     let m: ModelFile = serde_json::from_str(&text).unwrap();
-    let (cs, bs) = dosverify::settings::from_model(&m, "collapse_2d.model.json").unwrap();
+    let (mut cs, bs) = dosverify::settings::from_model(&m, "collapse_2d.model.json").unwrap();
+    let band = certify::certify(&m, &cs, &bs, true).expect("certify");
+    assert!(band.cert.summary.omega2 > band.cert.summary.omega1);
+    cs.delta_omega = 0.5;
+    cs.max_depth_c4 = 4;
     let out = certify::certify(&m, &cs, &bs, true).expect("a certificate, not an error");
     let cert = out.cert;
     let rep = dosverify_check::verify::check(&cert);
