@@ -89,12 +89,14 @@ fn chain_4d_small_run_is_accepted_and_extends_the_ellipsoid() {
     // The SDP design alone (lmi-logdet, a small `E_c2`): this test guards C5's extension in 4-D.
     // The default choice certifies a 77 times larger `E_c2` (README, "Four states"), which C5
     // at this size does not extend, and its window of 737 280 cells fills the 16 MiB budget
-    // before layer 1 (about 2.5 minutes).
+    // before layer 1 (about 2.5 minutes). Certification gets 64 MiB: with C4's exemption of
+    // E_c2 this model keeps a band (ω2 = −0.004 instead of the fallback), so D is no longer
+    // E_c2 alone and C5's first layer needs more than 16 MiB (measured: cut before layer 1).
     run_small(
         "chain_4d",
         "sdp",
         serde_json::json!({
-            "memory_budget_mb": 16, "passes": 1, "samples": 2000,
+            "memory_budget_mb": 64, "passes": 1, "samples": 2000,
             "extension_window": 1.3, "extension_base": 5, "extension_refine": 2
         }),
         true,
