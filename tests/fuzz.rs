@@ -1102,11 +1102,14 @@ fn prop_excluded(cond: usize) -> PointClaim {
             format!("C3 excluded: ω = {w} ≤ ω1 = {w1}")
         })
     }
+    // C4 is needed outside E_c2 only (inside it the ν-controller drives).
     fn c4(o: &Oracle, _: &Leaf, x: &[f64]) -> Claim {
-        let (w, t) = (o.omega(x), &o.c.theorem);
+        let (w, v, t) = (o.omega(x), o.nu(x), &o.c.theorem);
         claim(
-            w > t.omega2 - tol(t.omega2) || w < t.omega1 + tol(t.omega1),
-            || format!("C4 excluded: ω1 ≤ ω = {w} ≤ ω2"),
+            w > t.omega2 - tol(t.omega2)
+                || w < t.omega1 + tol(t.omega1)
+                || v <= t.c2 + tol(t.c2),
+            || format!("C4 excluded: ω1 ≤ ω = {w} ≤ ω2 and ν = {v} > c2"),
         )
     }
     [c1, c2, c3, c4][cond]
