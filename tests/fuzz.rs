@@ -1106,9 +1106,7 @@ fn prop_excluded(cond: usize) -> PointClaim {
     fn c4(o: &Oracle, _: &Leaf, x: &[f64]) -> Claim {
         let (w, v, t) = (o.omega(x), o.nu(x), &o.c.theorem);
         claim(
-            w > t.omega2 - tol(t.omega2)
-                || w < t.omega1 + tol(t.omega1)
-                || v <= t.c2 + tol(t.c2),
+            w > t.omega2 - tol(t.omega2) || w < t.omega1 + tol(t.omega1) || v <= t.c2 + tol(t.c2),
             || format!("C4 excluded: ω1 ≤ ω = {w} ≤ ω2 and ν = {v} > c2"),
         )
     }

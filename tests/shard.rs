@@ -193,24 +193,26 @@ fn one_round_when_no_level_shrinks() {
     let _ = std::fs::remove_dir_all(&d);
 }
 
-/// Every band collapses (tests/data/collapse_2d.model.json, see tests/certify.rs): ω1 is lowered
-/// with ω2, the passes are extended once, and the merge falls back to D = E_c2, exactly as
-/// `certify` does.
+/// The band collapses (tests/data/collapse_2d.model.json with δω 0.5 and C4's depth 4, see
+/// tests/certify.rs): the first round's failures push ω2 below ω1, ω1 is lowered with it, and
+/// the second round proves the empty band (its boxes at that level are excluded, those inside
+/// `E_c2` by C4's exemption), so D = E_c2, exactly as `certify` does.
 #[test]
-fn collapsing_band_goes_through_the_rounds_and_falls_back() {
+fn collapsing_band_goes_through_the_rounds() {
     let d = dir("collapse");
-    // Two passes (extended to four by the collapse) from a low target keep the test short.
+    // Two passes from a low target keep the test short.
     let mut m: serde_json::Value =
         serde_json::from_slice(&std::fs::read("tests/data/collapse_2d.model.json").unwrap())
             .unwrap();
-    m["system"]["certification"] = serde_json::json!({ "passes": 2, "omega2": 0.08 });
+    m["system"]["certification"] =
+        serde_json::json!({ "passes": 2, "omega2": 0.08, "delta_omega": 0.5, "max_depth_c4": 4 });
     let model = &d.join("collapse.model.json");
     std::fs::write(model, serde_json::to_vec(&m).unwrap()).unwrap();
     let reference = single(model, &d.join("single.json"), &["--no-extension"]);
     let p = d.join("plan.json");
     plan(model, &p, &["--no-extension"]);
     let (cert, plans) = sharded(model, &p, 2, &d);
-    assert_eq!(plans.len(), 4, "2 passes, extended once by the collapse");
+    assert_eq!(plans.len(), 2, "a failing round, then the collapsed band");
     assert!(cert == reference, "merged certificate differs");
     let c: dosverify::schema::Certificate = serde_json::from_slice(&cert).unwrap();
     assert_eq!(c.theorem.omega1, c.theorem.omega2, "the band is empty");

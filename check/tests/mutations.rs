@@ -380,6 +380,8 @@ fn mutations_are_rejected_or_true() {
 }
 
 /// How many mutations the checker accepts per certificate (tiny, krawczyk, vertices, autonomous,
-/// c5), each re-verified by sampling above; 251 of 472 in all. A change means the checker became
+/// c5), each re-verified by sampling above; 254 of 472 in all. A change means the checker became
 /// stricter or more permissive somewhere: find the mutation that flipped before updating this.
-const EXPECTED_ACCEPTED: [usize; 5] = [46, 54, 48, 45, 58];
+/// (251 → 254: C4's exemption of boxes inside `E_c2` admits three more mutations of the tiny
+/// certificate, each true by the sampled theorem, which asks C4 only where `ν > c2`.)
+const EXPECTED_ACCEPTED: [usize; 5] = [49, 54, 48, 45, 58];
