@@ -1,9 +1,9 @@
 //! Conditions C3 (`ω ≤ ω1 ⇒ ν ≤ c2`) and C4 (decrease of `ω` by `δω` with a witness input on the
-//! band `ω1 ≤ ω ≤ ω2`) as branch-and-bound `Condition`s, plus the proof of counterexamples by
-//! interval branch-and-bound over `U`. Guarantee: a box is `Excluded` / `Proved` only when the
-//! claim of `certs/SCHEMA.md` for that leaf kind holds with a safety margin (so that an
-//! independent checker with slightly different rounding also accepts it); `Refuted` only when no
-//! input in `U` works at the reported point, proved with intervals.
+//! band `ω1 ≤ ω ≤ ω2` outside `E_c2`) as branch-and-bound `Condition`s, plus the proof of
+//! counterexamples by interval branch-and-bound over `U`. Guarantee: a box is `Excluded` /
+//! `Proved` only when the claim of `certs/SCHEMA.md` for that leaf kind holds with a safety
+//! margin (so that an independent checker with slightly different rounding also accepts it);
+//! `Refuted` only when no input in `U` works at the reported point, proved with intervals.
 
 use super::net::{step_bound_with, BoxSide, StateNet};
 use super::slack::{self, above, below};
