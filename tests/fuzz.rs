@@ -1430,11 +1430,14 @@ fn oracle_refutes_false_certificates() {
     assert!(!dosverify_check::check(&c).accepted);
     let e = theorem_holds(&c, &mut rng).unwrap_err();
     assert!(e.contains("C4"), "{e}");
-    // A band raised over leaves that were excluded only below it.
+    // A band raised over leaves that were excluded only above it, outside E_c2 ([0.96875, 1]:
+    // ω = |x| > 0.95, ν = x² > c2 = 0.81). (Lowering ω1 instead is no longer false: the leaves
+    // it brings into the band lie inside E_c2, where C4 is not needed.)
     let mut c = good.clone();
-    c.theorem.omega1 = 0.2;
-    c.summary.omega1 = 0.2;
-    assert!(theorem_holds(&c, &mut rng).is_err());
+    c.theorem.omega2 = 1.0;
+    c.summary.omega2 = 1.0;
+    let e = theorem_holds(&c, &mut rng).unwrap_err();
+    assert!(e.contains("C4"), "{e}");
     // A volume claim beyond D.
     let mut c = good.clone();
     c.summary.certified_volume_fraction = 1.0;
