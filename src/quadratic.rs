@@ -120,17 +120,17 @@ impl Quadratic {
         let d: Vec<Interval> = e.iter().zip(&mp).map(|(x, mi)| *x - *mi).collect();
         let r: Vec<f64> = d.iter().map(|x| x.mag()).collect();
         let mut s = self.natural(&mp);
+        for (g, di) in self.two_p(&mp).into_iter().zip(&d) {
+            s = s + g * *di;
+        }
         let mut q = 0.0;
         for i in 0..n {
-            let mut g = Interval::ZERO;
             for j in 0..n {
-                g = g + scale(2.0 * self.p[i][j], mp[j]);
                 q = round::add_up(
                     q,
                     round::mul_up(self.p[i][j].abs(), round::mul_up(r[i], r[j])),
                 );
             }
-            s = s + g * d[i];
         }
         Some(s + Interval::new(0.0, q))
     }
