@@ -141,52 +141,14 @@ impl Scratch {
 }
 
 impl Ctx {
-    /// `ν(B)`, `E = B − B̂`: the natural form `Σ P_ii sqr(E_i) + Σ_{i<j} (2P_ij)(E_i E_j)` met
-    /// with the centred form `mᵀPm + (2Pm)·D + [0, Σ|P_ij||D_i||D_j|]` (`m` = mid `E`,
-    /// `D = E − m`; `dᵀPd ≥ 0` because `P` passed interval Cholesky before any leaf is read).
+    /// `ν(B)`, `E = B − B̂` (see [`nu_of_err`]).
     pub(crate) fn nu(&self, b: &[I]) -> I {
         let n = self.n;
         let mut e = [I::ZERO; MAXD];
         for i in 0..n {
             e[i] = b[i] - self.centre[i];
         }
-        let nat = self.nu_natural(&e[..n]);
-        let mut m = [I::ZERO; MAXD];
-        let mut d = [I::ZERO; MAXD];
-        for i in 0..n {
-            let mi = e[i].mid();
-            if !mi.is_finite() {
-                return nat;
-            }
-            m[i] = I::point(mi);
-            d[i] = e[i] - mi;
-        }
-        let mut s = self.nu_natural(&m[..n]);
-        let mut q = 0.0;
-        for i in 0..n {
-            let mut g = I::ZERO;
-            for j in 0..n {
-                g = g + I::point(2.0 * self.p[i * n + j]) * m[j];
-                q = rnd::add_up(
-                    q,
-                    rnd::mul_up(self.p[i * n + j].abs(), rnd::mul_up(d[i].mag(), d[j].mag())),
-                );
-            }
-            s = s + g * d[i];
-        }
-        nat.meet(s + I::new(0.0, q))
-    }
-
-    fn nu_natural(&self, e: &[I]) -> I {
-        let n = self.n;
-        let mut s = I::ZERO;
-        for i in 0..n {
-            s = s + I::point(self.p[i * n + i]) * e[i].sqr();
-            for j in i + 1..n {
-                s = s + I::point(2.0 * self.p[i * n + j]) * (e[i] * e[j]);
-            }
-        }
-        s
+        nu_of_err(&self.p, &e[..n])
     }
 
     /// Slope enclosure of ν over a box `Y`: `ν(y) − ν(y') = S·(y − y')` with `S ∈ 2P(Y − B̂)`.
@@ -343,5 +305,116 @@ impl Ctx {
         } else {
             Err((nu.hi, w.hi))
         }
+    }
+}
+
+/// `eᵀPe` over the error box `E` (`P` n×n row-major, positive definite: the theorem's interval
+/// Cholesky ran before any leaf is read): the natural form `Σ P_ii sqr(E_i) + Σ_{i<j}
+/// (2P_ij)(E_i E_j)` met with the centred form `mᵀPm + (2Pm)·D + [0, Σ|P_ij||D_i||D_j|]`
+/// (`m` = mid `E`, `D = E − m`; `dᵀPd ≥ 0`).
+pub(crate) fn nu_of_err(p: &[f64], e: &[I]) -> I {
+    let n = e.len();
+    let nat = nu_natural(p, e);
+    let mut m = [I::ZERO; MAXD];
+    let mut d = [I::ZERO; MAXD];
+    for i in 0..n {
+        let mi = e[i].mid();
+        if !mi.is_finite() {
+            return nat;
+        }
+        m[i] = I::point(mi);
+        d[i] = e[i] - mi;
+    }
+    let mut s = nu_natural(p, &m[..n]);
+    let mut q = 0.0;
+    for i in 0..n {
+        let mut g = I::ZERO;
+        for j in 0..n {
+            g = g + I::point(2.0 * p[i * n + j]) * m[j];
+            q = rnd::add_up(
+                q,
+                rnd::mul_up(p[i * n + j].abs(), rnd::mul_up(d[i].mag(), d[j].mag())),
+            );
+        }
+        s = s + g * d[i];
+    }
+    nat.meet(s + I::new(0.0, q))
+}
+
+fn nu_natural(p: &[f64], e: &[I]) -> I {
+    let n = e.len();
+    let mut s = I::ZERO;
+    for i in 0..n {
+        s = s + I::point(p[i * n + i]) * e[i].sqr();
+        for j in i + 1..n {
+            s = s + I::point(2.0 * p[i * n + j]) * (e[i] * e[j]);
+        }
+    }
+    s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Sampling soundness of the checker's own `ν` enclosure (it is re-implemented here on
+    /// purpose): random positive definite `P` (condition up to about 1e4), boxes from 1e-9 to 2
+    /// wide; each sampled value, enclosed by the natural form at the point, meets the box's
+    /// enclosure, which never exceeds the natural form and is tighter on most boxes.
+    #[test]
+    fn nu_enclosure_contains_sampled_values() {
+        let mut state = 0x9e3779b97f4a7c15u64;
+        let mut rnd01 = move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let (mut checked, mut tighter, mut boxes) = (0usize, 0usize, 0usize);
+        for _ in 0..300 {
+            let n = 1 + (rnd01() * 5.0) as usize % 5;
+            let a: Vec<f64> = (0..n * n)
+                .map(|k| 10f64.powf(-((k / n) as f64) * 0.5) * (6.0 * rnd01() - 3.0))
+                .collect();
+            let mut p = vec![0.0; n * n];
+            for i in 0..n {
+                for j in 0..n {
+                    p[i * n + j] = (0..n).map(|k| a[k * n + i] * a[k * n + j]).sum::<f64>();
+                }
+                p[i * n + i] += 1e-3;
+            }
+            for i in 0..n {
+                for j in 0..i {
+                    p[i * n + j] = p[j * n + i];
+                }
+            }
+            for _ in 0..4 {
+                let w = 10f64.powf(-9.0 + 9.3 * rnd01());
+                let e: Vec<I> = (0..n)
+                    .map(|_| {
+                        let lo = 4.0 * rnd01() - 2.0;
+                        I::new(lo, lo + w * (0.1 + 0.9 * rnd01()))
+                    })
+                    .collect();
+                let enc = nu_of_err(&p, &e);
+                let nat = nu_natural(&p, &e);
+                assert!(enc.lo >= nat.lo && enc.hi <= nat.hi, "{enc:?} vs {nat:?}");
+                boxes += 1;
+                if enc.hi < nat.hi {
+                    tighter += 1;
+                }
+                for _ in 0..50 {
+                    let x: Vec<I> = e
+                        .iter()
+                        .map(|b| I::point((b.lo + (b.hi - b.lo) * rnd01()).min(b.hi)))
+                        .collect();
+                    let v = nu_natural(&p, &x);
+                    assert!(v.hi >= enc.lo && v.lo <= enc.hi, "{v:?} outside {enc:?}");
+                    checked += 1;
+                }
+            }
+        }
+        assert_eq!(checked, 60_000);
+        assert!(tighter * 2 > boxes, "tighter on {tighter} of {boxes} boxes");
     }
 }
