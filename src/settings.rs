@@ -256,7 +256,8 @@ pub struct CertifySettings {
     /// (default by dimension: 6 in 2-D, 4 in 3-D, 3 above).
     pub extension_base: Option<usize>,
     /// Further bisections per dimension inside a base cell at the frontier (default by
-    /// dimension: 4 in 2-D, 3 in 3-D, 2 above; the cost grows like `2^(refine·n)` per cell).
+    /// dimension: 4 in 2-D, 3 in 3-D and 4-D, 2 above; the cost grows like `2^(refine·n)` per
+    /// cell).
     pub extension_refine: Option<usize>,
     /// Refinement in stages: the extension first converges with these refinements (ascending,
     /// each below `extension_refine`; larger ones are skipped), then re-classifies the undecided

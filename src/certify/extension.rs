@@ -1033,6 +1033,18 @@ impl<'a> ExtensionProblem<'a> {
             if joined == 0 {
                 match depths.next() {
                     Some(d) => {
+                        // Deepening re-classifies every undecided box and can take minutes.
+                        if let Some(p) = progress {
+                            let msg = format!(
+                                "  C5: converged at refine {} after layer {}, {:.1} s; \
+                                 going on at refine {}",
+                                max / n,
+                                k - 1,
+                                t0.elapsed().as_secs_f64(),
+                                d / n
+                            );
+                            p.suspend(|| crate::progress::line(&msg));
+                        }
                         max = d;
                         changed = self.deepen(&mut grid, max);
                         continue;

@@ -525,9 +525,11 @@ impl<'a> Problem<'a> {
                     .join(" × ")
             ));
         }
+        // 4-D at refine 3, not 2: the cart-pole's reach grows from 1.06 to 1.91 × vol(E_c2)
+        // (C5 9 s → 282 s, 1.3 GB; README "Four states"); 5-D stays at 2 (16× the leaves).
         let refine = s.extension_refine.unwrap_or(match n {
             1 | 2 => 4,
-            3 => 3,
+            3 | 4 => 3,
             _ => 2,
         });
         let prob = extension::ExtensionProblem {
