@@ -105,13 +105,15 @@ fn chain_4d_small_run_is_accepted_and_extends_the_ellipsoid() {
 
 #[test]
 fn cartpole_small_run_is_accepted_and_extends_the_ellipsoid() {
+    // Refine 3, the 4-D default: at refine 2 C5 added nothing to this model's `E_c2`, and with
+    // 128 MiB layer 0 filled the budget before layer 1 (both measured); 384 MiB reach layer 1.
     run_small(
         "cartpole",
         "auto",
         serde_json::json!({
-            "memory_budget_mb": 16, "passes": 1, "samples": 2000,
-            "extension_window": 1.3, "extension_base": 5, "extension_refine": 2
+            "memory_budget_mb": 384, "passes": 1, "samples": 2000,
+            "extension_window": 1.3, "extension_base": 4, "extension_refine": 3
         }),
-        false,
+        true,
     );
 }
