@@ -106,7 +106,7 @@ fn chain_4d_small_run_is_accepted_and_extends_the_ellipsoid() {
 #[test]
 fn cartpole_small_run_is_accepted_and_extends_the_ellipsoid() {
     // Refine 3, the 4-D default: at refine 2 C5 added nothing to this model's `E_c2`, and with
-    // 128 MiB layer 0 filled the budget before layer 1 (both measured); 384 MiB reach layer 1.
+    // 128 MiB layer 0 filled the budget before layer 1 (both measured). The test takes 105 s.
     run_small(
         "cartpole",
         "auto",
