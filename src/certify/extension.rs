@@ -337,6 +337,89 @@ impl<'a> ExtensionProblem<'a> {
     }
 }
 
+/// Per cell of the window, the index ranges (inclusive, per dimension) of the cells its one-step
+/// image hull over all of U meets; `None` where the hull is not finite or misses the window.
+/// The frontier of a layer is then the cells whose ranges hold a changed cell, found with an
+/// n-dimensional prefix sum of the changed cells: memory linear in the cells, `2^n` terms per
+/// query, the same set as the explicit lists of pairs it replaces.
+struct HullRanges {
+    n: usize,
+    ranges: Vec<Option<Vec<(usize, usize)>>>,
+}
+
+impl HullRanges {
+    fn of(grid: &Grid, hull: impl Fn(usize) -> Vec<Interval> + Sync) -> HullRanges {
+        let n = grid.n;
+        let ranges = (0..grid.cells.len())
+            .into_par_iter()
+            .map(|c| {
+                let h = hull(c);
+                if !h.iter().all(|v| v.is_finite()) {
+                    return None;
+                }
+                h.iter()
+                    .enumerate()
+                    .map(|(j, v)| grid.range(j, *v))
+                    .collect::<Option<Vec<_>>>()
+            })
+            .collect();
+        HullRanges { n, ranges }
+    }
+
+    /// The cells (ascending) whose hull meets a cell with `changed[c]`; `per_dim`: the grid's
+    /// cells per dimension (dimension 0 varies fastest in a cell's index).
+    fn meeting(&self, per_dim: &[usize], changed: &[bool]) -> Vec<usize> {
+        let n = self.n;
+        if !changed.iter().any(|&c| c) {
+            return Vec::new();
+        }
+        let strides: Vec<usize> = per_dim
+            .iter()
+            .scan(1usize, |s, &k| {
+                let here = *s;
+                *s *= k;
+                Some(here)
+            })
+            .collect();
+        // sum[i]: changed cells with every coordinate at most cell i's.
+        let mut sum: Vec<u64> = changed.iter().map(|&c| c as u64).collect();
+        for (j, &stride) in strides.iter().enumerate() {
+            let k = per_dim[j];
+            for i in 0..sum.len() {
+                if (i / stride) % k != 0 {
+                    sum[i] += sum[i - stride];
+                }
+            }
+        }
+        (0..self.ranges.len())
+            .into_par_iter()
+            .filter(|&c| {
+                let Some(r) = &self.ranges[c] else {
+                    return false;
+                };
+                // Inclusion–exclusion over the 2^n corners of the range box.
+                let mut total: i64 = 0;
+                'corner: for mask in 0..1usize << n {
+                    let mut idx = 0;
+                    for j in 0..n {
+                        if mask >> j & 1 == 1 {
+                            if r[j].0 == 0 {
+                                continue 'corner;
+                            }
+                            idx += (r[j].0 - 1) * strides[j];
+                        } else {
+                            idx += r[j].1 * strides[j];
+                        }
+                    }
+                    let v = sum[idx] as i64;
+                    total += if mask.count_ones() % 2 == 0 { v } else { -v };
+                }
+                total > 0
+            })
+            .collect()
+    }
+}
+
 /// The frozen set after a layer: the window's cells and every cell's tree.
 struct Grid {
     n: usize,
@@ -382,7 +465,9 @@ impl Grid {
         (first <= last).then_some((first, last))
     }
 
-    /// The cells whose closed boxes meet `y`, in index order.
+    /// The cells whose closed boxes meet `y`, in index order (the tests' oracle for
+    /// `HullRanges`).
+    #[cfg(test)]
     fn cells_meeting(&self, y: &[Interval]) -> Vec<usize> {
         let mut out = Vec::new();
         self.each_cell_meeting(y, |c| {
@@ -941,31 +1026,15 @@ impl<'a> ExtensionProblem<'a> {
                     .any(|n| matches!(n, CNode::Leaf(l) if l.kind == LeafKind::InD))
             })
             .collect();
-        // Which cells' one-step images (over all of U) can meet each cell.
-        let hull_of = |c: usize| -> Vec<Interval> {
+        // Which cells' one-step images (over all of U) can meet each cell: index ranges per
+        // cell, not lists of pairs (in 6-D a cell's hull meets thousands of cells: the lists of
+        // the PVTOL's 1.7 M-cell window filled 24 GB and the kernel killed the run, measured).
+        let hulls = HullRanges::of(&grid, |c| {
             let mut y = vec![Interval::ZERO; n];
             self.sys
                 .step_interval(&grid.cell_box(c), &self.sys.input_box, &mut y);
             y
-        };
-        let hulls: Vec<Vec<usize>> = (0..total)
-            .into_par_iter()
-            .map(|c| {
-                let h = hull_of(c);
-                if h.iter().all(|v| v.is_finite()) {
-                    grid.cells_meeting(&h)
-                } else {
-                    Vec::new()
-                }
-            })
-            .collect();
-        let mut rev: Vec<Vec<usize>> = vec![Vec::new(); total];
-        for (c, hs) in hulls.iter().enumerate() {
-            for &h in hs {
-                rev[h].push(c);
-            }
-        }
-        drop(hulls);
+        });
         let mut per_layer: Vec<u64> = Vec::new();
         let mut stop = String::from("no frontier box joined");
         // An eighth of the memory budget (the nodes take the rest).
@@ -990,15 +1059,11 @@ impl<'a> ExtensionProblem<'a> {
                 ));
                 break;
             }
-            let mut frontier: Vec<usize> = changed
-                .iter()
-                .enumerate()
-                .filter(|(_, &ch)| ch)
-                .flat_map(|(c, _)| rev[c].iter().copied())
+            let frontier: Vec<usize> = hulls
+                .meeting(&grid.per_dim, &changed)
+                .into_iter()
+                .filter(|&c| grid.has_none(c))
                 .collect();
-            frontier.sort_unstable();
-            frontier.dedup();
-            frontier.retain(|&c| grid.has_none(c));
             let results: Vec<(usize, Option<Vec<CNode>>)> = frontier
                 .par_iter()
                 .map(|&c| (c, self.grow_cell(&grid, &memo, c, max, k)))
@@ -1276,6 +1341,65 @@ mod tests {
         assert!(matches!(nodes[0], CNode::Split { newest: 3, .. }));
         assert!(matches!(nodes[2], CNode::Split { newest: 0, .. }));
         assert_eq!(compact(&nodes).len(), 7);
+    }
+
+    #[test]
+    fn hull_ranges_find_the_frontier_of_the_explicit_lists() {
+        // Random grids in 1–4 dimensions, random hulls (some missing the window, some not
+        // finite) and random changed cells: the prefix-sum frontier is the set the explicit
+        // lists of pairs give (`cells_meeting`, the old construction).
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        let (mut compared, mut found) = (0usize, 0usize);
+        for _ in 0..300 {
+            let n = rng.gen_range(1..=4);
+            let per_dim: Vec<usize> = (0..n).map(|_| rng.gen_range(1..=6)).collect();
+            let total: usize = per_dim.iter().product();
+            let g = Grid {
+                n,
+                breaks: per_dim
+                    .iter()
+                    .map(|&k| (0..=k).map(|i| i as f64 / k as f64).collect())
+                    .collect(),
+                per_dim,
+                offset: vec![0; n],
+                cells: vec![vec![CNode::Leaf(CLeaf::none())]; total],
+                max_layer: vec![0; total],
+            };
+            let hulls: Vec<Vec<Interval>> = (0..total)
+                .map(|_| {
+                    (0..n)
+                        .map(|_| {
+                            if rng.gen_bool(0.02) {
+                                return Interval::new(f64::NEG_INFINITY, 0.5);
+                            }
+                            let a = rng.gen_range(-0.3..1.3);
+                            let w = rng.gen_range(0.0..0.6);
+                            Interval::new(a, a + w)
+                        })
+                        .collect()
+                })
+                .collect();
+            let p = rng.gen_range(0.0..0.3);
+            let changed: Vec<bool> = (0..total).map(|_| rng.gen_bool(p)).collect();
+            let mut want: Vec<usize> = (0..total)
+                .filter(|&c| {
+                    let h = &hulls[c];
+                    h.iter().all(|v| v.is_finite())
+                        && g.cells_meeting(h).iter().any(|&m| changed[m])
+                })
+                .collect();
+            want.sort_unstable();
+            let got = HullRanges::of(&g, |c| hulls[c].clone()).meeting(&g.per_dim, &changed);
+            assert_eq!(got, want);
+            compared += total;
+            found += want.len();
+        }
+        // Not vacuous: many cells compared, and both verdicts occur often.
+        assert!(
+            compared > 5_000 && found > 500 && found < compared - 500,
+            "{compared} {found}"
+        );
     }
 
     #[test]
