@@ -428,6 +428,65 @@ fn memory_budget_gives_a_partial_accepted_certificate() {
     assert!(cs_.certified_volume_fraction >= cs_.omega_volume_fraction);
 }
 
+/// A budget that holds the extension's grid but not its layer 0 (a fine base, deep refinement):
+/// layer 0 is cut between chunks of cells, the cells past the cut claim nothing, no layer is
+/// searched, and the certificate says so, is the same for 1 and 2 threads, and is ACCEPTED.
+#[test]
+fn memory_budget_cuts_the_extension_in_layer_0() {
+    let m = model();
+    let (mut cs, bs) = settings();
+    cs.memory_budget_mb = Some(16);
+    cs.extension_base = Some(7);
+    cs.extension_refine = Some(6);
+    let cap = dosverify::settings::leaf_budget(Some(16), 2);
+    assert!(1 << 14 < cap, "the grid itself must fit ({cap} nodes)");
+    let one = run_settings_with_threads(&m, &cs, &bs, 1);
+    assert!(
+        one == run_settings_with_threads(&m, &cs, &bs, 2),
+        "cut certificates differ between 1 and 2 threads"
+    );
+    let cert: dosverify::schema::Certificate = serde_json::from_slice(&one).unwrap();
+    let rep = dosverify_check::verify::check(&cert);
+    assert!(rep.accepted, "checker rejected: {:?}", rep.failure);
+    let ext = cert.summary.extension.as_ref().expect("extension summary");
+    assert_eq!(ext.stop, "memory budget (layer 0)");
+    assert_eq!(ext.layers, 0);
+    // Layer 0 got as far as the budget: some in_d leaves, and fewer nodes than a full layer 0.
+    let c5 = cert.conditions.c5.as_ref().expect("C5 tree");
+    let in_d = c5
+        .nodes
+        .iter()
+        .filter(|n| matches!(n, dosverify::schema::Node::Leaf(l) if l.t == dosverify::schema::LeafKind::InD))
+        .count();
+    assert!(in_d > 0, "no in_d leaf before the cut");
+    assert!(
+        (c5.nodes.len() as u64) < 4 * cap,
+        "{} nodes against a budget of {cap}",
+        c5.nodes.len()
+    );
+}
+
+/// A grid with more cells than the budget has tree nodes is not started: the certificate has no
+/// extension (D⁺ = D) and is ACCEPTED.
+#[test]
+fn memory_budget_smaller_than_the_extension_grid_skips_it() {
+    let m = model();
+    let (mut cs, bs) = settings();
+    cs.memory_budget_mb = Some(16);
+    cs.extension_base = Some(8);
+    let cap = dosverify::settings::leaf_budget(Some(16), 2);
+    assert!(1 << 16 > cap, "the grid must not fit ({cap} nodes)");
+    let out = certify::certify(&m, &cs, &bs, true).expect("certify");
+    let rep = dosverify_check::verify::check(&out.cert);
+    assert!(rep.accepted, "checker rejected: {:?}", rep.failure);
+    assert!(out.cert.conditions.c5.is_none());
+    assert!(out.cert.summary.extension.is_none());
+    assert_eq!(
+        out.cert.summary.certified_volume_fraction,
+        out.cert.summary.omega_volume_fraction
+    );
+}
+
 /// Refinement in stages (coarse first, then the undecided boxes deeper): the certificate is the
 /// same for 1 and 2 threads, ACCEPTED, its reach leaves hold at sampled points, it has layers
 /// from both stages, and it covers about what the final refinement alone covers on 2-D (within

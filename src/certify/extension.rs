@@ -1008,17 +1008,42 @@ impl<'a> ExtensionProblem<'a> {
             cells: vec![vec![CNode::Leaf(CLeaf::none())]; total],
             max_layer: vec![0; total],
         };
-        // Layer 0.
-        let classified: Vec<Vec<CNode>> = (0..total)
-            .into_par_iter()
-            .map(|c| {
-                let mut nodes = vec![CNode::Leaf(CLeaf::none())];
-                graft(&mut nodes, 0, self.classify(&grid.cell_box(c), 0, max));
-                nodes
-            })
-            .collect();
+        // Layer 0, in fixed chunks of cells with the node budget checked after each (near ∂D a
+        // cell classifies into up to 2^(refine·n) leaves: in 6-D layer 0 alone can outgrow the
+        // budget). Cells past a cut stay one unsearched `none` leaf (claiming nothing) and the
+        // extension stops after layer 0; the chunks do not depend on the thread count.
+        const CHUNK: usize = 4096;
+        let mut classified: Vec<Vec<CNode>> = Vec::with_capacity(total);
+        let mut used = 0u64;
+        let mut cut = false;
+        for start in (0..total).step_by(CHUNK) {
+            let end = (start + CHUNK).min(total);
+            if cut {
+                classified.extend((start..end).map(|_| vec![CNode::Leaf(CLeaf::none())]));
+                continue;
+            }
+            let part: Vec<Vec<CNode>> = (start..end)
+                .into_par_iter()
+                .map(|c| {
+                    let mut nodes = vec![CNode::Leaf(CLeaf::none())];
+                    graft(&mut nodes, 0, self.classify(&grid.cell_box(c), 0, max));
+                    nodes
+                })
+                .collect();
+            used += part.iter().map(|c| c.len() as u64).sum::<u64>();
+            classified.extend(part);
+            cut = used + (total - end) as u64 > self.max_nodes;
+        }
         grid.cells = classified;
         let t_layer0 = t0.elapsed().as_secs_f64();
+        if cut {
+            crate::progress::line(&format!(
+                "C5: memory budget reached in layer 0 ({used} tree nodes of {} allowed, {total} cells); no layer is searched",
+                self.max_nodes
+            ));
+            let stop = "memory budget (layer 0)".to_string();
+            return self.finish(grid, Vec::new(), stop, t0);
+        }
         let mut changed: Vec<bool> = (0..total)
             .map(|c| {
                 grid.cells[c]

@@ -505,6 +505,8 @@ impl<'a> Problem<'a> {
             3 => 4,
             _ => 3,
         };
+        let max_nodes = crate::settings::leaf_budget(s.memory_budget_mb, self.region.len());
+        // The window's cells take at most an eighth of the budget (each is a tree of its own).
         let window = window::choose(
             &self.sys.domain,
             &self.sys.x_eq,
@@ -512,7 +514,17 @@ impl<'a> Problem<'a> {
             s.extension_window.as_ref(),
             s.extension_base,
             default_base,
+            max_nodes / 8,
         );
+        if window.cell_count() > max_nodes {
+            // An explicit base or window finer than the budget: C5 is skipped, not started.
+            crate::progress::line(&format!(
+                "C5 skipped: its grid has {} cells at base {}, more than the memory budget's {max_nodes} tree nodes",
+                window.cell_count(),
+                window.base
+            ));
+            return None;
+        }
         if !window.is_full() && !self.quiet {
             let r = window.region(&self.sys.domain);
             crate::progress::line(&format!(
@@ -548,7 +560,7 @@ impl<'a> Problem<'a> {
             time_limit: s
                 .extension_time_limit_s
                 .map(std::time::Duration::from_secs_f64),
-            max_nodes: crate::settings::leaf_budget(s.memory_budget_mb, self.region.len()),
+            max_nodes,
         };
         let pb = crate::progress::status(self.quiet, "C5 layer 0 (the parts of X in D)");
         let r = prob.run(pb.as_ref());

@@ -81,7 +81,9 @@ fn snap(domain: &[Interval], t: &[[f64; 2]], base: usize) -> Window {
 /// raise while `Z` has at most `2^((default_base + 1)·n)` cells (the default grid one level
 /// finer: the cost of C5 goes with the cells near `D`, not with their count). `hull`: a box around `D` (the
 /// bounding box of `E_c2` and of the sampled points of `{ω ≤ ω2}`). Without a setting the window
-/// is used only when it raises the base (else all of X, the grid of earlier versions).
+/// is used only when it raises the base (else all of X, the grid of earlier versions), and it
+/// raises the base only while `Z` has at most `max_cells` cells (the memory budget's share of the
+/// window: in 6-D the cap alone is 2^24 cells, and the PVTOL's 1.7 M-cell window filled 24 GB).
 pub fn choose(
     domain: &[Interval],
     x_eq: &[f64],
@@ -89,6 +91,7 @@ pub fn choose(
     setting: Option<&ExtensionWindow>,
     base: Option<usize>,
     default_base: usize,
+    max_cells: u64,
 ) -> Window {
     let n = domain.len();
     let scaled = |f: f64| -> Vec<[f64; 2]> {
@@ -106,7 +109,7 @@ pub fn choose(
     if let Some(b) = base {
         return snap(domain, &target, b);
     }
-    let cap = 1u64 << ((default_base + 1) * n).min(62);
+    let cap = (1u64 << ((default_base + 1) * n).min(62)).min(max_cells);
     let mut w = snap(domain, &target, default_base);
     if setting.is_none() && w.is_full() {
         return w;
@@ -151,7 +154,15 @@ mod tests {
     fn the_automatic_window_only_buys_resolution() {
         let x = unit(2);
         // D large against X: all of X at the default base.
-        let w = choose(&x, &[0.0, 0.0], &[[-0.6, 0.6], [-0.6, 0.6]], None, None, 3);
+        let w = choose(
+            &x,
+            &[0.0, 0.0],
+            &[[-0.6, 0.6], [-0.6, 0.6]],
+            None,
+            None,
+            3,
+            u64::MAX,
+        );
         assert_eq!(w, Window::full(2, 3));
         // D small: a deeper base, no more cells than the default grid one level finer.
         let w = choose(
@@ -161,6 +172,7 @@ mod tests {
             None,
             None,
             3,
+            u64::MAX,
         );
         assert!(w.base > 4 && w.cell_count() <= 256 && !w.is_full(), "{w:?}");
         let r = w.region(&x);
@@ -168,14 +180,26 @@ mod tests {
             r[0].lo <= -0.2 && r[0].hi >= 0.2 && r[1].lo <= -0.1,
             "{r:?}"
         );
+        // A budget of 64 cells stops the base earlier (the budget's share of the window).
+        let small = choose(
+            &x,
+            &[0.0, 0.0],
+            &[[-0.1, 0.1], [-0.05, 0.05]],
+            None,
+            None,
+            3,
+            64,
+        );
+        assert!(small.base < w.base, "{small:?} vs {w:?}");
+        assert!(small.cell_count() <= 64, "{small:?}");
         // An explicit base keeps X unless a window is asked for.
         let h = [[-0.1, 0.1], [-0.05, 0.05]];
         assert_eq!(
-            choose(&x, &[0.0, 0.0], &h, None, Some(4), 3),
+            choose(&x, &[0.0, 0.0], &h, None, Some(4), 3, u64::MAX),
             Window::full(2, 4)
         );
         let f = ExtensionWindow::Factor(1.0);
-        let w = choose(&x, &[0.0, 0.0], &h, Some(&f), Some(4), 3);
+        let w = choose(&x, &[0.0, 0.0], &h, Some(&f), Some(4), 3, u64::MAX);
         assert_eq!(w.base, 4);
         assert_eq!(w.cells, vec![(7, 2), (7, 2)]);
     }
