@@ -299,10 +299,14 @@ pub fn run(args: &RunArgs) -> Result<(), CliError> {
         Ok((false, m)) => println!("  checker           REJECTED: {m}"),
         Err(e) => println!("  checker           NOT RUN: {e}"),
     }
-    println!(
-        "  simulation        {}/{} trajectories from D converged, inputs in U, states in X",
-        out.trajectories_ok, out.trajectories
-    );
+    if out.trajectories == 0 {
+        println!("  simulation        none: sampling found no state of D (nothing was simulated)");
+    } else {
+        println!(
+            "  simulation        {}/{} trajectories from D converged, inputs in U, states in X",
+            out.trajectories_ok, out.trajectories
+        );
+    }
     let t: Vec<String> = pg
         .timings
         .iter()

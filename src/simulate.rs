@@ -97,6 +97,10 @@ pub struct ModeCounts {
 }
 
 /// One closed-loop trajectory.
+/// Relative to `c1`, the level of `ν` below which the contraction seen in f64 is not checked
+/// (distance to `x*` about `1e-10` of `E_c1`'s radius).
+pub const NU_FLOOR: f64 = 1e-20;
+
 #[derive(Clone, Debug)]
 pub struct Trajectory {
     /// `states[0]` is the initial state; `states.len() == inputs.len() + 1`.
@@ -116,7 +120,9 @@ pub struct Trajectory {
     /// First step at which `ν(x_k) ≤ c1`.
     pub steps_to_ec1: Option<usize>,
     /// What the theorem promises after that step, seen in f64: `E_c1` was reached and every later
-    /// step had `ν(x_{k+1}) ≤ (1−κ)ν(x_k)` (up to a relative 1e-9 for rounding).
+    /// step had `ν(x_{k+1}) ≤ (1−κ)ν(x_k)` (up to a relative 1e-9 for rounding), down to
+    /// `ν = NU_FLOOR·c1`: below it f64 noise in `f` dominates (the PVTOL's thrust `(u1 + u2)/m`
+    /// cancels `g`, and its trajectories stall at `|x| ≈ 1e-15` where the step is noise).
     pub contracting: bool,
     /// First step at which the state is in `D` (D's controller applies); `Some(0)` for a start
     /// in `D`. Under the certified policy only.
@@ -269,9 +275,10 @@ pub fn simulate_one(
     }
     if let (Some(k1), None) = (t.steps_to_ec1, &t.error) {
         let f = 1.0 - ctrl.kappa;
+        let floor = NU_FLOOR * ctrl.c1;
         t.contracting = t.states[k1..].windows(2).all(|w| {
             let (a, b) = (ctrl.nu(&w[0]), ctrl.nu(&w[1]));
-            b <= f * a + 1e-9 * a + 1e-300
+            a < floor || b <= f * a + 1e-9 * a + 1e-300
         });
     }
     t.final_distance = dist(&x, &ctrl.x_eq);
@@ -305,14 +312,23 @@ pub fn simulate(
 /// `count` initial states drawn uniformly from `X` and kept when the certified controller has an
 /// input there (`x ∈ D⁺`, which is `D` without an extension, as evaluated in f64). Sample `i`
 /// uses its own ChaCha8 stream derived from `(seed, i)`; a sample that finds no state in
-/// `max_tries` draws is skipped.
+/// `max_tries` draws goes on with up to `max_tries` draws from the bounding box of `E_c2 ⊆ D`
+/// (so a certified set too small to hit from X, as the PVTOL's `E_c2` of 4e-16 of X, still gets
+/// its trajectories: then from around `E_c2`, not uniformly from D), and is skipped if those
+/// fail too.
 pub fn sample_initial_states(
     ctrl: &Controller,
     count: usize,
     seed: u64,
     max_tries: usize,
 ) -> Vec<Vec<f64>> {
-    sample_where(ctrl, count, seed, 0, max_tries, &|_| true)
+    let near: Option<Vec<crate::interval::Interval>> = ctrl.nu.bbox(ctrl.c2, 0.0).map(|b| {
+        b.iter()
+            .zip(&ctrl.system.domain)
+            .map(|(e, d)| e.intersect(d).unwrap_or(*d))
+            .collect()
+    });
+    sample_where(ctrl, count, seed, 0, max_tries, &|_| true, near.as_deref())
 }
 
 /// Like `sample_initial_states`, but from `D \ E_c2` (the part the neural certificate adds to
@@ -323,9 +339,8 @@ pub fn sample_beyond_ellipsoid(
     seed: u64,
     max_tries: usize,
 ) -> Vec<Vec<f64>> {
-    sample_where(ctrl, count, seed, 1 << 32, max_tries, &|x| {
-        ctrl.nu(x) > ctrl.c2 && ctrl.in_d(x)
-    })
+    let beyond = |x: &[f64]| ctrl.nu(x) > ctrl.c2 && ctrl.in_d(x);
+    sample_where(ctrl, count, seed, 1 << 32, max_tries, &beyond, None)
 }
 
 /// Initial states in `D⁺ \ D` (the extension's reach leaves outside D), on streams of their
@@ -405,6 +420,7 @@ fn sample_where(
     stream0: u64,
     max_tries: usize,
     pred: &(dyn Fn(&[f64]) -> bool + Sync),
+    fallback: Option<&[crate::interval::Interval]>,
 ) -> Vec<Vec<f64>> {
     let dom = &ctrl.system.domain;
     (0..count)
@@ -412,10 +428,12 @@ fn sample_where(
         .filter_map(|i| {
             let mut rng = ChaCha8Rng::seed_from_u64(seed);
             rng.set_stream(stream0 + i as u64 + 1);
-            for _ in 0..max_tries {
-                let x: Vec<f64> = dom.iter().map(|b| rng.gen_range(b.lo..=b.hi)).collect();
-                if pred(&x) && ctrl.input(&x).is_ok() {
-                    return Some(x);
+            for b in std::iter::once(&dom[..]).chain(fallback) {
+                for _ in 0..max_tries {
+                    let x: Vec<f64> = b.iter().map(|b| rng.gen_range(b.lo..=b.hi)).collect();
+                    if pred(&x) && ctrl.input(&x).is_ok() {
+                        return Some(x);
+                    }
                 }
             }
             None

@@ -22,10 +22,11 @@ fn linear_region_converges_and_counts_modes() {
     // `contracting` is the C1 promise seen in f64 (P = I is no Lyapunov matrix here, so it may
     // fail for the synthetic certificate): compare with an independent evaluation.
     let f = 1.0 - c.kappa;
+    let floor = NU_FLOOR * c.c1;
     let want = t
         .states
         .windows(2)
-        .all(|w| c.nu(&w[1]) <= f * c.nu(&w[0]) * (1.0 + 1e-9) + 1e-300);
+        .all(|w| c.nu(&w[0]) < floor || c.nu(&w[1]) <= f * c.nu(&w[0]) * (1.0 + 1e-9) + 1e-300);
     assert_eq!(t.contracting, want);
     // ν decreases along the linear closed loop near x*.
     let nus: Vec<f64> = t.states.iter().map(|x| c.nu(x)).collect();
@@ -68,6 +69,43 @@ fn sampling_is_deterministic_and_in_d() {
     }
     // Prefix property: sample i does not depend on how many are drawn.
     assert_eq!(sample_initial_states(&c, 4, 7, 10_000), a[..4].to_vec());
+}
+
+/// A sample whose draws from X all miss the certified set goes on in the bounding box of
+/// `E_c2` (a D too small to hit from X still gets trajectories): with one draw each, far more
+/// samples are found than X's share of D would give, all in D, and the same for a second call.
+#[test]
+fn sampling_falls_back_to_the_ellipsoid_when_x_misses_d() {
+    let c = ctrl();
+    // The share of D in X, by a fixed grid of X: well below the share of samples asked for.
+    let dom = &c.system.domain;
+    let k = 100;
+    let mut hits = 0;
+    for i in 0..k {
+        for j in 0..k {
+            let x = [
+                dom[0].lo + (i as f64 + 0.5) / k as f64 * (dom[0].hi - dom[0].lo),
+                dom[1].lo + (j as f64 + 0.5) / k as f64 * (dom[1].hi - dom[1].lo),
+            ];
+            hits += c.input(&x).is_ok() as usize;
+        }
+    }
+    let share = hits as f64 / (k * k) as f64;
+    assert!(share > 0.0 && share < 0.3, "D is {share} of X");
+    let xs = sample_initial_states(&c, 64, 7, 1);
+    assert!(
+        xs.len() as f64 >= 0.6 * 64.0,
+        "{} of 64 samples with one draw each (D is {share} of X)",
+        xs.len()
+    );
+    assert!(xs.iter().all(|x| c.input(x).is_ok()));
+    let near = c.nu.bbox(c.c2, 0.0).unwrap();
+    let from_near = xs
+        .iter()
+        .filter(|x| x.iter().zip(&near).all(|(v, b)| b.contains(*v)))
+        .count();
+    assert!(from_near > 0);
+    assert_eq!(xs, sample_initial_states(&c, 64, 7, 1));
 }
 
 #[test]
