@@ -312,3 +312,32 @@ fn duplicate_keys_are_errors() {
         &["summary.conditions", "duplicate key `conditions`"],
     );
 }
+
+/// Every bundled example loads as a system and its `baseline` and `certification` sections are
+/// valid settings (counted, so an emptied directory fails).
+#[test]
+fn every_bundled_example_is_a_valid_system_file() {
+    use dosverify::settings::{BaselineSettings, CertifySettings};
+    let mut checked = 0;
+    let mut paths: Vec<_> = std::fs::read_dir("examples")
+        .expect("examples/")
+        .map(|e| e.expect("entry").path())
+        .filter(|p| p.extension().is_some_and(|x| x == "json"))
+        .collect();
+    paths.sort();
+    for p in &paths {
+        let file = p.display().to_string();
+        let sys = dosverify::system::System::load(p);
+        assert!(sys.is_ok(), "{file}: {:?}", sys.err());
+        let text = std::fs::read_to_string(p).expect("readable");
+        let spec: dosverify::schema::SystemSpec = serde_json::from_str(&text).expect("parses");
+        BaselineSettings::from_spec(&spec, &file).unwrap_or_else(|e| panic!("{file}: {e}"));
+        let cs: CertifySettings =
+            dosverify::error::parse_section(spec.certification.as_ref(), &file, "certification")
+                .unwrap_or_else(|e| panic!("{file}: {e}"));
+        cs.validate_for(&file, &spec.domain)
+            .unwrap_or_else(|e| panic!("{file}: {e}"));
+        checked += 1;
+    }
+    assert!(checked >= 9, "only {checked} examples checked");
+}
