@@ -568,6 +568,14 @@ impl<'a> Problem<'a> {
             pb.finish_and_clear();
         }
         let dt = t.elapsed().as_secs_f64();
+        if !self.quiet {
+            // C5's own total (the layer lines give only running times).
+            let reach: u64 = r.summary.reach_per_layer.iter().sum();
+            crate::progress::line(&format!(
+                "  C5: {} layers, {reach} reach leaves, {} leaves in all, {dt:.1} s (stop: {})",
+                r.layers, r.leaves, r.summary.stop
+            ));
+        }
         self.timings.push(("c5".to_string(), dt));
         self.rates
             .push(("c5".to_string(), r.leaves as f64 / dt.max(1e-9)));
