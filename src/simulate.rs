@@ -96,11 +96,11 @@ pub struct ModeCounts {
     pub c5: usize,
 }
 
-/// One closed-loop trajectory.
 /// Relative to `c1`, the level of `ν` below which the contraction seen in f64 is not checked
 /// (distance to `x*` about `1e-10` of `E_c1`'s radius).
 pub const NU_FLOOR: f64 = 1e-20;
 
+/// One closed-loop trajectory.
 #[derive(Clone, Debug)]
 pub struct Trajectory {
     /// `states[0]` is the initial state; `states.len() == inputs.len() + 1`.
