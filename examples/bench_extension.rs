@@ -52,6 +52,7 @@ fn main() {
         stages,
         max_layers: env_or("BENCH_LAYERS", 2000),
         tries: env_or("BENCH_TRIES", 4),
+        hold: env_or("BENCH_HOLD", 1),
         time_limit: None,
         max_nodes: dosverify::settings::leaf_budget(None, sys.n),
     };

@@ -3,8 +3,9 @@
 //! licenses. If `x ∈ D`: `u*+K(x−x*)` when `ν(x) ≤ c1`, the witness of a *proved* C2 leaf
 //! containing `x` when `ν(x) ≤ c2`, the witness of a *proved* C4 leaf containing `x` when
 //! `ω(x) ≤ ω2` (or the leaf is proved inside D). Otherwise, in the extension `D⁺ \ D`, the
-//! witness of the C5 `reach` leaf of **lowest layer** containing `x` (its image is in `D` or in a
-//! strictly lower layer). Otherwise an error saying why (`OutsideD`, `NoWitness`); it never
+//! witness of the C5 `reach` leaf of **lowest layer** containing `x`, to be held for the leaf's
+//! `s` steps (`Mode::Extension::hold`; the image after them is in `D` or in a strictly lower
+//! layer). Otherwise an error saying why (`OutsideD`, `NoWitness`); it never
 //! invents an input. For a system without inputs (`m = 0`) every input is the empty vector and
 //! the modes still say which condition applies. `ν` and `ω` are evaluated in f64 here (this is
 //! the runtime controller; `ν` is centred at the midpoint of the certificate's centre box): the
@@ -32,8 +33,10 @@ pub enum Mode {
     EllipsoidWitness,
     /// `ν(x) > c2`, `ω(x) ≤ ω2`: the constant witness of the C4 leaf containing `x`.
     ValueWitness,
-    /// `x ∉ D`: the witness of the lowest-layer C5 `reach` leaf containing `x` (condition C5).
-    Extension { layer: u32 },
+    /// `x ∉ D`: the witness of the lowest-layer C5 `reach` leaf containing `x` (condition C5),
+    /// to be held for `hold` steps (the leaf's `s`, 1 without it) whatever the states in
+    /// between: only the state after the hold is certified to be in D or a lower layer.
+    Extension { layer: u32, hold: u32 },
 }
 
 impl Mode {
@@ -50,7 +53,7 @@ impl Mode {
     /// The name with the layer for the extension (`c5_witness_layer_3`), as written to CSV.
     pub fn label(&self) -> String {
         match self {
-            Mode::Extension { layer } => format!("c5_witness_layer_{layer}"),
+            Mode::Extension { layer, .. } => format!("c5_witness_layer_{layer}"),
             m => m.name().to_string(),
         }
     }
@@ -58,7 +61,7 @@ impl Mode {
     /// The C5 layer of an extension step (`None` inside D).
     pub fn layer(&self) -> Option<u32> {
         match self {
-            Mode::Extension { layer } => Some(*layer),
+            Mode::Extension { layer, .. } => Some(*layer),
             _ => None,
         }
     }
@@ -215,6 +218,13 @@ fn check_extension(idx: &PartitionIndex, m: usize, file: &str) -> Result<u32, In
                     }
                 }
                 check_witness(l, m, file, at(".u"))?;
+                if l.s.is_some_and(|s| s < 2) {
+                    return Err(InputError::new(
+                        file,
+                        at(".s"),
+                        "a hold s must be at least 2 (a one-step witness has no s)",
+                    ));
+                }
             }
             t => {
                 return Err(InputError::new(
@@ -434,7 +444,8 @@ impl Controller {
             Err(e) => e,
         };
         if let Some((layer, _, l, _)) = self.extension_leaf(x) {
-            return Ok((self.witness(l), Mode::Extension { layer }));
+            let hold = l.s.unwrap_or(1);
+            return Ok((self.witness(l), Mode::Extension { layer, hold }));
         }
         Err(match err {
             ControlError::OutsideD {
@@ -543,7 +554,8 @@ impl Controller {
                 .filter(|(_, l)| l.t == LeafKind::Reach)
                 .map(|(b, l)| {
                     let (lo, hi) = corners(&b);
-                    json!({"lo": lo, "hi": hi, "layer": l.k, "u": self.witness(l)})
+                    json!({"lo": lo, "hi": hi, "layer": l.k, "u": self.witness(l),
+                           "hold": l.s.unwrap_or(1)})
                 })
                 .collect(),
             None => Vec::new(),
@@ -555,8 +567,8 @@ impl Controller {
                      contains x (then u = its input), else if a c4 box contains x and is marked \
                      in_d or has omega(x) <= omega2 (omega = the certificate's network at \
                      (x, x)), then u = its input. Otherwise, if c5 boxes contain x, u = the input of the one of lowest \
-                     layer (its image is in D or in a lower layer); else x is outside the \
-                     certified set. Boxes are closed; on a shared face any containing box works \
+                     layer, held for its hold steps whatever the states in between (the state after \
+                     the hold is in D or in a lower layer); else x is outside the certified set. Boxes are closed; on a shared face any containing box works \
                      (for c5: any of the lowest layer). A system without inputs has u = [].",
             "x_eq": self.x_eq,
             "u_eq": self.u_eq,

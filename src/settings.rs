@@ -278,6 +278,12 @@ pub struct CertifySettings {
     pub extension_layers: usize,
     /// Witness candidates fully bounded per box.
     pub extension_tries: usize,
+    /// The longest hold of a C5 witness in steps (1..=64; default 1). A box joins when some
+    /// candidate held for `s ≤ extension_hold` steps maps it into the set, every image in X:
+    /// where one step moves a box less than its own width (small time steps), longer holds
+    /// reach further. The certified controller then holds that input for `s` steps.
+    #[serde(skip_serializing_if = "is_one")]
+    pub extension_hold: usize,
     /// Wall-clock limit of the extension in seconds (breaks run-to-run identity when hit).
     pub extension_time_limit_s: Option<f64>,
     /// Memory budget of each search (C3, C4 trees; the extension's boxes) in MiB (default: a
@@ -311,6 +317,7 @@ impl Default for CertifySettings {
             extension_window: None,
             extension_layers: 2000,
             extension_tries: 4,
+            extension_hold: 1,
             extension_time_limit_s: None,
             memory_budget_mb: None,
         }
@@ -390,6 +397,9 @@ impl CertifySettings {
         }
         if self.extension_tries == 0 {
             return field("extension_tries", "must be at least 1");
+        }
+        if !(1..=64).contains(&self.extension_hold) {
+            return field("extension_hold", "must be in 1..=64 (steps)");
         }
         if let Some(t) = self.extension_time_limit_s {
             if !(t.is_finite() && t > 0.0) {
@@ -504,4 +514,8 @@ pub fn from_model(
     cs.validate_for(file, &model.system.domain)?;
     let bs = BaselineSettings::from_spec(&model.system, file)?;
     Ok((cs, bs))
+}
+
+fn is_one(v: &usize) -> bool {
+    *v == 1
 }

@@ -60,7 +60,7 @@ pub enum Policy {
 /// A step of the extension that reached neither `D` nor a strictly lower C5 layer.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct LayerViolation {
-    /// The step `k` (from `x_k` to `x_{k+1}`).
+    /// The step `k` (from `x_k` to `x_{k+1}`; for a held witness, the hold's last step).
     pub step: usize,
     /// The layer of `x_k`.
     pub from: u32,
@@ -207,17 +207,35 @@ pub fn simulate_one(
     let mut y = vec![0.0; ctrl.n];
     // The controller's decision for the current state, when the previous step computed it.
     let mut next: Option<Result<(Vec<f64>, Mode), ControlError>> = None;
+    // A C5 witness held for more steps: the input, its mode and the steps still to hold. The
+    // states inside a hold need not be in D⁺; only the state after it is checked.
+    let mut held: Option<(Vec<f64>, Mode, u32)> = None;
     for k in 0..steps {
         if t.steps_to_ec1.is_none() && ctrl.nu(&x) <= ctrl.c1 {
             t.steps_to_ec1 = Some(k);
         }
         let (u, mode) = match policy {
-            Policy::Certified => match next.take().unwrap_or_else(|| ctrl.input(&x)) {
-                Ok((u, m)) => (u, Some(m)),
-                Err(e) => {
-                    t.error = Some(format!("step {k}: {e}"));
-                    break;
+            Policy::Certified => match held.take() {
+                Some((u, m, left)) => {
+                    if left > 1 {
+                        held = Some((u.clone(), m, left - 1));
+                    }
+                    (u, Some(m))
                 }
+                None => match next.take().unwrap_or_else(|| ctrl.input(&x)) {
+                    Ok((u, m)) => {
+                        if let Mode::Extension { hold, .. } = m {
+                            if hold > 1 {
+                                held = Some((u.clone(), m, hold - 1));
+                            }
+                        }
+                        (u, Some(m))
+                    }
+                    Err(e) => {
+                        t.error = Some(format!("step {k}: {e}"));
+                        break;
+                    }
+                },
             },
             Policy::Greedy { grid } => (ctrl.greedy_input(&x, grid), None),
         };
@@ -239,10 +257,10 @@ pub fn simulate_one(
             t.error = Some(format!("step {k}: the state is not finite"));
             break;
         }
-        if policy == Policy::Certified {
+        if policy == Policy::Certified && held.is_none() {
             let decision = ctrl.input(&x);
-            if let Some(Mode::Extension { layer }) = mode {
-                // C5: the witness maps x_k into D or into a strictly lower layer.
+            if let Some(Mode::Extension { layer, .. }) = mode {
+                // C5: the witness (after its hold) maps into D or into a strictly lower layer.
                 t.extension_checked += 1;
                 let to = match &decision {
                     Ok((_, m)) => m.layer(),

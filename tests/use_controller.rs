@@ -240,7 +240,7 @@ fn extension_uses_the_lowest_layer_and_d_first() {
     assert!(omega_of(&x) > OMEGA2);
     assert_eq!(
         c.input(&x).unwrap(),
-        (vec![0.2], Mode::Extension { layer: 1 })
+        (vec![0.2], Mode::Extension { layer: 1, hold: 1 })
     );
     let (layer, _, l, b) = c.extension_leaf(&x).unwrap();
     assert_eq!((layer, l.u.clone(), b[0]), (1, Some(vec![0.2]), [0.0, 1.0]));
@@ -249,12 +249,12 @@ fn extension_uses_the_lowest_layer_and_d_first() {
     assert!(omega_of(&x) > OMEGA2);
     assert_eq!(
         c.input(&x).unwrap(),
-        (vec![0.1], Mode::Extension { layer: 2 })
+        (vec![0.1], Mode::Extension { layer: 2, hold: 1 })
     );
     // The unknown C4 patch (outside D) is covered by the layer-1 leaf.
     assert_eq!(
         c.input(&[0.3, -0.3]).unwrap(),
-        (vec![0.2], Mode::Extension { layer: 1 })
+        (vec![0.2], Mode::Extension { layer: 1, hold: 1 })
     );
     assert!(c.in_certified_set(&[0.3, -0.3]) && !c.in_d(&[0.3, -0.3]));
     // Inside D, D's controller is used even where a reach leaf contains the state.
@@ -281,7 +281,7 @@ fn extension_uses_the_lowest_layer_and_d_first() {
         Err(ControlError::OutsideD { omega: None, .. })
     ));
     assert_eq!(
-        Mode::Extension { layer: 3 }.label(),
+        Mode::Extension { layer: 3, hold: 1 }.label(),
         "c5_witness_layer_3".to_string()
     );
 }
@@ -307,7 +307,7 @@ fn synthetic_extension_has_two_layers_and_exports_them() {
     for (b, l) in &reach {
         let x: Vec<f64> = b.iter().map(|[lo, hi]| 0.5 * (lo + hi)).collect();
         let (u, mode) = c.input(&x).unwrap();
-        if let Mode::Extension { layer } = mode {
+        if let Mode::Extension { layer, .. } = mode {
             outside += 1;
             assert_eq!(Some(layer), l.k);
             assert_eq!(Some(u), l.u.clone());
@@ -387,7 +387,7 @@ fn systems_without_inputs_use_empty_inputs_in_every_mode() {
         }
         assert!(l.u.is_none());
         let x: Vec<f64> = b.iter().map(|[lo, hi]| 0.5 * (lo + hi)).collect();
-        if let Ok((u, Mode::Extension { layer })) = c.input(&x) {
+        if let Ok((u, Mode::Extension { layer, .. })) = c.input(&x) {
             assert!(u.is_empty() && Some(layer) == l.k);
             ext += 1;
         }

@@ -308,7 +308,7 @@ fn a_witness_that_does_not_drop_the_layer_is_a_violation() {
     }
     let c = Controller::from_certificate(&cert).unwrap();
     let t = simulate_one(&c, &x, 50, Policy::Certified, 1e-3);
-    assert_eq!(t.modes[0], Some(Mode::Extension { layer: k }));
+    assert_eq!(t.modes[0], Some(Mode::Extension { layer: k, hold: 1 }));
     assert_eq!(t.inputs[0], u);
     assert!(t.extension_checked >= 1);
     let v = t.layer_violations[0];

@@ -312,6 +312,10 @@ pub struct Leaf {
     /// C5 `reach` leaves: the layer `k ≥ 1`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub k: Option<u32>,
+    /// C5 `reach` leaves: the witness is held for `s ≥ 2` steps (absent: one step). Every
+    /// intermediate image must lie in `X`; the `s`-step image is the one tested against the set.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub s: Option<u32>,
     /// For `unknown` / `refuted` leaves: why (free text, informational).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub why: Option<String>,
@@ -329,6 +333,7 @@ impl Leaf {
             d: None,
             m: None,
             k: None,
+            s: None,
             why: None,
             x: None,
         }

@@ -53,6 +53,10 @@ pub struct ExtensionProblem<'a> {
     pub stages: Vec<usize>,
     pub max_layers: usize,
     pub tries: usize,
+    /// The longest hold of a witness (1: one step). A box that no witness maps into the set in
+    /// one step may join when a witness held for `s ≤ hold` steps does, every image in `X`: the
+    /// displacement grows `s`-fold while the box's enclosure widens more slowly.
+    pub hold: usize,
     pub time_limit: Option<Duration>,
     /// The memory budget as tree nodes over all cells: checked after every layer, so the
     /// extension stops (keeping every proved layer) before it outgrows it by more than a layer.
@@ -66,6 +70,8 @@ struct CLeaf {
     /// The layer of a `reach` leaf (0 for `in_d`).
     layer: u32,
     u: Option<Vec<f64>>,
+    /// The steps the witness of a `reach` leaf is held (1 otherwise).
+    hold: u32,
     /// A `none` leaf proved disjoint from `D` (`ν_lo > c2` and `ω_lo > ω2` on it): no piece of
     /// it can pass the in-`D` test, so an image meeting it fails at once.
     outside: bool,
@@ -86,6 +92,7 @@ impl CLeaf {
             kind: LeafKind::None,
             layer: 0,
             u: None,
+            hold: 1,
             outside,
             tried,
         }
@@ -95,6 +102,7 @@ impl CLeaf {
             kind: LeafKind::InD,
             layer: 0,
             u: None,
+            hold: 1,
             outside: false,
             tried: 0,
         }
@@ -319,6 +327,39 @@ impl<'a> ExtensionProblem<'a> {
                 fx[i].intersect(&mv).unwrap_or(fx[i])
             })
             .collect()
+    }
+
+    /// The hull of the images `f^j(b, U)` for `j = 1..=hold` (interval iterates over all of U,
+    /// each clipped to X before the next step: a hold keeps every state in X); `None` when not
+    /// finite. With `hold = 1` it is the one-step image hull `f(b, U)`.
+    fn hull(&self, b: &[Interval]) -> Option<Vec<Interval>> {
+        let n = self.n();
+        let mut y = vec![Interval::ZERO; n];
+        self.sys.step_interval(b, &self.sys.input_box, &mut y);
+        if !y.iter().all(|v| v.is_finite()) {
+            return None;
+        }
+        let mut h = y.clone();
+        let mut x = y.clone();
+        for _ in 1..self.hold {
+            for (xi, d) in x.iter_mut().zip(&self.sys.domain) {
+                match xi.intersect(d) {
+                    Some(v) => *xi = v,
+                    None => return Some(h),
+                }
+            }
+            self.sys.step_interval(&x, &self.sys.input_box, &mut y);
+            if !y.iter().all(|v| v.is_finite()) {
+                // Longer holds from here cannot be bounded: the frontier misses them (failing
+                // to search is always safe).
+                return Some(h);
+            }
+            for (a, v) in h.iter_mut().zip(&y) {
+                *a = Interval::new(a.lo.min(v.lo), a.hi.max(v.hi));
+            }
+            x.copy_from_slice(&y);
+        }
+        Some(h)
     }
 
     /// Split dimension: the widest relative to `X` (first on ties).
@@ -717,10 +758,11 @@ impl<'a> ExtensionProblem<'a> {
         }
     }
 
-    /// Candidate witnesses for box `b`, best first: only those whose image of the centre is
-    /// certified (an image containing an uncertified point cannot pass), by the greedy rule
-    /// (least `ω` there); `None` when no candidate maps the centre or a corner into the
-    /// certified set (the box is not worth splitting either).
+    /// Candidate witnesses for box `b`, best first, each with the holds `s` (bit `s − 1`) at
+    /// which the centre's `s`-step image is certified (an image containing an uncertified point
+    /// cannot pass), by the greedy rule (least `ω` there, over those holds); `None` when no
+    /// candidate maps the centre or a corner into the certified set (the box is not worth
+    /// splitting either).
     fn ranked(
         &self,
         grid: &Grid,
@@ -728,10 +770,12 @@ impl<'a> ExtensionProblem<'a> {
         b: &[Interval],
         k: u32,
         corners: bool,
-    ) -> Option<Vec<usize>> {
+    ) -> Option<Vec<(usize, u64)>> {
         let n = self.n();
+        let hold = self.hold;
         let c: Vec<f64> = b.iter().map(|x| x.mid()).collect();
         let mut y = vec![0.0; n];
+        let mut x = vec![0.0; n];
         let scores = memo.scores(b);
         let omega_at = |i: usize, y: &[f64]| {
             use std::sync::atomic::Ordering::Relaxed;
@@ -743,23 +787,41 @@ impl<'a> ExtensionProblem<'a> {
             scores[i].store(w.to_bits(), Relaxed);
             w
         };
-        let mut scored: Vec<(f64, usize)> = Vec::with_capacity(self.candidates.len());
+        let mut scored: Vec<(f64, usize, u64)> = Vec::with_capacity(self.candidates.len());
         for (i, u) in self.candidates.iter().enumerate() {
-            self.sys.step(&c, u, &mut y);
-            if !self.sys.in_domain(&y) {
-                continue;
+            x.copy_from_slice(&c);
+            let (mut best, mut mask) = (f64::INFINITY, 0u64);
+            for s in 0..hold {
+                self.sys.step(&x, u, &mut y);
+                if !self.sys.in_domain(&y) {
+                    break;
+                }
+                std::mem::swap(&mut x, &mut y);
+                // The network is evaluated only where it decides or ranks: not for an image in
+                // a box proved outside D that has not joined (it cannot be served).
+                let served = self.nu.eval(&x) <= self.c2
+                    || match grid.leaf_at(&x) {
+                        Some(l) if l.serves(k) => true,
+                        Some(l) if l.kind == LeafKind::None && l.outside => continue,
+                        _ => false,
+                    };
+                if s == 0 {
+                    let w = omega_at(i * hold, &x);
+                    if served || w <= self.omega2 {
+                        mask |= 1;
+                        best = w;
+                    }
+                } else if served {
+                    // Longer holds: only images the set serves count (the network's costly
+                    // `ω ≤ ω2` test is left to one step), ranked by `ω` at the first of them.
+                    if mask == 0 {
+                        best = omega_at(i * hold + s, &x);
+                    }
+                    mask |= 1 << s;
+                }
             }
-            // The network is evaluated only where it decides or ranks: not for an image in a
-            // box proved outside D that has not joined (it cannot be served).
-            let served = self.nu.eval(&y) <= self.c2
-                || match grid.leaf_at(&y) {
-                    Some(l) if l.serves(k) => true,
-                    Some(l) if l.kind == LeafKind::None && l.outside => continue,
-                    _ => false,
-                };
-            let w = omega_at(i, &y);
-            if served || w <= self.omega2 {
-                scored.push((w, i));
+            if mask != 0 {
+                scored.push((best, i, mask));
             }
         }
         if scored.is_empty() {
@@ -768,16 +830,26 @@ impl<'a> ExtensionProblem<'a> {
             }
             // A corner that reaches the set keeps the box worth splitting.
             let corners = 1usize << n.min(6);
-            let mut x = vec![0.0; n];
+            let mut p = vec![0.0; n];
             let reach = (0..corners).any(|mask| {
                 for j in 0..n {
-                    x[j] = if mask >> j & 1 == 1 { b[j].hi } else { b[j].lo };
+                    p[j] = if mask >> j & 1 == 1 { b[j].hi } else { b[j].lo };
                 }
                 self.candidates.iter().any(|u| {
-                    self.sys.step(&x, u, &mut y);
-                    self.sys.in_domain(&y)
-                        && (self.nu.eval(&y) <= self.c2
-                            || grid.leaf_at(&y).is_some_and(|l| l.serves(k)))
+                    x.copy_from_slice(&p);
+                    for _ in 0..hold {
+                        self.sys.step(&x, u, &mut y);
+                        std::mem::swap(&mut x, &mut y);
+                        if !self.sys.in_domain(&x) {
+                            return false;
+                        }
+                        if self.nu.eval(&x) <= self.c2
+                            || grid.leaf_at(&x).is_some_and(|l| l.serves(k))
+                        {
+                            return true;
+                        }
+                    }
+                    false
                 })
             });
             if !reach {
@@ -785,15 +857,35 @@ impl<'a> ExtensionProblem<'a> {
             }
         }
         scored.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
-        Some(scored.into_iter().map(|s| s.1).collect())
+        Some(scored.into_iter().map(|s| (s.1, s.2)).collect())
     }
 
-    /// The `reach` rule of SCHEMA.md for box `b`, witness `u`, layer `k` against `grid`.
-    fn reaches(&self, grid: &Grid, b: &[Interval], u: &[f64], k: u32) -> bool {
+    /// The `reach` rule of SCHEMA.md for box `b` and witness `u` held for `s` steps, layer `k`
+    /// against `grid`: the least hold among those in `holds` (bit `s − 1`) that passes.
+    fn reaches(&self, grid: &Grid, b: &[Interval], u: &[f64], k: u32, holds: u64) -> Option<u32> {
+        let mut y = b.to_vec();
+        for s in 0..self.hold {
+            if holds >> s == 0 {
+                return None;
+            }
+            y = self.image(&y, u);
+            // Every state of a hold stays in X.
+            if !inside(&y, &self.sys.domain) {
+                return None;
+            }
+            if holds >> s & 1 == 1 && self.lands(grid, &y, k) {
+                return Some(s as u32 + 1);
+            }
+        }
+        None
+    }
+
+    /// The image box `y ⊆ X` lies in `D` or in `reach` leaves of layers below `k` (the tree
+    /// query of SCHEMA.md).
+    fn lands(&self, grid: &Grid, y: &[Interval], k: u32) -> bool {
         REACHES.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-        let y = self.image(b, u);
         // Outside the window nothing is certified (and no cell would be visited).
-        if !inside(&y, &self.sys.domain) || !grid.covers(&y) {
+        if !grid.covers(y) {
             return false;
         }
         // The cheap verdicts first: a leaf disjoint from D that the image meets fails it; only
@@ -801,8 +893,8 @@ impl<'a> ExtensionProblem<'a> {
         // The pieces one after another, `n` intervals each (one allocation, not one per piece).
         let n = self.n();
         let mut pieces: Vec<Interval> = Vec::new();
-        let cheap_ok = grid.each_cell_meeting(&y, |c| {
-            grid.leaves_meeting(c, &y, 0, |leaf, lb| {
+        let cheap_ok = grid.each_cell_meeting(y, |c| {
+            grid.leaves_meeting(c, y, 0, |leaf, lb| {
                 if leaf.serves(k) {
                     return true;
                 }
@@ -851,13 +943,14 @@ impl<'a> ExtensionProblem<'a> {
             return none();
         };
 
-        for &i in order.iter().take(self.tries) {
+        for &(i, holds) in order.iter().take(self.tries) {
             let u = &self.candidates[i];
-            if self.reaches(grid, b, u, k) {
+            if let Some(hold) = self.reaches(grid, b, u, k, holds) {
                 return Sub::Leaf(CLeaf {
                     kind: LeafKind::Reach,
                     layer: k,
                     u: (!u.is_empty()).then(|| u.clone()),
+                    hold,
                     outside: false,
                     tried: 0,
                 });
@@ -882,16 +975,14 @@ impl<'a> ExtensionProblem<'a> {
         }
     }
 
-    /// Whether the image hull `f(b, U)` (over all inputs) meets a box that joined at layer
-    /// `since` or later: otherwise a search of `b` now sees the same set as its failed search
-    /// at `since` and fails again. (Testing each candidate's image `f(b, u)` instead prunes
-    /// nothing more on the paper's 3-D system, measured, at several times the cost.)
+    /// Whether the image hull (over all inputs and holds, `hull`) meets a box that joined at
+    /// layer `since` or later: otherwise a search of `b` now sees the same set as its failed
+    /// search at `since` and fails again. (Testing each candidate's image `f(b, u)` instead
+    /// prunes nothing more on the paper's 3-D system, measured, at several times the cost.)
     fn fresh(&self, grid: &Grid, b: &[Interval], since: u32) -> bool {
-        let mut y = vec![Interval::ZERO; self.n()];
-        self.sys.step_interval(b, &self.sys.input_box, &mut y);
-        if !y.iter().all(|v| v.is_finite()) {
+        let Some(y) = self.hull(b) else {
             return true;
-        }
+        };
         !grid.each_cell_meeting(&y, |c| {
             grid.max_layer[c] < since
                 || grid.leaves_meeting(c, &y, since, |l, _| {
@@ -1055,21 +1146,20 @@ impl<'a> ExtensionProblem<'a> {
         // cell, not lists of pairs (in 6-D a cell's hull meets thousands of cells: the lists of
         // the PVTOL's 1.7 M-cell window filled 24 GB and the kernel killed the run, measured).
         let hulls = HullRanges::of(&grid, |c| {
-            let mut y = vec![Interval::ZERO; n];
-            self.sys
-                .step_interval(&grid.cell_box(c), &self.sys.input_box, &mut y);
-            y
+            self.hull(&grid.cell_box(c))
+                .unwrap_or_else(|| vec![Interval::new(f64::NEG_INFINITY, f64::INFINITY); n])
         });
         let mut per_layer: Vec<u64> = Vec::new();
         let mut stop = String::from("no frontier box joined");
         // An eighth of the memory budget (the nodes take the rest).
-        let entry = (8 * self.candidates.len() + 16 * n + 128) as u64;
+        let scores = self.candidates.len() * self.hold;
+        let entry = (8 * scores + 16 * n + 128) as u64;
         let memo = CentreMemo::new(
             self.max_nodes
                 .saturating_mul(crate::settings::bytes_per_leaf(n))
                 / 8
                 / entry,
-            self.candidates.len(),
+            scores,
         );
         let mut k = 1u32;
         while k as usize <= self.max_layers {
@@ -1226,6 +1316,7 @@ impl<'a> ExtensionProblem<'a> {
                             d: None,
                             m: None,
                             k: (l.kind == LeafKind::Reach).then_some(l.layer),
+                            s: (l.hold > 1).then_some(l.hold),
                             why: None,
                             x: None,
                         }));

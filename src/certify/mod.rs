@@ -557,6 +557,7 @@ impl<'a> Problem<'a> {
             stages: s.extension_stages.clone(),
             max_layers: s.extension_layers,
             tries: s.extension_tries,
+            hold: s.extension_hold,
             time_limit: s
                 .extension_time_limit_s
                 .map(std::time::Duration::from_secs_f64),

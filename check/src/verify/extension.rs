@@ -1,11 +1,12 @@
 //! Step 5 for C5, the backward-reachable extension: `in_d` leaves lie in `D` (`ν_hi ≤ c2` or
-//! `ω_hi ≤ ω2`); `reach` leaves have a layer `k ≥ 1`, a witness (none without inputs), an image
-//! `Y = f(B, u) ⊆ X`, and every leaf `B'` of the C5 tree whose closed box meets `Y` (the tree
+//! `ω_hi ≤ ω2`); `reach` leaves have a layer `k ≥ 1`, a witness (none without inputs) held for
+//! `s` steps (1 when absent) with every image `Y_j = f(Y_{j−1}, u) ⊆ X` (`Y_0 = B`, `Y = Y_s`),
+//! and every leaf `B'` of the C5 tree whose closed box meets `Y` (the tree
 //! query: descend from the root into every child whose closed box meets `Y`) is `in_d`, or
 //! `reach` of a lower layer, or else the piece `Y ∩ B'` lies in `D`; `none` leaves claim
-//! nothing. Guarantee: every point of a layer-`k` reach leaf is mapped by its witness into `D` or
-//! into a reach leaf of a lower layer, staying in `X`, so `D⁺ = D ∪ reach leaves` reaches `D`
-//! within `extension_layers` steps.
+//! nothing. Guarantee: every point of a layer-`k` reach leaf is mapped by its witness, held for
+//! the leaf's `s` steps, into `D` or into a reach leaf of a lower layer, staying in `X`, so
+//! `D⁺ = D ∪ reach leaves` reaches `D` within the sum over the layers of their longest hold.
 
 use super::ctx::{Cond, Ctx, How, Scratch};
 use super::fmt_box;
@@ -47,11 +48,16 @@ fn check_leaf(ctx: &Ctx, tree: &Tree, lb: &LeafBox, sc: &mut Scratch) -> Result<
                 None => return Err("reach leaf without a layer `k`".into()),
             };
             let u = ctx.witness(leaf, "reach")?;
-            ctx.dynm.image_fixed_u(b, u, &mut sc.img);
-            ctx.image_in_domain(&sc.img)?;
+            // The witness held for `s` steps: every image in X, the last one tested.
             let n = ctx.n;
             let mut y = [I::ZERO; MAXD];
-            y[..n].copy_from_slice(&sc.img.z[..n]);
+            y[..n].copy_from_slice(&b[..n]);
+            for step in 1..=leaf.s.unwrap_or(1) {
+                ctx.dynm.image_fixed_u(&y[..n], u, &mut sc.img);
+                ctx.image_in_domain(&sc.img)
+                    .map_err(|e| format!("step {step} of the hold: {e}"))?;
+                y[..n].copy_from_slice(&sc.img.z[..n]);
+            }
             query(ctx, tree, &y[..n], k, sc)?;
             Ok(How::Reach)
         }

@@ -18,6 +18,9 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Mutex;
 
 /// Attribute rules common to all conditions (SCHEMA.md "Leaf kinds").
+/// The longest hold of a C5 witness the checker accepts (each step is one image to bound).
+pub(crate) const MAX_HOLD: u32 = 64;
+
 pub(crate) fn attributes(cond: Cond, lb: &LeafBox, n: usize) -> Result<(), String> {
     let leaf = lb.leaf;
     let t = leaf.t;
@@ -26,6 +29,20 @@ pub(crate) fn attributes(cond: Cond, lb: &LeafBox, n: usize) -> Result<(), Strin
     }
     if leaf.k.is_some() && !(cond == Cond::C5 && t == LeafKind::Reach) {
         return Err("a layer `k` is only allowed on C5 reach leaves".into());
+    }
+    match leaf.s {
+        Some(_) if !(cond == Cond::C5 && t == LeafKind::Reach) => {
+            return Err("a hold `s` is only allowed on C5 reach leaves".into())
+        }
+        Some(s) if s < 2 => {
+            return Err(format!(
+                "a hold `s` must be at least 2, not {s} (a one-step witness has no `s`)"
+            ))
+        }
+        Some(s) if s > MAX_HOLD => {
+            return Err(format!("a hold `s` must be at most {MAX_HOLD}, not {s}"))
+        }
+        _ => {}
     }
     let needs_witness = matches!(
         (cond, t),

@@ -11,7 +11,7 @@ use super::{fmt_box, fmt_vec};
 use crate::interval::rnd::{add_down, add_up, div_down, div_up, sub_up};
 use crate::interval::{volume_down, volume_up};
 use crate::linalg;
-use crate::schema::{Certificate, ConditionSummary, LeafKind};
+use crate::schema::{Certificate, ConditionSummary, LeafKind, Node};
 
 fn sreq(ok: bool, what: impl FnOnce() -> String) -> Result<(), String> {
     if ok {
@@ -170,11 +170,24 @@ fn words(cert: &Certificate, ctx: &Ctx, nreach: u64) -> String {
     let t = &cert.theorem;
     let s = &cert.summary;
     let layers = t.extension_layers;
+    // Steps in the extension: per layer its longest hold (one step per layer without holds).
+    let mut hold = vec![1u64; layers as usize + 1];
+    for nd in cert.conditions.c5.iter().flat_map(|p| p.nodes.iter()) {
+        if let Node::Leaf(l) = nd {
+            if let (LeafKind::Reach, Some(k), Some(h)) = (l.t, l.k, l.s) {
+                if let Some(v) = hold.get_mut(k as usize) {
+                    *v = (*v).max(h as u64);
+                }
+            }
+        }
+    }
+    let c5_steps: u64 = hold[1..].iter().sum();
+    let held = c5_steps > layers as u64;
     let steps_w = div_up(sub_up(t.omega2, t.omega1), t.delta_omega)
         .ceil()
         .max(0.0);
     let steps_n = div_up(sub_up(t.c2, t.c1), t.delta_nu).ceil().max(0.0);
-    let steps = add_up(add_up(layers as f64, steps_w), steps_n);
+    let steps = add_up(add_up(c5_steps as f64, steps_w), steps_n);
     let centre = if ctx.exact {
         format!("the equilibrium x̂ = x* = {}", fmt_vec(&t.x_eq))
     } else {
@@ -199,8 +212,14 @@ fn words(cert: &Certificate, ctx: &Ctx, nreach: u64) -> String {
         "D = {{x ∈ X : ω(x) ≤ ω2 = {}}} ∪ {{ν(x) ≤ c2 = {}}}",
         t.omega2, t.c2
     );
+    let ext = if held {
+        "Σ_k (longest hold in layer k)".to_string()
+    } else {
+        layers.to_string()
+    };
     let bound = format!(
-        "within {steps} steps ({layers} + ⌈(ω2−ω1)/δω⌉ + ⌈(c2−c1)/δν⌉ = {layers} + {steps_w} + {steps_n}, ω1 = {}, δω = {}, δν = {}), after which ν shrinks by the factor 1−κ = {} per step; ν(x) = (x−x̂)ᵀP(x−x̂)",
+        "within {steps} steps ({} + ⌈(ω2−ω1)/δω⌉ + ⌈(c2−c1)/δν⌉ = {c5_steps} + {steps_w} + {steps_n}, ω1 = {}, δω = {}, δν = {}), after which ν shrinks by the factor 1−κ = {} per step; ν(x) = (x−x̂)ᵀP(x−x̂)",
+        ext,
         t.omega1,
         t.delta_omega,
         t.delta_nu,
@@ -212,14 +231,18 @@ fn words(cert: &Certificate, ctx: &Ctx, nreach: u64) -> String {
     );
     if ctx.m == 0 {
         format!(
-            "Theorem: every x in {dplus}, {d}, converges to {centre} under x+ = f(x), staying in X: it reaches D within {layers} steps and enters E_c1 = {{ν(x) ≤ c1 = {}}} {bound}. D⁺ is an inner estimate of the domain of attraction of x̂. {vols}.",
+            "Theorem: every x in {dplus}, {d}, converges to {centre} under x+ = f(x), staying in X: it reaches D within {c5_steps} steps and enters E_c1 = {{ν(x) ≤ c1 = {}}} {bound}. D⁺ is an inner estimate of the domain of attraction of x̂. {vols}.",
             t.c1
         )
     } else {
         format!(
             "Theorem: every x in {dplus}, {d}, is steered to {centre} by the switching controller ({}u* + K(x−x*) when ν(x) ≤ c1 = {}, else the C2 witness of the leaf containing x when ν(x) ≤ c2, else the C4 witness), with inputs in U and states in X; it enters E_c1 {bound}. {vols}.",
             if cert.conditions.c5.is_some() {
-                format!("in a C5 reach leaf the witness of the lowest-layer reach leaf containing x, for at most {layers} steps until the state is in D; then ")
+                if held {
+                    format!("in a C5 reach leaf the witness of the lowest-layer reach leaf containing x, held for that leaf's s steps (one without `s`) whatever the states in between, for at most {c5_steps} steps until the state is in D; then ")
+                } else {
+                    format!("in a C5 reach leaf the witness of the lowest-layer reach leaf containing x, for at most {layers} steps until the state is in D; then ")
+                }
             } else {
                 String::new()
             },
