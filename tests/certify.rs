@@ -82,8 +82,8 @@ fn certificate_is_thread_independent_and_accepted() {
     reach_leaves_hold_at_sampled_points(&cert);
 }
 
-/// Every `reach` leaf of C5, sampled: its witness maps each point into `X` and into `D` or a
-/// leaf of a strictly lower layer, evaluated in plain f64 with a margin on the strict side (a
+/// Every `reach` leaf of C5, sampled: its witness, held for the leaf's `s` steps, keeps each
+/// point in `X` and maps it into `D` or a leaf of a strictly lower layer, evaluated in plain f64 with a margin on the strict side (a
 /// point is only counted as landing in `D` when `ν ≤ c2·(1 − 1e-9)` or `ω ≤ ω2 − 1e-9`, and
 /// only as landing in a layer when a leaf of lower layer contains it with room to spare).
 fn reach_leaves_hold_at_sampled_points(cert: &dosverify::schema::Certificate) {
@@ -109,8 +109,12 @@ fn reach_leaves_hold_at_sampled_points(cert: &dosverify::schema::Certificate) {
         let u = l.u.clone().unwrap_or_default();
         for _ in 0..8 {
             let x: Vec<f64> = b.iter().map(|[lo, hi]| rng.gen_range(*lo..=*hi)).collect();
-            sys.step(&x, &u, &mut y);
-            assert!(sys.in_domain(&y), "f(x, u) leaves X at {x:?}");
+            y.copy_from_slice(&x);
+            for step in 1..=l.s.unwrap_or(1) {
+                let z = y.clone();
+                sys.step(&z, &u, &mut y);
+                assert!(sys.in_domain(&y), "step {step} of the hold leaves X from {x:?}");
+            }
             let lower = idx
                 .find(&y, |m| match m.t {
                     LeafKind::InD => true,
@@ -255,6 +259,20 @@ fn bad_settings_are_named() {
                 ..CertifySettings::default()
             },
             "certification.extension_refine",
+        ),
+        (
+            CertifySettings {
+                extension_hold: 0,
+                ..CertifySettings::default()
+            },
+            "certification.extension_hold",
+        ),
+        (
+            CertifySettings {
+                extension_hold: 65,
+                ..CertifySettings::default()
+            },
+            "certification.extension_hold",
         ),
         (
             CertifySettings {
@@ -485,6 +503,67 @@ fn memory_budget_smaller_than_the_extension_grid_skips_it() {
         out.cert.summary.certified_volume_fraction,
         out.cert.summary.omega_volume_fraction
     );
+}
+
+/// Witnesses held for up to 3 steps (`extension_hold`): the certificate is the same for 1 and
+/// 2 threads, ACCEPTED, has held leaves, its reach leaves hold at sampled points (each step of a
+/// hold in X), and its extension covers more than the one-step extension.
+#[test]
+fn held_witnesses_are_thread_independent_accepted_and_reach_further() {
+    let m = model();
+    let (mut cs, bs) = settings();
+    cs.extension_hold = 3;
+    let run = |threads: usize| run_settings_with_threads(&m, &cs, &bs, threads);
+    let one = run(1);
+    assert!(one == run(2), "held certificates differ between 1 and 2 threads");
+    let cert: dosverify::schema::Certificate = serde_json::from_slice(&one).unwrap();
+    let rep = dosverify_check::verify::check(&cert);
+    assert!(rep.accepted, "checker rejected: {:?}", rep.failure);
+    let held = cert
+        .conditions
+        .c5
+        .as_ref()
+        .expect("a C5 partition")
+        .nodes
+        .iter()
+        .filter(|nd| matches!(nd, dosverify::schema::Node::Leaf(l) if l.s.is_some()))
+        .count();
+    assert!(held > 10, "{held} held leaves");
+    let plain: dosverify::schema::Certificate =
+        serde_json::from_slice(&run_with_threads(&m, 2)).unwrap();
+    let (r, r_plain) = (
+        cert.summary.extension.as_ref().unwrap().reach_volume_fraction,
+        plain.summary.extension.as_ref().unwrap().reach_volume_fraction,
+    );
+    assert!(r > r_plain, "held reach {r} ≤ one-step reach {r_plain}");
+    reach_leaves_hold_at_sampled_points(&cert);
+    // The certified controller holds the input: from the centre of held leaves the simulation
+    // repeats the witness for the hold, the layer drops after it, and the state converges.
+    use dosverify::controller::{Controller, Mode};
+    use dosverify::simulate::{simulate_one, Policy};
+    let ctrl = Controller::from_certificate(&cert).unwrap();
+    let idx = dosverify::partition::PartitionIndex::of(cert.conditions.c5.as_ref().unwrap()).unwrap();
+    let mut simulated = 0;
+    for (b, l) in idx.leaves() {
+        let Some(s) = l.s else { continue };
+        let x: Vec<f64> = b.iter().map(|[lo, hi]| 0.5 * (lo + hi)).collect();
+        // Only where this leaf is the lowest-layer one containing x (shared faces aside).
+        let Ok((_, Mode::Extension { hold, .. })) = ctrl.input(&x) else {
+            continue;
+        };
+        if hold != s {
+            continue;
+        }
+        let t = simulate_one(&ctrl, &x, 400, Policy::Certified, 1e-3);
+        assert!(t.ok(), "from {x:?}: {:?} {:?}", t.error, t.layer_violations);
+        assert!(t.inputs[..s as usize].windows(2).all(|w| w[0] == w[1]));
+        assert!(t.extension_checked >= 1);
+        simulated += 1;
+        if simulated == 20 {
+            break;
+        }
+    }
+    assert_eq!(simulated, 20, "held leaves simulated");
 }
 
 /// Refinement in stages (coarse first, then the undecided boxes deeper): the certificate is the

@@ -1062,13 +1062,17 @@ fn prop_c5_in_d(o: &Oracle, _: &Leaf, x: &[f64]) -> Claim {
     claim(in_d(o, x), || "C5 in_d leaf: the point is not in D".into())
 }
 
-/// C5 `reach` leaves: the witness maps the point into X and into D or a leaf of a lower layer.
+/// C5 `reach` leaves: the witness, held for the leaf's `s` steps, keeps the point in X and maps
+/// it into D or a leaf of a lower layer.
 fn prop_c5_reach(o: &Oracle, l: &Leaf, x: &[f64]) -> Claim {
     let k = l.k.ok_or("reach leaf without a layer")?;
     let u = l.u.clone().unwrap_or_default();
-    let y = o.f(x, &u);
     claim(o.in_u(&u), || format!("C5: witness {u:?} ∉ U"))?;
-    claim(o.in_x(&y), || format!("C5: f(x,u) = {y:?} ∉ X"))?;
+    let mut y = x.to_vec();
+    for step in 1..=l.s.unwrap_or(1) {
+        y = o.f(&y, &u);
+        claim(o.in_x(&y), || format!("C5: step {step} of the hold, {y:?} ∉ X"))?;
+    }
     let lower = o.c5.iter().any(|(b, m)| {
         b.iter().zip(&y).all(|(r, v)| r[0] <= *v && *v <= r[1])
             && match m.t {

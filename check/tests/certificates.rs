@@ -611,3 +611,70 @@ fn c4_boxes_inside_e_c2_are_exempt_and_only_those() {
         "{f}"
     );
 }
+
+/// Held C5 witnesses (`s`): the top layer of the C5 certificate moved one layer down with its
+/// witness held for two steps (`0.6²·B` lands where `0.6·B` of the layer below did) is
+/// ACCEPTED and the theorem counts the held steps; without the hold, with a hold of 1 or 65, on
+/// an `in_d` leaf, or with a witness whose second step leaves X it is REJECTED.
+#[test]
+fn held_witnesses_are_checked_step_by_step() {
+    let mut c = c5_cert();
+    let top = c.theorem.extension_layers;
+    assert!(top >= 2, "{top} layers");
+    let part = c.conditions.c5.as_mut().unwrap();
+    let held: Vec<usize> = walk(part)
+        .iter()
+        .enumerate()
+        .filter(|(_, l)| l.leaf.t == LeafKind::Reach && l.leaf.k == Some(top))
+        .map(|(i, _)| i)
+        .collect();
+    assert!(!held.is_empty());
+    for &li in &held {
+        let l = leaf_node(part, li);
+        l.k = Some(top - 1);
+        l.s = Some(2);
+    }
+    c.theorem.extension_layers = top - 1;
+    common::fill_summary(&mut c);
+    let rep = accepted(&c);
+    let t = rep.theorem.unwrap();
+    assert!(t.contains("held for that leaf's s steps"), "{t}");
+    // Layers 1..top−1, the last one's longest hold 2: `top` steps in the extension.
+    assert!(t.contains(&format!("for at most {top} steps until")), "{t}");
+
+    fn c5(c: &mut Certificate) -> &mut Partition {
+        c.conditions.c5.as_mut().unwrap()
+    }
+    let mut bad = c.clone();
+    leaf_node(c5(&mut bad), held[0]).s = None;
+    let f = rejected(&bad);
+    assert!(f.contains("is not provably in D"), "{f}");
+    for (s, why) in [(1, "must be at least 2"), (65, "must be at most 64")] {
+        let mut bad = c.clone();
+        leaf_node(c5(&mut bad), held[0]).s = Some(s);
+        let f = rejected(&bad);
+        assert!(f.contains(why), "{f}");
+    }
+    let mut bad = c.clone();
+    let li = walk(c5(&mut bad))
+        .iter()
+        .position(|l| l.leaf.t == LeafKind::InD)
+        .unwrap();
+    leaf_node(c5(&mut bad), li).s = Some(2);
+    let f = rejected(&bad);
+    assert!(f.contains("a hold `s` is only allowed on C5 reach leaves"), "{f}");
+    // u = 1 held twice on a leaf with x1 ≤ 0.75 (and x1_hi > 5/9): 0.6·x1 + 0.5 ≤ 0.95 stays in
+    // X, the second step reaches above 1.
+    let mut bad = c.clone();
+    let li = walk(c5(&mut bad))
+        .iter()
+        .position(|l| {
+            l.leaf.t == LeafKind::Reach && l.bx[0][1] <= 0.75 && l.bx[0][1] > 5.0 / 9.0 + 1e-3
+        })
+        .expect("a reach leaf with x1_hi in (5/9, 0.75]");
+    let l = leaf_node(c5(&mut bad), li);
+    l.u = Some(vec![1.0]);
+    l.s = Some(2);
+    let f = rejected(&bad);
+    assert!(f.contains("step 2 of the hold"), "{f}");
+}

@@ -68,6 +68,8 @@ struct L {
     t: LeafKind,
     u: Vec<f64>,
     k: u32,
+    /// The hold of a C5 witness (1 when absent).
+    s: u32,
 }
 
 fn leaves(p: &Partition) -> Vec<L> {
@@ -78,6 +80,7 @@ fn leaves(p: &Partition) -> Vec<L> {
             t: l.leaf.t,
             u: l.leaf.u.clone().unwrap_or_default(),
             k: l.leaf.k.unwrap_or(0),
+            s: l.leaf.s.unwrap_or(1),
         })
         .collect()
 }
@@ -190,9 +193,14 @@ fn theorem_holds(s: &Sys, c: &Certificate) -> Result<(), String> {
                     plus = true;
                 }
                 LeafKind::Reach => {
-                    let y = (s.f)(&x, &l.u);
+                    let mut y = x.clone();
+                    let mut stays = true;
+                    for _ in 0..l.s {
+                        y = (s.f)(&y, &l.u);
+                        stays &= in_x(&y);
+                    }
                     let ok = in_u(&l.u)
-                        && in_x(&y)
+                        && stays
                         && (in_d(&y)
                             || c5l
                                 .iter()

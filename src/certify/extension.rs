@@ -805,19 +805,10 @@ impl<'a> ExtensionProblem<'a> {
                         Some(l) if l.kind == LeafKind::None && l.outside => continue,
                         _ => false,
                     };
-                if s == 0 {
-                    let w = omega_at(i * hold, &x);
-                    if served || w <= self.omega2 {
-                        mask |= 1;
-                        best = w;
-                    }
-                } else if served {
-                    // Longer holds: only images the set serves count (the network's costly
-                    // `ω ≤ ω2` test is left to one step), ranked by `ω` at the first of them.
-                    if mask == 0 {
-                        best = omega_at(i * hold + s, &x);
-                    }
+                let w = omega_at(i * hold + s, &x);
+                if served || w <= self.omega2 {
                     mask |= 1 << s;
+                    best = best.min(w);
                 }
             }
             if mask != 0 {
