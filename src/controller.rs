@@ -157,6 +157,9 @@ pub struct Controller {
     pub c5_index: Option<PartitionIndex>,
     /// The largest layer of a C5 `reach` leaf (0 without an extension).
     pub extension_layers: u32,
+    /// Steps from `D⁺` into `D` at most: per layer its longest hold, summed (`extension_layers`
+    /// without holds).
+    pub extension_steps: u32,
     net: Mlp,
 }
 
@@ -198,9 +201,11 @@ fn check_witness(l: &Leaf, m: usize, file: &str, field: String) -> Result<(), In
     }
 }
 
-/// Validate the extension's leaves; returns the largest layer.
-fn check_extension(idx: &PartitionIndex, m: usize, file: &str) -> Result<u32, InputError> {
+/// Validate the extension's leaves; returns the largest layer and the steps into `D` at most
+/// (per layer its longest hold, summed).
+fn check_extension(idx: &PartitionIndex, m: usize, file: &str) -> Result<(u32, u32), InputError> {
     let mut layers = 0;
+    let mut hold: std::collections::BTreeMap<u32, u32> = Default::default();
     for (i, node) in idx.nodes().iter().enumerate() {
         let Node::Leaf(l) = node else { continue };
         let at = |f: &str| format!("conditions.c5.nodes[{i}]{f}");
@@ -208,7 +213,11 @@ fn check_extension(idx: &PartitionIndex, m: usize, file: &str) -> Result<u32, In
             LeafKind::InD | LeafKind::None => {}
             LeafKind::Reach => {
                 match l.k {
-                    Some(k) if k >= 1 => layers = layers.max(k),
+                    Some(k) if k >= 1 => {
+                        layers = layers.max(k);
+                        let h = hold.entry(k).or_insert(1);
+                        *h = (*h).max(l.s.unwrap_or(1));
+                    }
                     _ => {
                         return Err(InputError::new(
                             file,
@@ -235,7 +244,11 @@ fn check_extension(idx: &PartitionIndex, m: usize, file: &str) -> Result<u32, In
             }
         }
     }
-    Ok(layers)
+    // Layers without a leaf still take a step (none here: layers are contiguous from 1).
+    let steps = (1..=layers)
+        .map(|k| hold.get(&k).copied().unwrap_or(1))
+        .sum();
+    Ok((layers, steps))
 }
 
 impl Controller {
@@ -323,9 +336,9 @@ impl Controller {
             Some(p) => Some(PartitionIndex::new(p, n, file, "conditions.c5")?),
             None => None,
         };
-        let layers = match &c5_index {
+        let (layers, steps) = match &c5_index {
             Some(idx) => check_extension(idx, m, file)?,
-            None => 0,
+            None => (0, 0),
         };
         if th.extension_layers != layers {
             return Err(InputError::new(
@@ -361,6 +374,7 @@ impl Controller {
             c4_index,
             c5_index,
             extension_layers: layers,
+            extension_steps: steps,
             net,
         })
     }

@@ -113,7 +113,10 @@ fn reach_leaves_hold_at_sampled_points(cert: &dosverify::schema::Certificate) {
             for step in 1..=l.s.unwrap_or(1) {
                 let z = y.clone();
                 sys.step(&z, &u, &mut y);
-                assert!(sys.in_domain(&y), "step {step} of the hold leaves X from {x:?}");
+                assert!(
+                    sys.in_domain(&y),
+                    "step {step} of the hold leaves X from {x:?}"
+                );
             }
             let lower = idx
                 .find(&y, |m| match m.t {
@@ -515,7 +518,10 @@ fn held_witnesses_are_thread_independent_accepted_and_reach_further() {
     cs.extension_hold = 3;
     let run = |threads: usize| run_settings_with_threads(&m, &cs, &bs, threads);
     let one = run(1);
-    assert!(one == run(2), "held certificates differ between 1 and 2 threads");
+    assert!(
+        one == run(2),
+        "held certificates differ between 1 and 2 threads"
+    );
     let cert: dosverify::schema::Certificate = serde_json::from_slice(&one).unwrap();
     let rep = dosverify_check::verify::check(&cert);
     assert!(rep.accepted, "checker rejected: {:?}", rep.failure);
@@ -532,8 +538,17 @@ fn held_witnesses_are_thread_independent_accepted_and_reach_further() {
     let plain: dosverify::schema::Certificate =
         serde_json::from_slice(&run_with_threads(&m, 2)).unwrap();
     let (r, r_plain) = (
-        cert.summary.extension.as_ref().unwrap().reach_volume_fraction,
-        plain.summary.extension.as_ref().unwrap().reach_volume_fraction,
+        cert.summary
+            .extension
+            .as_ref()
+            .unwrap()
+            .reach_volume_fraction,
+        plain
+            .summary
+            .extension
+            .as_ref()
+            .unwrap()
+            .reach_volume_fraction,
     );
     assert!(r > r_plain, "held reach {r} ≤ one-step reach {r_plain}");
     reach_leaves_hold_at_sampled_points(&cert);
@@ -542,7 +557,8 @@ fn held_witnesses_are_thread_independent_accepted_and_reach_further() {
     use dosverify::controller::{Controller, Mode};
     use dosverify::simulate::{simulate_one, Policy};
     let ctrl = Controller::from_certificate(&cert).unwrap();
-    let idx = dosverify::partition::PartitionIndex::of(cert.conditions.c5.as_ref().unwrap()).unwrap();
+    let idx =
+        dosverify::partition::PartitionIndex::of(cert.conditions.c5.as_ref().unwrap()).unwrap();
     let mut simulated = 0;
     for (b, l) in idx.leaves() {
         let Some(s) = l.s else { continue };

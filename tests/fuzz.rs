@@ -1071,7 +1071,9 @@ fn prop_c5_reach(o: &Oracle, l: &Leaf, x: &[f64]) -> Claim {
     let mut y = x.to_vec();
     for step in 1..=l.s.unwrap_or(1) {
         y = o.f(&y, &u);
-        claim(o.in_x(&y), || format!("C5: step {step} of the hold, {y:?} ∉ X"))?;
+        claim(o.in_x(&y), || {
+            format!("C5: step {step} of the hold, {y:?} ∉ X")
+        })?;
     }
     let lower = o.c5.iter().any(|(b, m)| {
         b.iter().zip(&y).all(|(r, v)| r[0] <= *v && *v <= r[1])

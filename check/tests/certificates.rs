@@ -662,7 +662,10 @@ fn held_witnesses_are_checked_step_by_step() {
         .unwrap();
     leaf_node(c5(&mut bad), li).s = Some(2);
     let f = rejected(&bad);
-    assert!(f.contains("a hold `s` is only allowed on C5 reach leaves"), "{f}");
+    assert!(
+        f.contains("a hold `s` is only allowed on C5 reach leaves"),
+        "{f}"
+    );
     // u = 1 held twice on a leaf with x1 ≤ 0.75 (and x1_hi > 5/9): 0.6·x1 + 0.5 ≤ 0.95 stays in
     // X, the second step reaches above 1.
     let mut bad = c.clone();

@@ -1,6 +1,7 @@
 //! Condition C5, the backward-reachable extension of the certified set `D` (DESIGN.md): layers of
-//! boxes, each with one witness input that maps the whole box into `X` and into `D` or into boxes
-//! of lower layers, so `D⁺ = D ∪ layers` is steered into `D` in at most `layers` steps.
+//! boxes, each with one witness input that, held for `s ≤ hold` steps (`s = 1` by default), keeps
+//! the whole box in `X` and maps it into `D` or into boxes of lower layers, so `D⁺ = D ∪ layers`
+//! is steered into `D` in at most `Σ_k (longest hold of layer k)` steps.
 //! Guarantees: a box joins layer `k` only when the SCHEMA.md rule of a `reach` leaf holds in
 //! outward-rounded interval arithmetic, with the slack of `slack.rs`, against the set as it was
 //! after layer `k − 1` (layers are computed synchronously, boxes in a fixed order: the result is
@@ -11,7 +12,8 @@
 //! tree); the extension works on the cells of a window `Z ⊆ X` (`window.rs`; all of X by
 //! default), the rest of X is `none` and an image leaving `Z` fails. Each cell holds its own
 //! small bisection tree, refined only where boxes join. A layer only revisits the frontier:
-//! cells whose one-step image hull `f(cell, U)` meets a cell that changed in the previous layer.
+//! cells whose image hull (`f^j(cell, U)` for `j ≤ hold`) meets a cell that changed in the
+//! previous layer.
 //! A failed search keeps its splits (a later search starts at the boxes that failed instead of
 //! re-exploring their parents); where no proof rests on them they are merged back when the
 //! partition is written.

@@ -137,9 +137,16 @@ pub(super) fn section(
     } else {
         "the boxes from which one witness input (constant on the box) maps the whole box into X and into D or into boxes of lower layers"
     };
-    b.push(Block::P(format!(
-        "C5 adds to D {how}, proved by interval arithmetic (the learned ω only ranks the candidate inputs). A state in a box of layer k is in D after at most k steps, so every state of D⁺ = D ∪ (reach boxes) is in D within extension_layers = **{layers}** steps; D's controller takes over from there."
-    )));
+    if ctrl.extension_steps > layers {
+        let steps = ctrl.extension_steps;
+        b.push(Block::P(format!(
+            "C5 adds to D {how}, or does so when held for the box's s steps (every state of the hold in X; the states in between need not lie in D⁺, so the controller holds the input), proved by interval arithmetic (the learned ω only ranks the candidate inputs). A state in a box of layer k is in D after at most the longest holds of layers 1..k, summed, so every state of D⁺ = D ∪ (reach boxes) is in D within **{steps}** steps ({layers} layers); D's controller takes over from there."
+        )));
+    } else {
+        b.push(Block::P(format!(
+            "C5 adds to D {how}, proved by interval arithmetic (the learned ω only ranks the candidate inputs). A state in a box of layer k is in D after at most k steps, so every state of D⁺ = D ∪ (reach boxes) is in D within extension_layers = **{layers}** steps; D's controller takes over from there."
+        )));
+    }
     let (reach_n, reach_v) = facts.reach();
     if layers == 0 {
         b.push(Block::P(

@@ -69,7 +69,16 @@ pub(super) fn theorem(b: &mut Vec<Block>, cert: &Certificate, ctrl: &Controller)
     let ext = ctrl.has_extension();
     let s4 = ((th.omega2 - th.omega1) / th.delta_omega).ceil().max(0.0);
     let s2 = ((th.c2 - th.c1) / th.delta_nu).ceil().max(0.0);
-    let bound_steps = th.extension_layers as f64 + s4 + s2;
+    let bound_steps = ctrl.extension_steps as f64 + s4 + s2;
+    // With held witnesses the extension's steps are the longest hold per layer, summed.
+    let (ext_name, held) = if ctrl.extension_steps > th.extension_layers {
+        (
+            "Σ_k (longest hold of layer k)",
+            " (each witness held for its leaf's s steps)",
+        )
+    } else {
+        ("extension_layers", "")
+    };
     let (xhat, centre_sentence) = centre_words(cert);
     b.push(Block::H(2, "The theorem".into()));
     if auto {
@@ -105,8 +114,8 @@ pub(super) fn theorem(b: &mut Vec<Block>, cert: &Certificate, ctrl: &Controller)
     let defs = "where ω is the certificate's neural network evaluated at (x, x) and E_c = {x : (x−x̂)ᵀP(x−x̂) ≤ c}";
     let bound = if ext {
         format!(
-            "extension_layers + ⌈(ω2−ω1)/δω⌉ + ⌈(c2−c1)/δν⌉ = {} + {} + {} = {}",
-            th.extension_layers,
+            "{ext_name} + ⌈(ω2−ω1)/δω⌉ + ⌈(c2−c1)/δν⌉ = {} + {} + {} = {}",
+            ctrl.extension_steps,
             num(s4),
             num(s2),
             num(bound_steps)
@@ -128,7 +137,7 @@ pub(super) fn theorem(b: &mut Vec<Block>, cert: &Certificate, ctrl: &Controller)
     };
     let claim = if auto {
         let first = if ext {
-            format!("a state in a C5 reach leaf outside D is mapped into D or into a leaf of a lower layer, so it is in D within at most {} steps; in D, ", th.extension_layers)
+            format!("a state in a C5 reach leaf outside D is mapped{held} into D or into a leaf of a lower layer, so it is in D within at most {} steps; in D, ", ctrl.extension_steps)
         } else {
             "in D, ".into()
         };
@@ -139,7 +148,7 @@ pub(super) fn theorem(b: &mut Vec<Block>, cert: &Certificate, ctrl: &Controller)
         )
     } else {
         let first = if ext {
-            format!("in a C5 reach leaf outside D, the witness input of the leaf of lowest layer containing x, for at most extension_layers = {} steps until the state is in D; then ", th.extension_layers)
+            format!("in a C5 reach leaf outside D, the witness input of the leaf of lowest layer containing x{held}, for at most {ext_name} = {} steps until the state is in D; then ", ctrl.extension_steps)
         } else {
             String::new()
         };
@@ -216,7 +225,14 @@ pub(super) fn theorem(b: &mut Vec<Block>, cert: &Certificate, ctrl: &Controller)
         rows.push(vec![
             "extension_layers".into(),
             th.extension_layers.to_string(),
-            "C5: layers of reach leaves; D⁺ reaches D within this many steps".into(),
+            if held.is_empty() {
+                "C5: layers of reach leaves; D⁺ reaches D within this many steps".into()
+            } else {
+                format!(
+                    "C5: layers of reach leaves; with the holds D⁺ reaches D within {} steps",
+                    ctrl.extension_steps
+                )
+            },
         ]);
     }
     b.push(Block::Table(
