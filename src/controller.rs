@@ -227,11 +227,11 @@ fn check_extension(idx: &PartitionIndex, m: usize, file: &str) -> Result<(u32, u
                     }
                 }
                 check_witness(l, m, file, at(".u"))?;
-                if l.s.is_some_and(|s| s < 2) {
+                if l.s.is_some_and(|s| !(2..=64).contains(&s)) {
                     return Err(InputError::new(
                         file,
                         at(".s"),
-                        "a hold s must be at least 2 (a one-step witness has no s)",
+                        "a hold s must be in 2..=64 (a one-step witness has no s)",
                     ));
                 }
             }

@@ -347,6 +347,10 @@ fn malformed_extensions_are_input_errors() {
     assert_eq!(e.field, "conditions.c5.nodes[3].u", "{e}");
     let e = set(&|l| l.t = LeafKind::Proved);
     assert_eq!(e.field, "conditions.c5.nodes[3].t", "{e}");
+    for s in [0, 1, 65] {
+        let e = set(&|l| l.s = Some(s));
+        assert_eq!(e.field, "conditions.c5.nodes[3].s", "{e}");
+    }
     // The theorem's layer count must match the tree.
     let mut cert = hand_made_extension();
     cert.theorem.extension_layers = 3;

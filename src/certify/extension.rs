@@ -856,12 +856,14 @@ impl<'a> ExtensionProblem<'a> {
     /// The `reach` rule of SCHEMA.md for box `b` and witness `u` held for `s` steps, layer `k`
     /// against `grid`: the least hold among those in `holds` (bit `s − 1`) that passes.
     fn reaches(&self, grid: &Grid, b: &[Interval], u: &[f64], k: u32, holds: u64) -> Option<u32> {
-        let mut y = b.to_vec();
+        let mut y = self.image(b, u);
         for s in 0..self.hold {
             if holds >> s == 0 {
                 return None;
             }
-            y = self.image(&y, u);
+            if s > 0 {
+                y = self.image(&y, u);
+            }
             // Every state of a hold stays in X.
             if !inside(&y, &self.sys.domain) {
                 return None;
