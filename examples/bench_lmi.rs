@@ -69,7 +69,8 @@ fn main() {
         .expect("system");
         let kappa = BaselineSettings::from_system(&sys)
             .expect("settings")
-            .kappa_design;
+            .resolved(&sys)
+            .kappa_design();
         let (a, b) = sys.linearization();
         let ubar: Vec<f64> = sys
             .u_eq

@@ -1,6 +1,7 @@
 //! The switching controller of a certificate (SCHEMA.md, "What the theorem then says") and the
 //! paper's greedy rule. Guarantees: `Controller::input` returns only what the certificate
-//! licenses. If `x ∈ D`: `u*+K(x−x*)` when `ν(x) ≤ c1`, the witness of a *proved* C2 leaf
+//! licenses. If `x ∈ D`: `u*+K(x−x*)` when `ν(x) ≤ c1`, `clamp_U(u*+K(x−x*))` when `ν(x) ≤ cm`
+//! (C2's matrix argument, when the certificate has one), the witness of a *proved* C2 leaf
 //! containing `x` when `ν(x) ≤ c2`, the witness of a *proved* C4 leaf containing `x` when
 //! `ω(x) ≤ ω2` (or the leaf is proved inside D). Otherwise, in the extension `D⁺ \ D`, the
 //! witness of the C5 `reach` leaf of **lowest layer** containing `x`, to be held for the leaf's
@@ -29,6 +30,8 @@ use std::fmt;
 pub enum Mode {
     /// `ν(x) ≤ c1`: the linear feedback `u* + K(x−x*)` (condition C1).
     Linear,
+    /// `c1 < ν(x) ≤ cm`: the saturated feedback `clamp_U(u* + K(x−x*))` (C2's matrix argument).
+    Saturated,
     /// `c1 < ν(x) ≤ c2`: the constant witness of the C2 leaf containing `x`.
     EllipsoidWitness,
     /// `ν(x) > c2`, `ω(x) ≤ ω2`: the constant witness of the C4 leaf containing `x`.
@@ -44,6 +47,7 @@ impl Mode {
     pub fn name(&self) -> &'static str {
         match self {
             Mode::Linear => "linear",
+            Mode::Saturated => "saturated_linear",
             Mode::EllipsoidWitness => "c2_witness",
             Mode::ValueWitness => "c4_witness",
             Mode::Extension { .. } => "c5_witness",
@@ -145,6 +149,8 @@ pub struct Controller {
     /// `u* + K(x−x*)`.
     pub feedback: LinearFeedback,
     pub c1: f64,
+    /// C2's matrix argument covers `E_cm` with the saturated feedback (`cm = c1` without one).
+    pub cm: f64,
     pub c2: f64,
     pub kappa: f64,
     pub delta_nu: f64,
@@ -364,6 +370,11 @@ impl Controller {
             nu: Quadratic::new(&th.p, centre),
             feedback: LinearFeedback::new(&th.k, &th.x_eq, &th.u_eq),
             c1: th.c1,
+            cm: cert
+                .conditions
+                .c2_matrix
+                .as_ref()
+                .map_or(th.c1, |mm| mm.level),
             c2: th.c2,
             kappa: th.kappa,
             delta_nu: th.delta_nu,
@@ -392,6 +403,16 @@ impl Controller {
     /// `u* + K(x−x*)` (the empty input when `m = 0`).
     pub fn linear_input(&self, x: &[f64]) -> Vec<f64> {
         self.feedback.eval(x)
+    }
+
+    /// `clamp_U(u* + K(x−x*))` (the empty input when `m = 0`).
+    pub fn saturated_input(&self, x: &[f64]) -> Vec<f64> {
+        self.feedback
+            .eval(x)
+            .iter()
+            .zip(&self.system.input_box)
+            .map(|(v, b)| v.clamp(b.lo, b.hi))
+            .collect()
     }
 
     /// The witness of a validated leaf (`[]` when the system has no inputs).
@@ -483,6 +504,9 @@ impl Controller {
     fn input_in_d(&self, x: &[f64], nu: f64) -> Result<(Vec<f64>, Mode), ControlError> {
         if nu <= self.c1 {
             return Ok((self.linear_input(x), Mode::Linear));
+        }
+        if nu <= self.cm {
+            return Ok((self.saturated_input(x), Mode::Saturated));
         }
         if nu <= self.c2 {
             if let Some((_, l, _)) = self.c2_index.find(x, is_witness) {

@@ -10,6 +10,7 @@ pub mod baseline;
 pub mod bnb;
 pub mod certify;
 pub mod cli;
+pub mod clock;
 pub mod controller;
 pub mod data;
 pub mod diff;

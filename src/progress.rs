@@ -113,3 +113,50 @@ pub fn search<W>(
     }
     out
 }
+
+/// A line every `HEARTBEAT` while a computation that shows no progress of its own runs (an SDP
+/// solve, a sampled search): no stage stays silent for more than ten seconds. Dropping the
+/// guard stops it; quiet processes get none.
+pub struct Heartbeat {
+    stop: Option<std::sync::mpsc::Sender<()>>,
+    thread: Option<std::thread::JoinHandle<()>>,
+}
+
+/// The interval of `Heartbeat` lines.
+pub const HEARTBEAT: std::time::Duration = std::time::Duration::from_secs(10);
+
+/// Start a heartbeat for `msg` (the line reads `  {msg}: still running, {t} s`).
+pub fn heartbeat(msg: &str) -> Heartbeat {
+    if quiet() {
+        return Heartbeat {
+            stop: None,
+            thread: None,
+        };
+    }
+    let (tx, rx) = std::sync::mpsc::channel::<()>();
+    let msg = msg.to_string();
+    let t0 = std::time::Instant::now();
+    let thread = std::thread::spawn(move || {
+        while let Err(std::sync::mpsc::RecvTimeoutError::Timeout) = rx.recv_timeout(HEARTBEAT) {
+            if !quiet() {
+                eprintln!(
+                    "  {msg}: still running, {:.0} s",
+                    t0.elapsed().as_secs_f64()
+                );
+            }
+        }
+    });
+    Heartbeat {
+        stop: Some(tx),
+        thread: Some(thread),
+    }
+}
+
+impl Drop for Heartbeat {
+    fn drop(&mut self) {
+        drop(self.stop.take());
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}

@@ -35,11 +35,15 @@ impl Design {
 #[serde(deny_unknown_fields, default)]
 pub struct BaselineSettings {
     pub design: Design,
-    /// Certified decay margin of C1: `ν(f) ≤ (1−κ)ν` on `E_c1`.
-    pub kappa: f64,
+    /// Certified decay margin of C1: `ν(f) ≤ (1−κ)ν` on `E_c1` (default: `min(0.005,
+    /// kappa_design/6)`, see `resolved`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub kappa: Option<f64>,
     /// Decay margin asked of the linearization in the SDP (must exceed `kappa`; the gap pays
-    /// for the nonlinearity in the local argument).
-    pub kappa_design: f64,
+    /// for the nonlinearity in the local argument). Default: 0.03, or less where the system
+    /// cannot give it (`baseline::design::decay_bound`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub kappa_design: Option<f64>,
     /// Certified decrease of C2: `ν(f(x,u)) ≤ ν(x) − δν`; absolute if given, else
     /// `delta_nu_rel · c1` (the linear feedback decreases ν by about `κ·c1` at the inner edge
     /// of the annulus, so δν must stay well below that).
@@ -77,14 +81,28 @@ pub struct BaselineSettings {
     /// Search `c1` beyond the local box by branch-and-bound (default: `c1` is the largest level
     /// whose ellipsoid lies in the local box, so C1 is the matrix argument alone).
     pub c1_search: bool,
+    /// Prove C2 first by the matrix argument (the saturated feedback contracts `ν` on `E_cm`,
+    /// no boxes); the boxes then only cover `cm ≤ ν ≤ c2`.
+    pub c2_matrix: bool,
+    /// The most pieces of the matrix argument's partition of `bbox(E_cm)`.
+    pub matrix_pieces: u64,
+    /// Prove C2 by boxes above the matrix argument's level (witness inputs per box, which reach
+    /// beyond the saturated feedback's ellipsoid). Default: up to 3 states; in 4–6 states the
+    /// annulus needs millions of boxes (9.9 million on the 4-D chain in 460 s, cut by the memory
+    /// budget, for nothing) and the matrix argument alone is used.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub c2_boxes: Option<bool>,
+    /// The time this stage may still take (from the run-wide budget; not a file setting).
+    #[serde(skip)]
+    pub clock: crate::clock::Clock,
 }
 
 impl Default for BaselineSettings {
     fn default() -> Self {
         BaselineSettings {
             design: Design::Auto,
-            kappa: 0.005,
-            kappa_design: 0.03,
+            kappa: None,
+            kappa_design: None,
             delta_nu: None,
             delta_nu_rel: 1e-3,
             max_depth_c1: None,
@@ -101,6 +119,10 @@ impl Default for BaselineSettings {
             full_candidates: 2,
             memory_budget_mb: None,
             c1_search: false,
+            c2_matrix: true,
+            matrix_pieces: 4096,
+            c2_boxes: None,
+            clock: crate::clock::Clock::unlimited(),
         }
     }
 }
@@ -122,17 +144,19 @@ impl BaselineSettings {
     /// Check ranges; errors name the field.
     pub fn validate(&self, file: &str) -> Result<(), InputError> {
         let err = |f: &str, m: String| Err(InputError::new(file, format!("baseline.{f}"), m));
-        if !(self.kappa > 0.0 && self.kappa < 1.0) {
-            return err("kappa", format!("{} must lie in (0, 1)", self.kappa));
+        if let Some(k) = self.kappa {
+            if !(k > 0.0 && k < 1.0) {
+                return err("kappa", format!("{k} must lie in (0, 1)"));
+            }
         }
-        if !(self.kappa_design > self.kappa && self.kappa_design < 1.0) {
-            return err(
-                "kappa_design",
-                format!(
-                    "{} must lie in (kappa, 1) = ({}, 1)",
-                    self.kappa_design, self.kappa
-                ),
-            );
+        if let Some(kd) = self.kappa_design {
+            let k = self.kappa.unwrap_or(0.0);
+            if !(kd > k && kd < 1.0) {
+                return err(
+                    "kappa_design",
+                    format!("{kd} must lie in (kappa, 1) = ({k}, 1)"),
+                );
+            }
         }
         if let Some(d) = self.delta_nu {
             if !(d > 0.0 && d.is_finite()) {
@@ -194,6 +218,12 @@ impl BaselineSettings {
         if self.memory_budget_mb.is_some_and(|m| m < 16) {
             return err("memory_budget_mb", "must be at least 16 (MiB)".to_string());
         }
+        if !(1..=1_000_000).contains(&self.matrix_pieces) {
+            return err(
+                "matrix_pieces",
+                format!("{} must lie in 1..=1000000", self.matrix_pieces),
+            );
+        }
         if !(1..=32).contains(&self.full_candidates) {
             return err(
                 "full_candidates",
@@ -203,12 +233,49 @@ impl BaselineSettings {
         Ok(())
     }
 
+    /// The decay margins resolved for `sys` (the values a certificate records): `kappa_design`
+    /// defaults to `min(0.03, decay_bound(sys))`, so a system that contracts slowly (a small
+    /// time step, a weakly stable autonomous system) is never asked for more decay than it can
+    /// give; `kappa` defaults to `min(0.005, kappa_design/6)` (the ratio of the old defaults:
+    /// the gap pays for the nonlinearity in the local argument).
+    pub fn resolved(&self, sys: &crate::system::System) -> BaselineSettings {
+        let mut s = self.clone();
+        let kd = self.kappa_design.unwrap_or_else(|| {
+            let bound = crate::baseline::design::decay_bound(sys);
+            let k = self.kappa.unwrap_or(0.0);
+            let kd = if bound > 0.0 {
+                0.03f64.min(bound)
+            } else {
+                0.03
+            };
+            // An explicit kappa keeps its meaning: the design asks a little more.
+            if kd > k {
+                kd
+            } else {
+                (k * 6.0).min(0.5 * (1.0 + k))
+            }
+        });
+        s.kappa_design = Some(kd);
+        s.kappa = Some(self.kappa.unwrap_or(0.005f64.min(kd / 6.0)));
+        s
+    }
+
+    /// `κ` (after `resolved`; the default 0.005 before).
+    pub fn kappa(&self) -> f64 {
+        self.kappa.unwrap_or(0.005)
+    }
+
+    /// `κ_design` (after `resolved`; the default 0.03 before).
+    pub fn kappa_design(&self) -> f64 {
+        self.kappa_design.unwrap_or(0.03)
+    }
+
     /// The budget of one C1/C2 level attempt in `n` dimensions (pass/fail only: stops at the
     /// first failure).
     pub fn budget(&self, depth: usize, n: usize) -> Budget {
         Budget {
             max_depth: depth,
-            time_limit: self.time_limit_s.map(std::time::Duration::from_secs_f64),
+            time_limit: self.clock.limit(self.time_limit_s),
             stop_on_failure: true,
             max_leaves: Some(leaf_budget(self.memory_budget_mb, n)),
         }
@@ -290,6 +357,9 @@ pub struct CertifySettings {
     /// quarter of the machine's memory). A search that would outgrow it stops growing: the rest
     /// is unknown, the levels shrink below it and the extension stops with what it proved.
     pub memory_budget_mb: Option<u64>,
+    /// The time certification may still take (from the run-wide budget; not a file setting).
+    #[serde(skip)]
+    pub clock: crate::clock::Clock,
 }
 
 impl Default for CertifySettings {
@@ -320,6 +390,7 @@ impl Default for CertifySettings {
             extension_hold: 1,
             extension_time_limit_s: None,
             memory_budget_mb: None,
+            clock: crate::clock::Clock::unlimited(),
         }
     }
 }

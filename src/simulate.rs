@@ -151,7 +151,7 @@ impl Trajectory {
         for m in self.modes.iter().flatten() {
             match m {
                 Mode::Linear => c.linear += 1,
-                Mode::EllipsoidWitness => c.c2 += 1,
+                Mode::EllipsoidWitness | Mode::Saturated => c.c2 += 1,
                 Mode::ValueWitness => c.c4 += 1,
                 Mode::Extension { .. } => c.c5 += 1,
             }

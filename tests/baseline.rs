@@ -223,7 +223,7 @@ fn planted_small_input_bound_proves_less_and_large_levels_fail() {
     }
     // And C1 far above the sampled violation level must not be claimed either.
     let cap = res.report.c_domain_cap.min(res.report.c_input_cap);
-    let sampled = levels::sampled_c1(&q, s.kappa, cap, 201);
+    let sampled = levels::sampled_c1(&q, s.kappa(), cap, 201);
     // (Above the input cap C1 is not even attempted: the ellipsoidal input bound fails.)
     let c = sampled * 1.5;
     if sampled >= cap {
@@ -234,7 +234,7 @@ fn planted_small_input_bound_proves_less_and_large_levels_fail() {
     } else if let Some((_, out)) = levels::run_c1(
         &q,
         c,
-        s.kappa,
+        s.kappa(),
         &res.proof.c1_proof.local_radius,
         &Budget {
             max_depth: 20,

@@ -189,6 +189,11 @@ pub enum FixedPoint {
 pub struct Conditions {
     pub c1: C1Proof,
     pub c2: Partition,
+    /// C2's matrix argument (SCHEMA.md, "C2: the matrix argument"): the saturated linear
+    /// feedback contracts `ν` on `E_cm`, so C2's boxes are needed only above `cm` (absent: only
+    /// boxes, as in earlier certificates).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub c2_matrix: Option<C2Matrix>,
     pub c3: Partition,
     pub c4: Partition,
     /// The backward-reachable extension (absent when not computed).
@@ -209,6 +214,19 @@ pub struct C1Proof {
     pub partition: Partition,
 }
 
+/// C2's matrix argument: on `E_cm` (`cm = level`, `c1 ≤ cm ≤ c2`) the saturated feedback
+/// `clamp_U(u* + K(x − x*))` satisfies `ν(f(x, u)) ≤ (1 − kappa)·ν(x)`, shown on every piece of
+/// `partition` (a partition of a box `L2 ⊇ bbox(E_cm)` whose leaves are all `local`) for every
+/// vertex `Λ ∈ {0, 1}^m` of the saturation's convex form with the auxiliary gain `h` (m×n).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct C2Matrix {
+    pub level: f64,
+    pub kappa: f64,
+    pub h: Vec<Vec<f64>>,
+    pub partition: Partition,
+}
+
 /// The two forms of C1's matrix argument (SCHEMA.md, "C1").
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -217,6 +235,9 @@ pub enum LocalMethod {
     Margin,
     /// `(1−κ)P − A_vᵀPA_v ≻ 0` at every vertex of the interval Jacobian.
     Vertices,
+    /// `(1−κ−β)P − A_cᵀPA_c ≻ 0` with the margin `β` of the Jacobian's radius measured in the
+    /// coordinates where `ν = |z|²` (independent of the states' units).
+    Scaled,
 }
 
 /// A binary space partition of `region` by midpoint bisection, in preorder: a `Split(d)` node

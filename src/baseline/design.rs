@@ -104,6 +104,17 @@ pub fn jacobian_vertices(
     Some(out)
 }
 
+/// Varying Jacobian entries the polytopic designs enumerate (`2^k` vertex LMIs of size `2n`):
+/// 8 up to 3 states, then one fewer per state. In 6-D, 256 vertices took Clarabel 33 s per
+/// candidate (and 200 iterations to give up on an infeasible one); 16 take about 2 s.
+fn max_vertex_entries(n: usize) -> usize {
+    (11usize.saturating_sub(n)).clamp(4, 8)
+}
+
+/// The longest one candidate's Clarabel solve may take (seconds): a solve that does not
+/// converge in this time would not pay for the wait (6-D solves take 1–25 s).
+const SOLVE_LIMIT_S: f64 = 30.0;
+
 /// Box scales of the polytopic candidates (fractions of `X`'s half-ranges around `x*`).
 const SCALES: [f64; 5] = [1.0, 0.5, 0.25, 0.125, 0.0625];
 /// LQR input weights relative to `lqr_r`.
@@ -116,15 +127,23 @@ fn lmi_candidate(
     ub: &[f64],
     rb: &[f64],
     objective: Objective,
+    time_limit: Option<f64>,
 ) -> Candidate {
-    let sol = lmi::solve_gain(&GainProblem {
-        vertices,
-        kappa,
-        ubar: ub,
-        rbox: rb,
-        objective,
-    });
+    let label = format!("baseline: {name} ({} vertex LMIs)", vertices.len());
+    let beat = crate::progress::heartbeat(&label);
+    let sol = lmi::solve_gain_within(
+        &GainProblem {
+            vertices,
+            kappa,
+            ubar: ub,
+            rbox: rb,
+            objective,
+        },
+        time_limit,
+    );
+    drop(beat);
     let status = format!("{} in {} iterations", sol.status, sol.iterations);
+    crate::progress::line(&format!("{label}: {status}, {:.1} s", sol.solve_time));
     let pk = sol
         .status
         .is_solution()
@@ -140,12 +159,64 @@ fn lmi_candidate(
     }
 }
 
+/// The per-step decay of `ν` the system can give near `x*`, a bound for `kappa_design`:
+/// without inputs `1 − ρ(A)²` (no quadratic `ν` decays faster along `A`); with inputs the best
+/// decay `1 − λ_max(P⁻¹A_clᵀPA_cl)` of the LQR designs with Bryson's normalisation (`X`'s and
+/// `U`'s half-ranges) over the input weights of `LQR_WEIGHTS` — what a gain that respects the
+/// input box typically reaches (measured: 0.010 on the 6-state quadrotor at `dt = 0.01`, 0.010
+/// on the cart-pole, 0.12 on the 2-D paper system). `0` when it cannot be computed.
+pub fn decay_bound(sys: &System) -> f64 {
+    let (a, b) = sys.linearization();
+    if sys.m == 0 {
+        let rho = crate::system::eigenvalues(&a)
+            .iter()
+            .map(|c| c.norm())
+            .fold(0.0, f64::max);
+        return if rho < 1.0 {
+            0.75 * (1.0 - rho * rho)
+        } else {
+            0.0
+        };
+    }
+    let rb = rbox(sys);
+    let ub = ubar(sys);
+    if rb.iter().chain(&ub).any(|v| !(*v > 0.0)) {
+        return 0.0;
+    }
+    let d = DMatrix::from_diagonal(&nalgebra::DVector::from_vec(rb.clone()));
+    let dinv = DMatrix::from_diagonal(&nalgebra::DVector::from_vec(
+        rb.iter().map(|v| 1.0 / v).collect(),
+    ));
+    let uu = DMatrix::from_diagonal(&nalgebra::DVector::from_vec(ub));
+    let at = &dinv * &a * &d;
+    let bt = &dinv * &b * &uu;
+    let mut best: f64 = 0.0;
+    for w in LQR_WEIGHTS {
+        let Ok(l) = lqr::design(&at, &bt, 1.0, w, 1_000_000) else {
+            continue;
+        };
+        let acl = &at + &bt * &l.k;
+        let Some(pinv) = l.p.clone().try_inverse() else {
+            continue;
+        };
+        let mm = &pinv * acl.transpose() * &l.p * &acl;
+        let lmax = crate::system::eigenvalues(&mm)
+            .iter()
+            .map(|c| c.norm())
+            .fold(0.0, f64::max);
+        if lmax.is_finite() {
+            best = best.max(1.0 - lmax);
+        }
+    }
+    best
+}
+
 /// Every candidate the settings ask for (failed ones included, with empty `P`).
 pub fn candidates(sys: &System, settings: &BaselineSettings) -> Vec<Candidate> {
     let (a, b) = sys.linearization();
     let ub = ubar(sys);
     let rb = rbox(sys);
-    let kd = settings.kappa_design;
+    let kd = settings.kappa_design();
     let mut out = Vec::new();
     let lmi_on = matches!(settings.design, Design::Auto | Design::Sdp);
     let lqr_on = matches!(settings.design, Design::Auto | Design::Lqr) && sys.m > 0;
@@ -158,6 +229,7 @@ pub fn candidates(sys: &System, settings: &BaselineSettings) -> Vec<Candidate> {
             &ub,
             &rb,
             Objective::LogDet,
+            settings.clock.limit_s(Some(SOLVE_LIMIT_S)),
         ));
         if settings.design == Design::Auto {
             out.push(lmi_candidate(
@@ -167,12 +239,32 @@ pub fn candidates(sys: &System, settings: &BaselineSettings) -> Vec<Candidate> {
                 &ub,
                 &rb,
                 Objective::ShapedBox,
+                settings.clock.limit_s(Some(SOLVE_LIMIT_S)),
             ));
             // Polytopic: the closed loop decreases on every vertex of the Jacobian over the box
             // L_s = x* + s·(X − x*). "contained" asks E_1 ⊆ L_s (C1's matrix argument then
             // covers all of E_1, inputs bounded on E_1); "robust" keeps E_1 ⊆ X and the input
             // bound on it (the shape suits C2) while the decrease holds on L_s.
-            for s in SCALES {
+            // Small boxes first: a box whose decrease LMIs are infeasible makes the larger
+            // ones (more Jacobian spread) infeasible too, so the scales above are skipped.
+            let mut skip = false;
+            for s in SCALES.iter().rev().copied() {
+                if skip || settings.clock.expired() {
+                    for kind in ["contained", "robust"] {
+                        out.push(Candidate {
+                            name: format!("lmi-{kind}-{s}"),
+                            status: if skip {
+                                "skipped: infeasible on a smaller box".into()
+                            } else {
+                                "skipped: the design's time ran out".into()
+                            },
+                            p: Vec::new(),
+                            k: Vec::new(),
+                            seconds: 0.0,
+                        });
+                    }
+                    continue;
+                }
                 let rs: Vec<f64> = rb.iter().map(|r| r * s).collect();
                 let l: Vec<Interval> = sys
                     .x_eq
@@ -180,13 +272,19 @@ pub fn candidates(sys: &System, settings: &BaselineSettings) -> Vec<Candidate> {
                     .zip(&rs)
                     .map(|(&x, &r)| Interval::new(x - r, x + r))
                     .collect();
-                let verts = jacobian_vertices(sys, &l, 8);
+                let verts = jacobian_vertices(sys, &l, max_vertex_entries(sys.n));
                 for (kind, boxr) in [("contained", &rs), ("robust", &rb)] {
                     let name = format!("lmi-{kind}-{s}");
                     match &verts {
-                        Some(v) => {
-                            out.push(lmi_candidate(name, v, kd, &ub, boxr, Objective::LogDet))
-                        }
+                        Some(v) => out.push(lmi_candidate(
+                            name,
+                            v,
+                            kd,
+                            &ub,
+                            boxr,
+                            Objective::LogDet,
+                            settings.clock.limit_s(Some(SOLVE_LIMIT_S)),
+                        )),
                         None => out.push(Candidate {
                             name,
                             status: "the Jacobian is unbounded on the box".into(),
@@ -196,6 +294,8 @@ pub fn candidates(sys: &System, settings: &BaselineSettings) -> Vec<Candidate> {
                         }),
                     }
                 }
+                let tail = &out[out.len() - 2..];
+                skip = tail.iter().all(|c| c.p.is_empty());
             }
         }
     }

@@ -287,6 +287,19 @@ fn failure(status: LmiStatus, n: usize, m: usize, t0: std::time::Instant) -> Lmi
     }
 }
 
+/// One OpenBLAS thread per process: Clarabel's PSD cones call LAPACK on small matrices, where
+/// OpenBLAS's own threads only spin-wait against rayon's workers (measured: both cores busy
+/// for 15 minutes on the 6-state quadrotor's design without progress).
+fn single_blas_thread() {
+    extern "C" {
+        fn openblas_set_num_threads(n: std::os::raw::c_int);
+    }
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    // SAFETY: a plain C call with an integer argument, made once, before any other BLAS call of
+    // this module (OpenBLAS is linked by `openblas-src`).
+    ONCE.call_once(|| unsafe { openblas_set_num_threads(1) });
+}
+
 /// Solve the synthesis SDP (see the module documentation). Never panics on bad data or a
 /// failed solve: those come back as a non-`Solved` status.
 ///
@@ -299,12 +312,18 @@ fn failure(status: LmiStatus, n: usize, m: usize, t0: std::time::Instant) -> Lmi
 /// decides `Infeasible` (`t* < ε`); if it finds a feasible point, the `LogDet` status is kept (a
 /// Clarabel `Infeasible` contradicted by phase 1 becomes `NumericalError`).
 pub fn solve_gain(p: &GainProblem) -> LmiSolution {
+    solve_gain_within(p, None)
+}
+
+/// `solve_gain` with a wall-clock limit (seconds) on each Clarabel solve: a solve cut by it
+/// ends with the status `time_limit` (a failed candidate, never a hang).
+pub fn solve_gain_within(p: &GainProblem, time_limit: Option<f64>) -> LmiSolution {
     let t0 = std::time::Instant::now();
     let (n, m) = p.dims();
     if let Err(e) = p.validate() {
         return failure(LmiStatus::Other(format!("invalid problem: {e}")), n, m, t0);
     }
-    let mut s = solve_once(p, p.objective, t0);
+    let mut s = solve_once(p, p.objective, t0, time_limit);
     let infeasible = |iterations: u32| LmiSolution {
         iterations,
         ..failure(LmiStatus::Infeasible, n, m, t0)
@@ -317,7 +336,7 @@ pub fn solve_gain(p: &GainProblem) -> LmiSolution {
         }
         Objective::LogDet => {
             if s.status != LmiStatus::Solved {
-                let ph = solve_once(p, Objective::ShapedBox, t0);
+                let ph = solve_once(p, Objective::ShapedBox, t0, time_limit);
                 let it = s.iterations + ph.iterations;
                 if ph.status.is_solution() {
                     if !(ph.objective >= EPS_POSITIVE) {
@@ -335,7 +354,12 @@ pub fn solve_gain(p: &GainProblem) -> LmiSolution {
 }
 
 /// One Clarabel solve of `p` with objective `obj` (`ShapedBox` with `t` free).
-fn solve_once(p: &GainProblem, obj: Objective, t0: std::time::Instant) -> LmiSolution {
+fn solve_once(
+    p: &GainProblem,
+    obj: Objective,
+    t0: std::time::Instant,
+    time_limit: Option<f64>,
+) -> LmiSolution {
     let (n, m) = p.dims();
     let r = p.rbox;
     let ub = p.ubar;
@@ -466,8 +490,10 @@ fn solve_once(p: &GainProblem, obj: Objective, t0: std::time::Instant) -> LmiSol
     // Clarabel's own equilibration and tolerances need no tuning.
     let settings = DefaultSettings {
         verbose: false,
+        time_limit: time_limit.map_or(f64::INFINITY, |t| (t - t0.elapsed().as_secs_f64()).max(0.1)),
         ..DefaultSettings::default()
     };
+    single_blas_thread();
     let mut solver = match DefaultSolver::new(&pm, &cost, &a, &k.b, &k.cones, settings) {
         Ok(s) => s,
         Err(e) => return failure(LmiStatus::Other(format!("clarabel setup: {e}")), n, m, t0),

@@ -141,10 +141,16 @@ fn proof_order(reports: &[CandidateReport], full: usize) -> Vec<usize> {
 /// `full_candidates`, and keep the one whose certified `E_c2` is largest (ties: the earlier).
 pub fn compute(sys: &System, settings: &BaselineSettings) -> Result<BaselineResult, CliError> {
     settings.validate(&sys.file)?;
+    let settings = &settings.resolved(sys);
     let t0 = Instant::now();
     check_designable(sys)?;
     crate::progress::line("baseline: designing candidates (SDP, LQR)");
-    let cands = design::candidates(sys, settings);
+    // The design takes at most 30 % of the baseline's time, the proofs the rest.
+    let design_settings = BaselineSettings {
+        clock: settings.clock.share(30.0, 100.0),
+        ..settings.clone()
+    };
+    let cands = design::candidates(sys, &design_settings);
     let seconds_design = t0.elapsed().as_secs_f64();
     crate::progress::line(&format!(
         "baseline: {} candidates in {seconds_design:.1}s; proving the best {} by sampled volume and the best by local volume",
@@ -156,7 +162,7 @@ pub fn compute(sys: &System, settings: &BaselineSettings) -> Result<BaselineResu
         .map(|c| {
             let t = Instant::now();
             let v = (!c.p.is_empty())
-                .then(|| sampled_volume(sys, &c.p, &c.k, settings.kappa))
+                .then(|| sampled_volume(sys, &c.p, &c.k, settings.kappa()))
                 .flatten();
             CandidateReport {
                 name: c.name.clone(),
@@ -173,11 +179,20 @@ pub fn compute(sys: &System, settings: &BaselineSettings) -> Result<BaselineResu
         .collect();
     let order = proof_order(&reports, settings.full_candidates);
     let mut best: Option<(usize, BaselineResult, f64)> = None;
-    for &i in &order {
+    for (done, &i) in order.iter().enumerate() {
         let c = &cands[i];
         let t = Instant::now();
+        if settings.clock.expired() {
+            reports[i].error = Some("not proved: the baseline's time budget ran out".into());
+            continue;
+        }
         crate::progress::line(&format!("baseline: proving C1/C2 for {}", c.name));
-        match prove_for(sys, &c.p, &c.k, settings) {
+        // Each candidate left gets an equal share of the time left.
+        let share = BaselineSettings {
+            clock: settings.clock.share(1.0, (order.len() - done) as f64),
+            ..settings.clone()
+        };
+        match prove_for(sys, &c.p, &c.k, &share) {
             Ok(r) => {
                 let v = r.report.volume_fraction_c2;
                 reports[i].c1 = Some(r.spec.c1);
@@ -263,6 +278,7 @@ pub fn prove_for(
     settings: &BaselineSettings,
 ) -> Result<BaselineResult, CliError> {
     settings.validate(&sys.file)?;
+    let settings = &settings.resolved(sys);
     let t0 = Instant::now();
     let proof = quadratic::prove_ellipsoids(sys, p, k, settings, None)
         .map_err(|e| CliError::Failed(format!("{}: {e}", sys.file)))?;

@@ -12,6 +12,7 @@ pub mod extension;
 pub mod fixed_point;
 pub mod levels;
 pub mod lp;
+pub mod matrix;
 pub mod net;
 pub mod quadratic;
 pub mod shard;
@@ -202,10 +203,7 @@ impl<'a> Problem<'a> {
     fn budget(&self, depth: usize) -> Budget {
         Budget {
             max_depth: depth,
-            time_limit: self
-                .settings
-                .time_limit_s
-                .map(std::time::Duration::from_secs_f64),
+            time_limit: self.settings.clock.limit(self.settings.time_limit_s),
             stop_on_failure: false,
             max_leaves: Some(crate::settings::leaf_budget(
                 self.settings.memory_budget_mb,
@@ -224,7 +222,7 @@ impl<'a> Problem<'a> {
         let t = Instant::now();
         let spec = &self.model.baseline;
         let ell = match given {
-            Some(e) if e.p == spec.p && e.k == spec.k && e.kappa == baseline.kappa => e.clone(),
+            Some(e) if e.p == spec.p && e.k == spec.k && e.kappa == baseline.kappa() => e.clone(),
             _ => quadratic::prove_ellipsoids(
                 &self.sys,
                 &spec.p,
@@ -415,7 +413,11 @@ impl<'a> Problem<'a> {
             // and C4 hold vacuously, D = E_c2 (C1 and C2 are proved), and the certificate stays
             // valid. The failures stay listed as unproved and the summary shows the collapse.
             let floor = slack::strictly_below(self.net.bounds(&self.region).lo);
-            let b3 = self.budget(s.max_depth_c3);
+            // Decided at the roots: no time limit, so a budget that ran out still gets them.
+            let b3 = Budget {
+                time_limit: None,
+                ..self.budget(s.max_depth_c3)
+            };
             let out3 = bnb::solve(&self.c3_at(c2, floor), &self.region, &b3, None);
             result.c3_replacement = Some(bnb::to_partition_with(
                 &self.region,
@@ -423,7 +425,10 @@ impl<'a> Problem<'a> {
                 |_: &()| Vec::new(),
                 |_, _, _| {},
             ));
-            let budget = self.budget(s.max_depth_c4);
+            let budget = Budget {
+                time_limit: None,
+                ..self.budget(s.max_depth_c4)
+            };
             result.out = bnb::solve(&self.c4_at(floor, floor), &self.region, &budget, None);
             leaves += result.out.stats.leaves();
             result.omega1 = floor;
@@ -558,9 +563,7 @@ impl<'a> Problem<'a> {
             max_layers: s.extension_layers,
             tries: s.extension_tries,
             hold: s.extension_hold,
-            time_limit: s
-                .extension_time_limit_s
-                .map(std::time::Duration::from_secs_f64),
+            time_limit: s.clock.limit(s.extension_time_limit_s),
             max_nodes,
         };
         let pb = crate::progress::status(self.quiet, "C5 layer 0 (the parts of X in D)");
@@ -713,6 +716,7 @@ impl<'a> Problem<'a> {
             conditions: Conditions {
                 c1: ell.c1_proof,
                 c2: ell.c2_proof,
+                c2_matrix: ell.c2_matrix,
                 c3: part3,
                 c4: part4,
                 c5: c5.as_ref().map(|r| r.partition.clone()),
@@ -762,10 +766,18 @@ pub fn certify_with(
 ) -> Result<CertifyOutcome, CliError> {
     let t_all = Instant::now();
     let mut pr = Problem::new(model, settings, quiet)?;
-    let ell = pr.c1_c2(baseline, ellipsoids)?; // C1, C2: the ellipsoids E_c1 ⊆ E_c2
+    // The certification's time, shared by weight: C1/C2 10, C3 10, C4 40, C5 the rest (each
+    // share a fraction of what is left, so unused time passes on).
+    let clock = settings.clock.clone();
+    let mut baseline = baseline.resolved(&pr.sys);
+    baseline.clock = clock.share(10.0, 100.0);
+    let ell = pr.c1_c2(&baseline, ellipsoids)?; // C1, C2: the ellipsoids E_c1 ⊆ E_c2
+    pr.settings.clock = clock.share(10.0, 90.0);
     let c3 = pr.c3(ell.c2); // C3: ω ≤ ω1 ⇒ ν ≤ c2
+    pr.settings.clock = clock.share(40.0, 80.0);
     let c4 = pr.c4(ell.c2, &c3); // C4: ω decreases on the band ω1 ≤ ω ≤ ω2
-    let mut out = certify_finish(pr, baseline, ell, c3, c4);
+    pr.settings.clock = clock.clone();
+    let mut out = certify_finish(pr, &baseline, ell, c3, c4);
     out.timings
         .push(("total".to_string(), t_all.elapsed().as_secs_f64()));
     Ok(out)

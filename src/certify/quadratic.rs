@@ -215,7 +215,10 @@ impl<'a> Quad<'a> {
         if margin_form(&pi, &mm, kappa) {
             return Some(LocalMethod::Margin);
         }
-        vertex_form(&pi, &mm, kappa).then_some(LocalMethod::Vertices)
+        if vertex_form(&pi, &mm, kappa) {
+            return Some(LocalMethod::Vertices);
+        }
+        scaled_form(&pi, &mm, kappa).then_some(LocalMethod::Scaled)
     }
 }
 
@@ -242,7 +245,7 @@ fn contracts(pi: &IMat, a: &IMat, kappa: f64, sigma: f64) -> bool {
 
 /// The margin form of SCHEMA.md: `A_c = mid(𝐌)`, `δ ≥ ‖rad(𝐌)‖_F`,
 /// `β = 2‖P·A_c‖_F·δ + ‖P‖_F·δ²` (inflated by the slack).
-fn margin_form(pi: &IMat, mm: &IMat, kappa: f64) -> bool {
+pub(crate) fn margin_form(pi: &IMat, mm: &IMat, kappa: f64) -> bool {
     let ac: Vec<Vec<f64>> = mm
         .iter()
         .map(|r| r.iter().map(|v| v.mid()).collect())
@@ -265,9 +268,71 @@ fn margin_form(pi: &IMat, mm: &IMat, kappa: f64) -> bool {
     contracts(pi, &aci, kappa, beta)
 }
 
+/// The scaled margin form of SCHEMA.md: the margin of `rad(𝐌)` measured where `ν = |z|²`
+/// (`z = Lᵀe`, `P = LLᵀ`): `R̃ = |Lᵀ|·rad(𝐌)·|L⁻ᵀ|`, `δ̃ ≥ ‖R̃‖_F`, `β = 2δ̃ + δ̃²` (inflated by
+/// the slack), `(1 − κ − β)P − A_cᵀPA_c ≻ 0`. Unlike the margin form it does not depend on the
+/// states' units, which matters for an ill-conditioned `P` (positions and velocities of
+/// different scales in 6-D).
+pub(crate) fn scaled_form(pi: &IMat, mm: &IMat, kappa: f64) -> bool {
+    let n = pi.len();
+    let Some(l) = linalg::interval_cholesky(pi) else {
+        return false;
+    };
+    let ac: Vec<Vec<f64>> = mm
+        .iter()
+        .map(|r| r.iter().map(|v| v.mid()).collect())
+        .collect();
+    if !ac.iter().flatten().all(|v| v.is_finite()) {
+        return false;
+    }
+    let linv = linalg::inv_lower_mag(&l);
+    let mut t = vec![vec![0.0; n]; n];
+    for i in 0..n {
+        for j in 0..n {
+            let mut s = 0.0;
+            for k in 0..n {
+                let r = round::up((mm[k][j].hi - ac[k][j]).max(ac[k][j] - mm[k][j].lo));
+                s = round::add_up(s, round::mul_up(l[k][i].mag(), r));
+            }
+            t[i][j] = s;
+        }
+    }
+    let mut d2 = 0.0;
+    for i in 0..n {
+        for j in 0..n {
+            let mut s = 0.0;
+            for k in 0..n {
+                s = round::add_up(s, round::mul_up(t[i][k], linv[j][k]));
+            }
+            d2 = round::add_up(d2, round::mul_up(s, s));
+        }
+    }
+    let delta = round::sqrt_up(d2);
+    let beta = round::add_up(round::mul_up(2.0, delta), round::mul_up(delta, delta));
+    let beta = round::mul_up(beta, 1.0 + slack::NU) + 1e-300;
+    if !(beta < 1.0) {
+        return false;
+    }
+    let aci = linalg::to_imat(&ac);
+    let pa = linalg::imat_mul(pi, &aci);
+    let apa = linalg::imat_mul(&linalg::imat_transpose(&aci), &pa);
+    let f = Interval::ONE - kappa - beta;
+    let sigma = slack::NU * linalg::frobenius_up(pi) + 1e-300;
+    let mut sm = vec![vec![Interval::ZERO; n]; n];
+    for i in 0..n {
+        for j in 0..n {
+            sm[i][j] = f * pi[i][j] - apa[i][j];
+            if i == j {
+                sm[i][j] = sm[i][j] - sigma;
+            }
+        }
+    }
+    linalg::interval_cholesky(&sm).is_some()
+}
+
 /// The vertex form: every vertex `A_v` of 𝐌 (entries of nonzero width at either end) has
 /// `(1−κ)P − A_vᵀPA_v ≻ 0` with a relative slack; `false` beyond `MAX_VERTEX_ENTRIES`.
-fn vertex_form(pi: &IMat, mm: &IMat, kappa: f64) -> bool {
+pub(crate) fn vertex_form(pi: &IMat, mm: &IMat, kappa: f64) -> bool {
     let n = pi.len();
     let varying: Vec<(usize, usize)> = (0..n)
         .flat_map(|i| (0..n).map(move |j| (i, j)))
@@ -387,6 +452,8 @@ impl Condition for C1Cond<'_> {
 pub struct C2Cond<'a> {
     pub q: &'a Quad<'a>,
     pub c1: f64,
+    /// Boxes inside `E_cm` are covered by C2's matrix argument (`cm = c1` without one).
+    pub cm: f64,
     pub c2: f64,
     pub delta_nu: f64,
     /// Candidate constant inputs (corners, grid of U, u*), tried after the clipped feedback.
@@ -399,6 +466,7 @@ impl<'a> C2Cond<'a> {
     pub fn new(
         q: &'a Quad<'a>,
         c1: f64,
+        cm: f64,
         c2: f64,
         delta_nu: f64,
         witness_grid: usize,
@@ -410,6 +478,7 @@ impl<'a> C2Cond<'a> {
         C2Cond {
             q,
             c1,
+            cm,
             c2,
             delta_nu,
             candidates,
@@ -473,13 +542,14 @@ impl Condition for C2Cond<'_> {
     type Witness = Vec<f64>;
     fn assess(&self, b: &[Interval], _depth: usize) -> Verdict<Vec<f64>> {
         let q = self.q;
-        // c2 = c1: C2 is vacuous (the level set ν = c1 lies in E_c1, proved by C1), the fallback
-        // of the level search when larger levels outgrow their budget.
-        if self.c2 == self.c1 {
+        // c2 = cm: C2 is vacuous beyond the matrix argument (which covers E_cm; without one
+        // cm = c1 and the level set ν = c1 lies in E_c1, proved by C1), the fallback of the
+        // level search when larger levels outgrow their budget.
+        if self.c2 == self.cm {
             return Verdict::Excluded;
         }
         let nu = q.nu_i(b);
-        if nu.lo > self.c2 * (1.0 + slack::NU) || nu.hi < self.c1 * (1.0 - slack::NU) {
+        if nu.lo > self.c2 * (1.0 + slack::NU) || nu.hi < self.cm * (1.0 - slack::NU) {
             return Verdict::Excluded;
         }
         let xs = Self::samples(b);
@@ -785,6 +855,8 @@ pub fn run_c1(
 #[derive(Clone, Copy, Debug)]
 pub struct C2Params {
     pub c1: f64,
+    /// The matrix argument's level (`c1` without one).
+    pub cm: f64,
     pub delta_nu: f64,
     pub witness_grid: usize,
     pub dense_grid: usize,
@@ -801,6 +873,7 @@ pub fn run_c2(
     let cond = C2Cond::new(
         q,
         prm.c1,
+        prm.cm,
         c2,
         prm.delta_nu,
         prm.witness_grid,
@@ -896,6 +969,9 @@ pub struct EllipsoidProof {
     pub delta_nu: f64,
     pub c1_proof: crate::schema::C1Proof,
     pub c2_proof: crate::schema::Partition,
+    /// C2's matrix argument on `E_cm` (none: C2 by boxes alone).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub c2_matrix: Option<crate::schema::C2Matrix>,
     /// The centre box `B̂` of `ν` and its fixed-point proof.
     pub centre: super::fixed_point::Centre,
     #[serde(skip)]
@@ -924,6 +1000,10 @@ pub struct EllipsoidFacts {
     pub seconds_c1: f64,
     pub seconds_c2: f64,
     pub seconds_grid: f64,
+    /// The matrix argument's level and pieces (0 without one), and its seconds.
+    pub c2_matrix_level: f64,
+    pub c2_matrix_pieces: u64,
+    pub seconds_matrix: f64,
 }
 
 fn default_grid_points(n: usize) -> usize {
@@ -963,7 +1043,8 @@ pub fn prove_ellipsoids(
     // holding the unique fixed point x̂ of the closed loop (the local argument is centred on it).
     let centre = super::fixed_point::prove_centre(sys, k)?;
     let q = Quad::with_centre(sys, p, k, centre.centre.clone());
-    let kappa = settings.kappa;
+    let settings = &settings.resolved(sys);
+    let kappa = settings.kappa();
     let c_dom = c_domain_cap(&q);
     let c_in = c_input_cap(&q);
     let c_hi = c_dom.min(c_in);
@@ -1029,26 +1110,69 @@ pub fn prove_ellipsoids(
         .then(|| grid_c2(&q, c1, gp, settings.grid_inputs));
     let seconds_grid = t.elapsed().as_secs_f64();
 
-    // C2: from the grid hint (capped by bbox(E_c2) ⊆ X) down to c1.
+    // C2's matrix argument: the saturated feedback contracts ν on E_cm (no boxes); δν is then
+    // at most κ2·c1, which the contraction gives on the annulus c1 ≤ ν ≤ cm.
+    let t = std::time::Instant::now();
+    let mut delta_nu = settings.delta_nu.unwrap_or(settings.delta_nu_rel * c1);
+    let matrix = if settings.c2_matrix {
+        let pb = super::matrix::PieceBudget {
+            max_pieces: settings.matrix_pieces,
+            max_depth: 8 * n,
+            time_limit: settings
+                .time_limit_s
+                .map(std::time::Duration::from_secs_f64),
+        };
+        let beat = crate::progress::heartbeat("C2 matrix argument");
+        let deadline = settings
+            .clock
+            .remaining()
+            .map(|d| std::time::Instant::now() + d);
+        let found = super::matrix::search(&q, c1, c_dom, kappa, &pb, deadline);
+        drop(beat);
+        found.and_then(|mat| {
+            let room = round::mul_down(round::mul_down(mat.kappa, c1), 1.0 - slack::NU);
+            if settings.delta_nu.is_some_and(|d| d > room) {
+                // An explicit δν larger than the contraction gives: boxes only.
+                return None;
+            }
+            delta_nu = delta_nu.min(room);
+            Some(mat)
+        })
+    } else {
+        None
+    };
+    let cm = matrix.as_ref().map_or(c1, |mat| mat.level);
+    let seconds_matrix = t.elapsed().as_secs_f64();
+    if let Some(mat) = &matrix {
+        crate::progress::line(&format!(
+            "  C2 matrix argument: the saturated feedback contracts ν on E_cm, cm = {cm:.4e} ({} pieces, κ2 = {:.2e}, {seconds_matrix:.1} s)",
+            super::matrix::pieces(&mat.partition),
+            mat.kappa
+        ));
+    }
+
+    // C2 by boxes: from the grid hint (capped by bbox(E_c2) ⊆ X) down to cm.
     let t = std::time::Instant::now();
     let d2 = settings.max_depth_c2.unwrap_or(12 * n).min(200);
     let b2 = settings.budget(d2, n);
-    let delta_nu = settings.delta_nu.unwrap_or(settings.delta_nu_rel * c1);
     let prm = C2Params {
+        cm,
         c1,
         delta_nu,
         witness_grid: settings.witness_grid,
         dense_grid: settings.dense_grid,
     };
     let mut c2_attempts = Vec::new();
+    let boxes = settings.c2_boxes.unwrap_or(n <= 3) || matrix.is_none();
     let c2_hi = match (start, c2_grid) {
+        _ if !boxes => cm,
         (Some((_, c2)), _) => c2.min(c_dom),
         (None, Some(g)) => (g * (1.0 - settings.level_backoff)).min(c_dom),
         (None, None) => c_dom,
     };
     let found = level_search(
-        c1,
-        c2_hi.max(c1),
+        cm,
+        c2_hi.max(cm),
         settings.level_backoff,
         |c| run_c2(&q, c, &prm, &b2).map(|(_, o)| o),
         &mut c2_attempts,
@@ -1063,6 +1187,7 @@ pub fn prove_ellipsoids(
     let cond2 = C2Cond::new(
         &q,
         c1,
+        cm,
         c2,
         delta_nu,
         settings.witness_grid,
@@ -1085,6 +1210,7 @@ pub fn prove_ellipsoids(
             partition: c1_partition,
         },
         c2_proof: c2_partition,
+        c2_matrix: matrix.clone(),
         centre,
         facts: EllipsoidFacts {
             local_radius: r,
@@ -1101,6 +1227,11 @@ pub fn prove_ellipsoids(
             seconds_c1,
             seconds_c2,
             seconds_grid,
+            c2_matrix_level: matrix.as_ref().map_or(0.0, |mm| mm.level),
+            c2_matrix_pieces: matrix
+                .as_ref()
+                .map_or(0, |mm| super::matrix::pieces(&mm.partition)),
+            seconds_matrix,
         },
     })
 }

@@ -328,6 +328,7 @@ pub(super) fn conditions(
     let method = match cert.conditions.c1.local_method {
         crate::schema::LocalMethod::Margin => "an LMI with margin",
         crate::schema::LocalMethod::Vertices => "vertex LMIs",
+        crate::schema::LocalMethod::Scaled => "an LMI with a margin scaled to ν",
     };
     b.push(Block::P(format!(
         "C1 proves the contraction ν(f) ≤ (1−κ)ν on the local box x* ± {} from an interval {}Jacobian ({method}), and on the rest of E_c1 by boxes.",

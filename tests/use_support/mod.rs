@@ -277,6 +277,7 @@ pub fn synthetic_certificate(depth: usize) -> Certificate {
         conditions: Conditions {
             c1,
             c2,
+            c2_matrix: None,
             c3,
             c4,
             c5: None,

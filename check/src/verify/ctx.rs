@@ -113,6 +113,9 @@ pub(crate) struct Ctx {
     pub net: Net,
     pub c1: f64,
     pub c2: f64,
+    /// C2's matrix argument covers `E_cm` (`matrix`; set by step 4b, `cm = c1` without one).
+    pub cm: f64,
+    pub matrix: bool,
     pub one_m_kappa: I,
     pub dnu: f64,
     pub w1: f64,

@@ -119,11 +119,13 @@ pub(crate) fn excluded(
         Cond::C2 => {
             let nu = ctx.nu(b);
             // c2 = c1: the annulus is the level set ν = c1 ⊆ E_c1, where C1 already proves the
-            // contraction, so C2 claims nothing and every leaf may be excluded.
-            if !(nu.lo > ctx.c2 || nu.hi < ctx.c1 || ctx.c1 == ctx.c2) {
+            // contraction, so C2 claims nothing and every leaf may be excluded. With the matrix
+            // argument (step 4b) the same holds for boxes inside E_cm, and for all when cm = c2.
+            let by_matrix = ctx.matrix && (nu.hi <= ctx.cm || ctx.cm == ctx.c2);
+            if !(nu.lo > ctx.c2 || nu.hi < ctx.c1 || ctx.c1 == ctx.c2 || by_matrix) {
                 return Err(format!(
-                    "{t} leaf needs ν_lo(B) > c2 or ν_hi(B) < c1 (or c2 = c1), but ν(B) ⊆ [{:e}, {:e}], c1 = {:e}, c2 = {:e}",
-                    nu.lo, nu.hi, ctx.c1, ctx.c2
+                    "{t} leaf needs ν_lo(B) > c2, ν_hi(B) < c1 or ν_hi(B) ≤ cm (or c2 = c1, c2 = cm), but ν(B) ⊆ [{:e}, {:e}], c1 = {:e}, cm = {:e}, c2 = {:e}",
+                    nu.lo, nu.hi, ctx.c1, ctx.cm, ctx.c2
                 ));
             }
         }

@@ -17,6 +17,7 @@ mod extension;
 mod input;
 mod leaves;
 mod local;
+mod matrix;
 mod summary;
 mod theorem;
 mod trees;
@@ -122,6 +123,7 @@ fn run(
     let mut ctx = theorem::check(cert, facts)?; // (2)
     let trees = trees::check(cert, &ctx, facts)?; // (3)
     local::check(cert, &mut ctx, facts)?; // (4)
+    matrix::check(cert, &mut ctx, facts)?; // (4b) C2's matrix argument
     leaves::check(&ctx, &trees, facts, stats)?; // (5) C1–C4
     if let Some(c5) = &trees.c5 {
         extension::check(&ctx, c5, facts, stats)?; // (5) C5

@@ -236,7 +236,7 @@ fn words(cert: &Certificate, ctx: &Ctx, nreach: u64) -> String {
         )
     } else {
         format!(
-            "Theorem: every x in {dplus}, {d}, is steered to {centre} by the switching controller ({}u* + K(x−x*) when ν(x) ≤ c1 = {}, else the C2 witness of the leaf containing x when ν(x) ≤ c2, else the C4 witness), with inputs in U and states in X; it enters E_c1 {bound}. {vols}.",
+            "Theorem: every x in {dplus}, {d}, is steered to {centre} by the switching controller ({}u* + K(x−x*) when ν(x) ≤ c1 = {}, else {}the C2 witness of the leaf containing x when ν(x) ≤ c2, else the C4 witness), with inputs in U and states in X; it enters E_c1 {bound}. {vols}.",
             if cert.conditions.c5.is_some() {
                 if held {
                     format!("in a C5 reach leaf the witness of the lowest-layer reach leaf containing x, held for that leaf's s steps (one without `s`) whatever the states in between, for at most {c5_steps} steps until the state is in D; then ")
@@ -246,7 +246,15 @@ fn words(cert: &Certificate, ctx: &Ctx, nreach: u64) -> String {
             } else {
                 String::new()
             },
-            t.c1
+            t.c1,
+            if ctx.matrix {
+                format!(
+                    "clamp_U(u* + K(x−x*)) when ν(x) ≤ cm = {} (C2's matrix argument), else ",
+                    ctx.cm
+                )
+            } else {
+                String::new()
+            }
         )
     }
 }

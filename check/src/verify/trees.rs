@@ -47,7 +47,7 @@ pub(crate) struct Trees<'a> {
 }
 
 /// Walk the preorder bisection tree: every split strictly inside, nodes consumed exactly.
-fn parse<'a>(cond: Cond, p: &'a Partition, n: usize) -> Result<Tree<'a>, String> {
+pub(crate) fn parse<'a>(cond: Cond, p: &'a Partition, n: usize) -> Result<Tree<'a>, String> {
     let name = format!("condition {}", cond.name());
     if p.region.len() != n {
         return Err(format!(

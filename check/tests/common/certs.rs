@@ -116,6 +116,7 @@ pub fn skeleton(s: Spec) -> Certificate {
                 partition: one(s.c1_region, LeafKind::Local),
             },
             c2: one(s.c2_region, LeafKind::Excluded),
+            c2_matrix: None,
             c3: one(s.domain.clone(), LeafKind::Excluded),
             c4: one(s.domain, LeafKind::Excluded),
             c5: None,

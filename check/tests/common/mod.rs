@@ -242,6 +242,7 @@ pub fn tiny_cert() -> Certificate {
         conditions: Conditions {
             c1,
             c2,
+            c2_matrix: None,
             c3,
             c4,
             c5: None,
