@@ -53,6 +53,8 @@ fn main() {
         max_layers: env_or("BENCH_LAYERS", 2000),
         tries: env_or("BENCH_TRIES", 4),
         hold: env_or("BENCH_HOLD", 1),
+        policy: None,
+        policy_hold: 1,
         time_limit: None,
         max_nodes: dosverify::settings::leaf_budget(None, sys.n),
     };

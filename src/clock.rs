@@ -101,13 +101,31 @@ impl Clock {
     }
 }
 
+/// The budget in seconds: the command line's `--time-budget`, else the system file's
+/// `time_budget_s`, else `DEFAULT_BUDGET_S`. A flag that is not a positive number of seconds
+/// is an input error naming it.
+pub fn resolve_budget(
+    flag: Option<f64>,
+    file: Option<f64>,
+) -> Result<f64, crate::error::InputError> {
+    if let Some(t) = flag {
+        if !(t.is_finite() && t > 0.0) {
+            return Err(crate::error::InputError::new(
+                "command line",
+                "--time-budget",
+                format!("{t} must be a positive number of seconds"),
+            ));
+        }
+    }
+    Ok(flag.or(file).unwrap_or(DEFAULT_BUDGET_S))
+}
+
 /// The stages of `dosverify run` and their weights in the budget (the check, simulation and
 /// report keep the last share; each stage's unused time passes on).
 pub mod weights {
     pub const BASELINE: f64 = 15.0;
     pub const TRAIN: f64 = 20.0;
-    pub const POLICY: f64 = 10.0;
-    pub const CERTIFY: f64 = 50.0;
+    pub const CERTIFY: f64 = 60.0;
     pub const FINISH: f64 = 5.0;
 }
 

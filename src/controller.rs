@@ -40,6 +40,9 @@ pub enum Mode {
     /// to be held for `hold` steps (the leaf's `s`, 1 without it) whatever the states in
     /// between: only the state after the hold is certified to be in D or a lower layer.
     Extension { layer: u32, hold: u32 },
+    /// As `Extension`, with the policy `π` as the witness: `π(x)` is applied at every step of
+    /// the hold (the leaf's `s` steps, 1 without it).
+    ExtensionPolicy { layer: u32, hold: u32 },
 }
 
 impl Mode {
@@ -51,6 +54,7 @@ impl Mode {
             Mode::EllipsoidWitness => "c2_witness",
             Mode::ValueWitness => "c4_witness",
             Mode::Extension { .. } => "c5_witness",
+            Mode::ExtensionPolicy { .. } => "c5_policy",
         }
     }
 
@@ -58,6 +62,7 @@ impl Mode {
     pub fn label(&self) -> String {
         match self {
             Mode::Extension { layer, .. } => format!("c5_witness_layer_{layer}"),
+            Mode::ExtensionPolicy { layer, .. } => format!("c5_policy_layer_{layer}"),
             m => m.name().to_string(),
         }
     }
@@ -65,7 +70,7 @@ impl Mode {
     /// The C5 layer of an extension step (`None` inside D).
     pub fn layer(&self) -> Option<u32> {
         match self {
-            Mode::Extension { layer, .. } => Some(*layer),
+            Mode::Extension { layer, .. } | Mode::ExtensionPolicy { layer, .. } => Some(*layer),
             _ => None,
         }
     }
@@ -167,6 +172,8 @@ pub struct Controller {
     /// without holds).
     pub extension_steps: u32,
     net: Mlp,
+    /// The model's policy (C5 leaves may name it as their witness).
+    pub policy: Option<crate::policy::Policy>,
 }
 
 fn matrix(
@@ -209,7 +216,12 @@ fn check_witness(l: &Leaf, m: usize, file: &str, field: String) -> Result<(), In
 
 /// Validate the extension's leaves; returns the largest layer and the steps into `D` at most
 /// (per layer its longest hold, summed).
-fn check_extension(idx: &PartitionIndex, m: usize, file: &str) -> Result<(u32, u32), InputError> {
+fn check_extension(
+    idx: &PartitionIndex,
+    m: usize,
+    has_policy: bool,
+    file: &str,
+) -> Result<(u32, u32), InputError> {
     let mut layers = 0;
     let mut hold: std::collections::BTreeMap<u32, u32> = Default::default();
     for (i, node) in idx.nodes().iter().enumerate() {
@@ -232,7 +244,17 @@ fn check_extension(idx: &PartitionIndex, m: usize, file: &str) -> Result<(u32, u
                         ))
                     }
                 }
-                check_witness(l, m, file, at(".u"))?;
+                if l.w.is_some() {
+                    if l.u.is_some() || !has_policy {
+                        return Err(InputError::new(
+                            file,
+                            at(".w"),
+                            "a leaf with the policy as witness needs a model with a policy and no `u`",
+                        ));
+                    }
+                } else {
+                    check_witness(l, m, file, at(".u"))?;
+                }
                 if l.s.is_some_and(|s| !(2..=64).contains(&s)) {
                     return Err(InputError::new(
                         file,
@@ -342,8 +364,15 @@ impl Controller {
             Some(p) => Some(PartitionIndex::new(p, n, file, "conditions.c5")?),
             None => None,
         };
+        let policy = match &cert.model.policy {
+            Some(ps) => Some(
+                crate::policy::Policy::from_spec(ps, &system)
+                    .map_err(|(f, msg)| InputError::new(file, format!("model.{f}"), msg))?,
+            ),
+            None => None,
+        };
         let (layers, steps) = match &c5_index {
-            Some(idx) => check_extension(idx, m, file)?,
+            Some(idx) => check_extension(idx, m, policy.is_some(), file)?,
             None => (0, 0),
         };
         if th.extension_layers != layers {
@@ -387,6 +416,7 @@ impl Controller {
             extension_layers: layers,
             extension_steps: steps,
             net,
+            policy,
         })
     }
 
@@ -403,6 +433,15 @@ impl Controller {
     /// `u* + K(x−x*)` (the empty input when `m = 0`).
     pub fn linear_input(&self, x: &[f64]) -> Vec<f64> {
         self.feedback.eval(x)
+    }
+
+    /// `π(x)` of the model's policy (the saturated feedback when the model has none; only
+    /// called for leaves that name the policy, which the constructor checked).
+    pub fn policy_input(&self, x: &[f64]) -> Vec<f64> {
+        match &self.policy {
+            Some(p) => p.eval(x),
+            None => self.saturated_input(x),
+        }
     }
 
     /// `clamp_U(u* + K(x−x*))` (the empty input when `m = 0`).
@@ -480,6 +519,9 @@ impl Controller {
         };
         if let Some((layer, _, l, _)) = self.extension_leaf(x) {
             let hold = l.s.unwrap_or(1);
+            if l.w.is_some() {
+                return Ok((self.policy_input(x), Mode::ExtensionPolicy { layer, hold }));
+            }
             return Ok((self.witness(l), Mode::Extension { layer, hold }));
         }
         Err(match err {

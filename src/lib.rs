@@ -21,6 +21,7 @@ pub mod interval;
 pub mod linalg;
 pub mod nn;
 pub mod partition;
+pub mod policy;
 pub mod progress;
 pub mod quadratic;
 pub mod reference;

@@ -165,6 +165,31 @@ pub fn scale(a: f64, x: Interval) -> Interval {
     }
 }
 
+/// Entrywise upper bounds on `|L⁻¹|` for an enclosing lower-triangular factor `L` (interval
+/// forward substitution on the unit vectors).
+pub fn inv_lower_mag(l: &IMat) -> Vec<Vec<f64>> {
+    let n = l.len();
+    let mut out = vec![vec![0.0; n]; n];
+    for j in 0..n {
+        let mut y = vec![Interval::ZERO; n];
+        for k in j..n {
+            let mut t = if k == j {
+                Interval::ONE
+            } else {
+                Interval::ZERO
+            };
+            for i in j..k {
+                t = t - l[k][i] * y[i];
+            }
+            y[k] = t / l[k][k];
+        }
+        for k in j..n {
+            out[k][j] = y[k].mag();
+        }
+    }
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -223,29 +248,4 @@ mod tests {
             "{up} vs {exact}"
         );
     }
-}
-
-/// Entrywise upper bounds on `|L⁻¹|` for an enclosing lower-triangular factor `L` (interval
-/// forward substitution on the unit vectors).
-pub fn inv_lower_mag(l: &IMat) -> Vec<Vec<f64>> {
-    let n = l.len();
-    let mut out = vec![vec![0.0; n]; n];
-    for j in 0..n {
-        let mut y = vec![Interval::ZERO; n];
-        for k in j..n {
-            let mut t = if k == j {
-                Interval::ONE
-            } else {
-                Interval::ZERO
-            };
-            for i in j..k {
-                t = t - l[k][i] * y[i];
-            }
-            y[k] = t / l[k][k];
-        }
-        for k in j..n {
-            out[k][j] = y[k].mag();
-        }
-    }
-    out
 }

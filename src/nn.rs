@@ -56,16 +56,23 @@ fn dot(a: &[f64], b: &[f64]) -> f64 {
     s
 }
 
-/// Validate widths: at least input and output, all positive, scalar output.
+/// Validate widths: at least input and output, all positive, scalar output (a value network).
 pub fn check_widths(widths: &[usize]) -> Result<(), String> {
+    check_shape(widths)?;
+    if *widths.last().unwrap() != 1 {
+        return Err("the output width must be 1".into());
+    }
+    Ok(())
+}
+
+/// Validate widths of a network with any output width (a policy): at least input and output,
+/// all positive.
+pub fn check_shape(widths: &[usize]) -> Result<(), String> {
     if widths.len() < 2 {
         return Err("a network needs at least an input and an output width".into());
     }
     if let Some(i) = widths.iter().position(|&w| w == 0) {
         return Err(format!("width {i} is 0"));
-    }
-    if *widths.last().unwrap() != 1 {
-        return Err("the output width must be 1".into());
     }
     Ok(())
 }
@@ -75,7 +82,7 @@ impl Mlp {
     /// Xavier (variance 1/fan_in) since it is affine. Panics on invalid `widths` (see
     /// `check_widths`; settings are validated before this is called).
     pub fn new<R: Rng>(widths: &[usize], rng: &mut R) -> Mlp {
-        check_widths(widths).expect("invalid MLP widths");
+        check_shape(widths).expect("invalid MLP widths");
         let (offsets, total) = layout(widths);
         let mut params = vec![0.0; total];
         let nl = widths.len() - 1;
@@ -163,6 +170,23 @@ impl Mlp {
         WS.with(|w| self.omega_ws(x, &mut w.borrow_mut()))
     }
 
+    /// All outputs at `z` (a policy's `m` outputs), keeping the activations in `ws` for a
+    /// following `backward_vec`.
+    pub fn forward_vec_ws<'w>(&self, z: &[f64], ws: &'w mut Workspace) -> &'w [f64] {
+        assert_eq!(z.len(), self.widths[0], "network input dimension");
+        if !self.fits(ws) {
+            *ws = self.workspace();
+        }
+        ws.acts[0].copy_from_slice(z);
+        self.forward_from_input(ws);
+        &ws.acts[self.widths.len() - 1]
+    }
+
+    /// The output width.
+    pub fn output_dim(&self) -> usize {
+        *self.widths.last().expect("widths")
+    }
+
     fn forward_from_input(&self, ws: &mut Workspace) -> f64 {
         let nl = self.widths.len() - 1;
         for l in 0..nl {
@@ -183,9 +207,15 @@ impl Mlp {
     /// Accumulate `seed · ∂out/∂θ` into `grad` (length `num_params`), using the activations of
     /// the last `forward_ws` on `ws`. ReLU'(0) is taken as 0.
     pub fn backward(&self, seed: f64, ws: &mut Workspace, grad: &mut [f64]) {
+        self.backward_vec(&[seed], ws, grad)
+    }
+
+    /// Accumulate `Σ_i seeds_i · ∂out_i/∂θ` into `grad` (one seed per output), using the
+    /// activations of the last forward pass on `ws`. ReLU'(0) is taken as 0.
+    pub fn backward_vec(&self, seeds: &[f64], ws: &mut Workspace, grad: &mut [f64]) {
         let nl = self.widths.len() - 1;
         ws.delta.clear();
-        ws.delta.push(seed);
+        ws.delta.extend_from_slice(seeds);
         for l in (0..nl).rev() {
             let (fin, fout) = (self.widths[l], self.widths[l + 1]);
             let off = self.offsets[l];
@@ -230,6 +260,35 @@ impl Mlp {
         }
     }
 
+    /// `∂(Σ_i seeds_i·out_i)/∂input` at the activations of the last forward pass on `ws`
+    /// (ReLU'(0) taken as 0): the input gradient, e.g. of `ω` at a state.
+    pub fn input_gradient(&self, seeds: &[f64], ws: &Workspace) -> Vec<f64> {
+        let nl = self.widths.len() - 1;
+        let mut delta = seeds.to_vec();
+        for l in (0..nl).rev() {
+            let (fin, fout) = (self.widths[l], self.widths[l + 1]);
+            let w = &self.params[self.offsets[l]..self.offsets[l] + fin * fout];
+            let mut prev = vec![0.0; fin];
+            for (i, &d) in delta.iter().enumerate().take(fout) {
+                if d == 0.0 {
+                    continue;
+                }
+                for (p, &wij) in prev.iter_mut().zip(&w[i * fin..(i + 1) * fin]) {
+                    *p += d * wij;
+                }
+            }
+            if l > 0 {
+                for (p, &a) in prev.iter_mut().zip(&ws.acts[l]) {
+                    if a <= 0.0 {
+                        *p = 0.0;
+                    }
+                }
+            }
+            delta = prev;
+        }
+        delta
+    }
+
     pub fn to_spec(&self) -> MlpSpec {
         let nl = self.widths.len() - 1;
         let layers = (0..nl)
@@ -250,6 +309,13 @@ impl Mlp {
     /// Rebuild from a spec; checks that shapes chain, the output is scalar and all values are
     /// finite.
     pub fn from_spec(spec: &MlpSpec) -> Result<Mlp, String> {
+        let net = Self::from_spec_any(spec)?;
+        check_widths(&net.widths)?;
+        Ok(net)
+    }
+
+    /// As `from_spec`, for any output width (a policy).
+    pub fn from_spec_any(spec: &MlpSpec) -> Result<Mlp, String> {
         if spec.layers.is_empty() {
             return Err("network has no layers".into());
         }
@@ -275,7 +341,7 @@ impl Mlp {
             }
             widths.push(fout);
         }
-        check_widths(&widths)?;
+        check_shape(&widths)?;
         let (offsets, total) = layout(&widths);
         let mut params = Vec::with_capacity(total);
         for (l, layer) in spec.layers.iter().enumerate() {

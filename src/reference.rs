@@ -269,3 +269,150 @@ pub fn estimate_for_controller(
 ) -> Result<ReferenceEstimate, String> {
     estimate(&ctrl.system, |x| ctrl.nu(x) <= ctrl.c1, settings)
 }
+
+/// Settings of the sampled reference (`n ≥ 4`, or on request).
+#[derive(Clone, Debug)]
+pub struct SampledSettings {
+    /// Initial states drawn uniformly from `X`.
+    pub samples: usize,
+    /// Closed-loop steps per controller and initial state.
+    pub steps: usize,
+    /// Grid points per input of the greedy rule on `ω` (tried where the saturated feedback
+    /// fails).
+    pub greedy_grid: usize,
+    pub seed: u64,
+    /// Wall-clock limit (the estimate then rests on the samples simulated so far, in chunks
+    /// of `CHUNK`; the count is reported).
+    pub time_limit: Option<std::time::Duration>,
+}
+
+impl Default for SampledSettings {
+    fn default() -> Self {
+        SampledSettings {
+            samples: 2000,
+            steps: 2000,
+            greedy_grid: 5,
+            seed: 0,
+            time_limit: Some(std::time::Duration::from_secs(60)),
+        }
+    }
+}
+
+/// The sampled reference: the share of `X` from which one of the tool's controllers reaches
+/// `E_c1` within the steps while staying in `X` — a NON-FORMAL estimate of the DOS (a lower
+/// estimate: a better controller may reach more), with a 95 % Wilson interval — and the share
+/// of those states that the certificate covers.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct SampledReference {
+    pub samples: usize,
+    /// Samples that reached `E_c1`.
+    pub reached: usize,
+    pub volume_fraction: f64,
+    pub ci95: [f64; 2],
+    /// Of the reached samples, those in the certified set `D⁺`.
+    pub certified: usize,
+    pub covered: f64,
+    pub covered_ci95: [f64; 2],
+    /// Reached samples per controller that reached first (saturated feedback, greedy on ω).
+    pub by_feedback: usize,
+    pub by_greedy: usize,
+    /// The time limit cut the sampling short.
+    pub cut: bool,
+    pub seconds: f64,
+}
+
+/// The 95 % Wilson score interval of `k` successes in `n` trials.
+pub fn wilson95(k: usize, n: usize) -> [f64; 2] {
+    if n == 0 {
+        return [0.0, 1.0];
+    }
+    let (k, n) = (k as f64, n as f64);
+    let z: f64 = 1.959_963_984_540_054;
+    let p = k / n;
+    let d = 1.0 + z * z / n;
+    let c = (p + z * z / (2.0 * n)) / d;
+    let h = z * (p * (1.0 - p) / n + z * z / (4.0 * n * n)).sqrt() / d;
+    [(c - h).max(0.0), (c + h).min(1.0)]
+}
+
+/// How many samples are simulated between two looks at the clock.
+const CHUNK: usize = 64;
+
+/// Whether `rule` brings `x0` into `E_c1` within `steps` steps, every state in `X`.
+fn reaches(ctrl: &Controller, x0: &[f64], steps: usize, rule: impl Fn(&[f64]) -> Vec<f64>) -> bool {
+    let sys = &ctrl.system;
+    let mut x = x0.to_vec();
+    let mut y = vec![0.0; x.len()];
+    for _ in 0..steps {
+        if ctrl.nu(&x) <= ctrl.c1 {
+            return true;
+        }
+        let u = rule(&x);
+        sys.step(&x, &u, &mut y);
+        if !sys.in_domain(&y) || y.iter().any(|v| !v.is_finite()) {
+            return false;
+        }
+        std::mem::swap(&mut x, &mut y);
+    }
+    ctrl.nu(&x) <= ctrl.c1
+}
+
+/// The sampled reference for a certificate's controller (deterministic for the seed when the
+/// time limit is not hit; samples in fixed chunks, each sample's outcome independent of the
+/// thread count).
+pub fn sampled(ctrl: &Controller, s: &SampledSettings) -> SampledReference {
+    use rand::{Rng, SeedableRng};
+    let t0 = std::time::Instant::now();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(s.seed ^ 0x0005_eed0_f2ef);
+    let dom = &ctrl.system.domain;
+    let pts: Vec<Vec<f64>> = (0..s.samples)
+        .map(|_| dom.iter().map(|d| rng.gen_range(d.lo..=d.hi)).collect())
+        .collect();
+    // (reached by feedback, reached by greedy, in the certified set)
+    let mut outcomes: Vec<(bool, bool, bool)> = Vec::with_capacity(pts.len());
+    let mut cut = false;
+    let pb = crate::progress::bar(pts.len() as u64, "reference", false);
+    for chunk in pts.chunks(CHUNK) {
+        if s.time_limit.is_some_and(|t| t0.elapsed() > t) {
+            cut = true;
+            break;
+        }
+        let part: Vec<(bool, bool, bool)> = chunk
+            .par_iter()
+            .map(|x0| {
+                let fb = reaches(ctrl, x0, s.steps, |x| ctrl.saturated_input(x));
+                let gr = !fb && reaches(ctrl, x0, s.steps, |x| ctrl.greedy_input(x, s.greedy_grid));
+                (fb, gr, (fb || gr) && ctrl.in_certified_set(x0))
+            })
+            .collect();
+        outcomes.extend(part);
+        pb.inc(chunk.len() as u64);
+    }
+    pb.finish_and_clear();
+    let n = outcomes.len();
+    let by_feedback = outcomes.iter().filter(|o| o.0).count();
+    let by_greedy = outcomes.iter().filter(|o| o.1).count();
+    let reached = by_feedback + by_greedy;
+    let certified = outcomes.iter().filter(|o| o.2).count();
+    SampledReference {
+        samples: n,
+        reached,
+        volume_fraction: if n > 0 {
+            reached as f64 / n as f64
+        } else {
+            0.0
+        },
+        ci95: wilson95(reached, n),
+        certified,
+        covered: if reached > 0 {
+            certified as f64 / reached as f64
+        } else {
+            0.0
+        },
+        covered_ci95: wilson95(certified, reached),
+        by_feedback,
+        by_greedy,
+        cut,
+        seconds: t0.elapsed().as_secs_f64(),
+    }
+}

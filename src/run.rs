@@ -6,6 +6,7 @@
 //! the run exits non-zero unless the independent checker accepted the certificate.
 
 use crate::baseline::BaselineResult;
+use crate::clock::{weights, Clock};
 use crate::controller::Controller;
 use crate::error::{CliError, InputError};
 use crate::reference::{self, ReferenceSettings};
@@ -43,12 +44,20 @@ pub struct RunArgs {
     /// Steps per trajectory.
     #[arg(long, default_value_t = 1000)]
     pub steps: usize,
+    /// Time budget of the whole run in seconds (default: the system file's `time_budget_s`,
+    /// else 900 = 15 minutes), shared by the stages (baseline 15, training 20, certification
+    /// 60, check + simulation + report 5, by weight; a stage's unused time passes on). A stage
+    /// that runs out ends with what it proved and says so; a certificate cut short is still a
+    /// valid, partial one.
+    #[arg(long, value_name = "SECS")]
+    pub time_budget: Option<f64>,
 }
 
 /// Baseline: `K`, `P`, certified `c1`, `c2`. Returns the result and the JSON written to
 /// `baseline.json` (the same file `dosverify baseline -o` writes).
-fn stage_baseline(sys: &System) -> Result<(BaselineResult, String), CliError> {
-    let settings = crate::baseline::BaselineSettings::from_system(sys)?;
+fn stage_baseline(sys: &System, clock: Clock) -> Result<(BaselineResult, String), CliError> {
+    let mut settings = crate::baseline::BaselineSettings::from_system(sys)?;
+    settings.clock = clock;
     let r = crate::baseline::compute(sys, &settings)?;
     let text = serde_json::to_string(&r.file(&sys.spec.name))
         .map_err(|e| CliError::Failed(e.to_string()))?;
@@ -61,8 +70,10 @@ fn stage_train(
     baseline: &BaselineSpec,
     seed: u64,
     quiet: bool,
+    clock: Clock,
 ) -> Result<ModelFile, CliError> {
-    let settings = crate::train::TrainSettings::from_system(sys)?;
+    let mut settings = crate::train::TrainSettings::from_system(sys)?;
+    settings.clock = clock;
     crate::train::train_model(sys, baseline, &settings, seed, quiet)
 }
 
@@ -73,10 +84,12 @@ fn stage_certify(
     baseline: &BaselineResult,
     seed: u64,
     quiet: bool,
+    clock: Clock,
 ) -> Result<Certificate, CliError> {
     let (mut cs, bs) = crate::settings::from_model(model, "model.json")?;
     cs.seed = seed;
     cs.validate("model.json")?;
+    cs.clock = clock;
     let ell = Some(&baseline.proof);
     Ok(crate::certify::certify_with(model, &cs, &bs, ell, quiet)?.cert)
 }
@@ -174,6 +187,10 @@ pub fn run(args: &RunArgs) -> Result<(), CliError> {
         k: 0,
         timings: Vec::new(),
     };
+    let budget = crate::clock::resolve_budget(args.time_budget, sys.spec.time_budget_s)?;
+    let clock = Clock::with_budget(budget);
+    // Weights of the stages still ahead (the check, simulation and report keep the last).
+    let seeds = args.seeds as f64;
     let cert_path = args.out.join("cert.json");
     let cert = match given {
         Some(c) => {
@@ -181,7 +198,12 @@ pub fn run(args: &RunArgs) -> Result<(), CliError> {
             c
         }
         None => {
-            let (base, btext) = pg.stage("baseline", || stage_baseline(&sys))?;
+            let (base, btext) = pg.stage("baseline", || {
+                let all = weights::BASELINE
+                    + (weights::TRAIN + weights::CERTIFY) * seeds
+                    + weights::FINISH;
+                stage_baseline(&sys, clock.share(weights::BASELINE, all))
+            })?;
             let bpath = args.out.join("baseline.json");
             crate::error::write_atomic(&bpath, btext)?;
             let mut best: Option<(ModelFile, Certificate)> = None;
@@ -194,12 +216,20 @@ pub fn run(args: &RunArgs) -> Result<(), CliError> {
                         stage.to_string()
                     }
                 };
+                // The seeds left share the training and certification time equally.
+                let left = seeds - k as f64;
+                let rest = (weights::TRAIN + weights::CERTIFY) * left + weights::FINISH;
                 let model = pg.stage(&tag("train"), || {
-                    stage_train(&sys, &base.spec, seed, args.quiet)
+                    let c = clock.share(weights::TRAIN, rest);
+                    stage_train(&sys, &base.spec, seed, args.quiet, c)
                 })?;
                 // Certification sampling keeps the run's seed: only the model varies.
+                let rest = weights::CERTIFY
+                    + (weights::TRAIN + weights::CERTIFY) * (left - 1.0)
+                    + weights::FINISH;
                 let cert = pg.stage(&tag("certify"), || {
-                    stage_certify(&model, &base, args.seed, args.quiet)
+                    let c = clock.share(weights::CERTIFY, rest);
+                    stage_certify(&model, &base, args.seed, args.quiet, c)
                 })?;
                 if args.seeds > 1 && !args.quiet {
                     eprintln!(
@@ -226,7 +256,7 @@ pub fn run(args: &RunArgs) -> Result<(), CliError> {
         .stage("check", || stage_check(&cert))
         .map_err(|e| e.to_string());
     let ctrl = Controller::from_certificate_named(&cert, &cert_path.display().to_string())?;
-    let (trajs, refest) = pg.stage("simulate", || {
+    let (trajs, refest, sampled) = pg.stage("simulate", || {
         let x0s = simulate::sample_for_report(&ctrl, args.samples, args.seed, 20_000);
         let trajs = simulate::simulate_with(&ctrl, &x0s, args.steps, Policy::Certified, 1e-3);
         let refest = if ctrl.n <= 3 {
@@ -234,7 +264,19 @@ pub fn run(args: &RunArgs) -> Result<(), CliError> {
         } else {
             None
         };
-        Ok((trajs, refest))
+        // n ≥ 4: the sampled reference, within the run's last share (at least 20 s).
+        let sampled = (ctrl.n > 3).then(|| {
+            let limit = (0.5 * clock.remaining_s()).clamp(20.0, 120.0);
+            reference::sampled(
+                &ctrl,
+                &reference::SampledSettings {
+                    seed: args.seed,
+                    time_limit: Some(std::time::Duration::from_secs_f64(limit)),
+                    ..Default::default()
+                },
+            )
+        });
+        Ok((trajs, refest, sampled))
     })?;
     let report_dir = args.out.join("report");
     let opts = ReportOptions {
@@ -242,11 +284,12 @@ pub fn run(args: &RunArgs) -> Result<(), CliError> {
         samples: args.samples,
         steps: args.steps,
         seed: args.seed,
-        reference: refest.is_some(),
+        reference: refest.is_some() || sampled.is_some(),
         timings: Some(pg.timings.clone()),
         check: check.as_ref().ok().cloned(),
         trajectories: Some(trajs),
         reference_estimate: refest,
+        sampled_reference: sampled,
     };
     let out = pg.stage("report", || report::write_report(&cert, &report_dir, &opts))?;
     pg.timings
@@ -282,9 +325,15 @@ pub fn run(args: &RunArgs) -> Result<(), CliError> {
         100.0 * sm.ellipsoid_volume_fraction
     );
     if let (Some(f), Some(c)) = (out.reference_fraction, out.reference_covered) {
+        let how = if ctrl.n > 3 {
+            "sampled closed-loop estimate"
+        } else {
+            "grid estimate"
+        };
         println!(
-            "  reference DOS     {:.2} % of X (grid estimate, non-formal); D covers {:.1} % of it",
+            "  reference DOS     {:.2} % of X ({how}, non-formal); {} covers {:.1} % of it",
             100.0 * f,
+            ctrl.set_name(),
             100.0 * c
         );
     }

@@ -353,6 +353,13 @@ pub struct CertifySettings {
     pub extension_hold: usize,
     /// Wall-clock limit of the extension in seconds (breaks run-to-run identity when hit).
     pub extension_time_limit_s: Option<f64>,
+    /// The closed-loop policy of the model (SCHEMA.md "The policy"): `auto` uses it where the
+    /// model has one (and `dosverify run` trains one from 4 states on), next to the constant
+    /// witnesses; `only` uses it alone; `off` ignores it.
+    pub policy: PolicyMode,
+    /// The longest hold of the policy as a C5 witness (1..=64 steps; the policy is applied at
+    /// every step, only the state after the hold is tested).
+    pub policy_hold: usize,
     /// Memory budget of each search (C3, C4 trees; the extension's boxes) in MiB (default: a
     /// quarter of the machine's memory). A search that would outgrow it stops growing: the rest
     /// is unknown, the levels shrink below it and the extension stops with what it proved.
@@ -389,6 +396,8 @@ impl Default for CertifySettings {
             extension_tries: 4,
             extension_hold: 1,
             extension_time_limit_s: None,
+            policy: PolicyMode::Auto,
+            policy_hold: 32,
             memory_budget_mb: None,
             clock: crate::clock::Clock::unlimited(),
         }
@@ -472,6 +481,9 @@ impl CertifySettings {
         if !(1..=64).contains(&self.extension_hold) {
             return field("extension_hold", "must be in 1..=64 (steps)");
         }
+        if !(1..=64).contains(&self.policy_hold) {
+            return field("policy_hold", "must be in 1..=64 (steps)");
+        }
         if let Some(t) = self.extension_time_limit_s {
             if !(t.is_finite() && t > 0.0) {
                 return field(
@@ -493,6 +505,19 @@ impl CertifySettings {
         }
         Ok(())
     }
+}
+
+/// How certification uses the model's policy (`certification.policy`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum PolicyMode {
+    /// The policy next to the constant witnesses, where the model has one.
+    #[default]
+    Auto,
+    /// Constant witnesses only (the policy of the model is ignored).
+    Off,
+    /// The policy alone (a model without one is an input error).
+    Only,
 }
 
 /// The window of the extension C5 (`certification.extension_window`).

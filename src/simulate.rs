@@ -153,7 +153,7 @@ impl Trajectory {
                 Mode::Linear => c.linear += 1,
                 Mode::EllipsoidWitness | Mode::Saturated => c.c2 += 1,
                 Mode::ValueWitness => c.c4 += 1,
-                Mode::Extension { .. } => c.c5 += 1,
+                Mode::Extension { .. } | Mode::ExtensionPolicy { .. } => c.c5 += 1,
             }
         }
         c
@@ -220,11 +220,17 @@ pub fn simulate_one(
                     if left > 1 {
                         held = Some((u.clone(), m, left - 1));
                     }
+                    // A held policy is applied at every step of its hold.
+                    let u = match m {
+                        Mode::ExtensionPolicy { .. } => ctrl.policy_input(&x),
+                        _ => u,
+                    };
                     (u, Some(m))
                 }
                 None => match next.take().unwrap_or_else(|| ctrl.input(&x)) {
                     Ok((u, m)) => {
-                        if let Mode::Extension { hold, .. } = m {
+                        if let Mode::Extension { hold, .. } | Mode::ExtensionPolicy { hold, .. } = m
+                        {
                             if hold > 1 {
                                 held = Some((u.clone(), m, hold - 1));
                             }
@@ -259,7 +265,8 @@ pub fn simulate_one(
         }
         if policy == Policy::Certified && held.is_none() {
             let decision = ctrl.input(&x);
-            if let Some(Mode::Extension { layer, .. }) = mode {
+            if let Some(Mode::Extension { layer, .. } | Mode::ExtensionPolicy { layer, .. }) = mode
+            {
                 // C5: the witness (after its hold) maps into D or into a strictly lower layer.
                 t.extension_checked += 1;
                 let to = match &decision {
@@ -400,7 +407,10 @@ pub fn sample_extension(
                     .iter()
                     .map(|[lo, hi]| rng.gen_range(*lo..=*hi))
                     .collect();
-                if matches!(ctrl.input(&x), Ok((_, Mode::Extension { .. }))) {
+                if matches!(
+                    ctrl.input(&x),
+                    Ok((_, Mode::Extension { .. } | Mode::ExtensionPolicy { .. }))
+                ) {
                     return Some(x);
                 }
             }

@@ -196,6 +196,15 @@ impl System {
                 "at least one input is needed",
             ));
         }
+        if let Some(t) = spec.time_budget_s {
+            if !(t.is_finite() && t > 0.0) {
+                return Err(InputError::new(
+                    file,
+                    "time_budget_s",
+                    format!("{t} must be a positive number of seconds"),
+                ));
+            }
+        }
         let mut taken = Vec::new();
         check_names(file, "states", &spec.states, &mut taken)?;
         check_names(file, "inputs", &spec.inputs, &mut taken)?;

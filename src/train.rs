@@ -57,6 +57,10 @@ pub fn auto_alpha_scale(sys: &System, unit: &Alpha, peak: f64) -> Result<f64, St
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct TrainSettings {
+    /// The time training may still take (from the run-wide budget; not a file setting): the
+    /// epochs stop when it runs out and the best network so far is kept.
+    #[serde(skip)]
+    pub clock: crate::clock::Clock,
     /// Horizon `N_s`.
     pub n_s: usize,
     /// Sampled input signals per data point, `N_traj`.
@@ -108,6 +112,13 @@ pub struct TrainSettings {
     pub u_grid: usize,
     /// Write wall-clock times into the model (turn off for byte-identical files).
     pub record_times: bool,
+    /// Train the closed-loop policy too (SCHEMA.md "The policy"; `None`: from 4 states on,
+    /// where one constant input per box forces tiny boxes).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub policy: Option<bool>,
+    /// Residual neurons per hidden layer of the policy, and its training epochs.
+    pub policy_hidden: usize,
+    pub policy_epochs: usize,
 }
 
 impl Default for TrainSettings {
@@ -137,6 +148,10 @@ impl Default for TrainSettings {
             grid: None,
             u_grid: 11,
             record_times: true,
+            policy: None,
+            policy_hidden: 16,
+            policy_epochs: 60,
+            clock: crate::clock::Clock::unlimited(),
         }
     }
 }
@@ -157,6 +172,18 @@ impl TrainSettings {
     /// Check every field; `file` names the source in messages.
     pub fn validate(&self, file: &str) -> Result<(), InputError> {
         let err = |f: &str, m: String| Err(InputError::new(file, format!("training.{f}"), m));
+        if self.policy_hidden > 512 {
+            return err(
+                "policy_hidden",
+                format!("{} must be at most 512", self.policy_hidden),
+            );
+        }
+        if self.policy_epochs > 100_000 {
+            return err(
+                "policy_epochs",
+                format!("{} must be at most 100000", self.policy_epochs),
+            );
+        }
         for (name, v) in [
             ("n_traj", self.n_traj),
             ("n_d", self.n_d),
@@ -673,6 +700,13 @@ pub fn train_model(
     let mut perm_p: Vec<usize> = (0..settings.n_pi).collect();
     let mut best = (f64::INFINITY, net.clone(), 0usize);
     let mut stop = "max_epochs";
+    // With a policy to train, the value network leaves it a third of the time.
+    let with_policy = settings.policy.unwrap_or(sys.n >= 4) && sys.m > 0;
+    let omega_clock = if with_policy {
+        settings.clock.share(2.0, 3.0)
+    } else {
+        settings.clock.clone()
+    };
     let pb = crate::progress::bar(settings.epochs as u64, "train", quiet);
     let mut epochs_run = 0;
     let ug = crate::grid::input_grid(&sys.input_box, settings.u_grid);
@@ -741,6 +775,14 @@ pub fn train_model(
             stop = "early_stopping";
             break;
         }
+        if omega_clock.expired() {
+            stop = "time_budget";
+            crate::progress::line(&format!(
+                "  train: the time budget ran out after {epochs_run} epochs; the best network so far (epoch {}) is kept",
+                best.2 + 1
+            ));
+            break;
+        }
     }
     pb.finish_and_clear();
     let net = best.1;
@@ -754,6 +796,26 @@ pub fn train_model(
     let levels = grid_levels(sys, &net, baseline, g, settings.u_grid);
     let t_grid = t2.elapsed().as_secs_f64();
     let omega_eq = net.omega(&sys.x_eq);
+    let policy = with_policy.then(|| {
+        let ps = crate::policy::train::PolicyTraining {
+            hidden: settings.policy_hidden,
+            epochs: settings.policy_epochs,
+            ..Default::default()
+        };
+        crate::progress::line("train: the closed-loop policy (from the saturated feedback)");
+        let beat = crate::progress::heartbeat("train: policy");
+        let r = crate::policy::train::train_policy(sys, baseline, &net, &ps, seed, &settings.clock);
+        drop(beat);
+        crate::progress::line(&format!(
+            "  policy: {} epochs ({}); states brought into E_c1 (sampled): feedback {:.1} %, trained {:.1} %; kept: {}",
+            r.1.epochs,
+            r.1.stop,
+            100.0 * r.1.feedback_success,
+            100.0 * r.1.trained_success,
+            r.1.kept
+        ));
+        r
+    });
 
     let mut meta = serde_json::json!({
         "seed": seed,
@@ -769,6 +831,13 @@ pub fn train_model(
         "grid_levels": levels,
         "baseline_source": baseline.design,
     });
+    if let Some((_, r)) = &policy {
+        let mut r = serde_json::to_value(r).expect("json");
+        if !settings.record_times {
+            r.as_object_mut().map(|o| o.remove("seconds"));
+        }
+        meta["policy"] = r;
+    }
     if settings.record_times {
         meta["times"] = serde_json::json!({
             "data_s": t_data,
@@ -789,6 +858,7 @@ pub fn train_model(
         baseline: baseline.clone(),
         embedding: "hyper-interval".into(),
         network: net.to_spec(),
+        policy: policy.map(|p| p.0),
         training: meta,
     })
 }
@@ -836,6 +906,11 @@ pub struct TrainArgs {
     /// Do not record wall-clock times (byte-identical output for a given seed).
     #[arg(long)]
     pub no_times: bool,
+    /// Time budget in seconds (default: the system file's `time_budget_s`, else 900): the
+    /// epochs stop when it runs out, keeping the best network so far (breaks run-to-run
+    /// identity when hit).
+    #[arg(long, value_name = "SECS")]
+    pub time_budget: Option<f64>,
 }
 
 /// Settings from the system file, then the flags.
@@ -880,6 +955,8 @@ pub fn settings_from_args(sys: &System, args: &TrainArgs) -> Result<TrainSetting
         s.record_times = false;
     }
     s.validate(&sys.file)?;
+    let budget = crate::clock::resolve_budget(args.time_budget, sys.spec.time_budget_s)?;
+    s.clock = crate::clock::Clock::with_budget(budget);
     Ok(s)
 }
 

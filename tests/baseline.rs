@@ -207,6 +207,7 @@ fn planted_small_input_bound_proves_less_and_large_levels_fail() {
     if too_big > res.report.c2_grid * 1.05 {
         let prm = levels::C2Params {
             c1: res.spec.c1,
+            cm: res.spec.c1,
             delta_nu: res.spec.delta_nu,
             witness_grid: s.witness_grid,
             dense_grid: s.dense_grid,
@@ -292,6 +293,7 @@ fn cli_writes_a_baseline_file() {
         json: true,
         design: None,
         quiet: true,
+        time_budget: None,
     };
     dosverify::cli::run_baseline(&args).unwrap();
     let v: serde_json::Value =

@@ -34,6 +34,9 @@ pub struct SystemSpec {
     /// Optional; default: origin and zero input.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub equilibrium: Option<EquilibriumSpec>,
+    /// The run-wide time budget in seconds (optional; `--time-budget` overrides, default 900).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub time_budget_s: Option<f64>,
     /// Optional settings sections (validated by the stage that reads them).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub training: Option<serde_json::Value>,
@@ -63,6 +66,17 @@ pub struct MlpSpec {
 pub struct LayerSpec {
     pub weights: Vec<Vec<f64>>,
     pub biases: Vec<f64>,
+}
+
+/// The closed-loop policy `u = π(x)`: `network` maps the state (`n` inputs) to `m` outputs
+/// `π̃(x)` (ReLU after every layer but the last); `centre` `"equilibrium"` gives
+/// `u = clamp_U(u* + (π̃(x) − π̃(x*)))`, `"none"` gives `u = clamp_U(π̃(x))` (componentwise clamp to
+/// the input box).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PolicySpec {
+    pub network: MlpSpec,
+    pub centre: String,
 }
 
 /// The running cost `α`: `"nu"` means `α(x) = scale·(x−x*)ᵀP(x−x*)`, `"euclidean"` means
@@ -108,6 +122,9 @@ pub struct ModelFile {
     pub embedding: String,
     /// Input dimension `2n`, output dimension 1.
     pub network: MlpSpec,
+    /// The closed-loop policy `π` (optional; SCHEMA.md "The policy").
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub policy: Option<PolicySpec>,
     /// Seed, settings, losses, held-out error, times: informational, never trusted.
     pub training: serde_json::Value,
 }
@@ -337,6 +354,10 @@ pub struct Leaf {
     /// intermediate image must lie in `X`; the `s`-step image is the one tested against the set.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub s: Option<u32>,
+    /// C4 `proved` and C5 `reach` leaves: the witness is the model's policy `π` (a universal
+    /// statement over the box) instead of the constant `u`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub w: Option<WitnessKind>,
     /// For `unknown` / `refuted` leaves: why (free text, informational).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub why: Option<String>,
@@ -355,10 +376,19 @@ impl Leaf {
             m: None,
             k: None,
             s: None,
+            w: None,
             why: None,
             x: None,
         }
     }
+}
+
+/// What a leaf's witness is when it is not a constant input.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum WitnessKind {
+    /// The model's policy `π`.
+    Policy,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

@@ -18,6 +18,7 @@
 //! re-exploring their parents); where no proof rests on them they are merged back when the
 //! partition is written.
 
+use super::held::Witness;
 use super::net::StateNet;
 use super::slack;
 use crate::bnb::split_point;
@@ -59,6 +60,10 @@ pub struct ExtensionProblem<'a> {
     /// one step may join when a witness held for `s ≤ hold` steps does, every image in `X`: the
     /// displacement grows `s`-fold while the box's enclosure widens more slowly.
     pub hold: usize,
+    /// The model's policy as one more candidate (SCHEMA.md "The policy"), applied at every step
+    /// of a hold of up to `policy_hold` steps.
+    pub policy: Option<&'a crate::policy::Policy>,
+    pub policy_hold: usize,
     pub time_limit: Option<Duration>,
     /// The memory budget as tree nodes over all cells: checked after every layer, so the
     /// extension stops (keeping every proved layer) before it outgrows it by more than a layer.
@@ -72,6 +77,8 @@ struct CLeaf {
     /// The layer of a `reach` leaf (0 for `in_d`).
     layer: u32,
     u: Option<Vec<f64>>,
+    /// The witness of a `reach` leaf is the policy (then `u` is `None`).
+    policy: bool,
     /// The steps the witness of a `reach` leaf is held (1 otherwise).
     hold: u32,
     /// A `none` leaf proved disjoint from `D` (`ν_lo > c2` and `ω_lo > ω2` on it): no piece of
@@ -94,6 +101,7 @@ impl CLeaf {
             kind: LeafKind::None,
             layer: 0,
             u: None,
+            policy: false,
             hold: 1,
             outside,
             tried,
@@ -104,6 +112,7 @@ impl CLeaf {
             kind: LeafKind::InD,
             layer: 0,
             u: None,
+            policy: false,
             hold: 1,
             outside: false,
             tried: 0,
@@ -312,25 +321,6 @@ impl<'a> ExtensionProblem<'a> {
             && (self.omega_empty || self.net.lower_passes(b, |w| slack::above(w, self.omega2)))
     }
 
-    /// Sound enclosure of `f(B, u)`: the natural extension intersected with the mean-value form.
-    fn image(&self, b: &[Interval], u: &[f64]) -> Vec<Interval> {
-        let n = self.n();
-        let ui: Vec<Interval> = u.iter().map(|&v| Interval::point(v)).collect();
-        let (fx, jx, _) = self.sys.jacobian_interval(b, &ui);
-        let c: Vec<Interval> = b.iter().map(|x| Interval::point(x.mid())).collect();
-        let mut fc = vec![Interval::ZERO; n];
-        self.sys.step_interval(&c, &ui, &mut fc);
-        (0..n)
-            .map(|i| {
-                let mut mv = fc[i];
-                for j in 0..n {
-                    mv = mv + jx[i * n + j] * (b[j] - c[j]);
-                }
-                fx[i].intersect(&mv).unwrap_or(fx[i])
-            })
-            .collect()
-    }
-
     /// The hull of the images `f^j(b, U)` for `j = 1..=hold` (interval iterates over all of U,
     /// each clipped to X before the next step: a hold keeps every state in X); `None` when not
     /// finite. With `hold = 1` it is the one-step image hull `f(b, U)`.
@@ -361,7 +351,65 @@ impl<'a> ExtensionProblem<'a> {
             }
             x.copy_from_slice(&y);
         }
+        // The policy's own enclosures (tighter than the iterates over all of U, which after
+        // tens of steps cover X): only they decide whether the policy candidate passes.
+        if let Some(p) = self.policy {
+            let mut finite = true;
+            super::held::images(self.sys, Witness::Policy(p), b, self.policy_hold, |_, y| {
+                for (a, v) in h.iter_mut().zip(y) {
+                    *a = Interval::new(a.lo.min(v.lo), a.hi.max(v.hi));
+                }
+                true
+            });
+            finite &= h.iter().all(|v| v.is_finite());
+            if !finite {
+                return None;
+            }
+        }
         Some(h)
+    }
+
+    /// The candidates: the constant inputs, then the policy (index `candidates.len()`).
+    fn candidate_count(&self) -> usize {
+        self.candidates.len() + self.policy.is_some() as usize
+    }
+
+    fn witness(&self, i: usize) -> Witness<'_> {
+        match self.candidates.get(i) {
+            Some(u) => Witness::Const(u),
+            None => Witness::Policy(self.policy.expect("the policy candidate")),
+        }
+    }
+
+    /// The longest hold of candidate `i`.
+    fn holds_of(&self, i: usize) -> usize {
+        if i < self.candidates.len() {
+            self.hold
+        } else {
+            self.policy_hold
+        }
+    }
+
+    /// The memo slot of candidate `i` at hold `s` (from 0).
+    fn slot(&self, i: usize, s: usize) -> usize {
+        if i < self.candidates.len() {
+            i * self.hold + s
+        } else {
+            self.candidates.len() * self.hold + s
+        }
+    }
+
+    /// Memo slots in all.
+    fn slots(&self) -> usize {
+        self.candidates.len() * self.hold + self.policy.map_or(0, |_| self.policy_hold)
+    }
+
+    /// One closed-loop step of a point under candidate `i` (f64).
+    fn step_point(&self, i: usize, x: &[f64], y: &mut [f64]) {
+        match self.witness(i) {
+            Witness::Const(u) => self.sys.step(x, u, y),
+            Witness::Policy(p) => self.sys.step(x, &p.eval(x), y),
+        }
     }
 
     /// Split dimension: the widest relative to `X` (first on ties).
@@ -774,7 +822,6 @@ impl<'a> ExtensionProblem<'a> {
         corners: bool,
     ) -> Option<Vec<(usize, u64)>> {
         let n = self.n();
-        let hold = self.hold;
         let c: Vec<f64> = b.iter().map(|x| x.mid()).collect();
         let mut y = vec![0.0; n];
         let mut x = vec![0.0; n];
@@ -789,12 +836,12 @@ impl<'a> ExtensionProblem<'a> {
             scores[i].store(w.to_bits(), Relaxed);
             w
         };
-        let mut scored: Vec<(f64, usize, u64)> = Vec::with_capacity(self.candidates.len());
-        for (i, u) in self.candidates.iter().enumerate() {
+        let mut scored: Vec<(f64, usize, u64)> = Vec::with_capacity(self.candidate_count());
+        for i in 0..self.candidate_count() {
             x.copy_from_slice(&c);
             let (mut best, mut mask) = (f64::INFINITY, 0u64);
-            for s in 0..hold {
-                self.sys.step(&x, u, &mut y);
+            for s in 0..self.holds_of(i) {
+                self.step_point(i, &x, &mut y);
                 if !self.sys.in_domain(&y) {
                     break;
                 }
@@ -807,14 +854,20 @@ impl<'a> ExtensionProblem<'a> {
                         Some(l) if l.kind == LeafKind::None && l.outside => continue,
                         _ => false,
                     };
-                let w = omega_at(i * hold + s, &x);
+                let w = omega_at(self.slot(i, s), &x);
                 if served || w <= self.omega2 {
                     mask |= 1 << s;
                     best = best.min(w);
                 }
             }
             if mask != 0 {
-                scored.push((best, i, mask));
+                // The policy goes first: it adapts to the state along the hold.
+                let key = if i < self.candidates.len() {
+                    best
+                } else {
+                    f64::NEG_INFINITY
+                };
+                scored.push((key, i, mask));
             }
         }
         if scored.is_empty() {
@@ -828,10 +881,10 @@ impl<'a> ExtensionProblem<'a> {
                 for j in 0..n {
                     p[j] = if mask >> j & 1 == 1 { b[j].hi } else { b[j].lo };
                 }
-                self.candidates.iter().any(|u| {
+                (0..self.candidate_count()).any(|i| {
                     x.copy_from_slice(&p);
-                    for _ in 0..hold {
-                        self.sys.step(&x, u, &mut y);
+                    for _ in 0..self.holds_of(i) {
+                        self.step_point(i, &x, &mut y);
                         std::mem::swap(&mut x, &mut y);
                         if !self.sys.in_domain(&x) {
                             return false;
@@ -855,24 +908,21 @@ impl<'a> ExtensionProblem<'a> {
 
     /// The `reach` rule of SCHEMA.md for box `b` and witness `u` held for `s` steps, layer `k`
     /// against `grid`: the least hold among those in `holds` (bit `s − 1`) that passes.
-    fn reaches(&self, grid: &Grid, b: &[Interval], u: &[f64], k: u32, holds: u64) -> Option<u32> {
-        let mut y = self.image(b, u);
-        for s in 0..self.hold {
-            if holds >> s == 0 {
-                return None;
-            }
-            if s > 0 {
-                y = self.image(&y, u);
-            }
+    fn reaches(&self, grid: &Grid, b: &[Interval], w: Witness, k: u32, holds: u64) -> Option<u32> {
+        let steps = 64 - holds.leading_zeros() as usize;
+        let mut found = None;
+        super::held::images(self.sys, w, b, steps, |j, y| {
             // Every state of a hold stays in X.
-            if !inside(&y, &self.sys.domain) {
-                return None;
+            if !inside(y, &self.sys.domain) {
+                return false;
             }
-            if holds >> s & 1 == 1 && self.lands(grid, &y, k) {
-                return Some(s as u32 + 1);
+            if holds >> (j - 1) & 1 == 1 && self.lands(grid, y, k) {
+                found = Some(j as u32);
+                return false;
             }
-        }
-        None
+            true
+        });
+        found
     }
 
     /// The image box `y ⊆ X` lies in `D` or in `reach` leaves of layers below `k` (the tree
@@ -938,13 +988,19 @@ impl<'a> ExtensionProblem<'a> {
             return none();
         };
 
-        for &(i, holds) in order.iter().take(self.tries) {
-            let u = &self.candidates[i];
-            if let Some(hold) = self.reaches(grid, b, u, k, holds) {
+        let tries = self.tries + self.policy.is_some() as usize;
+        for &(i, holds) in order.iter().take(tries) {
+            let w = self.witness(i);
+            if let Some(hold) = self.reaches(grid, b, w, k, holds) {
+                let (u, policy) = match w {
+                    Witness::Const(u) => ((!u.is_empty()).then(|| u.to_vec()), false),
+                    Witness::Policy(_) => (None, true),
+                };
                 return Sub::Leaf(CLeaf {
                     kind: LeafKind::Reach,
                     layer: k,
-                    u: (!u.is_empty()).then(|| u.clone()),
+                    u,
+                    policy,
                     hold,
                     outside: false,
                     tried: 0,
@@ -1147,7 +1203,7 @@ impl<'a> ExtensionProblem<'a> {
         let mut per_layer: Vec<u64> = Vec::new();
         let mut stop = String::from("no frontier box joined");
         // An eighth of the memory budget (the nodes take the rest).
-        let scores = self.candidates.len() * self.hold;
+        let scores = self.slots();
         let entry = (8 * scores + 16 * n + 128) as u64;
         let memo = CentreMemo::new(
             self.max_nodes
@@ -1312,6 +1368,7 @@ impl<'a> ExtensionProblem<'a> {
                             m: None,
                             k: (l.kind == LeafKind::Reach).then_some(l.layer),
                             s: (l.hold > 1).then_some(l.hold),
+                            w: l.policy.then_some(crate::schema::WitnessKind::Policy),
                             why: None,
                             x: None,
                         }));

@@ -10,6 +10,7 @@
 pub mod certificate;
 pub mod extension;
 pub mod fixed_point;
+pub mod held;
 pub mod levels;
 pub mod lp;
 pub mod matrix;
@@ -85,6 +86,8 @@ struct Problem<'a> {
     /// C4's witness searches do not depend on the levels: a pass after a failing one reuses
     /// them (same verdicts, so the same tree as a fresh pass, in a fraction of the time).
     c4_memo: WitnessMemo,
+    /// The model's policy, when the settings use it.
+    policy: Option<crate::policy::Policy>,
 }
 
 /// C3's result: the level `ω1` and its partition.
@@ -177,6 +180,22 @@ impl<'a> Problem<'a> {
         );
         let net =
             StateNet::new(&model.network, n).map_err(|e| InputError::new("model", "network", e))?;
+        use crate::settings::PolicyMode;
+        let policy = match (&model.policy, settings.policy) {
+            (_, PolicyMode::Off) | (None, PolicyMode::Auto) => None,
+            (None, PolicyMode::Only) => {
+                return Err(InputError::new(
+                    "model",
+                    "policy",
+                    "certification.policy is \"only\" but the model has no policy",
+                )
+                .into())
+            }
+            (Some(p), _) => Some(
+                crate::policy::Policy::from_spec(p, &sys)
+                    .map_err(|(f, m)| InputError::new("model", f, m))?,
+            ),
+        };
         let nu = Quadratic::at_point(&model.baseline.p, &sys.x_eq);
         let pts = sample_points(&sys, settings.samples, settings.seed);
         let omegas: Vec<f64> = pts.iter().map(|x| net.eval(x)).collect();
@@ -197,6 +216,7 @@ impl<'a> Problem<'a> {
             timings: Vec::new(),
             rates: Vec::new(),
             c4_memo: WitnessMemo::new(memo_entries as usize),
+            policy,
         })
     }
 
@@ -556,13 +576,19 @@ impl<'a> Problem<'a> {
             c2,
             omega2,
             omega_empty: omega2 < self.net.bounds(&self.region).lo,
-            candidates: crate::grid::input_grid(&self.sys.input_box, s.u_grid),
+            candidates: if s.policy == crate::settings::PolicyMode::Only {
+                Vec::new()
+            } else {
+                crate::grid::input_grid(&self.sys.input_box, s.u_grid)
+            },
             window,
             refine,
             stages: s.extension_stages.clone(),
             max_layers: s.extension_layers,
             tries: s.extension_tries,
             hold: s.extension_hold,
+            policy: self.policy.as_ref(),
+            policy_hold: s.policy_hold,
             time_limit: s.clock.limit(s.extension_time_limit_s),
             max_nodes,
         };

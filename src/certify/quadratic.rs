@@ -298,11 +298,11 @@ pub(crate) fn scaled_form(pi: &IMat, mm: &IMat, kappa: f64) -> bool {
         }
     }
     let mut d2 = 0.0;
-    for i in 0..n {
-        for j in 0..n {
+    for ti in &t {
+        for lj in &linv {
             let mut s = 0.0;
-            for k in 0..n {
-                s = round::add_up(s, round::mul_up(t[i][k], linv[j][k]));
+            for (a, b) in ti.iter().zip(lj) {
+                s = round::add_up(s, round::mul_up(*a, *b));
             }
             d2 = round::add_up(d2, round::mul_up(s, s));
         }

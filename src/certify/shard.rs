@@ -202,6 +202,8 @@ pub fn make_plan(
         .into());
     }
     let mut pr = Problem::new(model, cs, quiet)?;
+    // The margins resolved for the system, as `certify` records them.
+    let bs = &bs.resolved(&pr.sys);
     let ell = pr.c1_c2(bs, None)?;
     let c3 = pr.c3(ell.c2);
     let c4 = pr.c4_start(&c3);

@@ -22,6 +22,10 @@ pub struct BaselineArgs {
     /// No progress output.
     #[arg(long)]
     pub quiet: bool,
+    /// Time budget in seconds (default: the system file's `time_budget_s`, else 900): the
+    /// design takes at most 30 % of it, the proofs of the candidates share the rest.
+    #[arg(long, value_name = "SECS")]
+    pub time_budget: Option<f64>,
 }
 
 fn fmt_rows(m: &[Vec<f64>]) -> String {
@@ -41,6 +45,8 @@ pub fn run(args: &BaselineArgs) -> Result<(), CliError> {
     if let Some(d) = args.design {
         settings.design = d;
     }
+    let budget = crate::clock::resolve_budget(args.time_budget, sys.spec.time_budget_s)?;
+    settings.clock = crate::clock::Clock::with_budget(budget);
     let res = crate::baseline::compute(&sys, &settings)?;
     let rep = &res.report;
     if let Some(path) = &args.output {

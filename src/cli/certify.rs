@@ -48,6 +48,12 @@ pub struct CertifyArgs {
     /// Also write run facts (timings, unproved boxes) to this JSON file.
     #[arg(long)]
     pub facts: Option<PathBuf>,
+    /// Time budget in seconds (default: the system file's `time_budget_s`, else 900), shared by
+    /// C1/C2, C3, C4 and C5: a condition that runs out of its share ends with what it proved
+    /// (the levels shrink) and says so. Not with --plan or --shard (shards must not depend on
+    /// timing).
+    #[arg(long, value_name = "SECS")]
+    pub time_budget: Option<f64>,
 }
 
 /// Print the outcome for a person.
@@ -191,6 +197,12 @@ pub fn run(args: &CertifyArgs) -> Result<(), CliError> {
         cs.extension = false;
     }
     cs.validate(&file)?;
+    if args.plan.is_some() && args.time_budget.is_some() {
+        return Err(cli(
+            "--time-budget",
+            "a sharded certification takes no time budget (its trees must not depend on timing)",
+        ));
+    }
     if matches!(args.plan, Some(None)) {
         let output = args.output.clone().unwrap_or_else(|| "plan.json".into());
         let depth = args.unit_depth.unwrap_or(shard::DEFAULT_UNIT_DEPTH);
@@ -208,6 +220,8 @@ pub fn run(args: &CertifyArgs) -> Result<(), CliError> {
         );
         return Ok(());
     }
+    let budget = crate::clock::resolve_budget(args.time_budget, model.system.time_budget_s)?;
+    cs.clock = crate::clock::Clock::with_budget(budget);
     let out = crate::certify::certify(&model, &cs, &bs, args.quiet)?;
     let output = args.output.clone().unwrap_or_else(|| "cert.json".into());
     write_certificate(&out.cert, &output)?;

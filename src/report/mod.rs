@@ -71,6 +71,9 @@ pub struct ReportOptions {
     pub trajectories: Option<Vec<Trajectory>>,
     /// A reference estimate already computed (by `run`); otherwise computed here if asked.
     pub reference_estimate: Option<ReferenceEstimate>,
+    /// The sampled reference (`n ≥ 4`) already computed (by `run`); otherwise computed here if
+    /// asked.
+    pub sampled_reference: Option<reference::SampledReference>,
 }
 
 impl Default for ReportOptions {
@@ -85,6 +88,7 @@ impl Default for ReportOptions {
             check: None,
             trajectories: None,
             reference_estimate: None,
+            sampled_reference: None,
         }
     }
 }
@@ -110,6 +114,8 @@ pub(super) struct Evidence {
     pub reference: Option<ReferenceEstimate>,
     /// Share of the reference estimate's cells whose centre is in the certified set.
     pub covered: Option<f64>,
+    /// The sampled reference (`n ≥ 4`).
+    pub sampled: Option<reference::SampledReference>,
 }
 
 fn evidence(ctrl: &Controller, opts: &ReportOptions, warnings: &mut Vec<String>) -> Evidence {
@@ -136,10 +142,22 @@ fn evidence(ctrl: &Controller, opts: &ReportOptions, warnings: &mut Vec<String>)
     let covered = reference
         .as_ref()
         .map(|e| e.covered_fraction(|x| ctrl.in_certified_set(x)));
+    let sampled = match &opts.sampled_reference {
+        Some(r) => Some(r.clone()),
+        None if opts.reference && ctrl.n > 3 => Some(reference::sampled(
+            ctrl,
+            &reference::SampledSettings {
+                seed: opts.seed,
+                ..Default::default()
+            },
+        )),
+        None => None,
+    };
     Evidence {
         trajs,
         reference,
         covered,
+        sampled,
     }
 }
 
@@ -317,8 +335,12 @@ pub fn write_report(
         html,
         markdown: md,
         files,
-        reference_fraction: ev.reference.as_ref().map(|e| e.volume_fraction),
-        reference_covered: ev.covered,
+        reference_fraction: ev
+            .reference
+            .as_ref()
+            .map(|e| e.volume_fraction)
+            .or(ev.sampled.as_ref().map(|r| r.volume_fraction)),
+        reference_covered: ev.covered.or(ev.sampled.as_ref().map(|r| r.covered)),
         trajectories: trajs.len(),
         trajectories_ok: traj_ok,
         warnings,
@@ -415,6 +437,7 @@ pub fn run(args: &ReportArgs) -> Result<(), CliError> {
         steps: args.steps,
         seed: args.seed,
         reference: !args.no_reference,
+        sampled_reference: None,
         timings,
         check: None,
         trajectories: None,

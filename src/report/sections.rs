@@ -427,11 +427,47 @@ pub(super) fn volumes(
             "f64 evaluation at cell centres".into(),
         ]);
     }
+    if let Some(r) = &ev.sampled {
+        vol_rows.push(vec![
+            format!(
+                "reference {what} estimate (sampled: {} states of X, {} reached E_c1{})",
+                r.samples,
+                r.reached,
+                if r.cut { ", cut by its time limit" } else { "" }
+            ),
+            format!(
+                "{} (95 %: {}–{})",
+                pct(r.volume_fraction),
+                pct(r.ci95[0]),
+                pct(r.ci95[1])
+            ),
+            "**non-formal** estimate".into(),
+        ]);
+        vol_rows.push(vec![
+            format!("share of the sampled reference inside {}", ctrl.set_name()),
+            format!(
+                "{} (95 %: {}–{})",
+                pct(r.covered),
+                pct(r.covered_ci95[0]),
+                pct(r.covered_ci95[1])
+            ),
+            "f64 evaluation at the sampled states".into(),
+        ]);
+    }
     b.push(Block::P("Fractions of vol(X):".into()));
     b.push(Block::Table(
         vec!["set".into(), "fraction".into(), "kind".into()],
         vol_rows,
     ));
+    if let Some(r) = &ev.sampled {
+        b.push(Block::P(format!(
+            "The sampled reference is a simulation, not a proof: a state of X counts when the saturated feedback clamp_U(u* + K(x−x*)) ({} states) or else the greedy rule on ω over a grid of U ({} states) brings it into E_c1 within the steps while staying in X; a better controller may reach more, so it is a lower estimate of the {}, with a 95 % Wilson interval ({:.1} s).",
+            r.by_feedback,
+            r.by_greedy,
+            if ctrl.m == 0 { "domain of attraction" } else { "domain of stabilization" },
+            r.seconds
+        )));
+    }
     if let Some(e) = &ev.reference {
         let how = if ctrl.m == 0 {
             "the image of its centre"

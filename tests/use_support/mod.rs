@@ -161,6 +161,7 @@ pub fn synthetic_certificate(depth: usize) -> Certificate {
         baseline,
         embedding: "hyper-interval".into(),
         network: diamond_network(),
+        policy: None,
         training: json!({}),
     };
     let r2 = C2.sqrt() * 1.01;

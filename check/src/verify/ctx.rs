@@ -123,6 +123,8 @@ pub(crate) struct Ctx {
     pub dw: f64,
     /// C1's local box `L` (set by step 4; empty before).
     pub local: Vec<I>,
+    /// The model's policy (SCHEMA.md "The policy"), when it has one.
+    pub policy: Option<crate::policy::Policy>,
 }
 
 /// Per-thread scratch space.
@@ -230,6 +232,31 @@ impl Ctx {
     }
 
     /// The witness of a leaf that needs one (`what` names it): none without inputs, else `u ∈ U`.
+    /// The witness of a C5 `reach` (or C4 `proved`) leaf: the policy when the leaf says
+    /// `w: "policy"` (then it carries no `u`, and the model must have a policy), else its `u`.
+    pub(crate) fn c5_witness<'a>(
+        &'a self,
+        leaf: &'a Leaf,
+        what: &str,
+    ) -> Result<crate::policy::Witness<'a>, String> {
+        match leaf.w {
+            Some(crate::schema::WitnessKind::Policy) => {
+                if leaf.u.is_some() {
+                    return Err(format!(
+                        "a {what} leaf with the policy as witness (`w`) must carry no `u`"
+                    ));
+                }
+                match &self.policy {
+                    Some(p) => Ok(crate::policy::Witness::Policy(p)),
+                    None => Err(format!(
+                        "a {what} leaf names the policy as witness, but the model has no policy"
+                    )),
+                }
+            }
+            None => Ok(crate::policy::Witness::Const(self.witness(leaf, what)?)),
+        }
+    }
+
     pub(crate) fn witness<'a>(&self, leaf: &'a Leaf, what: &str) -> Result<&'a [f64], String> {
         if self.m == 0 {
             if leaf.u.is_some() {

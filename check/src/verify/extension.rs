@@ -14,6 +14,7 @@ use super::leaves::{attributes, pool, record};
 use super::trees::{LeafBox, Tree, LEAF};
 use crate::eval::MAXD;
 use crate::interval::I;
+use crate::policy::{self, Witness};
 use crate::schema::LeafKind;
 use std::collections::BTreeMap;
 
@@ -47,16 +48,29 @@ fn check_leaf(ctx: &Ctx, tree: &Tree, lb: &LeafBox, sc: &mut Scratch) -> Result<
                 Some(k) => return Err(format!("reach leaf with layer k = {k}: layers start at 1")),
                 None => return Err("reach leaf without a layer `k`".into()),
             };
-            let u = ctx.witness(leaf, "reach")?;
+            let w = ctx.c5_witness(leaf, "reach")?;
             // The witness held for `s` steps: every image in X, the last one tested.
             let n = ctx.n;
+            let steps = leaf.s.unwrap_or(1) as usize;
             let mut y = [I::ZERO; MAXD];
-            y[..n].copy_from_slice(&b[..n]);
-            for step in 1..=leaf.s.unwrap_or(1) {
-                ctx.dynm.image_fixed_u(&y[..n], u, &mut sc.img);
-                ctx.image_in_domain(&sc.img)
-                    .map_err(|e| format!("step {step} of the hold: {e}"))?;
-                y[..n].copy_from_slice(&sc.img.z[..n]);
+            match w {
+                // One step of a constant input: the image of SCHEMA.md "C5" directly.
+                Witness::Const(u) if steps == 1 => {
+                    ctx.dynm.image_fixed_u(b, u, &mut sc.img);
+                    ctx.image_in_domain(&sc.img)?;
+                    y[..n].copy_from_slice(&sc.img.z[..n]);
+                }
+                _ => policy::held(&ctx.dynm, w, b, steps, |j, yj| {
+                    if !super::box_subset(yj, &ctx.dom) {
+                        return Err(format!(
+                            "step {j} of the hold: the image ⊆ {} is not provably inside X = {}",
+                            fmt_box(yj),
+                            fmt_box(&ctx.dom)
+                        ));
+                    }
+                    y[..n].copy_from_slice(yj);
+                    Ok(true)
+                })?,
             }
             query(ctx, tree, &y[..n], k, sc)?;
             Ok(How::Reach)

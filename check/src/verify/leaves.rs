@@ -48,6 +48,17 @@ pub(crate) fn attributes(cond: Cond, lb: &LeafBox, n: usize) -> Result<(), Strin
         (cond, t),
         (Cond::C2 | Cond::C4, LeafKind::Proved) | (Cond::C5, LeafKind::Reach)
     );
+    if leaf.w.is_some()
+        && !matches!(
+            (cond, t),
+            (Cond::C4, LeafKind::Proved) | (Cond::C5, LeafKind::Reach)
+        )
+    {
+        return Err(format!(
+            "the policy as witness (`w`) is only allowed on proved leaves of C4 and reach leaves of C5, not on a {t} leaf of {}",
+            cond.name()
+        ));
+    }
     if leaf.u.is_some() && !needs_witness {
         return Err(format!(
             "a witness `u` is only allowed on proved leaves of C2 and C4 and reach leaves of C5, not on a {t} leaf of {}",

@@ -238,6 +238,7 @@ pub(super) fn check(cert: &Certificate, facts: &mut Vec<String>) -> Result<Ctx, 
         w2: t.omega2,
         dw: t.delta_omega,
         local: Vec::new(),
+        policy: None,
     };
 
     // The fixed-point proof.
@@ -266,6 +267,31 @@ pub(super) fn check(cert: &Certificate, facts: &mut Vec<String>) -> Result<Ctx, 
         2 * n,
         widths.join(" → ")
     ));
+    // The policy.
+    let mut ctx = ctx;
+    if let Some(ps) = &model.policy {
+        if m == 0 {
+            return Err("model.policy: the system has no inputs, so it takes no policy".into());
+        }
+        let pol = crate::policy::Policy::new(ps, n, &ctx.xs, &ctx.us, &ctx.ubox)
+            .map_err(|e| format!("model.{e}"))?;
+        let widths: Vec<String> = ps
+            .network
+            .layers
+            .iter()
+            .map(|l| l.weights.len().to_string())
+            .collect();
+        facts.push(format!(
+            "policy {n} → {} (ReLU MLP), u = clamp_U({}) ",
+            widths.join(" → "),
+            if ps.centre == "equilibrium" {
+                "u* + π̃(x) − π̃(x*)"
+            } else {
+                "π̃(x)"
+            }
+        ));
+        ctx.policy = Some(pol);
+    }
     Ok(ctx)
 }
 

@@ -50,6 +50,7 @@ pub fn skeleton(s: Spec) -> Certificate {
             x: s.x_eq.clone(),
             u: s.u_eq.clone(),
         }),
+        time_budget_s: None,
         training: None,
         baseline: None,
         certification: None,
@@ -75,6 +76,7 @@ pub fn skeleton(s: Spec) -> Certificate {
         },
         embedding: "hyper-interval".into(),
         network: s.network,
+        policy: None,
         training: serde_json::json!({"note": "built by the tests"}),
     };
     let one = |region: Vec<[f64; 2]>, t: LeafKind| Partition {

@@ -87,6 +87,7 @@ pub fn tiny_cert() -> Certificate {
             x: vec![0.0],
             u: vec![0.0],
         }),
+        time_budget_s: None,
         training: None,
         baseline: None,
         certification: None,
@@ -112,6 +113,7 @@ pub fn tiny_cert() -> Certificate {
         },
         embedding: "hyper-interval".into(),
         network: abs_net(1, 0),
+        policy: None,
         training: serde_json::json!({"note": "hand-built"}),
     };
     let c1 = C1Proof {
