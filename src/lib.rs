@@ -15,10 +15,12 @@ pub mod data;
 pub mod diff;
 pub mod error;
 pub mod expr;
+pub mod graph;
 pub mod grid;
 pub mod interval;
 pub mod linalg;
 pub mod nn;
+pub mod onnx;
 pub mod partition;
 pub mod progress;
 pub mod quadratic;
@@ -30,6 +32,7 @@ pub mod simulate;
 pub mod system;
 pub mod tape;
 pub mod train;
+pub mod vnnlib;
 
 pub use dosverify_check::schema;
 

@@ -547,6 +547,29 @@ fn shuffle(v: &mut [usize], rng: &mut ChaCha8Rng) {
     }
 }
 
+/// The running cost `α` of the settings: its kind, and its scale (`alpha_scale`, or the
+/// automatic one of `alpha_peak`).
+pub fn alpha_spec(
+    sys: &System,
+    baseline: &BaselineSpec,
+    settings: &TrainSettings,
+) -> Result<AlphaSpec, CliError> {
+    let unit = AlphaSpec {
+        kind: settings.alpha.clone(),
+        scale: 1.0,
+    };
+    let a1 = Alpha::new(&unit, baseline, &sys.x_eq)
+        .map_err(|e| InputError::new(&sys.file, "training.alpha", e))?;
+    let scale = match settings.alpha_scale {
+        Some(s) => s,
+        None => auto_alpha_scale(sys, &a1, settings.alpha_peak).map_err(CliError::Failed)?,
+    };
+    Ok(AlphaSpec {
+        kind: settings.alpha.clone(),
+        scale,
+    })
+}
+
 /// Generate data, train, compute grid levels; returns the model file (not yet written).
 pub fn train_model(
     sys: &System,
@@ -561,21 +584,8 @@ pub fn train_model(
     if sys.domain.iter().any(|d| d.hi <= d.lo) {
         return Err(InputError::new(&sys.file, "domain", "the domain box has zero volume").into());
     }
-    // α and its scale.
-    let unit = AlphaSpec {
-        kind: settings.alpha.clone(),
-        scale: 1.0,
-    };
-    let a1 = Alpha::new(&unit, baseline, &sys.x_eq)
-        .map_err(|e| InputError::new(&sys.file, "training.alpha", e))?;
-    let scale = match settings.alpha_scale {
-        Some(s) => s,
-        None => auto_alpha_scale(sys, &a1, settings.alpha_peak).map_err(CliError::Failed)?,
-    };
-    let alpha_spec = AlphaSpec {
-        kind: settings.alpha.clone(),
-        scale,
-    };
+    let alpha_spec = alpha_spec(sys, baseline, settings)?;
+    let scale = alpha_spec.scale;
     let alpha = Alpha::new(&alpha_spec, baseline, &sys.x_eq)
         .map_err(|e| InputError::new(&sys.file, "training.alpha_scale", e))?;
     let mut resolved = settings.clone();
@@ -790,6 +800,7 @@ pub fn train_model(
         embedding: "hyper-interval".into(),
         network: net.to_spec(),
         training: meta,
+        policy: None,
     })
 }
 

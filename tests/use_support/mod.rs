@@ -162,6 +162,7 @@ pub fn synthetic_certificate(depth: usize) -> Certificate {
         embedding: "hyper-interval".into(),
         network: diamond_network(),
         training: json!({}),
+        policy: None,
     };
     let r2 = C2.sqrt() * 1.01;
     let c2 = uniform(vec![[-r2, r2], [-r2, r2]], depth, &|b| {

@@ -76,6 +76,7 @@ pub fn skeleton(s: Spec) -> Certificate {
         embedding: "hyper-interval".into(),
         network: s.network,
         training: serde_json::json!({"note": "built by the tests"}),
+        policy: None,
     };
     let one = |region: Vec<[f64; 2]>, t: LeafKind| Partition {
         region,

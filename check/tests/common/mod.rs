@@ -113,6 +113,7 @@ pub fn tiny_cert() -> Certificate {
         embedding: "hyper-interval".into(),
         network: abs_net(1, 0),
         training: serde_json::json!({"note": "hand-built"}),
+        policy: None,
     };
     let c1 = C1Proof {
         local_radius: vec![0.45],
