@@ -7,10 +7,12 @@
 mod baseline;
 mod certify;
 mod diff;
+mod interop;
 mod merge;
 pub use baseline::{run as run_baseline, BaselineArgs};
 pub use certify::{print_outcome, run as run_certify, CertifyArgs};
 pub use diff::{run as run_diff, DiffArgs};
+pub use interop::{value_model, vnnlib_answer, NetKind};
 pub use merge::{run as run_merge, MergeArgs};
 
 use crate::error::CliError;
@@ -53,6 +55,14 @@ pub enum Command {
     Report(crate::report::ReportArgs),
     /// Everything: baseline, train, certify, check, simulate, report.
     Run(crate::run::RunArgs),
+    /// Import an ONNX value network (or policy) into a model file, with the tool's baseline.
+    Import(interop::ImportArgs),
+    /// Write a model's value network (or policy) as ONNX.
+    ExportOnnx(interop::ExportOnnxArgs),
+    /// Verify a VNN-LIB property of an ONNX network (VNN-COMP style: unsat, sat, unknown, timeout).
+    Vnnlib(interop::VnnlibArgs),
+    /// Write a certificate's proof obligations as ONNX + VNN-LIB instances (with instances.csv).
+    ExportVnnlib(interop::ExportVnnlibArgs),
 }
 
 #[derive(clap::Args, Debug)]
@@ -265,6 +275,8 @@ pub fn dispatch(cli: &Cli) -> Result<(), CliError> {
         Command::Certify(a) => a.quiet,
         Command::Merge(a) => a.quiet,
         Command::Run(a) => a.quiet,
+        Command::Import(a) => a.quiet,
+        Command::Vnnlib(a) => a.quiet,
         _ => false,
     });
     match &cli.command {
@@ -278,5 +290,9 @@ pub fn dispatch(cli: &Cli) -> Result<(), CliError> {
         Command::Simulate(a) => crate::simulate::run(a),
         Command::Report(a) => crate::report::run(a),
         Command::Run(a) => crate::run::run(a),
+        Command::Import(a) => interop::run_import(a),
+        Command::ExportOnnx(a) => interop::run_export_onnx(a),
+        Command::Vnnlib(a) => interop::run_vnnlib(a),
+        Command::ExportVnnlib(a) => interop::run_export_vnnlib(a),
     }
 }

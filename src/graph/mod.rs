@@ -113,7 +113,7 @@ impl Graph {
 
     /// Every node's value in f64 at the input `x` (a hint: sampling, falsification).
     pub fn eval_f64(&self, x: &[f64]) -> Vec<f64> {
-        let mut v = Vec::with_capacity(self.nodes.len());
+        let mut v: Vec<f64> = Vec::with_capacity(self.nodes.len());
         for p in &self.nodes {
             let y = match p {
                 Prim::Input(i) => x[*i as usize],

@@ -7,6 +7,8 @@
 //! ulp each side, and each side of a comparison is used in the direction that keeps `unsat`
 //! and `sat` sound (`verify`).
 
+pub mod export;
+pub mod lsnc;
 pub mod verify;
 
 use crate::error::InputError;
@@ -58,14 +60,6 @@ pub struct Property {
 enum Sx {
     Atom(String, usize),
     List(Vec<Sx>, usize),
-}
-
-impl Sx {
-    fn line(&self) -> usize {
-        match self {
-            Sx::Atom(_, l) | Sx::List(_, l) => *l,
-        }
-    }
 }
 
 /// Parse the text into top-level s-expressions (iterative).
