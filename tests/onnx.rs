@@ -172,7 +172,16 @@ fn imported_value_network_certifies_and_checks() {
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let m: ModelFile = serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
-    assert_eq!(m.baseline.p, golden().baseline.p, "the tool's own baseline (as train computes it)");
+    // The tool's own baseline, exactly as `dosverify baseline` (and so `train`) computes it.
+    let o = bin()
+        .args(["baseline", "certs/paper_2d.system.json", "--json", "--quiet"])
+        .output()
+        .unwrap();
+    assert!(o.status.success());
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let b: dosverify::schema::BaselineSpec = serde_json::from_value(v["baseline"].clone()).unwrap();
+    assert_eq!(m.baseline, b);
+    assert_eq!(m.training["source"], "onnx");
     assert_eq!(m.network.layers[0].weights[0].len(), 4);
     let cert = d.join("c.json");
     let o = bin().arg("certify").arg(&out).args(["--quiet", "-o"]).arg(&cert).output().unwrap();
@@ -212,7 +221,7 @@ fn policy_import_and_export() {
 fn bad_onnx_files_are_named_input_errors() {
     let cases: &[(&str, &[&str])] = &[
         ("bad_op", &["graph.node[0]", "op Tanh", "not supported"]),
-        ("bad_dynamic_reshape", &["graph.node[1]", "op Reshape", "constant integer tensor"]),
+        ("bad_dynamic_reshape", &["graph.node[0]", "op Cast", "cannot be fixed at import"]),
         ("bad_int_input", &["graph.input[0]", "INT64"]),
         ("bad_bool_weight", &["graph.initializer[0]", "BOOL"]),
         ("bad_no_shape", &["graph.input[0]", "no shape"]),

@@ -43,7 +43,20 @@ impl Plan {
             }
         }
         for (k, p) in g.nodes.iter().enumerate() {
-            if matches!(p, Prim::Input(_) | Prim::Const(_)) {
+            // Inputs and constants are exact; so is IBP of an affine map of the inputs alone
+            // (each input occurs once), which CROWN cannot improve.
+            let exact = match p {
+                Prim::Input(_) | Prim::Const(_) => true,
+                Prim::Linear { terms, .. } => {
+                    let mut ids: Vec<Id> = terms.iter().map(|t| t.0).collect();
+                    ids.sort_unstable();
+                    ids.dedup();
+                    ids.len() == terms.len()
+                        && ids.iter().all(|&j| matches!(g.nodes[j as usize], Prim::Input(_)))
+                }
+                _ => false,
+            };
+            if exact {
                 smooth[k] = false;
                 kinks[k].clear();
             }
@@ -142,7 +155,7 @@ pub fn backward_sup(
                 None => cst = cst + li * v[k],
             },
             p => {
-                let a = p.operands()[0] as usize;
+                let a = p.unary_operand().expect("a unary primitive") as usize;
                 let r = relax(p, v[a]);
                 let ln = if l >= 0.0 { r.upper } else { r.lower };
                 if ln.t.is_finite() {

@@ -55,6 +55,20 @@ impl Prim {
             Prim::Mul(a, b) => vec![*a, *b],
         }
     }
+    /// The operand of a unary primitive (`None` for the others).
+    #[inline]
+    pub fn unary_operand(&self) -> Option<Id> {
+        match self {
+            Prim::Relu(a)
+            | Prim::LeakyRelu(a, _)
+            | Prim::MaxC(a, _)
+            | Prim::MinC(a, _)
+            | Prim::Sqr(a)
+            | Prim::Sin(a)
+            | Prim::Cos(a) => Some(*a),
+            _ => None,
+        }
+    }
     /// Whether the primitive is relaxed (its operands' bounds matter for the linear bounds).
     pub fn is_nonlinear(&self) -> bool {
         !matches!(self, Prim::Input(_) | Prim::Const(_) | Prim::Linear { .. })

@@ -469,7 +469,8 @@ fn ints(v: &Val, what: &str) -> Result<Vec<i64>, String> {
     match v {
         Val::I(t) => Ok(t.data.clone()),
         _ => Err(format!(
-            "{what} is {} (it must be a constant integer tensor to fix the shapes at import)",
+            "{what} is {} (it must be a constant integer tensor: shapes that depend on the \
+             input's values cannot be fixed at import)",
             v.kind()
         )),
     }
@@ -908,7 +909,9 @@ impl Ctx {
                     })
                     .collect::<Result<_, _>>()?,
             ))),
-            (Val::S(_), _, true) => Err("a cast of a non-constant tensor to integers".into()),
+            (Val::S(_), _, true) => Err("a cast of a non-constant tensor to integers (a shape or index \
+                 computed from the input's values cannot be fixed at import)"
+                .into()),
             _ => Err(format!("cast to {} is not supported", dtype_name(to))),
         }
     }
