@@ -15,14 +15,20 @@ use rand::{Rng, SeedableRng};
 use std::time::Duration;
 
 fn main() {
-    let count: u64 = std::env::args().nth(1).and_then(|s| s.parse().ok()).unwrap_or(4);
+    let count: u64 = std::env::args()
+        .nth(1)
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(4);
     let frac: f64 = std::env::var("BENCH_RHO_FRACTION")
         .ok()
         .and_then(|s| s.parse().ok())
         .unwrap_or(0.5);
     let dir = std::path::Path::new("target/bench_vnnlib");
     std::fs::create_dir_all(dir).unwrap();
-    let s: f64 = std::env::var("BENCH_SCALE").ok().and_then(|s| s.parse().ok()).unwrap_or(0.02);
+    let s: f64 = std::env::var("BENCH_SCALE")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(0.02);
     let design = lsnc::design([s; 6], s);
     let bytes = lsnc::onnx(&design);
     let onnx = dir.join("quadrotor2d.onnx");
@@ -41,7 +47,10 @@ fn main() {
     let mut at = vec![0.0; 6];
     let samples = 2_000_000;
     for _ in 0..samples {
-        let x: Vec<f64> = lsnc::LIMITS.iter().map(|&l| rng.gen_range(-l..=l)).collect();
+        let x: Vec<f64> = lsnc::LIMITS
+            .iter()
+            .map(|&l| rng.gen_range(-l..=l))
+            .collect();
         let y = g.outputs_f64(&x);
         let out = (0..6).any(|i| y[2 + i].abs() > lsnc::LIMITS[i] + lsnc::TOLERANCE);
         if (y[0] <= -lsnc::TOLERANCE || out) && y[1] < crit {
@@ -62,7 +71,10 @@ fn main() {
     };
     let st = Settings {
         timeout: Some(Duration::from_secs_f64(
-            std::env::var("BENCH_TIMEOUT").ok().and_then(|s| s.parse().ok()).unwrap_or(100.0),
+            std::env::var("BENCH_TIMEOUT")
+                .ok()
+                .and_then(|s| s.parse().ok())
+                .unwrap_or(100.0),
         )),
         progress: std::env::var("BENCH_PROGRESS").is_ok(),
         ..Default::default()

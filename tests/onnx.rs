@@ -39,7 +39,12 @@ fn fixtures_match_the_onnx_reference_evaluator() {
     for (name, rows) in &refs {
         let imp = read::read(&fixture(name)).unwrap_or_else(|e| panic!("{name}: {e}"));
         for row in rows.as_array().unwrap() {
-            let r: Vec<f64> = row.as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
+            let r: Vec<f64> = row
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|v| v.as_f64().unwrap())
+                .collect();
             let (x, y) = r.split_at(2);
             let got = imp.graph.outputs_f64(x);
             let enc = imp
@@ -47,7 +52,10 @@ fn fixtures_match_the_onnx_reference_evaluator() {
                 .outputs_interval(&x.iter().map(|&v| Interval::point(v)).collect::<Vec<_>>());
             assert_eq!(got.len(), y.len(), "{name}");
             for ((g, e), want) in got.iter().zip(&enc).zip(y) {
-                assert!((g - want).abs() <= 1e-5 * (1.0 + want.abs()), "{name}: {g} vs {want}");
+                assert!(
+                    (g - want).abs() <= 1e-5 * (1.0 + want.abs()),
+                    "{name}: {g} vs {want}"
+                );
                 assert!(e.contains(*g), "{name}: {g} outside {e:?}");
                 checked += 1;
             }
@@ -77,7 +85,10 @@ fn recognised_mlps_compute_the_graph() {
             let x = [(k as f64 * 0.37).sin(), (k as f64 * 0.91).cos()];
             let a = net.eval(&x);
             let b = imp.graph.outputs_f64(&x)[0];
-            assert!((a - b).abs() <= 1e-12 * (1.0 + b.abs()), "{name}: {a} vs {b}");
+            assert!(
+                (a - b).abs() <= 1e-12 * (1.0 + b.abs()),
+                "{name}: {a} vs {b}"
+            );
             let enc = net.bounds(&[Interval::point(x[0]), Interval::point(x[1])]);
             assert!(enc.contains(b) || (enc.lo - b).abs() < 1e-12, "{name}");
             checked += 1;
@@ -122,7 +133,10 @@ fn exported_networks_import_back_bit_for_bit() {
     let imp = read::decode(&bytes, "exported").unwrap();
     let (spec, _) = model::value_network(&imp, 2).unwrap();
     assert_eq!(spec, m.network);
-    assert_eq!(imp.meta(model::META_KEY), Some(model::metadata(&m).as_str()));
+    assert_eq!(
+        imp.meta(model::META_KEY),
+        Some(model::metadata(&m).as_str())
+    );
 }
 
 /// The round trip of the issue: export the 2-D golden model's network, import it with the
@@ -132,7 +146,13 @@ fn round_trip_certifies_byte_identically() {
     let d = tmp("roundtrip");
     let onnx = d.join("omega.onnx");
     let st = bin()
-        .args(["export-onnx", "certs/paper_2d.model.json", "--as", "value", "-o"])
+        .args([
+            "export-onnx",
+            "certs/paper_2d.model.json",
+            "--as",
+            "value",
+            "-o",
+        ])
         .arg(&onnx)
         .status()
         .unwrap();
@@ -141,14 +161,30 @@ fn round_trip_certifies_byte_identically() {
     let o = bin()
         .args(["import"])
         .arg(&onnx)
-        .args(["--as", "value", "--system", "certs/paper_2d.system.json", "--quiet", "-o"])
+        .args([
+            "--as",
+            "value",
+            "--system",
+            "certs/paper_2d.system.json",
+            "--quiet",
+            "-o",
+        ])
         .arg(&imported)
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let (c1, c2) = (d.join("golden.cert.json"), d.join("imported.cert.json"));
-    for (m, c) in [(Path::new("certs/paper_2d.model.json"), &c1), (imported.as_path(), &c2)] {
-        let o = bin().arg("certify").arg(m).args(["--quiet", "-o"]).arg(c).output().unwrap();
+    for (m, c) in [
+        (Path::new("certs/paper_2d.model.json"), &c1),
+        (imported.as_path(), &c2),
+    ] {
+        let o = bin()
+            .arg("certify")
+            .arg(m)
+            .args(["--quiet", "-o"])
+            .arg(c)
+            .output()
+            .unwrap();
         assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     }
     let (a, b) = (std::fs::read(&c1).unwrap(), std::fs::read(&c2).unwrap());
@@ -166,7 +202,14 @@ fn imported_value_network_certifies_and_checks() {
     let o = bin()
         .arg("import")
         .arg(fixture("value_gemm"))
-        .args(["--as", "value", "--system", "certs/paper_2d.system.json", "--quiet", "-o"])
+        .args([
+            "--as",
+            "value",
+            "--system",
+            "certs/paper_2d.system.json",
+            "--quiet",
+            "-o",
+        ])
         .arg(&out)
         .output()
         .unwrap();
@@ -174,7 +217,12 @@ fn imported_value_network_certifies_and_checks() {
     let m: ModelFile = serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
     // The tool's own baseline, exactly as `dosverify baseline` (and so `train`) computes it.
     let o = bin()
-        .args(["baseline", "certs/paper_2d.system.json", "--json", "--quiet"])
+        .args([
+            "baseline",
+            "certs/paper_2d.system.json",
+            "--json",
+            "--quiet",
+        ])
         .output()
         .unwrap();
     assert!(o.status.success());
@@ -184,7 +232,13 @@ fn imported_value_network_certifies_and_checks() {
     assert_eq!(m.training["source"], "onnx");
     assert_eq!(m.network.layers[0].weights[0].len(), 4);
     let cert = d.join("c.json");
-    let o = bin().arg("certify").arg(&out).args(["--quiet", "-o"]).arg(&cert).output().unwrap();
+    let o = bin()
+        .arg("certify")
+        .arg(&out)
+        .args(["--quiet", "-o"])
+        .arg(&cert)
+        .output()
+        .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let o = bin().arg("check").arg(&cert).output().unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stdout));
@@ -200,7 +254,15 @@ fn policy_import_and_export() {
     let o = bin()
         .arg("import")
         .arg(fixture("policy_clip"))
-        .args(["--as", "policy", "--model", "certs/paper_2d.model.json", "--centre", "equilibrium", "-o"])
+        .args([
+            "--as",
+            "policy",
+            "--model",
+            "certs/paper_2d.model.json",
+            "--centre",
+            "equilibrium",
+            "-o",
+        ])
         .arg(&out)
         .output()
         .unwrap();
@@ -221,11 +283,17 @@ fn policy_import_and_export() {
 fn bad_onnx_files_are_named_input_errors() {
     let cases: &[(&str, &[&str])] = &[
         ("bad_op", &["graph.node[0]", "op Tanh", "not supported"]),
-        ("bad_dynamic_reshape", &["graph.node[0]", "op Cast", "cannot be fixed at import"]),
+        (
+            "bad_dynamic_reshape",
+            &["graph.node[0]", "op Cast", "cannot be fixed at import"],
+        ),
         ("bad_int_input", &["graph.input[0]", "INT64"]),
         ("bad_bool_weight", &["graph.initializer[0]", "BOOL"]),
         ("bad_no_shape", &["graph.input[0]", "no shape"]),
-        ("bad_huge_constant", &["graph.node[0]", "ConstantOfShape", "exceeds the limit"]),
+        (
+            "bad_huge_constant",
+            &["graph.node[0]", "ConstantOfShape", "exceeds the limit"],
+        ),
         ("bad_truncated", &["not an ONNX model"]),
         ("bad_skip_connection", &["graph.node[", "skip connection"]),
     ];
@@ -234,7 +302,14 @@ fn bad_onnx_files_are_named_input_errors() {
         let o = bin()
             .arg("import")
             .arg(fixture(name))
-            .args(["--as", "value", "--system", "certs/paper_2d.system.json", "--quiet", "-o"])
+            .args([
+                "--as",
+                "value",
+                "--system",
+                "certs/paper_2d.system.json",
+                "--quiet",
+                "-o",
+            ])
             .arg(d.join("m.json"))
             .output()
             .unwrap();
@@ -249,7 +324,13 @@ fn bad_onnx_files_are_named_input_errors() {
     let o = bin()
         .arg("import")
         .arg(fixture("old_opset"))
-        .args(["--as", "policy", "--model", "certs/paper_2d.model.json", "-o"])
+        .args([
+            "--as",
+            "policy",
+            "--model",
+            "certs/paper_2d.model.json",
+            "-o",
+        ])
         .arg(d.join("m.json"))
         .output()
         .unwrap();

@@ -113,8 +113,7 @@ pub fn value_model(
     recompute: bool,
 ) -> Result<(ModelFile, String), CliError> {
     let imp = read::read(file)?;
-    let (network, how) =
-        onnx_model::value_network(&imp, sys.n).map_err(|e| onnx_error(file, e))?;
+    let (network, how) = onnx_model::value_network(&imp, sys.n).map_err(|e| onnx_error(file, e))?;
     crate::certify::net::StateNet::new(&network, sys.n).map_err(|e| onnx_error(file, e))?;
     let meta: Option<serde_json::Value> = imp
         .meta(onnx_model::META_KEY)
@@ -139,7 +138,11 @@ pub fn value_model(
                 InputError::new(file.display().to_string(), "metadata alpha", e.to_string())
             })?;
             let baseline = serde_json::from_value(parse("baseline")?).map_err(|e| {
-                InputError::new(file.display().to_string(), "metadata baseline", e.to_string())
+                InputError::new(
+                    file.display().to_string(),
+                    "metadata baseline",
+                    e.to_string(),
+                )
             })?;
             (
                 alpha,
@@ -199,7 +202,10 @@ pub fn run_import(a: &ImportArgs) -> Result<(), CliError> {
             })?;
             let sys = sys_of(sp)?;
             let (model, how) = value_model(&a.file, &sys, a.recompute_baseline)?;
-            say(&format!("import     {} as the value network: {how}", a.file.display()));
+            say(&format!(
+                "import     {} as the value network: {how}",
+                a.file.display()
+            ));
             model
         }
         NetKind::Policy => {
@@ -250,7 +256,11 @@ pub fn run_import(a: &ImportArgs) -> Result<(), CliError> {
                 .map_err(|e| onnx_error(&a.file, e))?;
             // Informational: where the network's own range leaves U, clamp_U changes it.
             let range = imp.graph.outputs_interval(&sys.domain);
-            if range.iter().zip(&sys.input_box).any(|(r, u)| !r.subset_of(u)) {
+            if range
+                .iter()
+                .zip(&sys.input_box)
+                .any(|(r, u)| !r.subset_of(u))
+            {
                 say("note       the network's outputs over X (interval bounds) reach outside U: the \
                      policy is clamp_U of the network, as the model format defines");
             }
@@ -279,7 +289,11 @@ pub fn run_export_onnx(a: &ExportOnnxArgs) -> Result<(), CliError> {
     let bytes = match a.kind {
         NetKind::Value => onnx_model::export_value(&model),
         NetKind::Policy => onnx_model::export_policy(&model).ok_or_else(|| {
-            InputError::new(a.file.display().to_string(), "policy", "the model has no policy")
+            InputError::new(
+                a.file.display().to_string(),
+                "policy",
+                "the model has no policy",
+            )
         })?,
     };
     crate::error::write_atomic(&a.output, bytes)?;
@@ -297,12 +311,7 @@ pub fn vnnlib_answer(
     let pfile = property.display().to_string();
     let text = std::fs::read_to_string(property)
         .map_err(|e| InputError::new(&pfile, "", format!("cannot read: {e}")))?;
-    let prop = crate::vnnlib::parse(
-        &text,
-        &pfile,
-        imp.graph.n_inputs,
-        imp.graph.outputs.len(),
-    )?;
+    let prop = crate::vnnlib::parse(&text, &pfile, imp.graph.n_inputs, imp.graph.outputs.len())?;
     Ok(verify::verify(&imp.graph, &prop, st))
 }
 
@@ -317,7 +326,9 @@ pub fn run_vnnlib(a: &VnnlibArgs) -> Result<(), CliError> {
         st.memory_mb = mb.max(1);
     }
     if a.timeout.is_some_and(|t| !(t > 0.0) || !t.is_finite()) {
-        return Err(InputError::new("command line", "--timeout", "must be a positive number").into());
+        return Err(
+            InputError::new("command line", "--timeout", "must be a positive number").into(),
+        );
     }
     let (ans, stats) = vnnlib_answer(&a.onnx, &a.property, &st)?;
     if let Some(o) = &a.output {
@@ -341,7 +352,12 @@ pub fn run_export_vnnlib(a: &ExportVnnlibArgs) -> Result<(), CliError> {
     let cert: crate::schema::Certificate = crate::error::read_json(&a.file)?;
     let file = a.file.display().to_string();
     let inst = crate::vnnlib::export::export(&cert, &file, &a.output, a.group, a.timeout)?;
-    let count = |c: &str| inst.iter().filter(|i| i.condition == c).map(|i| i.leaves).sum::<usize>();
+    let count = |c: &str| {
+        inst.iter()
+            .filter(|i| i.condition == c)
+            .map(|i| i.leaves)
+            .sum::<usize>()
+    };
     println!(
         "export     {} instances in {} (leaves: C2 {}, C3 {}, C4 {}, C4 excluded {}); instances.csv",
         inst.len(),

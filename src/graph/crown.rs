@@ -52,7 +52,9 @@ impl Plan {
                     ids.sort_unstable();
                     ids.dedup();
                     ids.len() == terms.len()
-                        && ids.iter().all(|&j| matches!(g.nodes[j as usize], Prim::Input(_)))
+                        && ids
+                            .iter()
+                            .all(|&j| matches!(g.nodes[j as usize], Prim::Input(_)))
                 }
                 _ => false,
             };
@@ -97,7 +99,11 @@ impl Scratch {
         // TwoSum: the exact rounding error of `old + m` (finite operands).
         let bb = new - old;
         let rounding = ((old - (new - bb)) + (m - bb)).abs();
-        let rounding = if new.is_finite() { rounding } else { f64::INFINITY };
+        let rounding = if new.is_finite() {
+            rounding
+        } else {
+            f64::INFINITY
+        };
         let e = round::add_up(w.rad(), rounding);
         // `rad` of a point is 0; an infinite coefficient poisons the bound (sound).
         self.err[j] = round::add_up(self.err[j], e);
@@ -300,7 +306,10 @@ mod tests {
                         g.nodes[k]
                     );
                 }
-                let y: f64 = a.iter().map(|&(j, c)| c * vals[g.outputs[j] as usize]).sum();
+                let y: f64 = a
+                    .iter()
+                    .map(|&(j, c)| c * vals[g.outputs[j] as usize])
+                    .sum();
                 assert!(y <= up + 1e-9 * (1.0 + y.abs()), "{y} above {up}");
                 checked += 1;
             }

@@ -119,7 +119,11 @@ impl Graph {
                 }
             }
         }
-        if let Some(o) = self.outputs.iter().find(|&&o| o as usize >= self.nodes.len()) {
+        if let Some(o) = self
+            .outputs
+            .iter()
+            .find(|&&o| o as usize >= self.nodes.len())
+        {
             return Err(format!("output {o} is not a node"));
         }
         Ok(())
@@ -382,8 +386,8 @@ pub fn relax(p: &Prim, z: Interval) -> Relax {
 /// The lines of `c + r(z − c)` from those of `r(w)`, `w = z − c`: `s·(z − c) + t + c`.
 fn shift_relax(r: Relax, c: f64) -> Relax {
     let mv = |ln: Line, up: bool| -> Line {
-        let k = Interval::point(ln.t) + Interval::point(c)
-            - Interval::point(ln.s) * Interval::point(c);
+        let k =
+            Interval::point(ln.t) + Interval::point(c) - Interval::point(ln.s) * Interval::point(c);
         Line {
             s: ln.s,
             t: if up { k.hi } else { k.lo },
@@ -476,8 +480,14 @@ mod tests {
                         + Interval::point(r.lower.t);
                     let hi = Interval::point(r.upper.s) * Interval::point(t)
                         + Interval::point(r.upper.t);
-                    assert!(lo.lo <= gi.hi, "{p:?} on {z:?}: lower line {lo:?} above {gi:?} at {t}");
-                    assert!(hi.hi >= gi.lo, "{p:?} on {z:?}: upper line {hi:?} below {gi:?} at {t}");
+                    assert!(
+                        lo.lo <= gi.hi,
+                        "{p:?} on {z:?}: lower line {lo:?} above {gi:?} at {t}"
+                    );
+                    assert!(
+                        hi.hi >= gi.lo,
+                        "{p:?} on {z:?}: upper line {hi:?} below {gi:?} at {t}"
+                    );
                     checked += 1;
                 }
             }

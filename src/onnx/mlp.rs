@@ -140,7 +140,10 @@ pub fn extract(imp: &Imported) -> Result<MlpSpec, String> {
             Prim::Linear { terms, bias } => {
                 let mut parts = Vec::with_capacity(terms.len());
                 for (j, w) in terms {
-                    parts.push((point(*w).ok_or_else(|| inexact(k))?, &net.forms[*j as usize]));
+                    parts.push((
+                        point(*w).ok_or_else(|| inexact(k))?,
+                        &net.forms[*j as usize],
+                    ));
                 }
                 combine(&parts, point(*bias).ok_or_else(|| inexact(k))?)
                     .ok_or_else(|| inexact(k))?
@@ -174,12 +177,17 @@ pub fn extract(imp: &Imported) -> Result<MlpSpec, String> {
         };
         net.forms.push(f);
     }
-    let outs: Vec<Form> = g.outputs.iter().map(|&o| net.forms[o as usize].clone()).collect();
+    let outs: Vec<Form> = g
+        .outputs
+        .iter()
+        .map(|&o| net.forms[o as usize].clone())
+        .collect();
     let depth = outs.iter().filter_map(|f| net.depth(f)).max().unwrap_or(0);
     for (o, f) in g.outputs.iter().zip(&outs) {
         if f.terms.keys().any(|k| net.layer[k] != depth) {
             return Err(format!(
-                "{}: the outputs are not all computed by the last layer of one MLP",
+                "{}: the outputs mix layers of the network (a skip connection), which is not a \
+                 plain MLP",
                 imp.label_of(*o)
             ));
         }
@@ -201,7 +209,10 @@ pub fn extract(imp: &Imported) -> Result<MlpSpec, String> {
         return Err("a hidden layer of the MLP has no neuron that reaches the outputs".into());
     }
     let row = |f: &Form, basis: &[Id]| -> Vec<f64> {
-        basis.iter().map(|k| f.terms.get(k).copied().unwrap_or(0.0)).collect()
+        basis
+            .iter()
+            .map(|k| f.terms.get(k).copied().unwrap_or(0.0))
+            .collect()
     };
     let mut layers = Vec::with_capacity(depth + 1);
     for d in 1..=depth {

@@ -115,7 +115,11 @@ pub fn read(path: &Path) -> Result<Imported, InputError> {
 /// Import an ONNX model from its bytes (`file` names it in messages).
 pub fn decode(bytes: &[u8], file: &str) -> Result<Imported, InputError> {
     if bytes.len() as u64 > MAX_FILE_BYTES {
-        return Err(InputError::new(file, "", "the model exceeds the size limit"));
+        return Err(InputError::new(
+            file,
+            "",
+            "the model exceeds the size limit",
+        ));
     }
     let model = ModelProto::decode(bytes)
         .map_err(|e| InputError::new(file, "", format!("not an ONNX model (protobuf: {e})")))?;
@@ -165,7 +169,11 @@ pub fn lower(model: &ModelProto, file: &str) -> Result<Imported, InputError> {
         n_inputs += n;
     }
     if n_inputs > MAX_NODES {
-        return Err(InputError::new(file, "graph.input", "too many input elements"));
+        return Err(InputError::new(
+            file,
+            "graph.input",
+            "too many input elements",
+        ));
     }
     cx.g = Graph::with_inputs(n_inputs);
     cx.origin = vec![None; n_inputs];
@@ -245,7 +253,11 @@ pub fn lower(model: &ModelProto, file: &str) -> Result<Imported, InputError> {
         cx.g.outputs.extend(ids);
     }
     if cx.g.outputs.is_empty() {
-        return Err(InputError::new(file, "graph.output", "the graph has no output"));
+        return Err(InputError::new(
+            file,
+            "graph.output",
+            "the graph has no output",
+        ));
     }
     Ok(Imported {
         file: file.to_string(),
@@ -291,7 +303,9 @@ fn input_shape(vi: &super::proto::ValueInfoProto) -> Result<Vec<usize>, String> 
                 out.push(usize::try_from(*v).map_err(|_| format!("dimension {k} is too large"))?)
             }
             Some(tensor_shape_proto::dimension::Value::DimValue(v)) => {
-                return Err(format!("dimension {k} is {v} (dimensions must be positive)"))
+                return Err(format!(
+                    "dimension {k} is {v} (dimensions must be positive)"
+                ))
             }
             // A symbolic (batch) dimension: one sample.
             Some(tensor_shape_proto::dimension::Value::DimParam(_)) | None => out.push(1),
@@ -451,7 +465,9 @@ fn attr_i(n: &NodeProto, name: &str, default: i64) -> i64 {
     attr(n, name).and_then(|a| a.i).unwrap_or(default)
 }
 fn attr_f(n: &NodeProto, name: &str, default: f64) -> f64 {
-    attr(n, name).and_then(|a| a.f).map_or(default, |f| f as f64)
+    attr(n, name)
+        .and_then(|a| a.f)
+        .map_or(default, |f| f as f64)
 }
 fn attr_ints(n: &NodeProto, name: &str) -> Option<Vec<i64>> {
     attr(n, name).map(|a| a.ints.clone())
@@ -494,7 +510,10 @@ fn els(v: &Val, k: usize) -> Result<Tensor<El>, String> {
 }
 
 /// Move every element of a generic tensor operation through `f` for the three kinds.
-fn map_val(v: &Val, f: impl Fn(&[usize]) -> Result<(Vec<usize>, Vec<usize>), String>) -> Result<Val, String> {
+fn map_val(
+    v: &Val,
+    f: impl Fn(&[usize]) -> Result<(Vec<usize>, Vec<usize>), String>,
+) -> Result<Val, String> {
     // `f` gives the output shape and, per output element, the flat source index.
     let (shape, idx) = f(v.shape())?;
     Ok(match v {
@@ -597,8 +616,12 @@ impl Ctx {
                     None => Val::F(Tensor::new(vec![1], vec![Interval::ZERO])),
                 };
                 one(match v {
-                    Val::F(t) if t.data.len() == 1 => Val::F(Tensor::new(shape, vec![t.data[0]; n_el])),
-                    Val::I(t) if t.data.len() == 1 => Val::I(Tensor::new(shape, vec![t.data[0]; n_el])),
+                    Val::F(t) if t.data.len() == 1 => {
+                        Val::F(Tensor::new(shape, vec![t.data[0]; n_el]))
+                    }
+                    Val::I(t) if t.data.len() == 1 => {
+                        Val::I(Tensor::new(shape, vec![t.data[0]; n_el]))
+                    }
                     _ => return Err("the value attribute must hold one element".into()),
                 })
             }
@@ -640,13 +663,21 @@ impl Ctx {
                     }
                     let mut it = s.iter();
                     (0..r)
-                        .map(|d| if ax.contains(&d) { 1 } else { *it.next().expect("rank") })
+                        .map(|d| {
+                            if ax.contains(&d) {
+                                1
+                            } else {
+                                *it.next().expect("rank")
+                            }
+                        })
                         .collect()
                 } else {
                     match axes {
                         Some(a) if !a.is_empty() => {
-                            let ax: Vec<usize> =
-                                a.iter().map(|&a| axis(a, s.len())).collect::<Result<_, _>>()?;
+                            let ax: Vec<usize> = a
+                                .iter()
+                                .map(|&a| axis(a, s.len()))
+                                .collect::<Result<_, _>>()?;
                             if ax.iter().any(|&d| s[d] != 1) {
                                 return Err("Squeeze of a dimension that is not 1".into());
                             }
@@ -665,7 +696,10 @@ impl Ctx {
                 let data = input(&ins, 0)?;
                 let s = data.shape().to_vec();
                 let perm: Vec<usize> = match attr_ints(n, "perm") {
-                    Some(p) => p.iter().map(|&a| axis(a, s.len())).collect::<Result<_, _>>()?,
+                    Some(p) => p
+                        .iter()
+                        .map(|&a| axis(a, s.len()))
+                        .collect::<Result<_, _>>()?,
                     None => (0..s.len()).rev().collect(),
                 };
                 let mut seen = perm.clone();
@@ -676,9 +710,8 @@ impl Ctx {
                 let st = strides(&s);
                 one(map_val(data, |_| {
                     let out: Vec<usize> = perm.iter().map(|&p| s[p]).collect();
-                    let idx = index_map(&out, |i| {
-                        perm.iter().zip(i).map(|(&p, &k)| k * st[p]).sum()
-                    })?;
+                    let idx =
+                        index_map(&out, |i| perm.iter().zip(i).map(|(&p, &k)| k * st[p]).sum())?;
                     Ok((out, idx))
                 })?)
             }
@@ -722,7 +755,9 @@ impl Ctx {
             }
             "Slice" => one(self.slice(n, &ins)?),
             "Concat" => {
-                let vs: Vec<&Val> = (0..ins.len()).map(|k| input(&ins, k)).collect::<Result<_, _>>()?;
+                let vs: Vec<&Val> = (0..ins.len())
+                    .map(|k| input(&ins, k))
+                    .collect::<Result<_, _>>()?;
                 one(self.concat(attr_i(n, "axis", 0), &vs)?)
             }
             "ReduceSum" => {
@@ -762,7 +797,10 @@ impl Ctx {
                 .collect::<Result<_, _>>()?;
             return Ok(Val::I(Tensor::new(out, data)));
         }
-        let (x, y) = (els(a, 0)?.broadcast_to(&out)?, els(b, 1)?.broadcast_to(&out)?);
+        let (x, y) = (
+            els(a, 0)?.broadcast_to(&out)?,
+            els(b, 1)?.broadcast_to(&out)?,
+        );
         if let (Val::F(_), Val::F(_)) = (a, b) {
             let data = x
                 .data
@@ -838,7 +876,10 @@ impl Ctx {
                     .map(|&v| v.checked_neg().ok_or("integer overflow"))
                     .collect::<Result<_, _>>()?,
             )),
-            Val::F(t) => Val::F(Tensor::new(t.shape.clone(), t.data.iter().map(|&c| -c).collect())),
+            Val::F(t) => Val::F(Tensor::new(
+                t.shape.clone(),
+                t.data.iter().map(|&c| -c).collect(),
+            )),
             Val::S(t) => {
                 let mut ids = Vec::with_capacity(t.data.len());
                 for &i in &t.data {
@@ -854,10 +895,14 @@ impl Ctx {
 
     fn unary(&mut self, op: &str, alpha: f64, a: &Val) -> Result<Val, String> {
         if op == "LeakyRelu" && !(0.0..=1.0).contains(&alpha) {
-            return Err(format!("LeakyRelu alpha {alpha} outside [0, 1] is not supported"));
+            return Err(format!(
+                "LeakyRelu alpha {alpha} outside [0, 1] is not supported"
+            ));
         }
         match a {
-            Val::I(_) => Err("input 0 is an integer tensor where a float tensor is expected".into()),
+            Val::I(_) => {
+                Err("input 0 is an integer tensor where a float tensor is expected".into())
+            }
             Val::F(t) => {
                 let g = Graph::with_inputs(1);
                 let p = prim_of(op, 0, alpha);
@@ -909,9 +954,11 @@ impl Ctx {
                     })
                     .collect::<Result<_, _>>()?,
             ))),
-            (Val::S(_), _, true) => Err("a cast of a non-constant tensor to integers (a shape or index \
+            (Val::S(_), _, true) => Err(
+                "a cast of a non-constant tensor to integers (a shape or index \
                  computed from the input's values cannot be fixed at import)"
-                .into()),
+                    .into(),
+            ),
             _ => Err(format!("cast to {} is not supported", dtype_name(to))),
         }
     }
@@ -981,9 +1028,11 @@ impl Ctx {
                     }
                 }
                 (El::V(_), El::V(_)) => {
-                    return Err("a product of two non-constant tensors (MatMul/Gemm with both \
+                    return Err(
+                        "a product of two non-constant tensors (MatMul/Gemm with both \
                                 operands depending on the input) is not supported"
-                        .into())
+                            .into(),
+                    )
                 }
             }
         }
@@ -1038,8 +1087,20 @@ impl Ctx {
             None => None,
         };
         numel(&[m, nn])?;
-        let ael = |i: usize, t: usize| if ta { a.data[t * m + i] } else { a.data[i * k + t] };
-        let bel = |t: usize, j: usize| if tb { b.data[j * k + t] } else { b.data[t * nn + j] };
+        let ael = |i: usize, t: usize| {
+            if ta {
+                a.data[t * m + i]
+            } else {
+                a.data[i * k + t]
+            }
+        };
+        let bel = |t: usize, j: usize| {
+            if tb {
+                b.data[j * k + t]
+            } else {
+                b.data[t * nn + j]
+            }
+        };
         let scale = |e: El, s: Interval| match e {
             El::C(c) => El::C(c * s),
             v => v,
@@ -1078,7 +1139,10 @@ impl Ctx {
                 .collect();
             return Ok(Val::I(Tensor::new(out, data)));
         }
-        let (x, y) = (els(a, 0)?.broadcast_to(&out)?, els(b, 1)?.broadcast_to(&out)?);
+        let (x, y) = (
+            els(a, 0)?.broadcast_to(&out)?,
+            els(b, 1)?.broadcast_to(&out)?,
+        );
         let mut res = Vec::with_capacity(x.data.len());
         for (p, q) in x.data.iter().zip(&y.data) {
             res.push(match (*p, *q) {
@@ -1149,7 +1213,10 @@ impl Ctx {
             )
         };
         let axes: Vec<usize> = match axes {
-            Some(a) => a.iter().map(|&a| axis(a, s.len())).collect::<Result<_, _>>()?,
+            Some(a) => a
+                .iter()
+                .map(|&a| axis(a, s.len()))
+                .collect::<Result<_, _>>()?,
             None => (0..starts.len()).collect(),
         };
         let steps = steps.unwrap_or_else(|| vec![1; starts.len()]);
@@ -1170,7 +1237,10 @@ impl Ctx {
             let (b, e) = if st > 0 {
                 (norm(starts[t]).clamp(0, d), norm(ends[t]).clamp(0, d))
             } else {
-                (norm(starts[t]).clamp(0, d - 1), norm(ends[t]).clamp(-1, d - 1))
+                (
+                    norm(starts[t]).clamp(0, d - 1),
+                    norm(ends[t]).clamp(-1, d - 1),
+                )
             };
             let len = if st > 0 {
                 if e > b {
@@ -1208,7 +1278,10 @@ impl Ctx {
         for v in vs {
             let s = v.shape();
             if s.len() != r || (0..r).any(|d| d != a && s[d] != out[d]) {
-                return Err(format!("shapes {:?} and {s:?} do not concatenate", first.shape()));
+                return Err(format!(
+                    "shapes {:?} and {s:?} do not concatenate",
+                    first.shape()
+                ));
             }
             out[a] += s[a];
         }
@@ -1226,7 +1299,10 @@ impl Ctx {
             .collect();
         let stv: Vec<Vec<usize>> = vs.iter().map(|v| strides(v.shape())).collect();
         let idx = index_map(&out, |i| {
-            let k = bounds.iter().position(|&(o, l)| i[a] >= o && i[a] < o + l).expect("covers");
+            let k = bounds
+                .iter()
+                .position(|&(o, l)| i[a] >= o && i[a] < o + l)
+                .expect("covers");
             let mut j = i.to_vec();
             j[a] -= bounds[k].0;
             src.push(k);
@@ -1248,7 +1324,11 @@ impl Ctx {
             .enumerate()
             .map(|(k, v)| els(v, k))
             .collect::<Result<_, _>>()?;
-        let v = idx.iter().zip(&src).map(|(&i, &k)| parts[k].data[i]).collect();
+        let v = idx
+            .iter()
+            .zip(&src)
+            .map(|(&i, &k)| parts[k].data[i])
+            .collect();
         self.finish_els(out, v)
     }
 
@@ -1261,7 +1341,10 @@ impl Ctx {
     ) -> Result<Val, String> {
         let s = data.shape().to_vec();
         let ax: Vec<usize> = match axes {
-            Some(a) if !a.is_empty() => a.iter().map(|&a| axis(a, s.len())).collect::<Result<_, _>>()?,
+            Some(a) if !a.is_empty() => a
+                .iter()
+                .map(|&a| axis(a, s.len()))
+                .collect::<Result<_, _>>()?,
             _ if noop => return Ok(data.clone()),
             _ => (0..s.len()).collect(),
         };
@@ -1362,7 +1445,9 @@ fn reshape_dims(s: &[usize], spec: &[i64], allowzero: bool) -> Result<Vec<usize>
     let known = numel(&out)?;
     if let Some(k) = infer {
         if known == 0 || total % known != 0 {
-            return Err(format!("cannot infer a dimension reshaping {s:?} to {spec:?}"));
+            return Err(format!(
+                "cannot infer a dimension reshaping {s:?} to {spec:?}"
+            ));
         }
         out[k] = total / known;
     }
@@ -1388,7 +1473,9 @@ fn constant(n: &NodeProto) -> Result<Val, String> {
                 let t = attribute_proto::AttributeType::try_from(a.r#type())
                     .map(|t| t.as_str_name())
                     .unwrap_or("?");
-                return Err(format!("the Constant attribute {other} ({t}) is not supported"));
+                return Err(format!(
+                    "the Constant attribute {other} ({t}) is not supported"
+                ));
             }
         };
         return Ok(v);

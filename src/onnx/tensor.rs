@@ -76,7 +76,11 @@ impl<T: Clone> Tensor<T> {
 
     /// The tensor of shape `out` whose element at index `idx` is `self[f(idx)]` (a gather of
     /// elements by a flat source index).
-    pub fn remap(&self, out: Vec<usize>, f: impl Fn(&[usize]) -> usize) -> Result<Tensor<T>, String> {
+    pub fn remap(
+        &self,
+        out: Vec<usize>,
+        f: impl Fn(&[usize]) -> usize,
+    ) -> Result<Tensor<T>, String> {
         let n = numel(&out)?;
         let mut data = Vec::with_capacity(n);
         let mut idx = vec![0usize; out.len()];
@@ -118,8 +122,16 @@ pub fn broadcast_shape(a: &[usize], b: &[usize]) -> Result<Vec<usize>, String> {
     let n = a.len().max(b.len());
     let mut out = vec![0; n];
     for i in 0..n {
-        let da = if i + a.len() >= n { a[i + a.len() - n] } else { 1 };
-        let db = if i + b.len() >= n { b[i + b.len() - n] } else { 1 };
+        let da = if i + a.len() >= n {
+            a[i + a.len() - n]
+        } else {
+            1
+        };
+        let db = if i + b.len() >= n {
+            b[i + b.len() - n]
+        } else {
+            1
+        };
         out[i] = if da == db || db == 1 {
             da
         } else if da == 1 {

@@ -177,10 +177,14 @@ pub fn export(
     let centre_box = th.centre.iter().any(|c| c[0] != c[1]);
     let layout = Layout { m, centre_box };
     let group = group.max(1);
-    let fail = |e: std::io::Error| CliError::Failed(format!("cannot write into {}: {e}", dir.display()));
+    let fail =
+        |e: std::io::Error| CliError::Failed(format!("cannot write into {}: {e}", dir.display()));
     std::fs::create_dir_all(dir.join("onnx")).map_err(fail)?;
     std::fs::create_dir_all(dir.join("vnnlib")).map_err(fail)?;
-    let meta = vec![("dosverify.certificate.model_sha256".to_string(), cert.model_sha256.clone())];
+    let meta = vec![(
+        "dosverify.certificate.model_sha256".to_string(),
+        cert.model_sha256.clone(),
+    )];
 
     // The centre input or constant.
     let xhat_of = |b: &mut Builder, input: &str, offset: usize| -> String {
@@ -196,13 +200,21 @@ pub fn export(
     let n_val_in = n + if centre_box { n } else { 0 };
     {
         let mut b = Builder::new();
-        let x = if centre_box { b.cols("input", 0, n) } else { "input".to_string() };
+        let x = if centre_box {
+            b.cols("input", 0, n)
+        } else {
+            "input".to_string()
+        };
         let xh = xhat_of(&mut b, "input", n);
         let w = omega(&mut b, &x, &model.network);
         let v = nu(&mut b, &x, &xh, &th.p);
         b.concat(&[&w, &v]);
         b.rename_last("output");
-        let bytes = b.finish(&[("input", vec![1, n_val_in])], &[("output", vec![1, 2])], &meta);
+        let bytes = b.finish(
+            &[("input", vec![1, n_val_in])],
+            &[("output", vec![1, 2])],
+            &meta,
+        );
         std::fs::write(dir.join("onnx/value.onnx"), bytes).map_err(fail)?;
     }
     // step.onnx: [ω(f) − ω(x), f]; nu_step.onnx: [ν(f) − ν(x), f].
@@ -270,14 +282,23 @@ pub fn export(
                 num(th.c2)
             ));
         }
-        push_groups(&mut jobs, "C3", "value", n_val_in, 2, chunk, group, |c, o, ni, no, d, l| Job {
-            condition: c,
-            onnx: o,
-            n_in: ni,
-            n_out: no,
-            disjuncts: d,
-            leaves: l,
-        });
+        push_groups(
+            &mut jobs,
+            "C3",
+            "value",
+            n_val_in,
+            2,
+            chunk,
+            group,
+            |c, o, ni, no, d, l| Job {
+                condition: c,
+                onnx: o,
+                n_in: ni,
+                n_out: no,
+                disjuncts: d,
+                leaves: l,
+            },
+        );
     }
     // C4: excluded leaves have no point of the band outside E_c2; proved leaves decrease ω.
     {
@@ -296,7 +317,12 @@ pub fn export(
                     let u = u.clone().unwrap_or_default();
                     let lead = format!("(and{}", bounds_of(&layout, &bx, Some(&u), &th.centre));
                     let vs = step_violations(&lead, -th.delta_omega);
-                    pr.push(vs.iter().map(|v| format!("{v})")).collect::<Vec<_>>().join("\n  "));
+                    pr.push(
+                        vs.iter()
+                            .map(|v| format!("{v})"))
+                            .collect::<Vec<_>>()
+                            .join("\n  "),
+                    );
                 }
                 _ => {}
             }
@@ -309,7 +335,16 @@ pub fn export(
             disjuncts: d,
             leaves: l,
         };
-        push_groups(&mut jobs, "C4-excluded", "value", n_val_in, 2, ex, group, mk);
+        push_groups(
+            &mut jobs,
+            "C4-excluded",
+            "value",
+            n_val_in,
+            2,
+            ex,
+            group,
+            mk,
+        );
         push_groups(&mut jobs, "C4", "step", n_step_in, 1 + n, pr, group, mk);
     }
     // C2: proved leaves decrease ν by δν and stay in X.
@@ -321,17 +356,31 @@ pub fn export(
                 let u = leaf.u.clone().unwrap_or_default();
                 let lead = format!("(and{}", bounds_of(&layout, &bx, Some(&u), &th.centre));
                 let vs = step_violations(&lead, -th.delta_nu);
-                pr.push(vs.iter().map(|v| format!("{v})")).collect::<Vec<_>>().join("\n  "));
+                pr.push(
+                    vs.iter()
+                        .map(|v| format!("{v})"))
+                        .collect::<Vec<_>>()
+                        .join("\n  "),
+                );
             }
         }
-        push_groups(&mut jobs, "C2", "nu_step", n_step_in, 1 + n, pr, group, |c, o, ni, no, d, l| Job {
-            condition: c,
-            onnx: o,
-            n_in: ni,
-            n_out: no,
-            disjuncts: d,
-            leaves: l,
-        });
+        push_groups(
+            &mut jobs,
+            "C2",
+            "nu_step",
+            n_step_in,
+            1 + n,
+            pr,
+            group,
+            |c, o, ni, no, d, l| Job {
+                condition: c,
+                onnx: o,
+                n_in: ni,
+                n_out: no,
+                disjuncts: d,
+                leaves: l,
+            },
+        );
     }
     let mut out = Vec::new();
     let mut csv = String::new();

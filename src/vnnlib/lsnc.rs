@@ -86,8 +86,12 @@ pub fn design(q: [f64; 6], r: f64) -> Design {
     let l = ps.cholesky().expect("P positive definite").l();
     let rt = l.transpose();
     Design {
-        k: (0..2).map(|i| (0..6).map(|j| k[(i, j)]).collect()).collect(),
-        r: (0..6).map(|i| (0..6).map(|j| rt[(i, j)]).collect()).collect(),
+        k: (0..2)
+            .map(|i| (0..6).map(|j| k[(i, j)]).collect())
+            .collect(),
+        r: (0..6)
+            .map(|i| (0..6).map(|j| rt[(i, j)]).collect())
+            .collect(),
     }
 }
 
@@ -165,7 +169,10 @@ pub fn onnx(d: &Design) -> Vec<u8> {
     let pos2 = b.op("Add", &[&pos, &dp], vec![]);
     let f = b.concat(&[&pos2, &vel2]);
     // V and its change.
-    let rt: Vec<f64> = (0..6).flat_map(|j| (0..6).map(move |i| (i, j))).map(|(i, j)| d.r[i][j]).collect();
+    let rt: Vec<f64> = (0..6)
+        .flat_map(|j| (0..6).map(move |i| (i, j)))
+        .map(|(i, j)| d.r[i][j])
+        .collect();
     let rt = b.constant(&[6, 6], &rt);
     let dd = b.op("Sub", &[&f, x], vec![]);
     let ss = b.op("Add", &[&f, x], vec![]);

@@ -204,7 +204,11 @@ enum Lit {
     /// `Σ coef·Y ≤ rhs`.
     Out(usize),
     /// `X_i ≤ rhs` (`upper`) or `X_i ≥ rhs`.
-    In { i: usize, upper: bool, rhs: Interval },
+    In {
+        i: usize,
+        upper: bool,
+        rhs: Interval,
+    },
     /// A comparison of numbers: true or false.
     Const(bool),
 }
@@ -242,19 +246,28 @@ pub fn parse(
                     return Err(err(line, format!("`{name}` has type {ty}, expected Real")));
                 }
                 let v = var_of(name).ok_or_else(|| {
-                    err(line, format!("`{name}` is neither an input X_i nor an output Y_j"))
+                    err(
+                        line,
+                        format!("`{name}` is neither an input X_i nor an output Y_j"),
+                    )
                 })?;
                 match v {
                     Var::X(i) if i >= n_inputs => {
                         return Err(err(
                             line,
-                            format!("`{name}`: the network has {n_inputs} inputs (X_0..X_{})", n_inputs.saturating_sub(1)),
+                            format!(
+                                "`{name}`: the network has {n_inputs} inputs (X_0..X_{})",
+                                n_inputs.saturating_sub(1)
+                            ),
                         ))
                     }
                     Var::Y(j) if j >= n_outputs => {
                         return Err(err(
                             line,
-                            format!("`{name}`: the network has {n_outputs} outputs (Y_0..Y_{})", n_outputs.saturating_sub(1)),
+                            format!(
+                                "`{name}`: the network has {n_outputs} outputs (Y_0..Y_{})",
+                                n_outputs.saturating_sub(1)
+                            ),
                         ))
                     }
                     _ => {}
@@ -269,7 +282,10 @@ pub fn parse(
                 }
                 let f = formula(&items[1], file, &declared, &mut atoms, &mut lits)?;
                 dnf = and_dnf(&dnf, &f).ok_or_else(|| {
-                    err(line, format!("the property has more than {MAX_TERMS} disjuncts"))
+                    err(
+                        line,
+                        format!("the property has more than {MAX_TERMS} disjuncts"),
+                    )
                 })?;
             }
             other => return Err(err(line, format!("unknown command `{other}`"))),
@@ -314,9 +330,11 @@ pub fn parse(
         outs.sort_unstable();
         outs.dedup();
         let outer: Vec<Interval> = (0..n_inputs).map(|i| Interval::new(lo[i], hi[i])).collect();
-        let inner = (0..n_inputs)
-            .all(|i| lo_in[i] <= hi_in[i])
-            .then(|| (0..n_inputs).map(|i| Interval::new(lo_in[i], hi_in[i])).collect());
+        let inner = (0..n_inputs).all(|i| lo_in[i] <= hi_in[i]).then(|| {
+            (0..n_inputs)
+                .map(|i| Interval::new(lo_in[i], hi_in[i]))
+                .collect()
+        });
         terms.push(Term {
             outer,
             inner,
@@ -386,13 +404,18 @@ fn formula(
                 }
                 let parts = done.split_off(done.len() - args.len());
                 let combined = if head == "and" {
-                    parts.iter().try_fold(vec![Vec::new()], |acc, p| and_dnf(&acc, p))
+                    parts
+                        .iter()
+                        .try_fold(vec![Vec::new()], |acc, p| and_dnf(&acc, p))
                 } else {
                     let total: usize = parts.iter().map(|p| p.len()).sum();
                     (total <= MAX_TERMS).then(|| parts.into_iter().flatten().collect())
                 };
                 done.push(combined.ok_or_else(|| {
-                    err(line, format!("the property has more than {MAX_TERMS} disjuncts"))
+                    err(
+                        line,
+                        format!("the property has more than {MAX_TERMS} disjuncts"),
+                    )
                 })?);
             }
             "<=" | ">=" => {
@@ -410,7 +433,10 @@ fn formula(
                             } else if let Some(n) = parse_number(a) {
                                 Ok(Side::N(n))
                             } else {
-                                Err(err(*l, format!("`{a}` is not a declared variable or a number")))
+                                Err(err(
+                                    *l,
+                                    format!("`{a}` is not a declared variable or a number"),
+                                ))
                             }
                         }
                         Sx::List(_, l) => Err(err(
@@ -425,43 +451,61 @@ fn formula(
                     std::mem::swap(&mut a, &mut b);
                 }
                 // a ≤ b
-                let lit = match (a, b) {
-                    (Side::N(p), Side::N(q)) => {
-                        if p.hi <= q.lo {
-                            Lit::Const(true)
-                        } else if p.lo > q.hi {
-                            Lit::Const(false)
-                        } else {
-                            return Err(err(line, "a comparison of two numbers that cannot be decided".into()));
+                let lit =
+                    match (a, b) {
+                        (Side::N(p), Side::N(q)) => {
+                            if p.hi <= q.lo {
+                                Lit::Const(true)
+                            } else if p.lo > q.hi {
+                                Lit::Const(false)
+                            } else {
+                                return Err(err(
+                                    line,
+                                    "a comparison of two numbers that cannot be decided".into(),
+                                ));
+                            }
                         }
-                    }
-                    (Side::V(Var::X(i)), Side::N(r)) => Lit::In { i, upper: true, rhs: r },
-                    (Side::N(r), Side::V(Var::X(i))) => Lit::In { i, upper: false, rhs: r },
-                    (Side::V(Var::Y(j)), Side::N(r)) => {
-                        atoms.push(Atom { coef: vec![(j, 1.0)], rhs: r, line });
-                        Lit::Out(atoms.len() - 1)
-                    }
-                    (Side::N(r), Side::V(Var::Y(j))) => {
-                        atoms.push(Atom { coef: vec![(j, -1.0)], rhs: -r, line });
-                        Lit::Out(atoms.len() - 1)
-                    }
-                    (Side::V(Var::Y(j)), Side::V(Var::Y(k))) => {
-                        atoms.push(Atom {
-                            coef: vec![(j, 1.0), (k, -1.0)],
-                            rhs: Interval::ZERO,
-                            line,
-                        });
-                        Lit::Out(atoms.len() - 1)
-                    }
-                    _ => {
-                        return Err(err(
+                        (Side::V(Var::X(i)), Side::N(r)) => Lit::In {
+                            i,
+                            upper: true,
+                            rhs: r,
+                        },
+                        (Side::N(r), Side::V(Var::X(i))) => Lit::In {
+                            i,
+                            upper: false,
+                            rhs: r,
+                        },
+                        (Side::V(Var::Y(j)), Side::N(r)) => {
+                            atoms.push(Atom {
+                                coef: vec![(j, 1.0)],
+                                rhs: r,
+                                line,
+                            });
+                            Lit::Out(atoms.len() - 1)
+                        }
+                        (Side::N(r), Side::V(Var::Y(j))) => {
+                            atoms.push(Atom {
+                                coef: vec![(j, -1.0)],
+                                rhs: -r,
+                                line,
+                            });
+                            Lit::Out(atoms.len() - 1)
+                        }
+                        (Side::V(Var::Y(j)), Side::V(Var::Y(k))) => {
+                            atoms.push(Atom {
+                                coef: vec![(j, 1.0), (k, -1.0)],
+                                rhs: Interval::ZERO,
+                                line,
+                            });
+                            Lit::Out(atoms.len() - 1)
+                        }
+                        _ => return Err(err(
                             line,
                             "comparisons between inputs, or between an input and an output, are \
                              not supported"
                                 .into(),
-                        ))
-                    }
-                };
+                        )),
+                    };
                 lits.push(lit);
                 done.push(vec![vec![lits.len() - 1]]);
             }
@@ -482,9 +526,16 @@ mod tests {
         assert_eq!(parse_number("1e-3").map(|i| i.is_point()), Some(false));
         let t = parse_number("0.1").unwrap();
         assert!(t.lo < 0.1 && 0.1 < t.hi);
-        assert_eq!(parse_number(&exact_decimal(0.1)), Some(Interval::point(0.1)));
+        assert_eq!(
+            parse_number(&exact_decimal(0.1)),
+            Some(Interval::point(0.1))
+        );
         for v in [1e-300, 5e-324, 123.456, -7.25e10, 1.0 / 3.0] {
-            assert_eq!(parse_number(&exact_decimal(v)), Some(Interval::point(v)), "{v}");
+            assert_eq!(
+                parse_number(&exact_decimal(v)),
+                Some(Interval::point(v)),
+                "{v}"
+            );
         }
         assert_eq!(parse_number("abc"), None);
     }

@@ -49,7 +49,10 @@ pub enum Answer {
     /// The violation is impossible: the property holds.
     Unsat,
     /// A proved counterexample: inputs and the outputs at it (f64 evaluation).
-    Sat { x: Vec<f64>, y: Vec<f64> },
+    Sat {
+        x: Vec<f64>,
+        y: Vec<f64>,
+    },
     /// Neither (why).
     Unknown(String),
     Timeout,
@@ -129,10 +132,9 @@ pub fn proves_violation(g: &Graph, prop: &Property, term: &Term, x: &[f64]) -> b
     let y = g.outputs_interval(&xi);
     term.atoms.iter().all(|&a| {
         let at = &prop.atoms[a];
-        let s = at
-            .coef
-            .iter()
-            .fold(Interval::ZERO, |acc, &(j, c)| acc + Interval::point(c) * y[j]);
+        let s = at.coef.iter().fold(Interval::ZERO, |acc, &(j, c)| {
+            acc + Interval::point(c) * y[j]
+        });
         s.hi <= at.rhs.lo
     })
 }
@@ -157,8 +159,7 @@ impl Search<'_> {
         let y = self.g.outputs_f64(x);
         for &t in terms {
             let term = &self.prop.terms[t as usize];
-            if looks_violated(self.prop, term, &y) && proves_violation(self.g, self.prop, term, x)
-            {
+            if looks_violated(self.prop, term, &y) && proves_violation(self.g, self.prop, term, x) {
                 return Some(x.to_vec());
             }
         }
@@ -168,7 +169,12 @@ impl Search<'_> {
     /// A point of the term boxes' inner parts near `c` (clamped), for falsification.
     fn clamp_inner(&self, t: u32, c: &[f64]) -> Option<Vec<f64>> {
         let inner = self.prop.terms[t as usize].inner.as_ref()?;
-        Some(c.iter().zip(inner).map(|(v, i)| v.clamp(i.lo, i.hi)).collect())
+        Some(
+            c.iter()
+                .zip(inner)
+                .map(|(v, i)| v.clamp(i.lo, i.hi))
+                .collect(),
+        )
     }
 
     fn assess(&self, it: Item, seed: u64, s: &mut Scratch) -> Assessed {
