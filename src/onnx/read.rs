@@ -9,7 +9,7 @@
 //! `MAX_NODES` nodes / `MAX_TERMS` linear terms are refused before they are allocated.
 
 use super::proto::{
-    attribute_proto, tensor_proto, tensor_shape_proto, type_proto, AttributeProto, ModelProto,
+    tensor_proto, tensor_shape_proto, type_proto, AttributeProto, ModelProto,
     NodeProto, TensorProto,
 };
 use super::tensor::{axis, broadcast_shape, numel, strides, Tensor, Val, MAX_ELEMS};
@@ -1444,7 +1444,7 @@ fn reshape_dims(s: &[usize], spec: &[i64], allowzero: bool) -> Result<Vec<usize>
     }
     let known = numel(&out)?;
     if let Some(k) = infer {
-        if known == 0 || total % known != 0 {
+        if known == 0 || !total.is_multiple_of(known) {
             return Err(format!(
                 "cannot infer a dimension reshaping {s:?} to {spec:?}"
             ));
@@ -1459,26 +1459,21 @@ fn reshape_dims(s: &[usize], spec: &[i64], allowzero: bool) -> Result<Vec<usize>
 
 /// The value of a `Constant` node.
 fn constant(n: &NodeProto) -> Result<Val, String> {
-    for a in &n.attribute {
-        let v = match a.name() {
-            "value" => tensor_of(a.t.as_ref().ok_or("value without a tensor")?)?,
-            "value_float" => Val::F(Tensor::new(vec![], points(&[a.f() as f64])?)),
-            "value_floats" => {
-                let v: Vec<f64> = a.floats.iter().map(|&x| x as f64).collect();
-                Val::F(Tensor::new(vec![v.len()], points(&v)?))
-            }
-            "value_int" => Val::I(Tensor::new(vec![], vec![a.i()])),
-            "value_ints" => Val::I(Tensor::new(vec![a.ints.len()], a.ints.clone())),
-            other => {
-                let t = attribute_proto::AttributeType::try_from(a.r#type())
-                    .map(|t| t.as_str_name())
-                    .unwrap_or("?");
-                return Err(format!(
-                    "the Constant attribute {other} ({t}) is not supported"
-                ));
-            }
-        };
-        return Ok(v);
-    }
-    Err("a Constant without a value".into())
+    let a = n.attribute.first().ok_or("a Constant without a value")?;
+    Ok(match a.name() {
+        "value" => tensor_of(a.t.as_ref().ok_or("value without a tensor")?)?,
+        "value_float" => Val::F(Tensor::new(vec![], points(&[a.f() as f64])?)),
+        "value_floats" => {
+            let v: Vec<f64> = a.floats.iter().map(|&x| x as f64).collect();
+            Val::F(Tensor::new(vec![v.len()], points(&v)?))
+        }
+        "value_int" => Val::I(Tensor::new(vec![], vec![a.i()])),
+        "value_ints" => Val::I(Tensor::new(vec![a.ints.len()], a.ints.clone())),
+        other => {
+            return Err(format!(
+                "the Constant attribute {other} ({}) is not supported",
+                a.r#type().as_str_name()
+            ))
+        }
+    })
 }
