@@ -9,8 +9,8 @@
 //! `MAX_NODES` nodes / `MAX_TERMS` linear terms are refused before they are allocated.
 
 use super::proto::{
-    tensor_proto, tensor_shape_proto, type_proto, AttributeProto, ModelProto,
-    NodeProto, TensorProto,
+    tensor_proto, tensor_shape_proto, type_proto, AttributeProto, ModelProto, NodeProto,
+    TensorProto,
 };
 use super::tensor::{axis, broadcast_shape, numel, strides, Tensor, Val, MAX_ELEMS};
 use crate::error::InputError;
