@@ -7,6 +7,10 @@
 //! level (which must never come back `unsat`).
 //!
 //! `cargo run --release --example bench_vnnlib [-- INSTANCES]` (default 4).
+//!
+//! `cargo run --release --example bench_vnnlib -- export CERT.json` instead exports the
+//! certificate's obligations (`export-vnnlib`, groups of 16 leaves) and verifies every instance,
+//! with the answers and times per condition.
 
 use dosverify::onnx::read;
 use dosverify::vnnlib::lsnc;
@@ -14,7 +18,36 @@ use dosverify::vnnlib::verify::{verify, Settings};
 use rand::{Rng, SeedableRng};
 use std::time::Duration;
 
+fn exported(cert: &str) {
+    let c: dosverify::schema::Certificate = dosverify::error::read_json(cert.as_ref()).unwrap();
+    let dir = std::path::Path::new("target/bench_vnnlib/export");
+    let t0 = std::time::Instant::now();
+    let inst = dosverify::vnnlib::export::export(&c, cert, dir, 16, 60.0).unwrap();
+    println!("exported {} instances in {:.2} s", inst.len(), t0.elapsed().as_secs_f64());
+    let st = Settings::default();
+    let mut rows: std::collections::BTreeMap<String, (usize, usize, usize, f64, f64)> =
+        Default::default();
+    for i in &inst {
+        let (ans, stats) =
+            dosverify::cli::vnnlib_answer(&dir.join(&i.onnx), &dir.join(&i.vnnlib), &st).unwrap();
+        let r = rows.entry(i.condition.clone()).or_default();
+        r.0 += 1;
+        r.1 += i.leaves;
+        r.2 += usize::from(ans.word() == "unsat");
+        r.3 += stats.seconds;
+        r.4 = r.4.max(stats.seconds);
+    }
+    println!("| condition | instances | leaves | unsat | total s | slowest s |");
+    println!("|---|---|---|---|---|---|");
+    for (k, (n, l, u, t, m)) in rows {
+        println!("| {k} | {n} | {l} | {u} | {t:.2} | {m:.3} |");
+    }
+}
+
 fn main() {
+    if std::env::args().nth(1).as_deref() == Some("export") {
+        return exported(&std::env::args().nth(2).expect("export CERT.json"));
+    }
     let count: u64 = std::env::args()
         .nth(1)
         .and_then(|s| s.parse().ok())
