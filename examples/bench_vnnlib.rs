@@ -23,7 +23,11 @@ fn exported(cert: &str) {
     let dir = std::path::Path::new("target/bench_vnnlib/export");
     let t0 = std::time::Instant::now();
     let inst = dosverify::vnnlib::export::export(&c, cert, dir, 16, 60.0).unwrap();
-    println!("exported {} instances in {:.2} s", inst.len(), t0.elapsed().as_secs_f64());
+    println!(
+        "exported {} instances in {:.2} s",
+        inst.len(),
+        t0.elapsed().as_secs_f64()
+    );
     let st = Settings::default();
     let mut rows: std::collections::BTreeMap<String, (usize, usize, usize, f64, f64)> =
         Default::default();
