@@ -4,11 +4,10 @@
 #   HiGHS (highs-sys builds it from source): cmake, g++, libclang-dev (bindgen).
 #   Clarabel's PSD cone (sdp-openblas, linked to the system library): libopenblas-dev,
 #   libgfortran-12-dev, pkg-config.
-#   ONNX (prost-build generates the protobuf types from proto/onnx.proto): protobuf-compiler.
 # `scripts/deps.sh` installs what is missing (apt-get, as root) and prints what it installs;
 # `scripts/deps.sh --check` only lists what is missing and exits 1 if anything is.
 set -euo pipefail
-packages=(cmake g++ libclang-dev pkg-config libopenblas-dev libgfortran-12-dev protobuf-compiler)
+packages=(cmake g++ libclang-dev pkg-config libopenblas-dev libgfortran-12-dev)
 
 missing=()
 for p in "${packages[@]}"; do

@@ -870,7 +870,6 @@ pub fn train_model(
         network: net.to_spec(),
         policy: policy.map(|p| p.0),
         training: meta,
-        policy: None,
     })
 }
 

@@ -127,20 +127,6 @@ pub struct ModelFile {
     pub policy: Option<PolicySpec>,
     /// Seed, settings, losses, held-out error, times: informational, never trusted.
     pub training: serde_json::Value,
-    /// The closed-loop policy `u(x)` (optional; see `PolicySpec`).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub policy: Option<PolicySpec>,
-}
-
-/// A policy `u(x) = clamp_U(u* + π̃(x) − π̃(x*))` (`centre: "equilibrium"`) or
-/// `clamp_U(π̃(x))` (`centre: "none"`): `network` is `π̃`, an `MlpSpec` with input `n` (the raw
-/// state) and output `m`; `clamp_U` is the componentwise clamp to the input box.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct PolicySpec {
-    pub network: MlpSpec,
-    /// `"equilibrium"` or `"none"`.
-    pub centre: String,
 }
 
 /// `CERT.json`, written by `dosverify certify`, verified by the checker.

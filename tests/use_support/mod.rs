@@ -163,7 +163,6 @@ pub fn synthetic_certificate(depth: usize) -> Certificate {
         network: diamond_network(),
         policy: None,
         training: json!({}),
-        policy: None,
     };
     let r2 = C2.sqrt() * 1.01;
     let c2 = uniform(vec![[-r2, r2], [-r2, r2]], depth, &|b| {

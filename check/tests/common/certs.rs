@@ -78,7 +78,6 @@ pub fn skeleton(s: Spec) -> Certificate {
         network: s.network,
         policy: None,
         training: serde_json::json!({"note": "built by the tests"}),
-        policy: None,
     };
     let one = |region: Vec<[f64; 2]>, t: LeafKind| Partition {
         region,

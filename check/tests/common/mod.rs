@@ -115,7 +115,6 @@ pub fn tiny_cert() -> Certificate {
         network: abs_net(1, 0),
         policy: None,
         training: serde_json::json!({"note": "hand-built"}),
-        policy: None,
     };
     let c1 = C1Proof {
         local_radius: vec![0.45],
