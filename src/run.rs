@@ -351,9 +351,11 @@ pub fn run(args: &RunArgs) -> Result<(), CliError> {
     if out.trajectories == 0 {
         println!("  simulation        none: sampling found no state of D (nothing was simulated)");
     } else {
+        // Convergence within the steps and safety apart: a slow contraction near x* is not a
+        // violation of the theorem, leaving U or X would be.
         println!(
-            "  simulation        {}/{} trajectories from D converged, inputs in U, states in X",
-            out.trajectories_ok, out.trajectories
+            "  simulation        {}/{} trajectories from D⁺ converged within {} steps; {}/{} kept inputs in U and states in X",
+            out.trajectories_ok, out.trajectories, args.steps, out.trajectories_safe, out.trajectories
         );
     }
     let t: Vec<String> = pg

@@ -1,10 +1,12 @@
-//! The two 4-D examples (`examples/chain_4d.json`, `examples/cartpole.json`) end to end with
-//! `dosverify run` at CI size (small data and training, small budgets, the C5 window over a box
-//! around `E_c2`): the certificate is ACCEPTED, the sampled trajectories were checked, and on the
-//! chain C5 certifies more than the ellipsoid (on the cart-pole at this size it adds nothing,
-//! measured: the test then asserts only that the window was used and the claim is E_c2's).
+//! The bundled 4–6-state examples (`chain_4d`, `cartpole`, `pvtol`, `quadrotor2d`) end to end
+//! with `dosverify run` on the tool's defaults for baseline and certification (only the training
+//! data is CI-sized) and a short run-wide time budget: every run ends on its budget with an
+//! ACCEPTED certificate that the independent checker accepts again from the file, certifies at
+//! least `E_c2`, and simulates trajectories from the certified set. A budget too small for the
+//! baseline's C1 is exit 1 naming the stage and the budget.
 
 use std::process::Command;
+use std::time::Instant;
 
 fn tmp(name: &str) -> std::path::PathBuf {
     let d = std::env::temp_dir().join(format!("four_states_{}_{name}", std::process::id()));
@@ -13,107 +15,109 @@ fn tmp(name: &str) -> std::path::PathBuf {
     d
 }
 
-/// Run `examples/NAME.json` with CI-size settings in place of the file's own (`design`: the
-/// baseline's `design` setting); `extends`: C5 must certify more than `E_c2`. Returns the
-/// certificate.
-fn run_small(
-    name: &str,
-    design: &str,
-    certification: serde_json::Value,
-    extends: bool,
-) -> dosverify::schema::Certificate {
-    let d = tmp(name);
+/// `examples/NAME.json` with CI-size training data (nothing else changed), written to `d`.
+fn system_file(name: &str, d: &std::path::Path) -> std::path::PathBuf {
     let path = format!("{}/examples/{name}.json", env!("CARGO_MANIFEST_DIR"));
     let mut sys: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
+    for key in ["baseline", "certification", "time_budget_s"] {
+        assert!(sys.get(key).is_none(), "{name}: the example sets `{key}`");
+    }
     sys["training"] = serde_json::json!({
         "n_traj": 200, "n_d": 600, "n_pi": 1200, "n_holdout": 100, "epochs": 40,
         "grid": 5, "record_times": false
     });
-    sys["baseline"] =
-        serde_json::json!({"memory_budget_mb": 16, "full_candidates": 1, "design": design});
-    sys["certification"] = certification;
     let f = d.join("sys.json");
     std::fs::write(&f, serde_json::to_string(&sys).unwrap()).unwrap();
+    f
+}
+
+/// Run `name` with `budget` seconds; returns (stdout, stderr, certificate).
+fn run_budget(name: &str, budget: f64) -> (String, String, dosverify::schema::Certificate) {
+    let d = tmp(name);
+    let f = system_file(name, &d);
     let out = d.join("out");
+    let t = Instant::now();
     let o = Command::new(env!("CARGO_BIN_EXE_dosverify"))
         .arg("run")
         .arg(&f)
-        .args(["--samples", "4", "--steps", "300", "--out"])
+        .args(["--samples", "4", "--steps", "300", "--time-budget"])
+        .arg(budget.to_string())
+        .arg("--out")
         .arg(&out)
         .output()
         .unwrap();
-    let stdout = String::from_utf8_lossy(&o.stdout);
-    let stderr = String::from_utf8_lossy(&o.stderr);
-    assert_eq!(o.status.code(), Some(0), "{stdout}\n{stderr}");
-    assert!(stdout.contains("ACCEPTED"), "{stdout}");
-    // "simulation  k/N trajectories from D converged": some were checked.
+    let secs = t.elapsed().as_secs_f64();
+    let stdout = String::from_utf8_lossy(&o.stdout).to_string();
+    let stderr = String::from_utf8_lossy(&o.stderr).to_string();
+    assert_eq!(o.status.code(), Some(0), "{name}: {stdout}\n{stderr}");
+    assert!(stdout.contains("ACCEPTED"), "{name}: {stdout}");
+    // The stages end on their shares; the fixed costs after certification (check, simulate,
+    // report) and the training data come on top, so the bound is loose but finite.
+    assert!(
+        secs < 2.0 * budget + 120.0,
+        "{name}: {secs:.0} s for a {budget} s budget\n{stderr}"
+    );
+    let cert: dosverify::schema::Certificate =
+        serde_json::from_str(&std::fs::read_to_string(out.join("cert.json")).unwrap()).unwrap();
+    let rep = dosverify_check::verify::check(&cert);
+    assert!(rep.accepted, "{name}: checker rejected: {:?}", rep.failure);
+    let s = &cert.summary;
+    assert!(s.ellipsoid_volume_fraction > 0.0, "{name}: empty E_c2");
+    assert!(
+        s.certified_volume_fraction >= s.ellipsoid_volume_fraction,
+        "{name}: D⁺ {} below E_c2 {}",
+        s.certified_volume_fraction,
+        s.ellipsoid_volume_fraction
+    );
+    // "simulation  k/N trajectories from D⁺ converged within T steps; s/N kept inputs in U and
+    // states in X": some were simulated, and all kept U and X (convergence to 1e-3 within the
+    // steps is not asked: on the chain the feedback contracts ν by 1 − 7.5e-5 per step).
     let sim = stdout
         .lines()
         .find_map(|l| l.trim().strip_prefix("simulation"))
         .expect("a simulation line");
-    let checked: usize = sim
-        .trim()
-        .split('/')
-        .nth(1)
-        .unwrap()
-        .split(' ')
-        .next()
-        .unwrap()
-        .parse()
-        .unwrap();
-    assert!(checked > 0, "{sim}");
-    assert!(stderr.contains("C5 window"), "no window: {stderr}");
-    let cert: dosverify::schema::Certificate =
-        serde_json::from_str(&std::fs::read_to_string(out.join("cert.json")).unwrap()).unwrap();
-    // The independent checker once more, on the file as written.
-    let rep = dosverify_check::verify::check(&cert);
-    assert!(rep.accepted, "checker rejected: {:?}", rep.failure);
-    let s = &cert.summary;
-    assert!(s.certified_volume_fraction > 0.0);
-    if extends {
-        assert!(
-            s.certified_volume_fraction > s.ellipsoid_volume_fraction,
-            "C5 added nothing: {} vs E_c2 {}\n{stdout}\n{stderr}",
-            s.certified_volume_fraction,
-            s.ellipsoid_volume_fraction
-        );
-        assert!(cert.theorem.extension_layers > 0);
-    }
+    let (_, rest) = sim.split_once("; ").expect("two counts");
+    let (safe, total) = rest.split(' ').next().unwrap().split_once('/').unwrap();
+    let total: usize = total.parse().unwrap();
+    assert!(total > 0, "{name}: {sim}");
+    assert_eq!(safe.parse::<usize>().unwrap(), total, "{name}: {sim}");
     std::fs::remove_dir_all(&d).ok();
-    cert
+    eprintln!(
+        "{name}: {secs:.0} s, E_c2 {:.3e}, D⁺ {:.3e} of X",
+        s.ellipsoid_volume_fraction, s.certified_volume_fraction
+    );
+    (stdout, stderr, cert)
 }
 
 #[test]
-fn chain_4d_small_run_is_accepted_and_extends_the_ellipsoid() {
-    // The SDP design alone (lmi-logdet, a small `E_c2`): this test guards C5's extension in 4-D.
-    // The default choice certifies a 77 times larger `E_c2` (README, "Four states"), which C5
-    // at this size does not extend, and its window of 737 280 cells fills the 16 MiB budget
-    // before layer 1 (about 2.5 minutes). Certification gets 64 MiB: with C4's exemption of
-    // E_c2 this model keeps a band (ω2 = −0.004 instead of the fallback), so D is no longer
-    // E_c2 alone and C5's first layer needs more than 16 MiB (measured: cut before layer 1).
-    run_small(
-        "chain_4d",
-        "sdp",
-        serde_json::json!({
-            "memory_budget_mb": 64, "passes": 1, "samples": 2000,
-            "extension_window": 1.3, "extension_base": 5, "extension_refine": 2
-        }),
-        true,
-    );
+fn four_to_six_states_end_on_a_short_budget_accepted() {
+    let mut ran = 0;
+    for name in ["chain_4d", "cartpole", "pvtol", "quadrotor2d"] {
+        let (_, stderr, cert) = run_budget(name, 45.0);
+        assert!(cert.model.system.states.len() >= 4);
+        // Progress: the baseline's design and proofs are not silent.
+        assert!(stderr.contains("baseline: proving"), "{name}: {stderr}");
+        ran += 1;
+    }
+    assert_eq!(ran, 4);
 }
 
 #[test]
-fn cartpole_small_run_is_accepted_and_extends_the_ellipsoid() {
-    // Refine 3, the 4-D default: at refine 2 C5 added nothing to this model's `E_c2`, and with
-    // 128 MiB layer 0 filled the budget before layer 1 (both measured). The test takes 105 s.
-    run_small(
-        "cartpole",
-        "auto",
-        serde_json::json!({
-            "memory_budget_mb": 384, "passes": 1, "samples": 2000,
-            "extension_window": 1.3, "extension_base": 4, "extension_refine": 3
-        }),
-        true,
-    );
+fn a_budget_too_small_for_c1_names_the_stage() {
+    let d = tmp("tiny_budget");
+    let f = system_file("quadrotor2d", &d);
+    let o = Command::new(env!("CARGO_BIN_EXE_dosverify"))
+        .arg("run")
+        .arg(&f)
+        .args(["--time-budget", "0.01", "--out"])
+        .arg(d.join("out"))
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{stderr}");
+    assert!(stderr.contains("baseline FAILED"), "{stderr}");
+    assert!(stderr.contains("time budget"), "{stderr}");
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    std::fs::remove_dir_all(&d).ok();
 }

@@ -32,6 +32,11 @@ use std::time::{Duration, Instant};
 static JOINS: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
 static REACHES: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
 
+/// Whether the time limit (an instant; `None`: none) has passed.
+fn past(deadline: Option<Instant>) -> bool {
+    deadline.is_some_and(|d| Instant::now() > d)
+}
+
 /// What the extension needs from the rest of the certificate.
 pub struct ExtensionProblem<'a> {
     pub sys: &'a System,
@@ -978,9 +983,11 @@ impl<'a> ExtensionProblem<'a> {
         k: u32,
         outside: bool,
         since: u32,
+        deadline: Option<Instant>,
     ) -> Sub {
         let none = || Sub::Leaf(CLeaf::searched(outside, k));
-        if since > 0 && !self.fresh(grid, b, since) {
+        // Past the time limit nothing more is searched (a `none` leaf claims nothing).
+        if past(deadline) || (since > 0 && !self.fresh(grid, b, since)) {
             return none();
         }
         JOINS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
@@ -1014,8 +1021,8 @@ impl<'a> ExtensionProblem<'a> {
             return none();
         };
         let (l, h) = halves(b, d).expect("split_dim checked");
-        let sl = self.join(grid, memo, &l, depth + 1, max, k, outside, since);
-        let sh = self.join(grid, memo, &h, depth + 1, max, k, outside, since);
+        let sl = self.join(grid, memo, &l, depth + 1, max, k, outside, since, deadline);
+        let sh = self.join(grid, memo, &h, depth + 1, max, k, outside, since, deadline);
         // Kept split even when both halves failed: their next searches start there. Up to three
         // dimensions only: a failed box keeps up to `2^(refine·n)` leaves, and on the 4-D chain
         // (refine 2) the kept splits filled a 16 MiB budget before layer 2 (measured).
@@ -1051,7 +1058,11 @@ impl<'a> ExtensionProblem<'a> {
         c: usize,
         max: usize,
         k: u32,
+        deadline: Option<Instant>,
     ) -> Option<Vec<CNode>> {
+        if past(deadline) {
+            return None;
+        }
         let mut nodes = grid.cells[c].clone();
         let mut stack = vec![(0usize, grid.cell_box(c), 0usize)];
         let mut todo = Vec::new();
@@ -1070,7 +1081,7 @@ impl<'a> ExtensionProblem<'a> {
         }
         let mut gained = false;
         for (i, b, depth, outside, tried) in todo {
-            let sub = self.join(grid, memo, &b, depth, max, k, outside, tried);
+            let sub = self.join(grid, memo, &b, depth, max, k, outside, tried, deadline);
             // A failed search still records its layer (the next one prunes against it).
             gained |= sub.gained();
             graft(&mut nodes, i, sub);
@@ -1123,6 +1134,9 @@ impl<'a> ExtensionProblem<'a> {
     /// Run the extension: layer 0 (`in_d`), then layers until nothing joins or a limit is hit.
     pub fn run(&self, progress: Option<&indicatif::ProgressBar>) -> ExtensionResult {
         let t0 = Instant::now();
+        // Checked per chunk of layer 0, per cell and per box of every layer, so the extension
+        // ends on its share of the run's budget even when one layer would take minutes.
+        let deadline = self.time_limit.map(|t| t0 + t);
         let n = self.n();
         let mut depths = self
             .stages
@@ -1158,8 +1172,14 @@ impl<'a> ExtensionProblem<'a> {
         let mut classified: Vec<Vec<CNode>> = Vec::with_capacity(total);
         let mut used = 0u64;
         let mut cut = false;
+        let mut out_of_time = false;
+        let beat = crate::progress::heartbeat("C5 layer 0");
         for start in (0..total).step_by(CHUNK) {
             let end = (start + CHUNK).min(total);
+            if !cut && past(deadline) {
+                cut = true;
+                out_of_time = true;
+            }
             if cut {
                 classified.extend((start..end).map(|_| vec![CNode::Leaf(CLeaf::none())]));
                 continue;
@@ -1176,8 +1196,15 @@ impl<'a> ExtensionProblem<'a> {
             classified.extend(part);
             cut = used + (total - end) as u64 > self.max_nodes;
         }
+        drop(beat);
         grid.cells = classified;
         let t_layer0 = t0.elapsed().as_secs_f64();
+        if out_of_time {
+            crate::progress::line(
+                "C5: time limit reached in layer 0; the cells not classified claim nothing and no layer is searched",
+            );
+            return self.finish(grid, Vec::new(), "time limit (layer 0)".to_string(), t0);
+        }
         if cut {
             crate::progress::line(&format!(
                 "C5: memory budget reached in layer 0 ({used} tree nodes of {} allowed, {total} cells); no layer is searched",
@@ -1214,8 +1241,11 @@ impl<'a> ExtensionProblem<'a> {
         );
         let mut k = 1u32;
         while k as usize <= self.max_layers {
-            if self.time_limit.is_some_and(|t| t0.elapsed() > t) {
+            if past(deadline) {
                 stop = "time limit".into();
+                crate::progress::line(&format!(
+                    "C5: time limit reached before layer {k}; the layers proved so far are kept"
+                ));
                 break;
             }
             if grid.cells.iter().map(|c| c.len() as u64).sum::<u64>() > self.max_nodes {
@@ -1225,6 +1255,8 @@ impl<'a> ExtensionProblem<'a> {
                 ));
                 break;
             }
+            // A layer can take minutes: a line every 10 s while it runs.
+            let beat = crate::progress::heartbeat(&format!("C5 layer {k}"));
             let frontier: Vec<usize> = hulls
                 .meeting(&grid.per_dim, &changed)
                 .into_iter()
@@ -1232,8 +1264,9 @@ impl<'a> ExtensionProblem<'a> {
                 .collect();
             let results: Vec<(usize, Option<Vec<CNode>>)> = frontier
                 .par_iter()
-                .map(|&c| (c, self.grow_cell(&grid, &memo, c, max, k)))
+                .map(|&c| (c, self.grow_cell(&grid, &memo, c, max, k, deadline)))
                 .collect();
+            drop(beat);
             changed = vec![false; total];
             let mut joined = 0u64;
             for (c, nodes) in results {
@@ -1259,10 +1292,25 @@ impl<'a> ExtensionProblem<'a> {
                     REACHES.load(std::sync::atomic::Ordering::Relaxed)
                 );
             }
+            if past(deadline) {
+                // The layer was cut: what joined is kept (each join is proved on its own).
+                if joined > 0 {
+                    per_layer.push(joined);
+                }
+                stop = "time limit".into();
+                crate::progress::line(&format!(
+                    "C5: time limit reached in layer {k}; {joined} boxes had joined it, the layers proved so far are kept"
+                ));
+                break;
+            }
             // Nothing joined (or no frontier was left): the stage has converged; the next,
             // deeper one starts at the same layer, or the extension ends.
             if joined == 0 {
                 match depths.next() {
+                    Some(_) if past(deadline) => {
+                        stop = "time limit".into();
+                        break;
+                    }
                     Some(d) => {
                         // Deepening re-classifies every undecided box and can take minutes.
                         if let Some(p) = progress {

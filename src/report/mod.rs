@@ -104,6 +104,9 @@ pub struct ReportOutput {
     pub reference_covered: Option<f64>,
     pub trajectories: usize,
     pub trajectories_ok: usize,
+    /// Trajectories whose inputs stayed in `U` and states in `X` with every promised layer
+    /// drop and no controller failure (converged or not within the steps).
+    pub trajectories_safe: usize,
     /// Figures that could not be drawn (e.g. no font installed), with the reason.
     pub warnings: Vec<String>,
 }
@@ -183,6 +186,10 @@ pub fn write_report(
     let ev = evidence(&ctrl, opts, &mut warnings);
     let trajs = &ev.trajs;
     let traj_ok = trajs.iter().filter(|t| t.ok()).count();
+    let traj_safe = trajs
+        .iter()
+        .filter(|t| t.error.is_none() && t.inputs_in_u && t.states_in_x && t.layers_drop())
+        .count();
 
     let mut b: Vec<Block> = Vec::new();
     let title = format!("dosverify report: {}", spec.name);
@@ -343,6 +350,7 @@ pub fn write_report(
         reference_covered: ev.covered.or(ev.sampled.as_ref().map(|r| r.covered)),
         trajectories: trajs.len(),
         trajectories_ok: traj_ok,
+        trajectories_safe: traj_safe,
         warnings,
     })
 }
