@@ -65,7 +65,9 @@ fn run_budget(name: &str, budget: f64) -> (String, String, dosverify::schema::Ce
     let s = &cert.summary;
     assert!(s.ellipsoid_volume_fraction > 0.0, "{name}: empty E_c2");
     assert!(
-        s.certified_volume_fraction >= s.ellipsoid_volume_fraction,
+        // The two are computed differently (a sound lower bound of D⁺'s volume against the
+        // ellipsoid's formula), so equal sets differ in the last digits.
+        s.certified_volume_fraction >= s.ellipsoid_volume_fraction * (1.0 - 1e-6),
         "{name}: D⁺ {} below E_c2 {}",
         s.certified_volume_fraction,
         s.ellipsoid_volume_fraction
