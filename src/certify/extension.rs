@@ -1223,10 +1223,18 @@ impl<'a> ExtensionProblem<'a> {
         // Which cells' one-step images (over all of U) can meet each cell: index ranges per
         // cell, not lists of pairs (in 6-D a cell's hull meets thousands of cells: the lists of
         // the PVTOL's 1.7 M-cell window filled 24 GB and the kernel killed the run, measured).
+        // With the policy's held images a hull costs up to `policy_hold` closed-loop steps, so
+        // over a large window this takes minutes: a heartbeat, and past the time limit the
+        // unbounded hull (it only prunes the search, which then stops at once).
+        let beat = crate::progress::heartbeat("C5 image hulls");
         let hulls = HullRanges::of(&grid, |c| {
-            self.hull(&grid.cell_box(c))
-                .unwrap_or_else(|| vec![Interval::new(f64::NEG_INFINITY, f64::INFINITY); n])
+            let everywhere = || vec![Interval::new(f64::NEG_INFINITY, f64::INFINITY); n];
+            if past(deadline) {
+                return everywhere();
+            }
+            self.hull(&grid.cell_box(c)).unwrap_or_else(everywhere)
         });
+        drop(beat);
         let mut per_layer: Vec<u64> = Vec::new();
         let mut stop = String::from("no frontier box joined");
         // An eighth of the memory budget (the nodes take the rest).
