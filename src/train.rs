@@ -641,6 +641,9 @@ pub fn train_model(
     );
     let pts_p = data::sample_domain(sys, settings.n_pi, seed, 1);
     let pb = crate::progress::bar(pts_d.len() as u64, "data", quiet);
+    // The bars are invisible without a terminal: a line every 10 s instead (both phases can
+    // take minutes in 6-D).
+    let beat = (!quiet).then(|| crate::progress::heartbeat("train: value data"));
     let w_all = data::value_data(
         sys,
         &alpha,
@@ -651,6 +654,7 @@ pub fn train_model(
         Some(&pb),
     );
     pb.finish_and_clear();
+    drop(beat);
     let t_data = t0.elapsed().as_secs_f64();
     let state_steps = (pts_d.len() * settings.n_traj * settings.n_s) as f64;
     let emb = |x: &[f64]| -> Vec<f64> { x.iter().chain(x).copied().collect() };
@@ -718,6 +722,7 @@ pub fn train_model(
         settings.clock.clone()
     };
     let pb = crate::progress::bar(settings.epochs as u64, "train", quiet);
+    let beat = (!quiet).then(|| crate::progress::heartbeat("train: value network"));
     let mut epochs_run = 0;
     let ug = crate::grid::input_grid(&sys.input_box, settings.u_grid);
     // The decrease term starts once the fit has a shape (a random network's arg-min inputs mean
@@ -795,6 +800,7 @@ pub fn train_model(
         }
     }
     pb.finish_and_clear();
+    drop(beat);
     let net = best.1;
     let t_train = t1.elapsed().as_secs_f64();
     // Report the decrease hinge (also when the term is off) against the kept network's own
