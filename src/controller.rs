@@ -272,10 +272,10 @@ fn check_extension(
             }
         }
     }
-    // Layers without a leaf still take a step (none here: layers are contiguous from 1).
-    let steps = (1..=layers)
-        .map(|k| hold.get(&k).copied().unwrap_or(1))
-        .sum();
+    // Layers without a leaf still take a step. `layers` comes from the file (up to u32::MAX
+    // with a single leaf), so the sum is over the stored holds only, saturated.
+    let extra: u64 = hold.values().map(|h| u64::from(*h) - 1).sum();
+    let steps = (u64::from(layers) + extra).min(u64::from(u32::MAX)) as u32;
     Ok((layers, steps))
 }
 

@@ -171,3 +171,66 @@ fn duplicate_keys_are_unreadable_with_path_and_key() {
         std::fs::remove_file(&p).ok();
     }
 }
+
+/// The golden certificate with its only layer-36 C5 leaf moved to layer `k` and the counts
+/// that name the layer (theorem, summary.extension) changed to match: every claim stays true.
+fn with_top_layer(k: u32) -> Certificate {
+    let mut c = golden();
+    let mut moved = 0;
+    for nd in c.conditions.c5.as_mut().unwrap().nodes.iter_mut() {
+        if let dosverify_check::schema::Node::Leaf(l) = nd {
+            if l.k == Some(36) {
+                l.k = Some(k);
+                moved += 1;
+            }
+        }
+    }
+    assert_eq!(moved, 1, "the golden certificate has one layer-36 leaf");
+    c.theorem.extension_layers = k;
+    c.summary.extension.as_mut().unwrap().layers = k;
+    c
+}
+
+/// Run the checker binary under a 1 GB address-space limit (`ulimit -v`): an allocation sized
+/// by a count from the file (the old `words()` took 2 GB for layer 2^28, 34 GB for 2^32 − 1)
+/// aborts it, which the exit code shows. (exit code, stdout, stderr, seconds).
+fn run_limited(p: &Path) -> (Option<i32>, String, String, f64) {
+    let t = std::time::Instant::now();
+    let out = Command::new("sh")
+        .arg("-c")
+        .arg("ulimit -v 1000000 && exec \"$0\" \"$1\"")
+        .arg(env!("CARGO_BIN_EXE_dosverify-check"))
+        .arg(p)
+        .output()
+        .unwrap();
+    (
+        out.status.code(),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+        t.elapsed().as_secs_f64(),
+    )
+}
+
+#[test]
+fn huge_layer_numbers_are_judged_in_bounded_memory_and_time() {
+    // The golden file itself must pass under the limit, or the limit proves nothing.
+    let golden_path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../certs/paper_2d.cert.json");
+    let (code, out, err, _) = run_limited(&golden_path);
+    assert_eq!(code, Some(0), "golden under 1 GB: {out}{err}");
+    let mut checked = 0;
+    for k in [1u32 << 28, u32::MAX] {
+        let p = write(
+            &format!("layer{k}.json"),
+            &serde_json::to_string(&with_top_layer(k)).unwrap(),
+        );
+        let (code, out, err, secs) = run_limited(&p);
+        eprintln!("layer {k}: exit {code:?} in {secs:.2} s");
+        // Every claim is still true (a layer is only a bound on the steps), so: ACCEPTED.
+        assert_eq!(code, Some(0), "layer {k}: {out}{err}");
+        assert!(out.contains(&format!("layers 1..{k}")), "{out}");
+        assert!(secs < 20.0, "layer {k}: {secs:.1} s");
+        std::fs::remove_file(&p).ok();
+        checked += 1;
+    }
+    assert_eq!(checked, 2);
+}

@@ -9,6 +9,7 @@ use super::render::{boxs, num, pct, vol, Block};
 use crate::controller::Controller;
 use crate::partition::PartitionIndex;
 use crate::schema::{Certificate, LeafKind};
+use std::collections::BTreeMap;
 
 /// At most this many bands of consecutive layers.
 const MAX_BANDS: u32 = 8;
@@ -42,7 +43,8 @@ impl Bands {
     /// The first and last layer of band `b`.
     pub fn range(&self, b: usize) -> (u32, u32) {
         let a = b as u32 * self.width + 1;
-        (a, (a + self.width - 1).min(self.layers))
+        // Saturating: the last band of u32::MAX layers ends at u32::MAX.
+        (a, a.saturating_add(self.width - 1).min(self.layers))
     }
 
     /// "C5 layer 3" or "C5 layers 1–5".
@@ -69,8 +71,8 @@ impl Bands {
 
 /// What the C5 tree holds.
 pub(super) struct ExtensionFacts {
-    /// `(leaves, fraction of vol(X))` per layer (`[0]` is layer 1).
-    pub per_layer: Vec<(usize, f64)>,
+    /// `(leaves, fraction of vol(X))` per layer that has a leaf.
+    pub per_layer: BTreeMap<u32, (usize, f64)>,
     pub in_d: (usize, f64),
     pub none: (usize, f64),
     /// `none` leaves whose closed box meets a `reach` or `in_d` leaf, largest first.
@@ -80,7 +82,7 @@ pub(super) struct ExtensionFacts {
 impl ExtensionFacts {
     pub fn reach(&self) -> (usize, f64) {
         self.per_layer
-            .iter()
+            .values()
             .fold((0, 0.0), |(n, v), (a, b)| (n + a, v + b))
     }
 }
@@ -88,7 +90,8 @@ impl ExtensionFacts {
 /// Count the C5 leaves by kind and layer and find the frontier.
 pub(super) fn analyse(idx: &PartitionIndex, layers: u32, xvol: f64) -> ExtensionFacts {
     let mut f = ExtensionFacts {
-        per_layer: vec![(0, 0.0); layers as usize],
+        // Sized by the leaves, not by `layers` (a number from the file, up to u32::MAX).
+        per_layer: BTreeMap::new(),
         in_d: (0, 0.0),
         none: (0, 0.0),
         frontier: Vec::new(),
@@ -97,11 +100,8 @@ pub(super) fn analyse(idx: &PartitionIndex, layers: u32, xvol: f64) -> Extension
         let v = vol(&b) / xvol;
         let slot = match l.t {
             LeafKind::Reach => {
-                let k = l.k.unwrap_or(1).clamp(1, layers.max(1)) as usize;
-                match f.per_layer.get_mut(k - 1) {
-                    Some(s) => s,
-                    None => continue,
-                }
+                let k = l.k.unwrap_or(1).clamp(1, layers.max(1));
+                f.per_layer.entry(k).or_insert((0, 0.0))
             }
             LeafKind::InD => &mut f.in_d,
             _ => &mut f.none,
@@ -157,8 +157,10 @@ pub(super) fn section(
         let mut cum = 0.0;
         for band in 0..bands.count() {
             let (a, c) = bands.range(band);
-            let (n, v) = facts.per_layer[a as usize - 1..c as usize]
-                .iter()
+            let (n, v) = facts
+                .per_layer
+                .range(a..=c)
+                .map(|(_, x)| x)
                 .fold((0, 0.0), |(n, v), (x, y)| (n + x, v + y));
             cum += v;
             let layers = if a == c {

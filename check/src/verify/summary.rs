@@ -12,6 +12,7 @@ use crate::interval::rnd::{add_down, add_up, div_down, div_up, sub_up};
 use crate::interval::{volume_down, volume_up};
 use crate::linalg;
 use crate::schema::{Certificate, ConditionSummary, LeafKind, Node};
+use std::collections::BTreeMap;
 
 fn sreq(ok: bool, what: impl FnOnce() -> String) -> Result<(), String> {
     if ok {
@@ -171,17 +172,20 @@ fn words(cert: &Certificate, ctx: &Ctx, nreach: u64) -> String {
     let s = &cert.summary;
     let layers = t.extension_layers;
     // Steps in the extension: per layer its longest hold (one step per layer without holds).
-    let mut hold = vec![1u64; layers as usize + 1];
+    // Only layers that carry a hold are stored: `layers` is a number from the file (up to
+    // u32::MAX with a single leaf), so nothing may be allocated or looped over per layer.
+    let mut hold: BTreeMap<u32, u64> = BTreeMap::new();
     for nd in cert.conditions.c5.iter().flat_map(|p| p.nodes.iter()) {
         if let Node::Leaf(l) = nd {
             if let (LeafKind::Reach, Some(k), Some(h)) = (l.t, l.k, l.s) {
-                if let Some(v) = hold.get_mut(k as usize) {
+                if (1..=layers).contains(&k) {
+                    let v = hold.entry(k).or_insert(1);
                     *v = (*v).max(h as u64);
                 }
             }
         }
     }
-    let c5_steps: u64 = hold[1..].iter().sum();
+    let c5_steps: u64 = layers as u64 + hold.values().map(|h| h - 1).sum::<u64>();
     let held = c5_steps > layers as u64;
     let steps_w = div_up(sub_up(t.omega2, t.omega1), t.delta_omega)
         .ceil()

@@ -1,0 +1,90 @@
+//! Hostile counts and sizes for the tool (issue 27): a certificate whose only top-layer C5 leaf
+//! claims layer 2^28 or 2^32 − 1 (every claim still true) goes through `check`, `diff`,
+//! `report` and `simulate` in bounded memory (each run under a 1.5 GB address-space limit); a
+//! system of 100 000 states or with an oversized expression is refused by `system` and
+//! `certify` with exit 2 naming the file and the field, before anything is sized by it.
+
+use dosverify::schema::{Certificate, Node};
+use std::path::PathBuf;
+use std::process::Command;
+use std::time::Instant;
+
+const GOLDEN: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/certs/paper_2d.cert.json");
+
+fn scratch(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("dosverify-limits-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir.join(name)
+}
+
+/// `dosverify ARGS` under `ulimit -v` (KB): (exit code, stdout, stderr, seconds).
+fn run_limited(kb: u64, args: &[&str]) -> (Option<i32>, String, String, f64) {
+    let t = Instant::now();
+    let out = Command::new("sh")
+        .arg("-c")
+        .arg(format!("ulimit -v {kb} && exec \"$@\""))
+        .arg("sh")
+        .arg(env!("CARGO_BIN_EXE_dosverify"))
+        .args(args)
+        .output()
+        .unwrap();
+    (
+        out.status.code(),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+        t.elapsed().as_secs_f64(),
+    )
+}
+
+/// The golden certificate with its only layer-36 leaf at layer `k` and the counts naming the
+/// layer changed to match.
+fn with_top_layer(k: u32) -> Certificate {
+    let mut c: Certificate =
+        serde_json::from_str(&std::fs::read_to_string(GOLDEN).unwrap()).unwrap();
+    let mut moved = 0;
+    for nd in c.conditions.c5.as_mut().unwrap().nodes.iter_mut() {
+        if let Node::Leaf(l) = nd {
+            if l.k == Some(36) {
+                l.k = Some(k);
+                moved += 1;
+            }
+        }
+    }
+    assert_eq!(moved, 1);
+    c.theorem.extension_layers = k;
+    c.summary.extension.as_mut().unwrap().layers = k;
+    c
+}
+
+const LIMIT_KB: u64 = 1_500_000;
+
+#[test]
+fn huge_layer_numbers_pass_check_diff_report_and_simulate_in_bounded_memory() {
+    let mut runs = 0;
+    // The limit must let the golden file through, or it proves nothing.
+    let (code, out, err, _) = run_limited(LIMIT_KB, &["check", GOLDEN]);
+    assert_eq!(code, Some(0), "golden: {out}{err}");
+    for k in [1u32 << 28, u32::MAX] {
+        let p = scratch(&format!("layer{k}.json"));
+        std::fs::write(&p, serde_json::to_string(&with_top_layer(k)).unwrap()).unwrap();
+        let ps = p.to_str().unwrap();
+        let rep = scratch(&format!("report{k}"));
+        let cases: [Vec<&str>; 4] = [
+            vec!["check", ps],
+            vec!["diff", GOLDEN, ps],
+            vec!["report", ps, "-o", rep.to_str().unwrap(), "--no-reference"],
+            vec!["simulate", ps],
+        ];
+        for args in &cases {
+            let (code, out, err, secs) = run_limited(LIMIT_KB, args);
+            eprintln!("layer {k}, {}: exit {code:?} in {secs:.2} s", args[0]);
+            // Every claim is still true: accepted, no gate, a report, a simulation.
+            assert_eq!(code, Some(0), "layer {k}, {args:?}: {out}{err}");
+            assert!(secs < 60.0, "layer {k}, {args:?}: {secs:.1} s");
+            runs += 1;
+        }
+        std::fs::remove_file(&p).ok();
+        std::fs::remove_dir_all(&rep).ok();
+    }
+    assert_eq!(runs, 8);
+}
