@@ -109,6 +109,14 @@ pub fn parse_json<T: serde::de::DeserializeOwned>(text: &str, file: &str) -> Res
             ),
         ),
         JsonError::Serde(e) => {
+            // A partition node that does not read (a certificate's): name its path, which
+            // serde's message (line and column only) does not.
+            if let Some((field, msg)) = serde_json::from_str::<serde_json::Value>(text)
+                .ok()
+                .and_then(|v| dosverify_check::nodes::locate(&v))
+            {
+                return InputError::new(file, field, msg);
+            }
             let msg = e.to_string();
             let field = field_from_serde(&msg);
             InputError::new(file, field, msg)

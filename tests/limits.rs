@@ -88,3 +88,30 @@ fn huge_layer_numbers_pass_check_diff_report_and_simulate_in_bounded_memory() {
     }
     assert_eq!(runs, 8);
 }
+
+#[test]
+fn a_mistyped_leaf_field_is_named_by_check_and_diff() {
+    let mut c: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(GOLDEN).unwrap()).unwrap();
+    let nodes = c["conditions"]["c5"]["nodes"].as_array_mut().unwrap();
+    let i = (0..nodes.len())
+        .find(|&j| nodes[j]["t"] == "reach")
+        .unwrap();
+    nodes[i]["s"] = serde_json::json!(-1);
+    let p = scratch("s_neg.json");
+    std::fs::write(&p, serde_json::to_string(&c).unwrap()).unwrap();
+    let ps = p.to_str().unwrap();
+    let at = format!("conditions.c5.nodes[{i}].s");
+    let mut checked = 0;
+    for args in [vec!["check", ps], vec!["diff", GOLDEN, ps]] {
+        let (code, out, err, _) = run_limited(LIMIT_KB, &args);
+        assert_eq!(code, Some(2), "{args:?}: {out}{err}");
+        assert!(
+            err.contains(&at) && err.contains("found -1"),
+            "{args:?}: {err}"
+        );
+        checked += 1;
+    }
+    assert_eq!(checked, 2);
+    std::fs::remove_file(&p).ok();
+}

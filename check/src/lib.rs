@@ -15,6 +15,7 @@ pub mod interval;
 pub mod json;
 pub mod linalg;
 pub mod net;
+pub mod nodes;
 pub mod policy;
 pub mod schema;
 pub mod verify;

@@ -268,7 +268,9 @@ pub struct Partition {
     pub nodes: Vec<Node>,
 }
 
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+/// Read by `crate::nodes` (not derived): a mistyped node or leaf field is an error naming the
+/// field and what was found, not serde's "did not match any variant of untagged enum Node".
+#[derive(Clone, Debug, PartialEq, Serialize)]
 #[serde(untagged)]
 pub enum Node {
     /// Bisect along this dimension.
@@ -334,8 +336,9 @@ impl Method {
     }
 }
 
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+/// Read by `crate::nodes` (not derived): unknown keys, a JSON `null` for an optional field and
+/// mistyped values are errors naming the field.
+#[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct Leaf {
     pub t: LeafKind,
     /// Witness input (C2 and C4 `proved` leaves): constant `u ∈ U` on the whole leaf.

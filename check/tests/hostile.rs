@@ -234,3 +234,82 @@ fn huge_layer_numbers_are_judged_in_bounded_memory_and_time() {
     }
     assert_eq!(checked, 2);
 }
+
+/// The golden certificate text with field `f` of C4's fourth leaf set to `v` (raw JSON).
+fn with_leaf_field(f: &str, v: &str) -> (String, usize) {
+    let mut c: serde_json::Value = serde_json::from_str(&golden_text()).unwrap();
+    let nodes = c["conditions"]["c4"]["nodes"].as_array_mut().unwrap();
+    let i = (0..nodes.len())
+        .filter(|&j| nodes[j].is_object())
+        .nth(3)
+        .unwrap();
+    nodes[i][f] = serde_json::from_str(v).unwrap();
+    (serde_json::to_string(&c).unwrap(), i)
+}
+
+#[test]
+fn mistyped_leaf_fields_are_unreadable_naming_the_leaf_path() {
+    let mut checked = 0;
+    for (f, v, found) in [
+        ("s", "-1", "found -1"),
+        ("s", "\"2\"", "found the string \"2\""),
+        ("s", "2.0", "found 2.0"),
+        ("s", "true", "found true"),
+        // SCHEMA: a null is never read as "absent".
+        ("s", "null", "found null"),
+        ("k", "\"6\"", "found the string \"6\""),
+        ("m", "\"magic\"", "found the string \"magic\""),
+    ] {
+        let (text, i) = with_leaf_field(f, v);
+        let p = write(&format!("leaf_{f}_{checked}.json"), &text);
+        let (code, out, err) = run(&p);
+        let at = format!("conditions.c4.nodes[{i}].{f}");
+        assert_eq!(code, Some(2), "{f} = {v}: {out}{err}");
+        assert!(
+            err.contains(&at) && err.contains(found) && err.contains(p.to_str().unwrap()),
+            "{f} = {v}: {err}"
+        );
+        assert!(!err.contains("untagged"), "{err}");
+        std::fs::remove_file(&p).ok();
+        checked += 1;
+    }
+    assert_eq!(checked, 7);
+}
+
+#[test]
+fn a_file_that_is_not_an_object_is_unreadable() {
+    let mut checked = 0;
+    for (text, what) in [
+        ("null", "null"),
+        ("[]", "an array"),
+        ("3", "a number"),
+        ("\"x\"", "a string"),
+    ] {
+        let p = write(&format!("top{checked}.json"), text);
+        let (code, out, err) = run(&p);
+        assert_eq!(code, Some(2), "{text}: {out}{err}");
+        assert!(
+            err.contains(&format!("holds {what}, not an object")),
+            "{err}"
+        );
+        std::fs::remove_file(&p).ok();
+        checked += 1;
+    }
+    assert_eq!(checked, 4);
+}
+
+#[test]
+fn a_null_witness_entry_is_still_a_non_finite_number() {
+    // Where a float belongs, null is how serde_json writes NaN: a rejection naming the path.
+    let (text, i) = with_leaf_field("u", "[null]");
+    let p = write("u_null.json", &text);
+    let (code, out, err) = run(&p);
+    assert_eq!(code, Some(1), "{out}{err}");
+    assert!(
+        out.contains(&format!(
+            "non-finite number at conditions.c4.nodes[{i}].u[0]"
+        )),
+        "{out}"
+    );
+    std::fs::remove_file(&p).ok();
+}

@@ -69,14 +69,32 @@ pub fn check_file(path: &Path) -> Result<Report, String> {
             Ok(super::check(&cert))
         }
         Err(e) => {
+            if !value.is_object() {
+                let what = match &value {
+                    serde_json::Value::Null => "null",
+                    serde_json::Value::Bool(_) => "a boolean",
+                    serde_json::Value::Number(_) => "a number",
+                    serde_json::Value::String(_) => "a string",
+                    serde_json::Value::Array(_) => "an array",
+                    serde_json::Value::Object(_) => "an object",
+                };
+                return Err(format!(
+                    "{}: not a certificate: the file holds {what}, not an object",
+                    path.display()
+                ));
+            }
             let mut at = None;
             find_null(&value, String::new(), &mut at);
-            match at {
-                Some(p) => Ok(Report::rejected(format!(
+            if let Some(p) = at {
+                return Ok(Report::rejected(format!(
                     "non-finite number at {p} (JSON null: NaN and ±inf are written as null)"
-                ))),
-                None => Err(format!("{}: not a certificate: {e}", path.display())),
+                )));
             }
+            // A node or leaf field that does not read: name its path.
+            if let Some((at, msg)) = crate::nodes::locate(&value) {
+                return Err(format!("{}: field `{at}`: {msg}", path.display()));
+            }
+            Err(format!("{}: not a certificate: {e}", path.display()))
         }
     }
 }
@@ -100,9 +118,12 @@ fn find_null(v: &serde_json::Value, path: String, at: &mut Option<String>) {
         }
         serde_json::Value::Object(o) => {
             for (k, x) in o {
-                // Informational free-form sections may hold nulls legitimately.
+                // Informational free-form sections may hold nulls legitimately; a leaf's
+                // fields other than `u` and `x` hold no floats, so a null there is a type error
+                // (unreadable, named by `nodes::locate`), not a non-finite number.
                 let info = matches!(k.as_str(), "training" | "settings" | "certification")
-                    || (k == "baseline" && path.ends_with("system"));
+                    || (k == "baseline" && path.ends_with("system"))
+                    || (path.ends_with(']') && path.contains(".nodes[") && k != "u" && k != "x");
                 if !info {
                     let p = if path.is_empty() {
                         k.clone()
