@@ -151,6 +151,48 @@ fn affine_once(e: &Expr, v: usize) -> bool {
     ok[nodes.len() - 1]
 }
 
+/// The checker's limits, applied by the tool before anything is sized by the file: `n + m` at
+/// most `dosverify_check::eval::MAXD` (the checker refuses larger systems, so no certificate
+/// of one could pass), and each dynamics expression at most `expr::MAX_EXPR_LEN` bytes (the
+/// shared parser's limit). `prefix` is the path of the system inside the file (`""` for a
+/// system file, `"system."` for a model). Errors name the file and the field.
+pub fn check_limits(spec: &SystemSpec, file: &str, prefix: &str) -> Result<(), InputError> {
+    let (n, m) = (spec.states.len(), spec.inputs.len());
+    if n + m > dosverify_check::eval::MAXD {
+        return Err(InputError::new(
+            file,
+            format!(
+                "{prefix}{}",
+                if n > dosverify_check::eval::MAXD {
+                    "states"
+                } else {
+                    "inputs"
+                }
+            ),
+            format!(
+                "{n} states and {m} inputs: n + m = {} exceeds the limit of {} (the checker's: \
+                 it refuses larger systems)",
+                n + m,
+                dosverify_check::eval::MAXD
+            ),
+        ));
+    }
+    for (i, src) in spec.dynamics.iter().enumerate() {
+        if src.len() > expr::MAX_EXPR_LEN {
+            return Err(InputError::new(
+                file,
+                format!("{prefix}dynamics[{i}]"),
+                format!(
+                    "{} bytes exceed the expression limit of {} bytes (the checker's)",
+                    src.len(),
+                    expr::MAX_EXPR_LEN
+                ),
+            ));
+        }
+    }
+    Ok(())
+}
+
 impl System {
     /// Read and validate a system file.
     pub fn load(path: &Path) -> Result<System, InputError> {
@@ -180,6 +222,8 @@ impl System {
     }
 
     fn build(spec: SystemSpec, file: &str, autonomous_ok: bool) -> Result<System, InputError> {
+        // First: the name checks below are quadratic in n, the linearization n × n.
+        check_limits(&spec, file, "")?;
         let n = spec.states.len();
         let m = spec.inputs.len();
         if n == 0 {

@@ -115,3 +115,94 @@ fn a_mistyped_leaf_field_is_named_by_check_and_diff() {
     assert_eq!(checked, 2);
     std::fs::remove_file(&p).ok();
 }
+
+/// A system of `n` states and one input (`x_i+ = x_i + u`), as a JSON value.
+fn big_system(n: usize) -> serde_json::Value {
+    let states: Vec<String> = (0..n).map(|i| format!("x{i}")).collect();
+    let dynamics: Vec<String> = states.iter().map(|s| format!("0.5*{s} + u")).collect();
+    serde_json::json!({
+        "name": "big",
+        "states": states,
+        "inputs": ["u"],
+        "dynamics": dynamics,
+        "input_box": [[-1.0, 1.0]],
+        "domain": vec![[-1.0, 1.0]; n],
+    })
+}
+
+#[test]
+fn a_100000_state_system_is_refused_by_system_and_certify_before_allocating() {
+    let n = 100_000;
+    let sys = big_system(n);
+    let sp = scratch("big.system.json");
+    std::fs::write(&sp, serde_json::to_string(&sys).unwrap()).unwrap();
+    // A model file around it (the rest need not be consistent: the limit comes first).
+    let model = serde_json::json!({
+        "format": "dosverify-model", "schema_version": 1, "tool_version": "test",
+        "system": sys,
+        "alpha": {"kind": "nu", "scale": 1.0},
+        "baseline": {"design": "sdp", "p": [[1.0]], "k": [[0.0]], "c1": 1.0, "kappa": 0.5,
+                     "c2": 1.0, "delta_nu": 0.1},
+        "embedding": "hyper-interval",
+        "network": {"layers": [{"weights": [[0.0, 0.0]], "biases": [0.0]}]},
+        "training": {},
+    });
+    let mp = scratch("big.model.json");
+    std::fs::write(&mp, serde_json::to_string(&model).unwrap()).unwrap();
+    let cert = scratch("big.cert.json");
+    let mut checked = 0;
+    for (args, field) in [
+        (vec!["system", sp.to_str().unwrap()], "field `states`"),
+        (
+            vec![
+                "certify",
+                mp.to_str().unwrap(),
+                "-o",
+                cert.to_str().unwrap(),
+                "--quiet",
+            ],
+            "field `system.states`",
+        ),
+    ] {
+        let (code, out, err, secs) = run_limited(LIMIT_KB, &args);
+        eprintln!("{}: exit {code:?} in {secs:.2} s", args[0]);
+        assert_eq!(code, Some(2), "{args:?}: {out}{err}");
+        assert!(
+            err.contains(args[1])
+                && err.contains(field)
+                && err.contains("n + m = 100001 exceeds the limit of 10"),
+            "{args:?}: {err}"
+        );
+        assert!(secs < 30.0, "{args:?}: {secs:.1} s");
+        checked += 1;
+    }
+    assert_eq!(checked, 2);
+    assert!(!cert.exists());
+    // At the limit the dimension is no objection (9 states + 1 input).
+    let ok = scratch("nine.system.json");
+    std::fs::write(&ok, serde_json::to_string(&big_system(9)).unwrap()).unwrap();
+    let (code, out, err, _) = run_limited(LIMIT_KB, &["system", ok.to_str().unwrap()]);
+    assert!(!err.contains("exceeds the limit"), "{out}{err}");
+    eprintln!("9 states + 1 input: exit {code:?}");
+    for p in [sp, mp, ok] {
+        std::fs::remove_file(p).ok();
+    }
+}
+
+#[test]
+fn an_expression_beyond_the_checkers_size_limit_is_refused_naming_the_field() {
+    let mut sys = big_system(2);
+    let long = format!("0.5*x0 + u{}", " ".repeat(dosverify::expr::MAX_EXPR_LEN));
+    sys["dynamics"][1] = serde_json::json!(long);
+    let p = scratch("long.system.json");
+    std::fs::write(&p, serde_json::to_string(&sys).unwrap()).unwrap();
+    let (code, out, err, _) = run_limited(LIMIT_KB, &["system", p.to_str().unwrap()]);
+    assert_eq!(code, Some(2), "{out}{err}");
+    assert!(
+        err.contains(p.to_str().unwrap())
+            && err.contains("field `dynamics[1]`")
+            && err.contains("expression limit of 16777216 bytes"),
+        "{err}"
+    );
+    std::fs::remove_file(p).ok();
+}

@@ -16,6 +16,11 @@ use std::fmt;
 /// dynamics nested a thousand deep.
 pub const MAX_NESTING: usize = 1000;
 
+/// Longest expression source the parser accepts, in bytes (16 MiB: generated dynamics run to
+/// megabytes, and reading one costs about 40 bytes of memory per source byte). Like
+/// [`MAX_NESTING`], a reader limit: beyond it the parse fails before anything is allocated.
+pub const MAX_EXPR_LEN: usize = 16 << 20;
+
 /// One node of an [`Expr`]; operands are indices of earlier nodes of the same expression.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Node {
@@ -192,12 +197,20 @@ pub struct ParseError {
 
 /// How a nesting-limit error starts (see [`ParseError::is_nesting_limit`]).
 const NESTING_ERROR: &str = "nesting deeper than";
+/// How a length-limit error starts (see [`ParseError::is_reader_limit`]).
+const LENGTH_ERROR: &str = "expression longer than";
 
 impl ParseError {
     /// Whether this is the [`MAX_NESTING`] limit (a reader limit, like JSON's recursion limit,
     /// rather than a mistake in the expression).
     pub fn is_nesting_limit(&self) -> bool {
         self.message.starts_with(NESTING_ERROR)
+    }
+
+    /// Whether this is a reader limit ([`MAX_NESTING`] or [`MAX_EXPR_LEN`]): the file is
+    /// unreadable rather than the expression wrong.
+    pub fn is_reader_limit(&self) -> bool {
+        self.is_nesting_limit() || self.message.starts_with(LENGTH_ERROR)
     }
 
     /// The source line with a caret under the error column. Long sources (generated dynamics
@@ -640,6 +653,15 @@ pub fn parse(
     vars: &[String],
     params: &BTreeMap<String, f64>,
 ) -> Result<Expr, ParseError> {
+    if src.len() > MAX_EXPR_LEN {
+        return Err(ParseError {
+            column: 1,
+            message: format!(
+                "{LENGTH_ERROR} {MAX_EXPR_LEN} bytes ({} bytes): the parser's limit",
+                src.len()
+            ),
+        });
+    }
     let lexer = lex(src)?;
     let mut p = Parser {
         toks: lexer.toks,
@@ -768,6 +790,17 @@ mod tests {
             parse("x1^2048", &vars(), &p).unwrap().root(),
             Node::Pow(_, _)
         ));
+    }
+
+    #[test]
+    fn expressions_beyond_the_length_limit_are_refused_before_lexing() {
+        let p = BTreeMap::new();
+        let at = format!("x1{}", " ".repeat(MAX_EXPR_LEN - 2));
+        assert!(parse(&at, &vars(), &p).is_ok());
+        let over = format!("{at} ");
+        let e = parse(&over, &vars(), &p).unwrap_err();
+        assert!(e.is_reader_limit() && !e.is_nesting_limit(), "{e}");
+        assert!(e.message.contains("16777216 bytes"), "{e}");
     }
 
     #[test]

@@ -157,6 +157,8 @@ pub fn run(args: &CertifyArgs) -> Result<(), CliError> {
     if model.format != "dosverify-model" {
         return Err(InputError::new(&file, "format", "not a dosverify model file").into());
     }
+    // The checker's limits, before any stage sizes anything by the model.
+    crate::system::check_limits(&model.system, &file, "system.")?;
     let cli = |field: &str, m: &str| CliError::Input(InputError::new("command line", field, m));
     if args.unit_depth.is_some() && !matches!(args.plan, Some(None)) {
         return Err(cli("--unit-depth", "only goes with --plan (making a plan)"));

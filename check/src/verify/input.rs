@@ -32,14 +32,15 @@ fn read_json(text: &str) -> Result<serde_json::Value, String> {
     })
 }
 
-/// A dynamics expression nested deeper than `expr::MAX_NESTING` makes the file unreadable, like
-/// JSON beyond serde_json's recursion limit (other parse errors are rejections at step 2).
+/// A dynamics expression nested deeper than `expr::MAX_NESTING` or longer than
+/// `expr::MAX_EXPR_LEN` makes the file unreadable, like JSON beyond serde_json's recursion limit
+/// (other parse errors are rejections at step 2).
 fn nesting_limit(cert: &Certificate) -> Option<String> {
     let sys = &cert.model.system;
     let vars: Vec<String> = sys.states.iter().chain(&sys.inputs).cloned().collect();
     sys.dynamics.iter().enumerate().find_map(|(i, src)| {
         match crate::expr::parse(src, &vars, &sys.params) {
-            Err(e) if e.is_nesting_limit() => Some(format!(
+            Err(e) if e.is_reader_limit() => Some(format!(
                 "field `model.system.dynamics[{i}]`: {e}\n{}",
                 e.caret(src)
             )),
