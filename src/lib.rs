@@ -15,6 +15,7 @@ pub mod controller;
 pub mod data;
 pub mod diff;
 pub mod error;
+pub mod export;
 pub mod expr;
 pub mod graph;
 pub mod grid;

@@ -63,6 +63,9 @@ pub enum Command {
     Vnnlib(interop::VnnlibArgs),
     /// Write a certificate's proof obligations as ONNX + VNN-LIB instances (with instances.csv).
     ExportVnnlib(interop::ExportVnnlibArgs),
+    /// Write a certificate's controller for a device: C99 without heap, no_std Rust, or JSON
+    /// tables (bit-identical to the tool's controller).
+    ExportController(crate::export::ExportControllerArgs),
 }
 
 #[derive(clap::Args, Debug)]
@@ -294,5 +297,6 @@ pub fn dispatch(cli: &Cli) -> Result<(), CliError> {
         Command::ExportOnnx(a) => interop::run_export_onnx(a),
         Command::Vnnlib(a) => interop::run_vnnlib(a),
         Command::ExportVnnlib(a) => interop::run_export_vnnlib(a),
+        Command::ExportController(a) => crate::export::run(a),
     }
 }
