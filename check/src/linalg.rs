@@ -121,6 +121,29 @@ pub fn transpose(a: &[I], p: usize, q: usize) -> Vec<I> {
     t
 }
 
+/// Entrywise upper bounds on `|L⁻¹|` for an enclosing lower-triangular factor `L` (interval
+/// forward substitution on the unit vectors), row-major.
+pub fn inv_lower_mag(l: &[I], n: usize) -> Vec<f64> {
+    let mut out = vec![0.0; n * n];
+    let mut y = vec![I::ZERO; n];
+    for j in 0..n {
+        for v in y.iter_mut() {
+            *v = I::ZERO;
+        }
+        for k in j..n {
+            let mut t = if k == j { I::ONE } else { I::ZERO };
+            for i in j..k {
+                t = t - l[k * n + i] * y[i];
+            }
+            y[k] = t / l[k * n + k];
+        }
+        for k in j..n {
+            out[k * n + j] = y[k].mag();
+        }
+    }
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -162,27 +185,4 @@ mod tests {
         let f = frobenius_upper(&pts(&[3.0, 4.0]));
         assert!((5.0..5.0 + 1e-14).contains(&f));
     }
-}
-
-/// Entrywise upper bounds on `|L⁻¹|` for an enclosing lower-triangular factor `L` (interval
-/// forward substitution on the unit vectors), row-major.
-pub fn inv_lower_mag(l: &[I], n: usize) -> Vec<f64> {
-    let mut out = vec![0.0; n * n];
-    let mut y = vec![I::ZERO; n];
-    for j in 0..n {
-        for v in y.iter_mut() {
-            *v = I::ZERO;
-        }
-        for k in j..n {
-            let mut t = if k == j { I::ONE } else { I::ZERO };
-            for i in j..k {
-                t = t - l[k * n + i] * y[i];
-            }
-            y[k] = t / l[k * n + k];
-        }
-        for k in j..n {
-            out[k * n + j] = y[k].mag();
-        }
-    }
-    out
 }
