@@ -313,3 +313,26 @@ fn a_null_witness_entry_is_still_a_non_finite_number() {
     );
     std::fs::remove_file(&p).ok();
 }
+
+#[test]
+fn the_golden_certificate_is_checked_without_a_dom_of_the_file() {
+    // The checker reads the text straight into its structs (no serde_json::Value of the whole
+    // file): peak RSS on paper_2d went from 40 MB to 13 MB. Under 36 MB of address space (one
+    // leaf thread, so the figure does not depend on the core count) the DOM reader aborted.
+    let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("../certs/paper_2d.cert.json");
+    let out = Command::new("sh")
+        .arg("-c")
+        .arg("ulimit -v 36000 && exec \"$0\" \"$1\"")
+        .arg(env!("CARGO_BIN_EXE_dosverify-check"))
+        .arg(&p)
+        .env("DOSVERIFY_CHECK_THREADS", "1")
+        .output()
+        .unwrap();
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+}

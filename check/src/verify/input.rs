@@ -2,7 +2,9 @@
 //! version-1 certificate is refused with a message saying so), the embedded model's format and
 //! version, the embedding, every number finite (a JSON `null` where a number belongs is a
 //! rejection naming its path), and `model_sha256`. Guarantees: later steps only see a version-2
-//! certificate of finite numbers whose embedded model is the one its hash names.
+//! certificate of finite numbers whose embedded model is the one its hash names. The file is read
+//! without a DOM of it (the text straight into the structs); a `serde_json::Value` is built only
+//! when the file fails to read, to name the failing field.
 
 use super::Report;
 use crate::schema::{
@@ -23,13 +25,21 @@ pub(crate) fn version_refusal(v: u64) -> String {
     }
 }
 
-/// The JSON reader: strict (a key twice in one object is an error naming the path and the key,
-/// `crate::json`), so a certificate means one thing.
-fn read_json(text: &str) -> Result<serde_json::Value, String> {
-    crate::json::from_str_strict(text).map_err(|e| match e {
+/// The message of a strict-JSON error (`crate::json`: a key twice in one object names the path
+/// and the key, so a certificate means one thing).
+fn json_error(e: crate::json::JsonError) -> String {
+    match e {
         crate::json::JsonError::Serde(e) => format!("not JSON: {e}"),
         dup => dup.to_string(),
-    })
+    }
+}
+
+/// The two fields read before the certificate, so that another schema version is refused as
+/// such rather than as a shape error (every other key is skipped, not stored).
+#[derive(Deserialize)]
+struct Probe {
+    format: Option<serde_json::Value>,
+    schema_version: Option<serde_json::Value>,
 }
 
 /// A dynamics expression nested deeper than `expr::MAX_NESTING` or longer than
@@ -55,21 +65,30 @@ fn nesting_limit(cert: &Certificate) -> Option<String> {
 /// (how serde_json writes NaN and ±inf), is a rejection.
 pub fn check_file(path: &Path) -> Result<Report, String> {
     let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
-    let value = read_json(&text).map_err(|e| format!("{}: {e}", path.display()))?;
-    let is_cert = value.get("format").and_then(|f| f.as_str()) == Some("dosverify-certificate");
-    if let Some(v) = value.get("schema_version").and_then(|v| v.as_u64()) {
-        if is_cert && v != CERT_SCHEMA_VERSION as u64 {
-            return Ok(Report::rejected(version_refusal(v)));
+    // Streaming throughout: the duplicate-key scan, the probe and the certificate read the text
+    // directly into their structs; no `serde_json::Value` of the whole file is built unless the
+    // file fails to read (then the DOM names the failing field).
+    crate::json::check_unique_keys(&text)
+        .map_err(|e| format!("{}: {}", path.display(), json_error(e)))?;
+    if let Ok(p) = serde_json::from_str::<Probe>(&text) {
+        let is_cert = p.format.as_ref().and_then(|f| f.as_str()) == Some("dosverify-certificate");
+        if let Some(v) = p.schema_version.as_ref().and_then(|v| v.as_u64()) {
+            if is_cert && v != CERT_SCHEMA_VERSION as u64 {
+                return Ok(Report::rejected(version_refusal(v)));
+            }
         }
     }
-    match Certificate::deserialize(&value) {
+    match serde_json::from_str::<Certificate>(&text) {
         Ok(cert) => {
+            drop(text);
             if let Some(e) = nesting_limit(&cert) {
                 return Err(format!("{}: {e}", path.display()));
             }
             Ok(super::check(&cert))
         }
         Err(e) => {
+            let value: serde_json::Value = serde_json::from_str(&text)
+                .map_err(|e| format!("{}: not JSON: {e}", path.display()))?;
             if !value.is_object() {
                 let what = match &value {
                     serde_json::Value::Null => "null",
