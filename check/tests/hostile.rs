@@ -171,3 +171,168 @@ fn duplicate_keys_are_unreadable_with_path_and_key() {
         std::fs::remove_file(&p).ok();
     }
 }
+
+/// The golden certificate with its only layer-36 C5 leaf moved to layer `k` and the counts
+/// that name the layer (theorem, summary.extension) changed to match: every claim stays true.
+fn with_top_layer(k: u32) -> Certificate {
+    let mut c = golden();
+    let mut moved = 0;
+    for nd in c.conditions.c5.as_mut().unwrap().nodes.iter_mut() {
+        if let dosverify_check::schema::Node::Leaf(l) = nd {
+            if l.k == Some(36) {
+                l.k = Some(k);
+                moved += 1;
+            }
+        }
+    }
+    assert_eq!(moved, 1, "the golden certificate has one layer-36 leaf");
+    c.theorem.extension_layers = k;
+    c.summary.extension.as_mut().unwrap().layers = k;
+    c
+}
+
+/// Run the checker binary under a 1 GB address-space limit (`ulimit -v`): an allocation sized
+/// by a count from the file (the old `words()` took 2 GB for layer 2^28, 34 GB for 2^32 − 1)
+/// aborts it, which the exit code shows. (exit code, stdout, stderr, seconds).
+fn run_limited(p: &Path) -> (Option<i32>, String, String, f64) {
+    let t = std::time::Instant::now();
+    let out = Command::new("sh")
+        .arg("-c")
+        .arg("ulimit -v 1000000 && exec \"$0\" \"$1\"")
+        .arg(env!("CARGO_BIN_EXE_dosverify-check"))
+        .arg(p)
+        .output()
+        .unwrap();
+    (
+        out.status.code(),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+        t.elapsed().as_secs_f64(),
+    )
+}
+
+#[test]
+fn huge_layer_numbers_are_judged_in_bounded_memory_and_time() {
+    // The golden file itself must pass under the limit, or the limit proves nothing.
+    let golden_path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../certs/paper_2d.cert.json");
+    let (code, out, err, _) = run_limited(&golden_path);
+    assert_eq!(code, Some(0), "golden under 1 GB: {out}{err}");
+    let mut checked = 0;
+    for k in [1u32 << 28, u32::MAX] {
+        let p = write(
+            &format!("layer{k}.json"),
+            &serde_json::to_string(&with_top_layer(k)).unwrap(),
+        );
+        let (code, out, err, secs) = run_limited(&p);
+        eprintln!("layer {k}: exit {code:?} in {secs:.2} s");
+        // Every claim is still true (a layer is only a bound on the steps), so: ACCEPTED.
+        assert_eq!(code, Some(0), "layer {k}: {out}{err}");
+        assert!(out.contains(&format!("layers 1..{k}")), "{out}");
+        assert!(secs < 20.0, "layer {k}: {secs:.1} s");
+        std::fs::remove_file(&p).ok();
+        checked += 1;
+    }
+    assert_eq!(checked, 2);
+}
+
+/// The golden certificate text with field `f` of C4's fourth leaf set to `v` (raw JSON).
+fn with_leaf_field(f: &str, v: &str) -> (String, usize) {
+    let mut c: serde_json::Value = serde_json::from_str(&golden_text()).unwrap();
+    let nodes = c["conditions"]["c4"]["nodes"].as_array_mut().unwrap();
+    let i = (0..nodes.len())
+        .filter(|&j| nodes[j].is_object())
+        .nth(3)
+        .unwrap();
+    nodes[i][f] = serde_json::from_str(v).unwrap();
+    (serde_json::to_string(&c).unwrap(), i)
+}
+
+#[test]
+fn mistyped_leaf_fields_are_unreadable_naming_the_leaf_path() {
+    let mut checked = 0;
+    for (f, v, found) in [
+        ("s", "-1", "found -1"),
+        ("s", "\"2\"", "found the string \"2\""),
+        ("s", "2.0", "found 2.0"),
+        ("s", "true", "found true"),
+        // SCHEMA: a null is never read as "absent".
+        ("s", "null", "found null"),
+        ("k", "\"6\"", "found the string \"6\""),
+        ("m", "\"magic\"", "found the string \"magic\""),
+    ] {
+        let (text, i) = with_leaf_field(f, v);
+        let p = write(&format!("leaf_{f}_{checked}.json"), &text);
+        let (code, out, err) = run(&p);
+        let at = format!("conditions.c4.nodes[{i}].{f}");
+        assert_eq!(code, Some(2), "{f} = {v}: {out}{err}");
+        assert!(
+            err.contains(&at) && err.contains(found) && err.contains(p.to_str().unwrap()),
+            "{f} = {v}: {err}"
+        );
+        assert!(!err.contains("untagged"), "{err}");
+        std::fs::remove_file(&p).ok();
+        checked += 1;
+    }
+    assert_eq!(checked, 7);
+}
+
+#[test]
+fn a_file_that_is_not_an_object_is_unreadable() {
+    let mut checked = 0;
+    for (text, what) in [
+        ("null", "null"),
+        ("[]", "an array"),
+        ("3", "a number"),
+        ("\"x\"", "a string"),
+    ] {
+        let p = write(&format!("top{checked}.json"), text);
+        let (code, out, err) = run(&p);
+        assert_eq!(code, Some(2), "{text}: {out}{err}");
+        assert!(
+            err.contains(&format!("holds {what}, not an object")),
+            "{err}"
+        );
+        std::fs::remove_file(&p).ok();
+        checked += 1;
+    }
+    assert_eq!(checked, 4);
+}
+
+#[test]
+fn a_null_witness_entry_is_still_a_non_finite_number() {
+    // Where a float belongs, null is how serde_json writes NaN: a rejection naming the path.
+    let (text, i) = with_leaf_field("u", "[null]");
+    let p = write("u_null.json", &text);
+    let (code, out, err) = run(&p);
+    assert_eq!(code, Some(1), "{out}{err}");
+    assert!(
+        out.contains(&format!(
+            "non-finite number at conditions.c4.nodes[{i}].u[0]"
+        )),
+        "{out}"
+    );
+    std::fs::remove_file(&p).ok();
+}
+
+#[test]
+fn the_golden_certificate_is_checked_without_a_dom_of_the_file() {
+    // The checker reads the text straight into its structs (no serde_json::Value of the whole
+    // file): peak RSS on paper_2d went from 40 MB to 13 MB. Under 36 MB of address space (one
+    // leaf thread, so the figure does not depend on the core count) the DOM reader aborted.
+    let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("../certs/paper_2d.cert.json");
+    let out = Command::new("sh")
+        .arg("-c")
+        .arg("ulimit -v 36000 && exec \"$0\" \"$1\"")
+        .arg(env!("CARGO_BIN_EXE_dosverify-check"))
+        .arg(&p)
+        .env("DOSVERIFY_CHECK_THREADS", "1")
+        .output()
+        .unwrap();
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
