@@ -77,13 +77,19 @@ fn policy_leaves_are_accepted_and_a_changed_policy_is_rejected() {
     let rep = check_rehashed(flipped);
     assert!(!rep.accepted, "a reversed policy was accepted");
     let why = format!("{:?}", rep.failure);
-    assert!(why.contains("condition C5"), "rejected for another reason: {why}");
+    assert!(
+        why.contains("condition C5"),
+        "rejected for another reason: {why}"
+    );
 
     // The policy removed: leaves naming it must be refused.
     let mut removed = cert.clone();
     removed.model.policy = None;
     let rep = check_rehashed(removed);
-    assert!(!rep.accepted, "policy leaves without a policy were accepted");
+    assert!(
+        !rep.accepted,
+        "policy leaves without a policy were accepted"
+    );
     let why = format!("{:?}", rep.failure);
     assert!(why.contains("policy"), "{why}");
 
@@ -187,7 +193,10 @@ fn bad_policies_are_input_errors_naming_the_field() {
         edit(&mut v);
         let (code, stderr) = certify_cli(name, &v);
         assert_eq!(code, Some(2), "{name}: {stderr}");
-        assert!(stderr.contains(field), "{name}: field {field} not named: {stderr}");
+        assert!(
+            stderr.contains(field),
+            "{name}: field {field} not named: {stderr}"
+        );
         assert!(!stderr.contains("panicked"), "{name}: {stderr}");
         checked += 1;
     }
