@@ -18,10 +18,11 @@ pub mod net;
 pub mod policy;
 pub mod schema;
 pub mod verify;
+pub mod version;
 
 pub use verify::{check, check_file, model_sha256, Report};
 
-const USAGE: &str = "usage: dosverify-check CERT.json [--json]";
+const USAGE: &str = "usage: dosverify-check CERT.json [--json] | --version";
 
 /// The command line: `CERT.json [--json]`. Returns the exit code: 0 accepted, 1 rejected,
 /// 2 unreadable input or bad usage. Output goes to stdout (report) and stderr (errors).
@@ -33,6 +34,10 @@ pub fn run_cli(args: &[String]) -> i32 {
             "--json" => json = true,
             "-h" | "--help" => {
                 println!("{USAGE}");
+                return 0;
+            }
+            "-V" | "--version" => {
+                println!("{}", version::describe());
                 return 0;
             }
             s if s.starts_with('-') => {
@@ -52,6 +57,9 @@ pub fn run_cli(args: &[String]) -> i32 {
             2
         }
         Ok(rep) => {
+            for w in &rep.warnings {
+                eprintln!("warning: {w}");
+            }
             if json {
                 println!("{}", rep.to_json());
             } else {

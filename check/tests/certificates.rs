@@ -217,10 +217,15 @@ fn version_1_is_refused_with_a_clear_message() {
     let rep = check_file(&p).unwrap();
     assert_eq!(rep.failure.as_deref(), Some(want));
     assert_eq!(dosverify_check::run_cli(&[p.display().to_string()]), 1);
+    // A schema this checker does not know is unreadable (exit 2), not a rejection
+    // (tests/version_pinning.rs).
     v["schema_version"] = 3.into();
     std::fs::write(&p, v.to_string()).unwrap();
-    let f = check_file(&p).unwrap().failure.unwrap();
-    assert!(f.starts_with("schema_version 3 is not supported"), "{f}");
+    let f = check_file(&p).unwrap_err();
+    assert!(
+        f.contains("schema_version 3 is unknown to this checker"),
+        "{f}"
+    );
     std::fs::remove_dir_all(&dir).ok();
 }
 

@@ -49,16 +49,34 @@ fn nesting_limit(cert: &Certificate) -> Option<String> {
 }
 
 /// Read and check a certificate file. `Err` means unreadable or not a certificate (exit 2): not
-/// JSON, a key twice in one object, the wrong shape, or dynamics nested beyond the parser's
-/// limit; a certificate of another schema version, or with a JSON `null` where a number belongs
-/// (how serde_json writes NaN and ±inf), is a rejection.
+/// JSON, a key twice in one object, the wrong shape, a schema version this checker does not know
+/// (`crate::version::unknown_schema`), or dynamics nested beyond the parser's limit; a
+/// certificate of schema version 1, or with a JSON `null` where a number belongs (how serde_json
+/// writes NaN and ±inf), is a rejection. A certificate written by a newer tool than this checker
+/// carries a warning in `Report::warnings`.
 pub fn check_file(path: &Path) -> Result<Report, String> {
     let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
     let value = read_json(&text).map_err(|e| format!("{}: {e}", path.display()))?;
     let is_cert = value.get("format").and_then(|f| f.as_str()) == Some("dosverify-certificate");
+    let tool = value.get("tool_version").and_then(|t| t.as_str());
+    // Version pinning (`crate::version`): a newer tool is a warning, an unknown schema unreadable.
+    let warnings: Vec<String> = tool
+        .filter(|_| is_cert)
+        .and_then(crate::version::newer_tool_warning)
+        .into_iter()
+        .collect();
+    let warned = |mut rep: Report| {
+        rep.warnings.extend(warnings.iter().cloned());
+        rep
+    };
     if let Some(v) = value.get("schema_version").and_then(|v| v.as_u64()) {
-        if is_cert && v != CERT_SCHEMA_VERSION as u64 {
-            return Ok(Report::rejected(version_refusal(v)));
+        if is_cert {
+            if let Some(e) = crate::version::unknown_schema(v, tool) {
+                return Err(format!("{}: {e}", path.display()));
+            }
+            if v != CERT_SCHEMA_VERSION as u64 {
+                return Ok(warned(Report::rejected(version_refusal(v))));
+            }
         }
     }
     match Certificate::deserialize(&value) {
@@ -66,15 +84,15 @@ pub fn check_file(path: &Path) -> Result<Report, String> {
             if let Some(e) = nesting_limit(&cert) {
                 return Err(format!("{}: {e}", path.display()));
             }
-            Ok(super::check(&cert))
+            Ok(warned(super::check(&cert)))
         }
         Err(e) => {
             let mut at = None;
             find_null(&value, String::new(), &mut at);
             match at {
-                Some(p) => Ok(Report::rejected(format!(
+                Some(p) => Ok(warned(Report::rejected(format!(
                     "non-finite number at {p} (JSON null: NaN and ±inf are written as null)"
-                ))),
+                )))),
                 None => Err(format!("{}: not a certificate: {e}", path.display())),
             }
         }

@@ -41,6 +41,10 @@ pub struct Report {
     pub theorem: Option<String>,
     /// Leaf counts per condition and per bound that proved them; wall-clock seconds.
     pub stats: BTreeMap<String, f64>,
+    /// What does not change the verdict but should be read, e.g. a certificate written by a newer
+    /// tool than this checker (`crate::version`); the command lines print these on stderr.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub warnings: Vec<String>,
 }
 
 impl Report {
@@ -84,6 +88,7 @@ impl Report {
             facts: vec![],
             theorem: None,
             stats: BTreeMap::new(),
+            warnings: vec![],
         }
     }
 }
@@ -102,6 +107,7 @@ pub fn check(cert: &Certificate) -> Report {
             facts,
             theorem: Some(words),
             stats,
+            warnings: vec![],
         },
         Err(msg) => Report {
             accepted: false,
@@ -109,6 +115,7 @@ pub fn check(cert: &Certificate) -> Report {
             facts,
             theorem: None,
             stats,
+            warnings: vec![],
         },
     }
 }
