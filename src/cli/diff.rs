@@ -45,6 +45,10 @@ pub fn run(args: &DiffArgs) -> Result<(), CliError> {
     let gates = diff::parse_gates(&args.fail_on)?;
     let old = diff::load(&args.old, "OLD")?;
     let new = diff::load(&args.new, "NEW")?;
+    // As `check` does: a NEW written by a newer tool than this checker is a warning only.
+    if let Some(w) = dosverify_check::version::newer_tool_warning(&new.cert.tool_version) {
+        eprintln!("warning: NEW ({}): {w}", new.file);
+    }
     let check = if args.checked {
         CheckOutcome {
             ran: false,

@@ -6,11 +6,13 @@
 
 mod baseline;
 mod certify;
+mod deps;
 mod diff;
 mod interop;
 mod merge;
 pub use baseline::{run as run_baseline, BaselineArgs};
 pub use certify::{print_outcome, run as run_certify, CertifyArgs};
+pub use deps::{DepsArgs, DEPS_SCRIPT};
 pub use diff::{run as run_diff, DiffArgs};
 pub use interop::{value_model, vnnlib_answer, NetKind};
 pub use merge::{run as run_merge, MergeArgs};
@@ -23,7 +25,7 @@ use std::path::PathBuf;
 #[derive(Parser, Debug)]
 #[command(
     name = "dosverify",
-    version,
+    version = version_text(),
     about = "Find, certify and use the domain of stabilization of x+ = f(x,u) with inputs in a box"
 )]
 pub struct Cli {
@@ -63,6 +65,27 @@ pub enum Command {
     Vnnlib(interop::VnnlibArgs),
     /// Write a certificate's proof obligations as ONNX + VNN-LIB instances (with instances.csv).
     ExportVnnlib(interop::ExportVnnlibArgs),
+    /// The Debian packages the build (or, with --runtime, the binary) needs: report, list or
+    /// install them (scripts/deps.sh of this version).
+    Deps(deps::DepsArgs),
+}
+
+/// `dosverify --version`: the tool, the schema versions it reads and writes, and its checker.
+/// Built once (clap wants a `'static` string); the versions are constants of the two crates.
+pub fn version_text() -> &'static str {
+    use dosverify_check::schema::{CERT_SCHEMA_VERSION, MODEL_SCHEMA_VERSION};
+    static TEXT: std::sync::OnceLock<String> = std::sync::OnceLock::new();
+    TEXT.get_or_init(|| {
+        format!(
+            "{tool}\n\
+             certificates: writes schema_version {CERT_SCHEMA_VERSION}; reads {CERT_SCHEMA_VERSION} \
+             (diff also reads 1 as OLD)\n\
+             models: writes and reads schema_version {MODEL_SCHEMA_VERSION}\n\
+             checker: {checker}",
+            tool = crate::TOOL_VERSION,
+            checker = dosverify_check::version::describe(),
+        )
+    })
 }
 
 #[derive(clap::Args, Debug)]
@@ -231,6 +254,9 @@ fn run_check_junit(args: &CheckArgs, junit: &std::path::Path) -> Result<(), CliE
             format!("unreadable certificate: {e}"),
         ))),
         Ok(rep) => {
+            for w in &rep.warnings {
+                eprintln!("warning: {w}");
+            }
             if args.json {
                 println!("{}", rep.to_json());
             } else {
@@ -294,5 +320,6 @@ pub fn dispatch(cli: &Cli) -> Result<(), CliError> {
         Command::ExportOnnx(a) => interop::run_export_onnx(a),
         Command::Vnnlib(a) => interop::run_vnnlib(a),
         Command::ExportVnnlib(a) => interop::run_export_vnnlib(a),
+        Command::Deps(a) => deps::run(a),
     }
 }
