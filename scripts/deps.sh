@@ -1,13 +1,15 @@
 #!/usr/bin/env bash
 # The system packages the build needs, decided per Debian package (`dpkg-query`), never by file
 # globs (a glob once took libclang-cpp for libclang and skipped libclang-dev).
-#   HiGHS (highs-sys builds it from source): cmake, g++, libclang-dev (bindgen).
+#   HiGHS (highs-sys builds it from source): cmake and make (cmake only recommends make, and
+#   --no-install-recommends leaves it out), g++, libclang-dev (bindgen).
 #   Clarabel's PSD cone (sdp-openblas, linked to the system library): libopenblas-dev,
 #   libgfortran-12-dev, pkg-config.
 #   The report's figures (plotters' text: font-kit links fontconfig and freetype through
 #   pkg-config): libfontconfig1-dev (it brings libfreetype-dev).
 # What the built binary needs at run time (`--runtime`, the container's runtime image): the
-# shared libraries it links (`ldd`) and one font for the figures' labels.
+# shared libraries it links (`ldd`), one font for the figures' labels, and git (the CI recipe
+# for other repositories, examples/ci/user-repo, reads golden certificates of a base revision).
 #
 #   scripts/deps.sh [--runtime]            install what is missing (apt-get, as root), say what
 #   scripts/deps.sh [--runtime] --check    only list what is missing; exit 1 if anything is
@@ -16,8 +18,8 @@
 # This file is the one list: `dosverify deps` runs this script (compiled into the binary), and
 # the Dockerfile runs it in both stages.
 set -euo pipefail
-build_packages=(cmake g++ libclang-dev pkg-config libopenblas-dev libgfortran-12-dev libfontconfig1-dev)
-runtime_packages=(libopenblas0 libgfortran5 libfontconfig1 libfreetype6 fonts-dejavu-core)
+build_packages=(cmake make g++ libclang-dev pkg-config libopenblas-dev libgfortran-12-dev libfontconfig1-dev)
+runtime_packages=(libopenblas0 libgfortran5 libfontconfig1 libfreetype6 fonts-dejavu-core git)
 
 packages=("${build_packages[@]}")
 kind=build
