@@ -67,3 +67,47 @@ pub fn run(args: &DepsArgs) -> Result<(), CliError> {
         })),
     }
 }
+
+/// The package names of one array of the script (`build_packages=(…)` or `runtime_packages=(…)`).
+#[cfg(test)]
+fn packages(array: &str) -> Vec<String> {
+    let head = format!("{array}=(");
+    DEPS_SCRIPT
+        .lines()
+        .find_map(|l| l.strip_prefix(head.as_str()))
+        .and_then(|rest| rest.split(')').next())
+        .map(|list| list.split_whitespace().map(String::from).collect())
+        .unwrap_or_default()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The README spells the lists out for a machine without a clone; they must be the script's.
+    #[test]
+    fn the_readme_lists_the_scripts_packages() {
+        let build = packages("build_packages");
+        let runtime = packages("runtime_packages");
+        assert!(build.contains(&"cmake".to_string()) && runtime.contains(&"libopenblas0".into()));
+        let readme = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/README.md"))
+            .expect("README.md");
+        let apt = "sudo apt-get install -y --no-install-recommends ";
+        let line = readme
+            .lines()
+            .find_map(|l| l.strip_prefix(apt))
+            .expect("the README's apt-get line");
+        assert_eq!(line.split_whitespace().collect::<Vec<_>>(), build);
+        // The runtime list is quoted in the "Install" section (it wraps), before ", and `git`".
+        let flat = readme.split_whitespace().collect::<Vec<_>>().join(" ");
+        let without_git: Vec<&str> = runtime
+            .iter()
+            .map(String::as_str)
+            .filter(|p| *p != "git")
+            .collect();
+        assert!(
+            flat.contains(&format!("(`{}`, and `git`", without_git.join(" "))),
+            "README's runtime list differs from {runtime:?}"
+        );
+    }
+}
