@@ -77,6 +77,8 @@ jobs:
         shell: bash
         run: |
           set -uo pipefail
+          # The checkout belongs to another user than the container's root.
+          git config --global --add safe.directory "$GITHUB_WORKSPACE"
           base=${{ github.event.pull_request.base.sha || github.event.before }}
           args=(--out out)
           if [ -n "$base" ] && git cat-file -e "$base^{commit}" 2>/dev/null; then
