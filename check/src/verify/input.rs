@@ -34,12 +34,13 @@ fn json_error(e: crate::json::JsonError) -> String {
     }
 }
 
-/// The two fields read before the certificate, so that another schema version is refused as
+/// The fields read before the certificate, so that another schema version is refused as
 /// such rather than as a shape error (every other key is skipped, not stored).
 #[derive(Deserialize)]
 struct Probe {
     format: Option<serde_json::Value>,
     schema_version: Option<serde_json::Value>,
+    tool_version: Option<serde_json::Value>,
 }
 
 /// A dynamics expression nested deeper than `expr::MAX_NESTING` or longer than
@@ -60,9 +61,11 @@ fn nesting_limit(cert: &Certificate) -> Option<String> {
 }
 
 /// Read and check a certificate file. `Err` means unreadable or not a certificate (exit 2): not
-/// JSON, a key twice in one object, the wrong shape, or dynamics nested beyond the parser's
-/// limit; a certificate of another schema version, or with a JSON `null` where a number belongs
-/// (how serde_json writes NaN and ±inf), is a rejection.
+/// JSON, a key twice in one object, the wrong shape, a schema version this checker does not know
+/// (`crate::version::unknown_schema`), or dynamics nested beyond the parser's limit; a
+/// certificate of schema version 1, or with a JSON `null` where a number belongs (how serde_json
+/// writes NaN and ±inf), is a rejection. A certificate written by a newer tool than this checker
+/// carries a warning in `Report::warnings`.
 pub fn check_file(path: &Path) -> Result<Report, String> {
     let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
     // Streaming throughout: the duplicate-key scan, the probe and the certificate read the text
@@ -70,21 +73,39 @@ pub fn check_file(path: &Path) -> Result<Report, String> {
     // file fails to read (then the DOM names the failing field).
     crate::json::check_unique_keys(&text)
         .map_err(|e| format!("{}: {}", path.display(), json_error(e)))?;
+    let mut warnings: Vec<String> = Vec::new();
     if let Ok(p) = serde_json::from_str::<Probe>(&text) {
         let is_cert = p.format.as_ref().and_then(|f| f.as_str()) == Some("dosverify-certificate");
+        let tool = p.tool_version.as_ref().and_then(|t| t.as_str());
+        // Version pinning (`crate::version`): a newer tool is a warning, an unknown schema
+        // unreadable.
+        if is_cert {
+            warnings.extend(tool.and_then(crate::version::newer_tool_warning));
+        }
         if let Some(v) = p.schema_version.as_ref().and_then(|v| v.as_u64()) {
-            if is_cert && v != CERT_SCHEMA_VERSION as u64 {
-                return Ok(Report::rejected(version_refusal(v)));
+            if is_cert {
+                if let Some(e) = crate::version::unknown_schema(v, tool) {
+                    return Err(format!("{}: {e}", path.display()));
+                }
+                if v != CERT_SCHEMA_VERSION as u64 {
+                    let mut rep = Report::rejected(version_refusal(v));
+                    rep.warnings.extend(warnings);
+                    return Ok(rep);
+                }
             }
         }
     }
+    let warned = |mut rep: Report| {
+        rep.warnings.extend(warnings.iter().cloned());
+        rep
+    };
     match serde_json::from_str::<Certificate>(&text) {
         Ok(cert) => {
             drop(text);
             if let Some(e) = nesting_limit(&cert) {
                 return Err(format!("{}: {e}", path.display()));
             }
-            Ok(super::check(&cert))
+            Ok(warned(super::check(&cert)))
         }
         Err(e) => {
             let value: serde_json::Value = serde_json::from_str(&text)
@@ -106,9 +127,9 @@ pub fn check_file(path: &Path) -> Result<Report, String> {
             let mut at = None;
             find_null(&value, String::new(), &mut at);
             if let Some(p) = at {
-                return Ok(Report::rejected(format!(
+                return Ok(warned(Report::rejected(format!(
                     "non-finite number at {p} (JSON null: NaN and ±inf are written as null)"
-                )));
+                ))));
             }
             // A node or leaf field that does not read: name its path.
             if let Some((at, msg)) = crate::nodes::locate(&value) {
