@@ -220,8 +220,15 @@ pub fn compute(sys: &System, settings: &BaselineSettings) -> Result<BaselineResu
                 )
             })
             .collect();
+        // Say first when the budget, not the system, is why: the per-candidate reasons then
+        // read as consequences of the cut.
+        let budget = if settings.clock.expired() {
+            "the baseline's share of the time budget ran out before any candidate was proved; "
+        } else {
+            ""
+        };
         return Err(CliError::Failed(format!(
-            "{}: no candidate design could be certified ({})",
+            "{}: no candidate design could be certified ({budget}{})",
             sys.file,
             why.join("; ")
         )));
