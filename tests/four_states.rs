@@ -99,7 +99,11 @@ fn four_to_six_states_end_on_a_short_budget_accepted() {
     // `lmi-logdet`), more than the baseline's share of a 45 s budget (15 %: measured, under load
     // no candidate was proved); the PVTOL (6-D like the quadrotor) is left to the README's
     // measurements to keep CI short.
-    for (name, budget) in [("chain_4d", 45.0), ("cartpole", 180.0), ("quadrotor2d", 45.0)] {
+    for (name, budget) in [
+        ("chain_4d", 45.0),
+        ("cartpole", 180.0),
+        ("quadrotor2d", 45.0),
+    ] {
         let (_, stderr, cert) = run_budget(name, budget);
         assert!(cert.model.system.states.len() >= 4);
         // Progress: the baseline's design and proofs are not silent.
