@@ -176,6 +176,41 @@ impl PartitionIndex {
         self.walk(|bx| bx.iter().zip(b).all(|(x, y)| x[0] <= y[1] && y[0] <= x[1]))
     }
 
+    /// Whether some leaf whose closed box meets the closed box `b` satisfies `pred` (the leaves
+    /// of `intersecting`, without collecting them: it stops at the first).
+    pub fn any_intersecting(&self, b: &[[f64; 2]], pred: impl Fn(&Leaf) -> bool) -> bool {
+        let meets = |bx: &[[f64; 2]]| bx.iter().zip(b).all(|(x, y)| x[0] <= y[1] && y[0] <= x[1]);
+        if b.len() != self.region.len() || !meets(&self.region) {
+            return false;
+        }
+        let mut stack = vec![(0usize, self.region.clone())];
+        while let Some((pos, bx)) = stack.pop() {
+            match &self.nodes[pos] {
+                Node::Leaf(l) => {
+                    if pred(l) {
+                        return true;
+                    }
+                }
+                Node::Split(d) => {
+                    let d = *d;
+                    let [lo, hi] = bx[d];
+                    let mid = 0.5 * (lo + hi);
+                    let mut up = bx.clone();
+                    up[d] = [mid, hi];
+                    let mut low = bx;
+                    low[d] = [lo, mid];
+                    if meets(&up) {
+                        stack.push((self.end[pos + 1], up));
+                    }
+                    if meets(&low) {
+                        stack.push((pos + 1, low));
+                    }
+                }
+            }
+        }
+        false
+    }
+
     /// The leaves, in preorder, of the subtrees whose boxes pass `keep` (the root included).
     fn walk(&self, keep: impl Fn(&[[f64; 2]]) -> bool) -> Vec<(usize, &Leaf, Vec<[f64; 2]>)> {
         let mut out = Vec::new();

@@ -9,6 +9,7 @@ use super::render::{boxs, num, pct, vol, Block};
 use crate::controller::Controller;
 use crate::partition::PartitionIndex;
 use crate::schema::{Certificate, LeafKind};
+use rayon::prelude::*;
 use std::collections::BTreeMap;
 
 /// At most this many bands of consecutive layers.
@@ -96,7 +97,18 @@ pub(super) fn analyse(idx: &PartitionIndex, layers: u32, xvol: f64) -> Extension
         none: (0, 0.0),
         frontier: Vec::new(),
     };
-    for (b, l) in idx.leaves() {
+    let leaves = idx.leaves();
+    // The frontier test walks the tree once per `none` leaf: in parallel, with an early exit
+    // (collecting every neighbour took ~100 s on a 6-D certificate of 666 k leaves). The
+    // indexed collect keeps the leaves' order, so the report does not depend on the threads.
+    let on_frontier: Vec<bool> = leaves
+        .par_iter()
+        .map(|(b, l)| {
+            l.t == LeafKind::None
+                && idx.any_intersecting(b, |m| matches!(m.t, LeafKind::Reach | LeafKind::InD))
+        })
+        .collect();
+    for ((b, l), frontier) in leaves.into_iter().zip(on_frontier) {
         let v = vol(&b) / xvol;
         let slot = match l.t {
             LeafKind::Reach => {
@@ -108,12 +120,7 @@ pub(super) fn analyse(idx: &PartitionIndex, layers: u32, xvol: f64) -> Extension
         };
         slot.0 += 1;
         slot.1 += v;
-        if l.t == LeafKind::None
-            && idx
-                .intersecting(&b)
-                .iter()
-                .any(|(_, m, _)| matches!(m.t, LeafKind::Reach | LeafKind::InD))
-        {
+        if frontier {
             f.frontier.push(b);
         }
     }
