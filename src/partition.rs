@@ -179,48 +179,48 @@ impl PartitionIndex {
     /// Whether some leaf whose closed box meets the closed box `b` satisfies `pred` (the leaves
     /// of `intersecting`, without collecting them: it stops at the first).
     pub fn any_intersecting(&self, b: &[[f64; 2]], pred: impl Fn(&Leaf) -> bool) -> bool {
-        let meets = |bx: &[[f64; 2]]| bx.iter().zip(b).all(|(x, y)| x[0] <= y[1] && y[0] <= x[1]);
-        if b.len() != self.region.len() || !meets(&self.region) {
+        if b.len() != self.region.len() {
             return false;
         }
-        let mut stack = vec![(0usize, self.region.clone())];
-        while let Some((pos, bx)) = stack.pop() {
-            match &self.nodes[pos] {
-                Node::Leaf(l) => {
-                    if pred(l) {
-                        return true;
-                    }
-                }
-                Node::Split(d) => {
-                    let d = *d;
-                    let [lo, hi] = bx[d];
-                    let mid = 0.5 * (lo + hi);
-                    let mut up = bx.clone();
-                    up[d] = [mid, hi];
-                    let mut low = bx;
-                    low[d] = [lo, mid];
-                    if meets(&up) {
-                        stack.push((self.end[pos + 1], up));
-                    }
-                    if meets(&low) {
-                        stack.push((pos + 1, low));
-                    }
-                }
-            }
-        }
-        false
+        let mut found = false;
+        self.visit(
+            |bx| bx.iter().zip(b).all(|(x, y)| x[0] <= y[1] && y[0] <= x[1]),
+            |_, l, _| {
+                found = pred(l);
+                !found
+            },
+        );
+        found
     }
 
     /// The leaves, in preorder, of the subtrees whose boxes pass `keep` (the root included).
     fn walk(&self, keep: impl Fn(&[[f64; 2]]) -> bool) -> Vec<(usize, &Leaf, Vec<[f64; 2]>)> {
         let mut out = Vec::new();
+        self.visit(keep, |pos, l, bx| {
+            out.push((pos, l, bx));
+            true
+        });
+        out
+    }
+
+    /// `leaf(pos, leaf, box)` on the leaves, in preorder, of the subtrees whose boxes pass `keep`
+    /// (the root included), until it returns `false`.
+    fn visit<'a>(
+        &'a self,
+        keep: impl Fn(&[[f64; 2]]) -> bool,
+        mut leaf: impl FnMut(usize, &'a Leaf, Vec<[f64; 2]>) -> bool,
+    ) {
         if !keep(&self.region) {
-            return out;
+            return;
         }
         let mut stack = vec![(0usize, self.region.clone())];
         while let Some((pos, bx)) = stack.pop() {
             match &self.nodes[pos] {
-                Node::Leaf(l) => out.push((pos, l, bx)),
+                Node::Leaf(l) => {
+                    if !leaf(pos, l, bx) {
+                        return;
+                    }
+                }
                 Node::Split(d) => {
                     let d = *d;
                     let [lo, hi] = bx[d];
@@ -238,7 +238,6 @@ impl PartitionIndex {
                 }
             }
         }
-        out
     }
 
     /// The children of the split node at `pos` (lower half, upper half), `None` for a leaf.
@@ -303,6 +302,24 @@ mod tests {
         let (_, l, _) = idx.find(&[0.2, 0.9], |_| true).unwrap();
         assert_eq!(l.t, LeafKind::Excluded);
         assert!(idx.intersecting(&[[2.0, 3.0], [0.0, 1.0]]).is_empty());
+        // `any_intersecting` answers what `intersecting` lists, on boxes meeting one, two or
+        // three leaves (closed faces count), for every kind.
+        let boxes = [
+            [[0.6, 0.7], [0.4, 0.6]],
+            [[0.1, 0.2], [0.1, 0.2]],
+            [[0.5, 0.5], [0.5, 0.5]],
+            [[0.9, 1.0], [0.9, 1.0]],
+            [[2.0, 3.0], [0.0, 1.0]],
+        ];
+        let mut compared = 0;
+        for b in &boxes {
+            for t in [LeafKind::Excluded, LeafKind::Proved, LeafKind::Local] {
+                let listed = idx.intersecting(b).iter().any(|(_, l, _)| l.t == t);
+                assert_eq!(idx.any_intersecting(b, |l| l.t == t), listed, "{b:?} {t:?}");
+                compared += listed as usize;
+            }
+        }
+        assert_eq!(compared, 7);
         let mut count = 0;
         for_each_leaf(&p, |_, _| count += 1).unwrap();
         assert_eq!(count, 3);
