@@ -135,6 +135,58 @@ pub struct Ibp {
     pub out: Interval,
 }
 
+/// Lower ReLU slopes `α ∈ [0, 1]`, one per hidden neuron (layer by layer), quantized to
+/// `k/255` so that a certificate can carry them as two hex digits each (SCHEMA.md, leaf `al` /
+/// `au`). Any value in `[0, 1]` gives a sound CROWN bound; the quantization only fixes which.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Alphas {
+    q: Vec<u8>,
+    /// Start of each hidden layer in `q`.
+    offs: Vec<usize>,
+}
+
+impl Alphas {
+    fn quantize(a: &[f64]) -> Alphas {
+        Alphas {
+            q: a.iter()
+                .map(|v| (v.clamp(0.0, 1.0) * 255.0).round() as u8)
+                .collect(),
+            offs: Vec::new(),
+        }
+    }
+
+    /// The slopes as f64 (`k/255`), flat.
+    pub fn values(&self) -> Vec<f64> {
+        self.q.iter().map(|&k| f64::from(k) / 255.0).collect()
+    }
+
+    /// The hex form written to certificates.
+    pub fn to_hex(&self) -> String {
+        self.q.iter().map(|k| format!("{k:02x}")).collect()
+    }
+
+    /// Bind to a network's layer widths (done by `StateNet::alphas`).
+    fn with_layers(mut self, widths: &[usize]) -> Alphas {
+        self.offs = widths
+            .iter()
+            .scan(0, |o, w| {
+                let v = *o;
+                *o += w;
+                Some(v)
+            })
+            .collect();
+        self.offs.push(self.q.len());
+        self
+    }
+
+    fn layer(&self, l: usize) -> Vec<f64> {
+        self.q[self.offs[l]..self.offs[l + 1]]
+            .iter()
+            .map(|&k| f64::from(k) / 255.0)
+            .collect()
+    }
+}
+
 impl StateNet {
     /// Fold the embedding into the first layer. The spec is validated by `nn::Mlp::from_spec`
     /// (shapes chain, finite values, scalar output); the input must be `2n`.
@@ -251,14 +303,37 @@ impl StateNet {
     /// upper relaxation `a ≤ s'(z − l)` for any `s' ≥ u/(u − l)`. Only the first layer's
     /// coefficients over `x` (any sign) are intervals, in midpoint–radius form.
     pub fn crown_linear(&self, pre: &[Vec<Interval>], sign: f64) -> (Vec<Interval>, Interval) {
-        let last = self.layers.len() - 1;
+        self.backward(pre, self.layers.len() - 1, &[sign], None)
+    }
+
+    /// As `crown_linear`, with the lower ReLU slopes `α` of the hidden neurons given (one per
+    /// hidden neuron, layer by layer, in `[0, 1]`; see `Alphas`) instead of chosen adaptively.
+    pub fn crown_linear_alpha(
+        &self,
+        pre: &[Vec<Interval>],
+        sign: f64,
+        alpha: &Alphas,
+    ) -> (Vec<Interval>, Interval) {
+        self.backward(pre, self.layers.len() - 1, &[sign], Some(alpha))
+    }
+
+    /// The CROWN backward pass from the output of layer `top` with coefficients `lam0` on it
+    /// (the output's `[sign]`, or `±e_i` for one neuron of a hidden layer when its bounds are
+    /// refined): an upper bound `lam0·z_top(x) ≤ coef·x + cst` over the box of `pre`.
+    fn backward(
+        &self,
+        pre: &[Vec<Interval>],
+        top: usize,
+        lam0: &[f64],
+        alpha: Option<&Alphas>,
+    ) -> (Vec<Interval>, Interval) {
         // Coefficients over the output of layer `l` (exact f64 numbers).
-        let mut lam: Vec<f64> = vec![sign];
+        let mut lam: Vec<f64> = lam0.to_vec();
         let mut cst = 0.0f64;
         let mut next = Vec::new();
         let mut abs = Vec::new();
         let mut rad = Vec::new();
-        for l in (0..=last).rev() {
+        for l in (0..=top).rev() {
             let d = &self.layers[l];
             let gamma = 2.0 * (d.nout as f64 + 4.0) * f64::EPSILON * 0.5;
             // cst += λ·b, rounded up.
@@ -314,6 +389,7 @@ impl StateNet {
             // `next` is over the previous layer's post-activations a = relu(z) >= 0, so for an
             // upper bound any f64 at or above each coefficient is a valid scalar coefficient.
             let zb = &pre[l - 1];
+            let al = alpha.map(|a| a.layer(l - 1));
             lam = (0..d.nin)
                 .map(|j| {
                     let c = round::add_up(next[j], round::add_up(rad[j], err(j)));
@@ -329,6 +405,10 @@ impl StateNet {
                         let cs = round::mul_up(c, s);
                         cst = round::add_up(cst, round::mul_up(cs, -z.lo));
                         cs
+                    } else if let Some(al) = &al {
+                        // c < 0: a >= α z for any α in [0, 1]; any f64 in [c, 0] is c·α' for
+                        // some α' in [0, 1], so the rounded product needs only the clamp.
+                        (c * al[j]).clamp(c, 0.0)
                     } else if z.hi > -z.lo {
                         // c < 0: a >= alpha z with alpha in {0, 1}.
                         c
@@ -339,6 +419,224 @@ impl StateNet {
                 .collect();
         }
         unreachable!()
+    }
+
+    /// Hidden pre-activation bounds tightened by CROWN: for layers `k ≥ 1`, each neuron still
+    /// unstable under IBP (from the refined layer below) gets both ends from a backward pass
+    /// over the refined layers below it, intersected with IBP (layer 0 is affine in `x`, where
+    /// IBP is already exact up to rounding). The output enclosure is IBP from the refined last
+    /// hidden layer, intersected with `ibp.out`. Sound for any input `ibp` of the same box.
+    pub fn refine(&self, b: &[Interval], ibp: &Ibp) -> Ibp {
+        let last = self.layers.len() - 1;
+        let mut pre = ibp.pre.clone();
+        if last < 2 || b.iter().any(|x| !x.is_finite()) {
+            return Ibp { pre, out: ibp.out };
+        }
+        let (mut c, mut r, mut ca, mut am) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        let mut unit = Vec::new();
+        for k in 1..=last {
+            let d = &self.layers[k];
+            let a: Vec<Interval> = pre[k - 1].iter().map(|v| v.relu()).collect();
+            mid_rad(&a, &mut c, &mut r, &mut ca, &mut am);
+            let mut z = vec![Interval::ZERO; d.nout];
+            d.affine(&c, &r, &ca, &am, &mut z);
+            if k == last {
+                let out = z[0].intersect(&ibp.out).unwrap_or(ibp.out);
+                return Ibp { pre, out };
+            }
+            for (i, zi) in z.iter_mut().enumerate() {
+                let mut v = zi.intersect(&pre[k][i]).unwrap_or(*zi);
+                if v.lo < 0.0 && v.hi > 0.0 {
+                    unit.clear();
+                    unit.resize(d.nout, 0.0);
+                    unit[i] = 1.0;
+                    let (cu, ku) = self.backward(&pre, k, &unit, None);
+                    unit[i] = -1.0;
+                    let (cl, kl) = self.backward(&pre, k, &unit, None);
+                    let crown = Interval::new(-linear_sup(&cl, kl, b), linear_sup(&cu, ku, b));
+                    v = v.intersect(&crown).unwrap_or(v);
+                }
+                *zi = v;
+            }
+            pre[k] = z;
+        }
+        unreachable!("network has at least one layer")
+    }
+
+    /// The number of hidden neurons (the length of an `Alphas`).
+    pub fn hidden_width(&self) -> usize {
+        self.layers[..self.layers.len() - 1]
+            .iter()
+            .map(|d| d.nout)
+            .sum()
+    }
+
+    /// Lower ReLU slopes for `crown_linear_alpha` that make the upper bound of `sign·ω` over
+    /// `b` small, by projected gradient steps on the (f64, unrounded) CROWN bound as a function
+    /// of the slopes, from the adaptive choice. A hint only: whatever it returns, the bound
+    /// computed with it is sound. Returns the best slopes seen, quantized (`Alphas`).
+    pub fn optimize_alpha(
+        &self,
+        b: &[Interval],
+        pre: &[Vec<Interval>],
+        sign: f64,
+        steps: usize,
+    ) -> Alphas {
+        let last = self.layers.len() - 1;
+        let mid: Vec<f64> = b.iter().map(|x| x.mid()).collect();
+        let rad: Vec<f64> = b.iter().zip(&mid).map(|(x, m)| x.hi - m).collect();
+        let mut alpha: Vec<f64> = Vec::with_capacity(self.hidden_width());
+        for z in pre.iter().take(last) {
+            alpha.extend(z.iter().map(|z| if z.hi > -z.lo { 1.0 } else { 0.0 }));
+        }
+        let mut grad = vec![0.0; alpha.len()];
+        let widths: Vec<usize> = self.layers[..last].iter().map(|d| d.nout).collect();
+        let mut best = (f64::INFINITY, Alphas::quantize(&alpha));
+        for step in 0..=steps {
+            let q = Alphas::quantize(&alpha);
+            let v = self.relaxed_bound(pre, sign, &q.values(), &mid, &rad, &mut grad);
+            if v < best.0 {
+                best = (v, q);
+            }
+            let gmax = grad.iter().fold(0.0f64, |m, g| m.max(g.abs()));
+            if step == steps || gmax == 0.0 || !v.is_finite() {
+                break;
+            }
+            // Normalized steps, shrinking: the bound is piecewise linear in α.
+            let lr = 0.5 * (1.0 - step as f64 / steps as f64) + 0.05;
+            for (a, g) in alpha.iter_mut().zip(&grad) {
+                *a = (*a - lr * g / gmax).clamp(0.0, 1.0);
+            }
+        }
+        best.1.with_layers(&widths)
+    }
+
+    /// Read slopes written by `Alphas::to_hex` for this network (its hidden width).
+    pub fn alphas_from_hex(&self, hex: &str) -> Result<Alphas, String> {
+        let last = self.layers.len() - 1;
+        let w = self.hidden_width();
+        if hex.len() != 2 * w || !hex.bytes().all(|c| c.is_ascii_hexdigit()) {
+            return Err(format!(
+                "expected {} hex digits (one byte per hidden neuron), got {:?}",
+                2 * w,
+                hex
+            ));
+        }
+        let q = (0..w)
+            .map(|i| u8::from_str_radix(&hex[2 * i..2 * i + 2], 16).map_err(|e| e.to_string()))
+            .collect::<Result<Vec<u8>, String>>()?;
+        let widths: Vec<usize> = self.layers[..last].iter().map(|d| d.nout).collect();
+        Ok(Alphas { q, offs: Vec::new() }.with_layers(&widths))
+    }
+
+    /// The CROWN upper bound of `sign·ω` over the box `mid ± rad` in plain f64 with slopes
+    /// `alpha` (the objective of `optimize_alpha`), and its gradient in `grad` (zero for the
+    /// slopes it does not use). Not a bound: rounding is ignored.
+    fn relaxed_bound(
+        &self,
+        pre: &[Vec<Interval>],
+        sign: f64,
+        alpha: &[f64],
+        mid: &[f64],
+        rad: &[f64],
+        grad: &mut [f64],
+    ) -> f64 {
+        let last = self.layers.len() - 1;
+        let offs: Vec<usize> = self.layers[..last]
+            .iter()
+            .scan(0, |o, d| {
+                let v = *o;
+                *o += d.nout;
+                Some(v)
+            })
+            .collect();
+        // Forward through the backward pass, keeping every layer's coefficients: lams[l] over
+        // the output of layer l, nus[l] = W_lᵀ lams[l].
+        let mut lams: Vec<Vec<f64>> = vec![Vec::new(); last + 1];
+        let mut nus: Vec<Vec<f64>> = vec![Vec::new(); last + 1];
+        lams[last] = vec![sign];
+        let mut cst = 0.0;
+        for l in (0..=last).rev() {
+            let d = &self.layers[l];
+            cst += lams[l].iter().zip(&d.b).map(|(a, b)| a * b).sum::<f64>();
+            let mut nu = vec![0.0; d.nin];
+            for (i, &li) in lams[l].iter().enumerate() {
+                if li != 0.0 {
+                    for (nj, w) in nu.iter_mut().zip(&d.wm[i * d.nin..(i + 1) * d.nin]) {
+                        *nj += li * w;
+                    }
+                }
+            }
+            if l > 0 {
+                let zb = &pre[l - 1];
+                lams[l - 1] = (0..d.nin)
+                    .map(|j| {
+                        let (c, z) = (nu[j], zb[j]);
+                        if z.lo >= 0.0 {
+                            c
+                        } else if z.hi <= 0.0 || c == 0.0 {
+                            0.0
+                        } else if c > 0.0 {
+                            let s = z.hi / (z.hi - z.lo);
+                            cst += c * s * -z.lo;
+                            c * s
+                        } else {
+                            c * alpha[offs[l - 1] + j]
+                        }
+                    })
+                    .collect();
+            }
+            nus[l] = nu;
+        }
+        let value = cst
+            + nus[0]
+                .iter()
+                .zip(mid.iter().zip(rad))
+                .map(|(c, (m, r))| c * m + c.abs() * r)
+                .sum::<f64>();
+        // Adjoints: g over nus[l] (then over lams[l]), bottom up.
+        grad.iter_mut().for_each(|g| *g = 0.0);
+        let mut gnu: Vec<f64> = nus[0]
+            .iter()
+            .zip(mid.iter().zip(rad))
+            .map(|(c, (m, r))| m + c.signum() * r)
+            .collect();
+        for l in 0..=last {
+            let d = &self.layers[l];
+            // nu = W_lᵀ lam_l and cst += lam_l·b_l.
+            let glam: Vec<f64> = (0..d.nout)
+                .map(|i| {
+                    d.b[i]
+                        + d.wm[i * d.nin..(i + 1) * d.nin]
+                            .iter()
+                            .zip(&gnu)
+                            .map(|(w, g)| w * g)
+                            .sum::<f64>()
+                })
+                .collect();
+            if l == last {
+                break;
+            }
+            // lams[l] = relax(nus[l + 1]) neuron by neuron.
+            let zb = &pre[l];
+            gnu = (0..d.nout)
+                .map(|j| {
+                    let (c, z) = (nus[l + 1][j], zb[j]);
+                    if z.lo >= 0.0 {
+                        glam[j]
+                    } else if z.hi <= 0.0 || c == 0.0 {
+                        0.0
+                    } else if c > 0.0 {
+                        let s = z.hi / (z.hi - z.lo);
+                        glam[j] * s + s * -z.lo
+                    } else {
+                        grad[offs[l] + j] = glam[j] * c;
+                        glam[j] * alpha[offs[l] + j]
+                    }
+                })
+                .collect();
+        }
+        value
     }
 
     /// Enclosure of `ω` over `b`: the intersection of IBP and CROWN.
