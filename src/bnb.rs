@@ -21,6 +21,9 @@ use std::time::{Duration, Instant};
 pub enum Verdict<W> {
     /// The box lies outside the set where the condition is asked (leaf `"excluded"`).
     Excluded,
+    /// As `Excluded`, shown only with the CROWN slopes `α` of one end of `ω` (hex, leaf `al`
+    /// for the lower end, `au` for the upper one: SCHEMA.md).
+    ExcludedBySlopes { lower: bool, hex: String },
     /// The box lies inside the local region (leaf `"local"`, C1 only).
     Local,
     /// The condition holds on the whole box.
@@ -41,7 +44,7 @@ impl<W> Verdict<W> {
     /// The leaf kind written to certificates (`None` for `Split`, which is not a leaf).
     pub fn kind(&self) -> Option<LeafKind> {
         Some(match self {
-            Verdict::Excluded => LeafKind::Excluded,
+            Verdict::Excluded | Verdict::ExcludedBySlopes { .. } => LeafKind::Excluded,
             Verdict::Local => LeafKind::Local,
             Verdict::Proved { .. } => LeafKind::Proved,
             Verdict::Split(_) => return None,
@@ -544,7 +547,7 @@ fn stats_of<W>(nodes: &[BnbNode<W>]) -> Stats {
                     .collect();
                 let v = interval::volume_down(&b);
                 match verdict {
-                    Verdict::Excluded => {
+                    Verdict::Excluded | Verdict::ExcludedBySlopes { .. } => {
                         s.excluded += 1;
                         s.excluded_volume += v;
                     }
@@ -613,6 +616,9 @@ pub fn to_partition_with<W>(
                         l.m = Some(*method);
                     }
                     Verdict::Unknown(why) => l.why = Some(why.clone()),
+                    Verdict::ExcludedBySlopes { lower, hex } => {
+                        *if *lower { &mut l.al } else { &mut l.au } = Some(hex.clone());
+                    }
                     Verdict::Refuted { point, why } => {
                         l.why = Some(why.clone());
                         l.x = Some(point.clone());

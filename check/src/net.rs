@@ -60,6 +60,9 @@ pub struct Bounds {
     coef: Vec<I>,
     glo: Vec<f64>,
     ghi: Vec<f64>,
+    /// Lower ReLU slopes given by a leaf (`al` / `au`), one per hidden neuron, layer by layer;
+    /// empty: the adaptive choice.
+    alpha: Vec<f64>,
 }
 
 impl Net {
@@ -152,6 +155,47 @@ impl Net {
             coef: vec![I::ZERO; self.n],
             glo: vec![0.0; wmax],
             ghi: vec![0.0; wmax],
+            alpha: Vec::new(),
+        }
+    }
+
+    /// The slopes of a leaf's `al` / `au`: two hex digits per hidden neuron, `α = k/255`.
+    pub fn parse_alphas(&self, hex: &str) -> Result<Vec<f64>, String> {
+        let w: usize = self.layers[..self.hidden()].iter().map(|d| d.nout).sum();
+        if hex.len() != 2 * w || !hex.bytes().all(|c| c.is_ascii_hexdigit()) {
+            return Err(format!(
+                "slopes must be {} hex digits (two per hidden neuron), found {} characters",
+                2 * w,
+                hex.len()
+            ));
+        }
+        (0..w)
+            .map(|i| {
+                u8::from_str_radix(&hex[2 * i..2 * i + 2], 16)
+                    .map(|k| f64::from(k) / 255.0)
+                    .map_err(|e| e.to_string())
+            })
+            .collect()
+    }
+
+    /// One end of `ω` over the box of `bd` (`lower`, else the upper end) by CROWN on
+    /// CROWN-refined hidden bounds with the lower ReLU slopes `alpha` instead of the adaptive
+    /// ones (any slopes in [0, 1] give a sound bound).
+    pub fn end_with_alphas(&self, bd: &mut Bounds, lower: bool, alpha: &[f64]) -> f64 {
+        if !bd.refined && self.hidden() >= 2 {
+            self.refine(bd);
+        }
+        bd.alpha = alpha.to_vec();
+        let mut coef = std::mem::take(&mut bd.coef);
+        let sign = if lower { 1.0 } else { -1.0 };
+        let mu = self.crown_linear(bd, sign, &mut coef);
+        let v = Self::concretize(&coef, mu, &bd.x);
+        bd.coef = coef;
+        bd.alpha.clear();
+        if lower {
+            v
+        } else {
+            -v
         }
     }
 
@@ -263,8 +307,12 @@ impl Net {
                 } else if l >= 0.0 {
                     c
                 } else if c > 0.0 {
-                    // Lower relaxation relu(z) ≥ α z, α = 1 if u > −l else 0.
-                    if u > -l {
+                    // Lower relaxation relu(z) ≥ α z: the leaf's α (any f64 in [0, c] is c·α'
+                    // for some α' in [0, 1]), else α = 1 if u > −l, else 0.
+                    if !bd.alpha.is_empty() {
+                        let off: usize = self.layers[..k].iter().map(|d| d.nout).sum();
+                        (c * bd.alpha[off + i]).clamp(0.0, c)
+                    } else if u > -l {
                         c
                     } else {
                         0.0

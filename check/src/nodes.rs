@@ -11,7 +11,7 @@ use serde::de::{self, Deserializer, MapAccess, SeqAccess, Visitor};
 use serde::Deserialize;
 use std::fmt;
 
-const FIELDS: &[&str] = &["t", "u", "d", "m", "k", "s", "w", "why", "x"];
+const FIELDS: &[&str] = &["t", "u", "d", "m", "k", "s", "w", "why", "x", "al", "au"];
 const KINDS: &[(&str, LeafKind)] = &[
     ("excluded", LeafKind::Excluded),
     ("local", LeafKind::Local),
@@ -247,11 +247,11 @@ impl<'de> Visitor<'de> for LeafVisitor {
     fn visit_map<A: MapAccess<'de>>(self, mut map: A) -> Result<Leaf, A::Error> {
         let mut t = None;
         let mut l = Leaf::bare(LeafKind::None);
-        let mut seen = [false; 9];
+        let mut seen = [false; FIELDS.len()];
         while let Some(key) = map.next_key::<KeyName>()? {
             let i = key.0.map_err(|k| {
                 de::Error::custom(format!(
-                    "`{k}`: unknown leaf field (a leaf has t, u, d, m, k, s, w, why, x)"
+                    "`{k}`: unknown leaf field (a leaf has t, u, d, m, k, s, w, why, x, al, au)"
                 ))
             })?;
             let f = FIELDS[i];
@@ -272,6 +272,8 @@ impl<'de> Visitor<'de> for LeafVisitor {
                         "k" => l.k = Some(u32_of(f, v)?),
                         "s" => l.s = Some(u32_of(f, v)?),
                         "w" => l.w = Some(name_of(f, v, WITNESSES)?),
+                        "al" => l.al = Some(string_of(f, v)?),
+                        "au" => l.au = Some(string_of(f, v)?),
                         _ => l.why = Some(string_of(f, v)?),
                     }
                 }

@@ -367,6 +367,13 @@ pub struct Leaf {
     /// For `refuted` leaves: a point where no input in `U` works (proved).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub x: Option<Vec<f64>>,
+    /// C3 and C4 `excluded` leaves: the lower ReLU slopes (two hex digits per hidden neuron,
+    /// `α = k/255`) of the CROWN bound that shows the lower end of `ω` over the leaf.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub al: Option<String>,
+    /// As `al`, for the upper end of `ω`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub au: Option<String>,
 }
 
 impl Leaf {
@@ -382,6 +389,8 @@ impl Leaf {
             w: None,
             why: None,
             x: None,
+            al: None,
+            au: None,
         }
     }
 }

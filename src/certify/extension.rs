@@ -1425,8 +1425,7 @@ impl<'a> ExtensionProblem<'a> {
                             k: (l.kind == LeafKind::Reach).then_some(l.layer),
                             s: (l.hold > 1).then_some(l.hold),
                             w: l.policy.then_some(crate::schema::WitnessKind::Policy),
-                            why: None,
-                            x: None,
+                            ..Leaf::bare(l.kind)
                         }));
                     }
                 }

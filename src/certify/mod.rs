@@ -635,7 +635,9 @@ impl<'a> Problem<'a> {
             |u: &Vec<f64>| u.clone(),
             |b, _, leaf| {
                 let nb = nu.bound(b);
-                if slack::at_most(nb.hi, c2) || slack::at_most(net.bounds(b).hi, omega2) {
+                if slack::at_most(nb.hi, c2)
+                    || value::upper_at_most_escalated(net, b, net.bounds(b), omega2)
+                {
                     leaf.d = Some(true);
                     vol_d = round::add_down(vol_d, volume_down(b));
                     if slack::above(nb.lo, c2) {

@@ -133,7 +133,13 @@ pub struct StateNet {
 pub struct Ibp {
     pub pre: Vec<Vec<Interval>>,
     pub out: Interval,
+    /// Whether `pre` was tightened by `StateNet::refine`.
+    pub refined: bool,
 }
+
+/// Projected-gradient steps of the slope optimization (`StateNet::optimize_alpha`); the gain
+/// levels off by about 20 (`examples/bench_bounds`).
+pub const ALPHA_STEPS: usize = 20;
 
 /// Lower ReLU slopes `α ∈ [0, 1]`, one per hidden neuron (layer by layer), quantized to
 /// `k/255` so that a certificate can carry them as two hex digits each (SCHEMA.md, leaf `al` /
@@ -237,6 +243,11 @@ impl StateNet {
         self.n
     }
 
+    /// The number of affine layers (hidden layers + 1).
+    pub fn depth(&self) -> usize {
+        self.layers.len()
+    }
+
     /// `ω(x)` in f64 (a hint: sampling, witness choice, plots).
     pub fn eval(&self, x: &[f64]) -> f64 {
         self.mlp.omega(x)
@@ -259,7 +270,11 @@ impl StateNet {
                 mid_rad(&a, &mut c, &mut r, &mut ca, &mut am);
                 pre.push(z);
             } else {
-                return Ibp { pre, out: z[0] };
+                return Ibp {
+                    pre,
+                    out: z[0],
+                    refined: false,
+                };
             }
         }
         unreachable!("network has at least one layer")
@@ -284,7 +299,11 @@ impl StateNet {
                 a = z.iter().map(|v| v.relu()).collect();
                 pre.push(z);
             } else {
-                return Ibp { pre, out: z[0] };
+                return Ibp {
+                    pre,
+                    out: z[0],
+                    refined: false,
+                };
             }
         }
         unreachable!("network has at least one layer")
@@ -430,7 +449,11 @@ impl StateNet {
         let last = self.layers.len() - 1;
         let mut pre = ibp.pre.clone();
         if last < 2 || b.iter().any(|x| !x.is_finite()) {
-            return Ibp { pre, out: ibp.out };
+            return Ibp {
+                pre,
+                out: ibp.out,
+                refined: true,
+            };
         }
         let (mut c, mut r, mut ca, mut am) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
         let mut unit = Vec::new();
@@ -442,7 +465,11 @@ impl StateNet {
             d.affine(&c, &r, &ca, &am, &mut z);
             if k == last {
                 let out = z[0].intersect(&ibp.out).unwrap_or(ibp.out);
-                return Ibp { pre, out };
+                return Ibp {
+                    pre,
+                    out,
+                    refined: true,
+                };
             }
             for (i, zi) in z.iter_mut().enumerate() {
                 let mut v = zi.intersect(&pre[k][i]).unwrap_or(*zi);
@@ -491,6 +518,9 @@ impl StateNet {
         }
         let mut grad = vec![0.0; alpha.len()];
         let widths: Vec<usize> = self.layers[..last].iter().map(|d| d.nout).collect();
+        // Adam on the slopes: the bound is piecewise linear in α, its gradient jumps.
+        let lr = 0.1;
+        let (mut m1, mut m2) = (vec![0.0; alpha.len()], vec![0.0; alpha.len()]);
         let mut best = (f64::INFINITY, Alphas::quantize(&alpha));
         for step in 0..=steps {
             let q = Alphas::quantize(&alpha);
@@ -502,10 +532,12 @@ impl StateNet {
             if step == steps || gmax == 0.0 || !v.is_finite() {
                 break;
             }
-            // Normalized steps, shrinking: the bound is piecewise linear in α.
-            let lr = 0.5 * (1.0 - step as f64 / steps as f64) + 0.05;
-            for (a, g) in alpha.iter_mut().zip(&grad) {
-                *a = (*a - lr * g / gmax).clamp(0.0, 1.0);
+            let t = (step + 1) as i32;
+            let (c1, c2) = (1.0 - 0.9f64.powi(t), 1.0 - 0.999f64.powi(t));
+            for ((a, g), (m, v)) in alpha.iter_mut().zip(&grad).zip(m1.iter_mut().zip(&mut m2)) {
+                *m = 0.9 * *m + 0.1 * g;
+                *v = 0.999 * *v + 0.001 * g * g;
+                *a = (*a - lr * (*m / c1) / ((*v / c2).sqrt() + 1e-12)).clamp(0.0, 1.0);
             }
         }
         best.1.with_layers(&widths)
@@ -526,7 +558,11 @@ impl StateNet {
             .map(|i| u8::from_str_radix(&hex[2 * i..2 * i + 2], 16).map_err(|e| e.to_string()))
             .collect::<Result<Vec<u8>, String>>()?;
         let widths: Vec<usize> = self.layers[..last].iter().map(|d| d.nout).collect();
-        Ok(Alphas { q, offs: Vec::new() }.with_layers(&widths))
+        Ok(Alphas {
+            q,
+            offs: Vec::new(),
+        }
+        .with_layers(&widths))
     }
 
     /// The CROWN upper bound of `sign·ω` over the box `mid ± rad` in plain f64 with slopes
@@ -688,6 +724,51 @@ impl StateNet {
         test(ibp.out.lo.max(-linear_sup(&coef, cst, b)))
     }
 
+    /// The bounds beyond the cheap one (IBP ∩ CROWN on IBP intermediate bounds), for a box where
+    /// it failed: one end of `ω` over `b` (`lower`: the lower end, else the upper) from CROWN on
+    /// CROWN-refined intermediate bounds, then with slopes optimized for that end, until `ok`
+    /// holds for the end. `None`: not shown; `Some(None)`: shown by the refined bounds (which the
+    /// checker recomputes itself); `Some(Some(α))`: shown only with the slopes `α`, which the
+    /// certificate must carry (leaf `al` / `au`, SCHEMA.md).
+    pub fn escalate(
+        &self,
+        b: &[Interval],
+        lower: bool,
+        ok: impl Fn(f64) -> bool,
+        alpha_worth: impl Fn(f64) -> bool,
+    ) -> Option<Option<Alphas>> {
+        if self.layers.len() < 3 || b.iter().any(|x| !x.is_finite()) {
+            return None;
+        }
+        let ibp = self.refine(b, &self.ibp(b));
+        let sign = if lower { -1.0 } else { 1.0 };
+        let end = |coef: &[Interval], cst: Interval| {
+            let v = linear_sup(coef, cst, b);
+            let o = if lower { -ibp.out.lo } else { ibp.out.hi };
+            sign * v.min(o)
+        };
+        let (c, k) = self.crown_linear(&ibp.pre, sign);
+        let e = end(&c, k);
+        if ok(e) {
+            return Some(None);
+        }
+        if !alpha_worth(e) {
+            return None;
+        }
+        let a = self.optimize_alpha(b, &ibp.pre, sign, ALPHA_STEPS);
+        let (c, k) = self.crown_linear_alpha(&ibp.pre, sign, &a);
+        ok(end(&c, k)).then_some(Some(a))
+    }
+
+    /// The end of `ω` over `b` that CROWN on refined intermediate bounds with the slopes `a`
+    /// gives (what the checker recomputes for a leaf with `al` / `au`).
+    pub fn end_with_alphas(&self, b: &[Interval], lower: bool, a: &Alphas) -> f64 {
+        let ibp = self.refine(b, &self.ibp(b));
+        let sign = if lower { -1.0 } else { 1.0 };
+        let (c, k) = self.crown_linear_alpha(&ibp.pre, sign, a);
+        sign * linear_sup(&c, k, b)
+    }
+
     /// Interval enclosure of the (Clarke) gradient of `ω` over `b`, given IBP pre-activations
     /// (ReLU derivative 0, 1 or [0, 1]). The backward pass runs in midpoint–radius form
     /// (`g ⊆ m ± r`): per weight three f64 products instead of an interval product, the
@@ -797,6 +878,7 @@ pub struct StepBound {
 /// once per box and shared by every candidate witness.
 #[derive(Clone, Debug)]
 pub struct BoxSide {
+    refined: bool,
     pub ibp: Ibp,
     /// Enclosure of ω over the box (IBP ∩ CROWN).
     pub omega: Interval,
@@ -811,7 +893,22 @@ pub struct BoxSide {
 
 impl BoxSide {
     pub fn new(net: &StateNet, b: &[Interval]) -> BoxSide {
-        let ibp = net.ibp(b);
+        BoxSide::with_ibp(net, b, net.ibp(b))
+    }
+
+    /// As `new`, on CROWN-refined intermediate bounds (`StateNet::refine`): tighter enclosure,
+    /// gradient and linear bound, at the cost of a backward pass per unstable neuron.
+    pub fn refined(net: &StateNet, b: &[Interval]) -> BoxSide {
+        BoxSide::with_ibp(net, b, net.refine(b, &net.ibp(b)))
+    }
+
+    /// Whether the intermediate bounds are refined (then the step bound refines the image's).
+    pub fn is_refined(&self) -> bool {
+        self.refined
+    }
+
+    fn with_ibp(net: &StateNet, b: &[Interval], ibp: Ibp) -> BoxSide {
+        let refined = ibp.refined;
         let omega = net.bounds_with(b, &ibp);
         let grad = net.gradient(&ibp);
         let neg_lin = if net.layers.len() > 1 {
@@ -824,6 +921,7 @@ impl BoxSide {
         // A point box: IBP is as tight as CROWN there, at a third of the cost.
         let omega_c_lo = net.ibp(&centre_i).out.lo;
         BoxSide {
+            refined,
             ibp,
             omega,
             grad,
@@ -853,7 +951,11 @@ pub fn step_bound_with(
     let n = sys.n;
     let ui: Vec<Interval> = u.iter().map(|&v| Interval::point(v)).collect();
     let (fx, jx, _) = sys.jacobian_interval(b, &ui);
-    let ibp_y = net.ibp(&fx);
+    let ibp_y = if xs.refined {
+        net.refine(&fx, &net.ibp(&fx))
+    } else {
+        net.ibp(&fx)
+    };
     let y_lin = if net.layers.len() > 1 {
         Some(net.crown_linear(&ibp_y.pre, 1.0))
     } else {
@@ -1115,6 +1217,121 @@ mod tests {
         assert_eq!(sampled, 6000);
     }
 
+    /// The refined intermediate bounds, CROWN with any slopes (random, optimized, all 0, all 1)
+    /// and the escalation contain sampled values of `ω` and of every hidden pre-activation; the
+    /// refined bounds are never wider than IBP's and the optimized slopes never looser than the
+    /// adaptive ones by more than rounding. Counts what it checked.
+    #[test]
+    fn refined_and_slope_bounds_contain_samples() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(28);
+        let (mut boxes, mut samples, mut narrower, mut opt_wins) = (0, 0, 0, 0);
+        for seed in 0..40u64 {
+            let n = 3;
+            let net = StateNet::new(&random_net(n, &[16, 12, 8], seed), n).unwrap();
+            let w = 10f64.powf(rng.gen_range(-3.0..0.0));
+            let b: Vec<Interval> = (0..n)
+                .map(|_| {
+                    let c = rng.gen_range(-1.0..1.0);
+                    Interval::new(c - w, c + w)
+                })
+                .collect();
+            let ibp = net.ibp(&b);
+            let r = net.refine(&b, &ibp);
+            assert!(r.refined && r.out.subset_of(&ibp.out));
+            for (lr, li) in r.pre.iter().zip(&ibp.pre) {
+                for (zr, zi) in lr.iter().zip(li) {
+                    assert!(zr.subset_of(zi), "refined {zr:?} not inside IBP {zi:?}");
+                }
+            }
+            narrower += usize::from(
+                r.pre[1..]
+                    .iter()
+                    .flatten()
+                    .zip(ibp.pre[1..].iter().flatten())
+                    .any(|(a, c)| a.width() < c.width()),
+            );
+            let width = net.hidden_width();
+            let random = Alphas::quantize(
+                &(0..width)
+                    .map(|_| rng.gen_range(0.0..=1.0))
+                    .collect::<Vec<_>>(),
+            )
+            .with_layers(&[16, 12, 8]);
+            let zeros = net.alphas_from_hex(&"00".repeat(width)).unwrap();
+            let ones = net.alphas_from_hex(&"ff".repeat(width)).unwrap();
+            let mut ends = Vec::new();
+            for sign in [1.0, -1.0] {
+                let opt = net.optimize_alpha(&b, &r.pre, sign, ALPHA_STEPS);
+                for a in [&random, &zeros, &ones, &opt] {
+                    let (c, k) = net.crown_linear_alpha(&r.pre, sign, a);
+                    ends.push((sign, linear_sup(&c, k, &b)));
+                }
+                let (c, k) = net.crown_linear(&r.pre, sign);
+                let adaptive = linear_sup(&c, k, &b);
+                let optimized = ends.last().unwrap().1;
+                assert!(
+                    optimized <= adaptive + 1e-9 * (1.0 + adaptive.abs()),
+                    "optimized {optimized} above adaptive {adaptive}"
+                );
+                opt_wins += usize::from(optimized < adaptive - 1e-12);
+                assert_eq!(net.alphas_from_hex(&opt.to_hex()).unwrap(), opt);
+            }
+            let esc_lo = net.escalate(&b, true, |_| true, |_| true);
+            assert_eq!(
+                esc_lo,
+                Some(None),
+                "a trivially true test is shown by the refined bound"
+            );
+            for _ in 0..100 {
+                let x: Vec<f64> = b.iter().map(|i| rng.gen_range(i.lo..=i.hi)).collect();
+                let v = net.eval(&x);
+                for &(sign, sup) in &ends {
+                    assert!(
+                        sign * v <= sup + 1e-12,
+                        "sign {sign}: {v} above the slope bound {sup}"
+                    );
+                }
+                assert!(r.out.contains(v));
+                // Hidden pre-activations of the f64 network at x.
+                let mut a = x.clone();
+                for (l, d) in net.layers[..net.layers.len() - 1].iter().enumerate() {
+                    let z: Vec<f64> = (0..d.nout)
+                        .map(|i| {
+                            d.b[i] + (0..d.nin).map(|j| d.wm[i * d.nin + j] * a[j]).sum::<f64>()
+                        })
+                        .collect();
+                    for (zi, bi) in z.iter().zip(&r.pre[l]) {
+                        assert!(
+                            bi.lo - 1e-9 <= *zi && *zi <= bi.hi + 1e-9,
+                            "layer {l}: {zi} outside {bi:?}"
+                        );
+                    }
+                    a = z.iter().map(|v| v.max(0.0)).collect();
+                }
+                samples += 1;
+            }
+            boxes += 1;
+        }
+        assert_eq!((boxes, samples), (40, 4000));
+        assert!(
+            narrower >= 10,
+            "refinement narrowed a hidden bound on only {narrower} boxes"
+        );
+        assert!(
+            opt_wins >= 10,
+            "optimized slopes beat the adaptive ones only {opt_wins} times"
+        );
+    }
+
+    #[test]
+    fn slopes_from_hex_reject_bad_strings() {
+        let net = StateNet::new(&random_net(2, &[4, 3], 1), 2).unwrap();
+        assert!(net.alphas_from_hex(&"7f".repeat(7)).is_ok());
+        for bad in ["", "7f", &"7f".repeat(8), &"zz".repeat(7)] {
+            assert!(net.alphas_from_hex(bad).is_err(), "{bad:?} accepted");
+        }
+    }
+
     #[test]
     fn crown_alone_is_sound_and_often_tighter() {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
@@ -1168,6 +1385,8 @@ mod tests {
             ];
             let u = [rng.gen_range(-0.5..0.5)];
             let sb = step_bound(&net, &sys, &b, &u);
+            // The same on refined intermediate bounds (box and image).
+            let sr = step_bound_with(&net, &sys, &b, &BoxSide::refined(&net, &b), &u);
             for _ in 0..50 {
                 let x = [
                     rng.gen_range(b[0].lo..=b[0].hi),
@@ -1194,6 +1413,8 @@ mod tests {
                     sb.crown_sup
                 );
                 assert!(sb.image[0].contains(y[0]) && sb.image[1].contains(y[1]));
+                assert!(h <= sr.sup + 1e-12, "h = {h} > refined sup {}", sr.sup);
+                assert!(h <= sr.crown_sup + 1e-12 && h <= sr.mean_value_sup + 1e-12);
             }
             mv_wins += usize::from(sb.method == Method::MeanValue);
             crown_wins += usize::from(sb.method == Method::Crown);

@@ -35,12 +35,79 @@ impl Condition for C3<'_> {
         if above(w.lo, self.omega1) {
             return Verdict::Excluded;
         }
+        if let Some(v) = escalated(self.net, b, w, Some(self.omega1), None, _depth) {
+            return v;
+        }
         Verdict::Split(widest_dim(b))
     }
 
     fn witness_to_json(&self, _w: &()) -> Vec<f64> {
         Vec::new()
     }
+}
+
+/// How far the cheap enclosure of `ω` may miss a level, as a share of its width, for the box to
+/// get the refined bounds: they narrow it to about 0.65× on large boxes, the optimized slopes to
+/// about 0.5× (`examples/bench_bounds`), so boxes further off are split at once.
+const ESCALATE_REACH: f64 = 0.5;
+/// As `ESCALATE_REACH`, for the slope optimization after the refined bound missed (its share
+/// of the cheap width): twenty projected-gradient steps cost about ten cheap bounds.
+const SLOPES_REACH: f64 = 0.2;
+/// Exclusions are escalated only on boxes of depth ≤ `ESCALATE_DEPTH_PER_DIM · n` (sides of at
+/// least 1/8 of X's): deeper, splitting the box costs less than the refined bounds (measured on
+/// the 3-D golden: depth 12 saves more leaves than 9 but costs more time than it saves).
+const ESCALATE_DEPTH_PER_DIM: usize = 3;
+/// The witness candidates retried on refined bounds when the cheap step bound missed the
+/// decrease by less than its spread over the box.
+const REFINED_TRIES: usize = 2;
+
+/// An `Excluded` verdict from the bounds beyond the cheap enclosure `w` of `ω` on `b` (at
+/// `depth`): the lower end above `above_level` or the upper end below `below_level`, tried only
+/// on shallow boxes where `w` misses the level by less than `ESCALATE_REACH` of its width.
+/// `None`: not shown.
+fn escalated<W>(
+    net: &StateNet,
+    b: &[Interval],
+    w: Interval,
+    above_level: Option<f64>,
+    below_level: Option<f64>,
+    depth: usize,
+) -> Option<Verdict<W>> {
+    if depth > ESCALATE_DEPTH_PER_DIM * b.len() {
+        return None;
+    }
+    let (reach, slopes) = (ESCALATE_REACH * w.width(), SLOPES_REACH * w.width());
+    let verdict = |lower: bool, s: Option<super::net::Alphas>| match s {
+        None => Verdict::Excluded,
+        Some(a) => Verdict::ExcludedBySlopes {
+            lower,
+            hex: a.to_hex(),
+        },
+    };
+    if let Some(l) = above_level.filter(|&l| l - w.lo < reach) {
+        if let Some(s) = net.escalate(b, true, |lo| above(lo, l), |lo| l - lo < slopes) {
+            return Some(verdict(true, s));
+        }
+    }
+    if let Some(l) = below_level.filter(|&l| w.hi - l < reach) {
+        if let Some(s) = net.escalate(b, false, |hi| below(hi, l), |hi| hi - l < slopes) {
+            return Some(verdict(false, s));
+        }
+    }
+    None
+}
+
+/// `sup_B ω ≤ level` (with the slack of `slack::at_most`) from the cheap enclosure `w` of `ω`
+/// on `b`, else, when `w` misses by less than `ESCALATE_REACH` of its width, from the refined
+/// bounds (which the checker recomputes for `d` leaves; no slopes are carried for this claim).
+pub fn upper_at_most_escalated(net: &StateNet, b: &[Interval], w: Interval, level: f64) -> bool {
+    if slack::at_most(w.hi, level) {
+        return true;
+    }
+    w.hi - level < ESCALATE_REACH * w.width()
+        && net
+            .escalate(b, false, |hi| slack::at_most(hi, level), |_| false)
+            .is_some()
 }
 
 /// C4: every box has `ω < ω1`, `ω > ω2` or `ν ≤ c2` (excluded), or a witness `u` with
@@ -170,6 +237,9 @@ impl C4<'_> {
         } else {
             self.tries
         };
+        // Candidates whose bound missed by less than its spread over the box (what refined
+        // bounds can win back) get a second try on refined bounds.
+        let mut near: Vec<(f64, usize)> = Vec::new();
         for &(h, k) in scored.iter().take(tries) {
             if h > target {
                 break;
@@ -182,6 +252,22 @@ impl C4<'_> {
             let margin = slack::LEVEL_REL * target.abs() + 0.02 * sb.spread;
             if sb.sup + margin <= target {
                 return WitnessSearch::Proved(u.clone(), sb.method);
+            }
+            let gap = sb.sup + margin - target;
+            if gap < (sb.sup - sb.centre.hi).max(0.0) {
+                near.push((gap, k));
+            }
+        }
+        if !near.is_empty() && self.net.depth() >= 3 {
+            near.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+            let xr = BoxSide::refined(self.net, b);
+            for &(_, k) in near.iter().take(REFINED_TRIES) {
+                let u = &self.candidates[k];
+                let sb = step_bound_with(self.net, self.sys, b, &xr, u);
+                let margin = slack::LEVEL_REL * target.abs() + 0.02 * sb.spread;
+                if self.image_in_domain(&sb.image) && sb.sup + margin <= target {
+                    return WitnessSearch::Proved(u.clone(), sb.method);
+                }
             }
         }
         // Hard box: ask the LP for a candidate around the best sampled input (not without
@@ -287,7 +373,13 @@ impl Condition for C4<'_> {
             }
             return Verdict::Excluded;
         }
-        if depth < self.volume_depth && w.hi > self.omega2 {
+        if let Some(v) = escalated(self.net, b, w, Some(self.omega2), Some(self.omega1), depth) {
+            return v;
+        }
+        if depth < self.volume_depth
+            && w.hi > self.omega2
+            && !upper_at_most_escalated(self.net, b, w, self.omega2)
+        {
             if known.is_none() {
                 remember(None);
             }

@@ -321,6 +321,33 @@ impl Ctx {
         (ok(w), w)
     }
 
+    /// The end of `ω` over the leaf's box (after `omega_until` on it: the hidden bounds in the
+    /// scratch are that box's, refined) given by the leaf's slopes `al` (`lower`) or `au`;
+    /// `None` when the leaf has none; an error when they do not fit the network.
+    pub(crate) fn omega_end_alpha(
+        &self,
+        sc: &mut Scratch,
+        leaf: Option<&crate::schema::Leaf>,
+        lower: bool,
+    ) -> Result<Option<f64>, String> {
+        let Some(leaf) = leaf else {
+            return Ok(None);
+        };
+        let (hex, name) = if lower {
+            (&leaf.al, "al")
+        } else {
+            (&leaf.au, "au")
+        };
+        let Some(hex) = hex else {
+            return Ok(None);
+        };
+        let alpha = self
+            .net
+            .parse_alphas(hex)
+            .map_err(|e| format!("`{name}`: {e}"))?;
+        Ok(Some(self.net.end_with_alphas(&mut sc.h4.bb, lower, &alpha)))
+    }
+
     /// `B ⊆ D = {ω ≤ ω2} ∪ E_c2`: `ν_hi(B) ≤ c2` or `ω_hi(B) ≤ ω2`; `Err((ν_hi, ω_hi))` if neither
     /// is proved.
     pub(crate) fn in_d(&self, b: &[I], sc: &mut Scratch) -> Result<(), (f64, f64)> {

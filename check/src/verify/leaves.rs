@@ -12,7 +12,7 @@ use super::{box_subset, fmt_box, fmt_vec};
 use crate::interval::rnd::sub_up;
 use crate::interval::I;
 use crate::net::{h4_crown, h4_mean_value};
-use crate::schema::{Certificate, LeafKind};
+use crate::schema::{Certificate, Leaf, LeafKind};
 use std::collections::BTreeMap;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Mutex;
@@ -65,6 +65,14 @@ pub(crate) fn attributes(cond: Cond, lb: &LeafBox, n: usize) -> Result<(), Strin
             cond.name()
         ));
     }
+    if (leaf.al.is_some() || leaf.au.is_some())
+        && !(matches!(cond, Cond::C3 | Cond::C4) && t == LeafKind::Excluded)
+    {
+        return Err(format!(
+            "slopes `al` / `au` are only allowed on excluded leaves of C3 and C4, not on a {t} leaf of {}",
+            cond.name()
+        ));
+    }
     if let Some(x) = &leaf.x {
         if t != LeafKind::Refuted {
             return Err("a point `x` is only allowed on refuted leaves".into());
@@ -109,13 +117,14 @@ fn nu_decrease_upper(ctx: &Ctx, b: &[I], sc: &Scratch, s: I, target: f64) -> (f6
 }
 
 /// The `excluded` test of a condition (also required of `unknown` and `refuted` leaves and of the
-/// unproved regions).
+/// unproved regions); `leaf` gives the slopes `al` / `au` when a leaf carries them.
 pub(crate) fn excluded(
     ctx: &Ctx,
     cond: Cond,
     b: &[I],
     sc: &mut Scratch,
     t: &str,
+    leaf: Option<&Leaf>,
 ) -> Result<How, String> {
     match cond {
         Cond::C1 => {
@@ -142,7 +151,13 @@ pub(crate) fn excluded(
         }
         Cond::C3 => {
             let w1 = ctx.w1;
-            let (ok, w) = ctx.omega_until(b, sc, |w| w.lo > w1);
+            let (mut ok, mut w) = ctx.omega_until(b, sc, |w| w.lo > w1);
+            if !ok {
+                if let Some(lo) = ctx.omega_end_alpha(sc, leaf, true)? {
+                    w.lo = w.lo.max(lo);
+                    ok = w.lo > w1;
+                }
+            }
             if !ok {
                 return Err(format!(
                     "{t} leaf needs ω_lo(B) > ω1, but ω_lo(B) = {:e} ≤ ω1 = {:e}",
@@ -157,7 +172,16 @@ pub(crate) fn excluded(
                 return Ok(How::Excluded);
             }
             let (w1, w2) = (ctx.w1, ctx.w2);
-            let (ok, w) = ctx.omega_until(b, sc, |w| w.lo > w2 || w.hi < w1);
+            let (mut ok, mut w) = ctx.omega_until(b, sc, |w| w.lo > w2 || w.hi < w1);
+            if !ok {
+                if let Some(lo) = ctx.omega_end_alpha(sc, leaf, true)? {
+                    w.lo = w.lo.max(lo);
+                }
+                if let Some(hi) = ctx.omega_end_alpha(sc, leaf, false)? {
+                    w.hi = w.hi.min(hi);
+                }
+                ok = w.lo > w2 || w.hi < w1;
+            }
             if !ok {
                 return Err(format!(
                     "{t} leaf needs ν_hi(B) ≤ c2, ω_lo(B) > ω2 or ω_hi(B) < ω1, but ν_hi(B) = {:e} > c2 = {:e} and ω(B) ⊆ [{:e}, {:e}], ω1 = {:e}, ω2 = {:e}",
@@ -222,7 +246,7 @@ fn check_leaf(ctx: &Ctx, cond: Cond, lb: &LeafBox, sc: &mut Scratch) -> Result<H
     let t = leaf.t;
     let how = match (cond, t) {
         (_, LeafKind::Excluded | LeafKind::Unknown | LeafKind::Refuted) => {
-            excluded(ctx, cond, b, sc, t.name())?
+            excluded(ctx, cond, b, sc, t.name(), Some(leaf))?
         }
         (Cond::C1, LeafKind::Local) => {
             if !box_subset(b, &ctx.local) {
@@ -438,7 +462,7 @@ pub(super) fn check_unproved(
                 .zip(&r.hi)
                 .map(|(&a, &b)| I::new(a, b))
                 .collect();
-        excluded(ctx, cond, &bx, &mut sc, "unproved").map_err(|e| {
+        excluded(ctx, cond, &bx, &mut sc, "unproved", None).map_err(|e| {
             format!(
                 "unproved[{i}] (condition {}, box {}): {e}",
                 cond.name(),
