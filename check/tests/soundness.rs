@@ -167,6 +167,44 @@ proptest! {
         }
     }
 
+    /// CROWN with a leaf's slopes (`al` / `au`): any slopes in [0, 1] — random, all 0, all 1 —
+    /// give bounds on both ends that contain sampled values.
+    #[test]
+    fn slope_bounds_contain_sampled_values(seed in any::<u64>(), deep in any::<bool>()) {
+        let mut rng = Rng(seed);
+        let n = 2 + (seed % 2) as usize;
+        let widths: &[usize] = if deep { &[12, 10, 8] } else { &[16, 16] };
+        let net = random_net(&mut rng, n, widths);
+        let w: usize = widths.iter().sum();
+        let b = random_box(&mut rng, n, 0.4);
+        let random: String = (0..w).map(|_| format!("{:02x}", (rng.next() * 255.0) as u8)).collect();
+        let mut ends = Vec::new();
+        for hex in [random, "00".repeat(w), "ff".repeat(w)] {
+            let alpha = net.parse_alphas(&hex).unwrap();
+            for lower in [true, false] {
+                let mut bd = net.new_bounds();
+                net.ibp(&b, &mut bd);
+                ends.push((lower, net.end_with_alphas(&mut bd, lower, &alpha)));
+            }
+        }
+        let mut bp = net.new_bounds();
+        let mut checked = 0;
+        for _ in 0..40 {
+            let x = sample(&mut rng, &b);
+            let v = net.eval_point(&x, &mut bp);
+            for &(lower, e) in &ends {
+                if lower {
+                    prop_assert!(v.hi >= e, "ω = {:?} below the slope bound {}", v, e);
+                } else {
+                    prop_assert!(v.lo <= e, "ω = {:?} above the slope bound {}", v, e);
+                }
+                checked += 1;
+            }
+        }
+        prop_assert_eq!(checked, 240);
+        prop_assert!(net.parse_alphas(&"00".repeat(w + 1)).is_err());
+    }
+
     #[test]
     fn network_bounds_contain_sampled_values(seed in any::<u64>(), deep in any::<bool>()) {
         let mut rng = Rng(seed);
