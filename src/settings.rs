@@ -317,6 +317,11 @@ pub struct CertifySettings {
     pub time_limit_s: Option<f64>,
     /// Searches per level (each failing pass shrinks the level and searches again).
     pub passes: usize,
+    /// MILP counterexamples in C3's level search (`certify/milp.rs`): a point with `ν > c2`
+    /// and `ω ≤ ω1`, re-verified in interval arithmetic, shrinks `ω1` below it at once instead
+    /// of a pass bisecting to the depth limit (default true; written only when false).
+    #[serde(skip_serializing_if = "is_true", deserialize_with = "milp_setting")]
+    pub milp: bool,
     /// Condition C5: grow the certified set by backward reachability (`false`: D alone).
     pub extension: bool,
     /// Bisections per dimension of the extension's base grid, i.e. `2^base` cells per dimension
@@ -387,6 +392,7 @@ impl Default for CertifySettings {
             seed: 0,
             time_limit_s: None,
             passes: 3,
+            milp: true,
             extension: true,
             extension_base: None,
             extension_refine: None,
@@ -614,4 +620,15 @@ pub fn from_model(
 
 fn is_one(v: &usize) -> bool {
     *v == 1
+}
+
+fn is_true(v: &bool) -> bool {
+    *v
+}
+
+/// `certification.milp`: a boolean, or an error that names the setting (serde's does not).
+fn milp_setting<'de, D: serde::Deserializer<'de>>(d: D) -> Result<bool, D::Error> {
+    let v = serde_json::Value::deserialize(d)?;
+    v.as_bool()
+        .ok_or_else(|| serde::de::Error::custom(format!("milp must be true or false, not {v}")))
 }

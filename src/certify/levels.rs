@@ -89,6 +89,8 @@ pub struct Shrunk<W> {
     /// Leaves over all passes, and the number of passes run.
     pub leaves: u64,
     pub passes: usize,
+    /// Levels refuted by a proved counterexample before a pass (`refute`).
+    pub refuted: usize,
 }
 
 /// Where a shrink search stands between passes: the one bookkeeping of the loop, kept as data
@@ -152,16 +154,24 @@ impl ShrinkState {
 /// Shrink-and-search: pass `k` runs `run(k, level)`; a failing pass moves the level to
 /// `min(level, shrink(forced))` and runs again, up to `passes` passes. After a failing pass that
 /// is not the last, `extend(new_level)` may grant `passes` more, once (e.g. when a band collapses
-/// and a fresh search begins). The loop over `ShrinkState`.
+/// and a fresh search begins). Before each pass `refute(k, level)` may return the bound `m` of a
+/// proved counterexample at that level (C3's MILP points): the level moves to
+/// `min(level, shrink(m))` without spending a pass. The loop over `ShrinkState`.
 pub fn shrink_search<W>(
     target: f64,
     passes: usize,
     shrink: impl Fn(f64) -> f64,
+    mut refute: impl FnMut(usize, f64) -> Option<f64>,
     mut run: impl FnMut(usize, f64) -> Pass<W>,
     mut extend: impl FnMut(f64) -> bool,
 ) -> Shrunk<W> {
     let mut s = ShrinkState::new(target, passes);
+    let mut refuted = 0;
     loop {
+        if let Some(m) = refute(s.k, s.level) {
+            s.level = s.level.min(shrink(m));
+            refuted += 1;
+        }
         let p = run(s.k, s.level);
         if s.record(p.forced, p.out.stats.leaves(), &shrink, &mut extend) {
             return Shrunk {
@@ -170,6 +180,7 @@ pub fn shrink_search<W>(
                 clean: s.clean,
                 leaves: s.leaves,
                 passes: s.k,
+                refuted,
             };
         }
     }

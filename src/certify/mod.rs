@@ -14,6 +14,7 @@ pub mod held;
 pub mod levels;
 pub mod lp;
 pub mod matrix;
+pub mod milp;
 pub mod net;
 pub mod quadratic;
 pub mod shard;
@@ -65,6 +66,9 @@ fn sample_points(sys: &System, count: usize, seed: u64) -> Vec<Vec<f64>> {
         .collect()
 }
 
+/// Starts of each MILP counterexample search of C3 (each runs up to `MilpLimits::rounds` MILPs).
+const MILP_STARTS: usize = 3;
+
 /// What every condition needs, prepared once: the system, `ν`, the network, the samples.
 struct Problem<'a> {
     model: &'a ModelFile,
@@ -88,6 +92,8 @@ struct Problem<'a> {
     c4_memo: WitnessMemo,
     /// The model's policy, when the settings use it.
     policy: Option<crate::policy::Policy>,
+    /// The f64 network the MILP counterexamples of C3 encode.
+    milp_net: milp::MilpNet,
 }
 
 /// C3's result: the level `ω1` and its partition.
@@ -217,6 +223,7 @@ impl<'a> Problem<'a> {
             rates: Vec::new(),
             c4_memo: WitnessMemo::new(memo_entries as usize),
             policy,
+            milp_net: milp::MilpNet::new(&model.network, n),
         })
     }
 
@@ -278,6 +285,78 @@ impl<'a> Problem<'a> {
         }
     }
 
+    /// The MILP counterexample search of C3 before pass `k` at `omega1` (`milp.rs`): a line per
+    /// MILP (point, ω, time), and the proved point of least ω if it refutes `omega1`.
+    fn c3_milp(
+        &self,
+        c2: f64,
+        starts: &[Vec<f64>],
+        visited: &mut Vec<Vec<f64>>,
+        k: usize,
+        omega1: f64,
+    ) -> Option<milp::Counterexample> {
+        let search = milp::C3Milp {
+            milp: &self.milp_net,
+            net: &self.net,
+            nu: &self.nu,
+            c2,
+            region: &self.region,
+            limits: milp::MilpLimits::default(),
+        };
+        let _beat = (!self.quiet).then(|| crate::progress::heartbeat("C3 MILP"));
+        let say = |m: &str| {
+            if !self.quiet {
+                crate::progress::line(m);
+            }
+        };
+        let fmt_x = |x: &[f64]| {
+            x.iter()
+                .map(|v| format!("{v:.6}"))
+                .collect::<Vec<_>>()
+                .join(", ")
+        };
+        let cx = search.search(starts, visited, |r| {
+            let what = match (&r.point, &r.proved) {
+                (None, _) => "no point (infeasible or no solution within the limits)".to_string(),
+                (Some(q), None) => format!(
+                    "ω ≈ {:.6} at ({}), ν > c2 not proved there",
+                    q.omega,
+                    fmt_x(&q.x)
+                ),
+                (Some(q), Some(cx)) => format!(
+                    "ω ∈ [{:.6}, {:.6}] at ({}), ν ≥ {:.6} > c2 proved{}",
+                    cx.omega.lo,
+                    cx.omega.hi,
+                    fmt_x(&q.x),
+                    cx.nu.lo,
+                    if q.optimal {
+                        ""
+                    } else {
+                        " (not optimal: limit)"
+                    }
+                ),
+            };
+            say(&format!(
+                "  C3 MILP before pass {} (start {}, round {}, {} binaries): {what}, {:.2} s",
+                k + 1,
+                r.start + 1,
+                r.round + 1,
+                r.point.as_ref().map_or(0, |q| q.binaries),
+                r.seconds
+            ));
+        })?;
+        if !(cx.omega.hi <= omega1) {
+            return None;
+        }
+        say(&format!(
+            "  C3 level ω1 = {omega1:.6} refuted by the MILP point ({}): ω ≤ {:.6} there with ν > c2; ω1 → {:.6}",
+            fmt_x(&cx.x),
+            cx.omega.hi,
+            slack::strictly_below(cx.omega.lo)
+        ));
+        Some(cx)
+    }
+
     /// C3 (`ω ≤ ω1 ⇒ ν ≤ c2`): `ω1` from the sampled hint, shrunk below every failing box.
     fn c3(&mut self, c2: f64) -> C3Result {
         let t = Instant::now();
@@ -296,11 +375,45 @@ impl<'a> Problem<'a> {
             self.omegas.iter().fold(f64::NEG_INFINITY, |a, &b| a.max(b))
         };
         let budget = self.budget(s.max_depth_c3);
-        let mut unproved = Vec::new();
+        let unproved = std::cell::RefCell::new(Vec::new());
+        // The MILP's starts: the sampled points outside E_c2 of least ω, then before a later pass
+        // the centres of the previous pass's most level-limiting failing leaves.
+        let mut outside: Vec<(f64, usize)> = (0..self.pts.len())
+            .filter(|&i| self.nu.eval(&self.pts[i]) > c2)
+            .map(|i| (self.omegas[i], i))
+            .collect();
+        outside.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+        let starts = std::cell::RefCell::new(
+            outside
+                .iter()
+                .take(MILP_STARTS)
+                .map(|&(_, i)| self.pts[i].clone())
+                .collect::<Vec<_>>(),
+        );
+        let mut visited = Vec::new();
         let found = shrink_search(
             target,
             s.passes,
             slack::strictly_below,
+            |k, omega1| {
+                if !s.milp {
+                    return None;
+                }
+                let cx = self.c3_milp(c2, &starts.borrow(), &mut visited, k, omega1)?;
+                let lo: Vec<f64> = cx.x.clone();
+                unproved.borrow_mut().push(Unproved {
+                    condition: "C3".into(),
+                    lo: lo.clone(),
+                    hi: lo,
+                    kind: LeafKind::Refuted,
+                    why: format!(
+                        "a MILP point re-verified in interval arithmetic: ν(x) ≥ {:e} > c2 and ω(x) ≤ {:e}, so C3 fails at every ω1 ≥ ω(x)",
+                        cx.nu.lo, cx.omega.hi
+                    ),
+                    forced_level: cx.omega.lo,
+                });
+                Some(cx.omega.lo)
+            },
             |k, omega1| {
                 let out = crate::progress::solve(
                     &self.c3_at(c2, omega1),
@@ -309,11 +422,21 @@ impl<'a> Problem<'a> {
                     self.quiet,
                     &format!("C3 pass {} at ω1 = {omega1:.6} (ω ≤ ω1 ⇒ ν ≤ c2)", k + 1),
                 );
-                let forced = record_failures(&self.net, &out, "C3", &mut unproved, false);
+                let mut list = unproved.borrow_mut();
+                let first = list.len();
+                let forced = record_failures(&self.net, &out, "C3", &mut list, false);
+                let mut failing: Vec<&Unproved> = list[first..].iter().collect();
+                failing.sort_by(|a, b| a.forced_level.total_cmp(&b.forced_level));
+                *starts.borrow_mut() = failing
+                    .iter()
+                    .take(MILP_STARTS)
+                    .map(|u| u.lo.iter().zip(&u.hi).map(|(a, b)| 0.5 * (a + b)).collect())
+                    .collect();
                 Pass { out, forced }
             },
             |_| false,
         );
+        let unproved = unproved.into_inner();
         self.unproved.extend(unproved);
         let partition =
             bnb::to_partition_with(&self.region, &found.out, |_: &()| Vec::new(), |_, _, _| {});
