@@ -16,6 +16,30 @@ pub struct Attempt {
     pub seconds: f64,
 }
 
+/// Run facts of a shrink search (not in the certificate): its passes, and the bounds `ω(x).hi`
+/// of the proved counterexamples that refuted levels before a pass.
+#[derive(Clone, Debug, Default, serde::Serialize)]
+pub struct SearchFacts {
+    pub passes: Vec<Attempt>,
+    pub refuted: Vec<f64>,
+}
+
+impl SearchFacts {
+    /// Leaves of the passes run at a level proved false (at or above a counterexample's bound).
+    pub fn false_level_leaves(&self) -> u64 {
+        let least = self.refuted.iter().fold(f64::INFINITY, |a, &b| a.min(b));
+        self.passes
+            .iter()
+            .filter(|p| p.level >= least)
+            .map(|p| p.leaves)
+            .sum()
+    }
+
+    pub fn leaves(&self) -> u64 {
+        self.passes.iter().map(|p| p.leaves).sum()
+    }
+}
+
 /// Search a large level in `[lo, hi]` for which `run(level)` is complete: first `hi`, then
 /// descending `hi·(1 − step·2^k)` for `k = 0, 1, ...` while above `lo`, then `lo`. Failing
 /// attempts are cheap (`stop_on_failure`), so the first success is taken: the result is within

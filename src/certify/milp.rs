@@ -75,22 +75,29 @@ pub struct MilpLimits {
     pub time_limit_s: f64,
     /// Tangent points tried per start (each the projection of the previous solution).
     pub rounds: usize,
+    /// Half-width of the trust box around each tangent point, as a fraction of the region's
+    /// width per coordinate: on all of `X` IBP's big-M bounds are loose and nearly every ReLU
+    /// is unstable (91 binaries on the 3-D golden, 5 s without reaching optimality); a box
+    /// around the tangent point keeps the MILP exact there and small. The rounds move the box
+    /// along (a local search; any point found is still a proved counterexample).
+    pub trust: f64,
 }
 
 impl Default for MilpLimits {
     fn default() -> Self {
         MilpLimits {
-            max_nodes: 2000,
+            max_nodes: 1000,
             time_limit_s: 5.0,
-            rounds: 3,
+            rounds: 4,
+            trust: 0.03,
         }
     }
 }
 
 /// The halfspace `g·x ≥ rhs` tangent to `{ν = t}` at the radial projection `x0` of `p` (from
 /// the f64 centre): `ν` is convex, so `ν(x) ≥ ν(x0) + g·(x − x0) ≥ t` on it. `p` itself lies
-/// in it when `ν(p) ≥ t`. `None` when `p` is the centre.
-pub fn tangent(nu: &Quadratic, p: &[f64], t: f64) -> Option<(Vec<f64>, f64)> {
+/// in it when `ν(p) ≥ t`. Returns `(g, rhs, x0)`; `None` when `p` is the centre.
+pub fn tangent(nu: &Quadratic, p: &[f64], t: f64) -> Option<(Vec<f64>, f64, Vec<f64>)> {
     let c = nu.centre_point();
     let v = nu.eval(p);
     if !(v > 0.0 && v.is_finite()) {
@@ -110,7 +117,7 @@ pub fn tangent(nu: &Quadratic, p: &[f64], t: f64) -> Option<(Vec<f64>, f64)> {
             })
             .collect();
     let rhs = g.iter().zip(&x0).map(|(a, b)| a * b).sum();
-    Some((g, rhs))
+    Some((g, rhs, x0))
 }
 
 /// What one MILP returned (a hint).
@@ -121,7 +128,7 @@ pub struct MilpPoint {
     pub omega: f64,
     /// Binaries in the model (unstable ReLUs over the box).
     pub binaries: usize,
-    /// Whether HiGHS proved optimality (else a node or time limit cut it).
+    /// Whether HiGHS proved optimality within its gap (else a node or time limit cut it).
     pub optimal: bool,
 }
 
@@ -222,7 +229,8 @@ pub fn minimize(
         model = model.with(c);
     }
     let sol = model.solve().ok()?;
-    let optimal = matches!(sol.status(), good_lp::solvers::SolutionStatus::Optimal);
+    // Optimal up to HiGHS's default relative gap (1e-4), or cut by the node or time limit.
+    let optimal = !matches!(sol.status(), good_lp::solvers::SolutionStatus::TimeLimit);
     let x: Vec<f64> = xs
         .iter()
         .zip(region)
@@ -328,6 +336,20 @@ impl C3Milp<'_> {
         self.c2 * (1.0 + 1e-6) + 1e-9
     }
 
+    /// The trust box around `x0`: `x0 ± trust·width` inside the region (`None` if `x0` lies
+    /// outside it).
+    fn trust_box(&self, x0: &[f64]) -> Option<Vec<Interval>> {
+        self.region
+            .iter()
+            .zip(x0)
+            .map(|(d, &c)| {
+                let r = self.limits.trust * (d.hi - d.lo);
+                let b = Interval::new((c - r).max(d.lo), (c + r).min(d.hi));
+                (b.lo <= b.hi && b.is_finite()).then_some(b)
+            })
+            .collect()
+    }
+
     /// Whether `a` and `b` point the same way from the centre (cosine in the `P` metric).
     fn same_direction(&self, a: &[f64], b: &[f64]) -> bool {
         let c = self.nu.centre_point();
@@ -368,20 +390,18 @@ impl C3Milp<'_> {
             let mut p = start.clone();
             let mut last = f64::INFINITY;
             for round in 0..self.limits.rounds {
-                let Some((g, rhs)) = tangent(self.nu, &p, t) else {
+                let Some((g, rhs, _)) = tangent(self.nu, &p, t) else {
                     break;
                 };
                 let t0 = Instant::now();
-                let inside = p.iter().zip(self.region).all(|(v, d)| d.contains(*v));
+                // Around the current point (in the halfspace), not its projection: a minimum of
+                // ω inside {ν > c2} (away from the ellipsoid) stays within reach.
+                let Some(trust) = self.trust_box(&p) else {
+                    break;
+                };
+                let inside = p.iter().zip(&trust).all(|(v, d)| d.contains(*v));
                 let warm = (inside && self.nu.eval(&p) >= t).then_some(p.as_slice());
-                let point = minimize(
-                    self.milp,
-                    self.net,
-                    self.region,
-                    (&g, rhs),
-                    warm,
-                    &self.limits,
-                );
+                let point = minimize(self.milp, self.net, &trust, (&g, rhs), warm, &self.limits);
                 let proved = point
                     .as_ref()
                     .and_then(|q| verify(self.net, self.nu, self.c2, &q.x));
@@ -400,7 +420,7 @@ impl C3Milp<'_> {
                 let Some(q) = point else { break };
                 visited.push(q.x.clone());
                 // A round that no longer lowers ω ends this start.
-                if last.is_finite() && !(q.omega < last - 1e-9 * (1.0 + last.abs())) {
+                if last.is_finite() && !(q.omega < last - 1e-6 * (1.0 + last.abs())) {
                     break;
                 }
                 last = q.omega;

@@ -51,6 +51,9 @@ pub struct CertifyOutcome {
     pub timings: Vec<(String, f64)>,
     /// Leaves per second per condition.
     pub rates: Vec<(String, f64)>,
+    /// C3's level search: passes, and levels refuted by MILP points (empty after a merge: C3
+    /// ran in the plan).
+    pub c3_search: levels::SearchFacts,
 }
 
 /// Sample `count` points uniformly in `X` (deterministic for the seed).
@@ -94,6 +97,7 @@ struct Problem<'a> {
     policy: Option<crate::policy::Policy>,
     /// The f64 network the MILP counterexamples of C3 encode.
     milp_net: milp::MilpNet,
+    c3_search: levels::SearchFacts,
 }
 
 /// C3's result: the level `ω1` and its partition.
@@ -224,6 +228,7 @@ impl<'a> Problem<'a> {
             c4_memo: WitnessMemo::new(memo_entries as usize),
             policy,
             milp_net: milp::MilpNet::new(&model.network, n),
+            c3_search: Default::default(),
         })
     }
 
@@ -332,7 +337,7 @@ impl<'a> Problem<'a> {
                     if q.optimal {
                         ""
                     } else {
-                        " (not optimal: limit)"
+                        " (cut by the node or time limit)"
                     }
                 ),
             };
@@ -391,6 +396,7 @@ impl<'a> Problem<'a> {
                 .collect::<Vec<_>>(),
         );
         let mut visited = Vec::new();
+        let facts = std::cell::RefCell::new(levels::SearchFacts::default());
         let found = shrink_search(
             target,
             s.passes,
@@ -412,9 +418,11 @@ impl<'a> Problem<'a> {
                     ),
                     forced_level: cx.omega.lo,
                 });
+                facts.borrow_mut().refuted.push(cx.omega.hi);
                 Some(cx.omega.lo)
             },
             |k, omega1| {
+                let t = Instant::now();
                 let out = crate::progress::solve(
                     &self.c3_at(c2, omega1),
                     &self.region,
@@ -425,6 +433,12 @@ impl<'a> Problem<'a> {
                 let mut list = unproved.borrow_mut();
                 let first = list.len();
                 let forced = record_failures(&self.net, &out, "C3", &mut list, false);
+                facts.borrow_mut().passes.push(levels::Attempt {
+                    level: omega1,
+                    proved: forced.is_infinite(),
+                    leaves: out.stats.leaves(),
+                    seconds: t.elapsed().as_secs_f64(),
+                });
                 let mut failing: Vec<&Unproved> = list[first..].iter().collect();
                 failing.sort_by(|a, b| a.forced_level.total_cmp(&b.forced_level));
                 *starts.borrow_mut() = failing
@@ -437,6 +451,17 @@ impl<'a> Problem<'a> {
             |_| false,
         );
         let unproved = unproved.into_inner();
+        let facts = facts.into_inner();
+        if !self.quiet {
+            crate::progress::line(&format!(
+                "  C3: {} passes, {} leaves ({} on levels proved false), {} levels refuted by MILP points",
+                facts.passes.len(),
+                facts.leaves(),
+                facts.false_level_leaves(),
+                facts.refuted.len()
+            ));
+        }
+        self.c3_search = facts;
         self.unproved.extend(unproved);
         let partition =
             bnb::to_partition_with(&self.region, &found.out, |_: &()| Vec::new(), |_, _, _| {});
@@ -889,6 +914,7 @@ impl<'a> Problem<'a> {
             unproved,
             timings: self.timings,
             rates: self.rates,
+            c3_search: self.c3_search,
         }
     }
 }
