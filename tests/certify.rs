@@ -682,8 +682,13 @@ fn refuted_boxes_of_early_passes_are_listed_at_their_points() {
     let net = dosverify::certify::net::StateNet::new(&m.network, 2).unwrap();
     let mut points = 0;
     for u in cert.unproved.iter().filter(|u| u.lo == u.hi) {
-        assert_eq!(u.condition, "C4", "only C4 lists points: {u:?}");
         assert_eq!(u.kind, dosverify::schema::LeafKind::Refuted, "{u:?}");
+        if u.condition == "C3" {
+            // C3's MILP counterexamples (tests/milp.rs): listed at their points, above ω1.
+            assert!(u.forced_level > cert.summary.omega1, "{u:?} is not above ω1");
+            continue;
+        }
+        assert_eq!(u.condition, "C4", "only C3 and C4 list points: {u:?}");
         let x: Vec<_> =
             u.lo.iter()
                 .map(|&v| dosverify::interval::Interval::point(v))
