@@ -685,7 +685,10 @@ fn refuted_boxes_of_early_passes_are_listed_at_their_points() {
         assert_eq!(u.kind, dosverify::schema::LeafKind::Refuted, "{u:?}");
         if u.condition == "C3" {
             // C3's MILP counterexamples (tests/milp.rs): listed at their points, above ω1.
-            assert!(u.forced_level > cert.summary.omega1, "{u:?} is not above ω1");
+            assert!(
+                u.forced_level > cert.summary.omega1,
+                "{u:?} is not above ω1"
+            );
             continue;
         }
         assert_eq!(u.condition, "C4", "only C3 and C4 list points: {u:?}");

@@ -430,3 +430,43 @@ impl C3Milp<'_> {
         best
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+
+    /// Sampled: every point of the tangent halfspace has `ν ≥ t` (up to f64 rounding), and the
+    /// clipped box keeps every point of `region ∩ halfspace`.
+    #[test]
+    fn tangent_halfspace_lies_outside_the_ellipsoid_and_clipping_keeps_it() {
+        let nu = Quadratic::at_point(&[vec![2.0, 0.5], vec![0.5, 1.0]], &[0.1, -0.2]);
+        let region = vec![Interval::new(-1.0, 1.0), Interval::new(-1.5, 0.5)];
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let mut checked = 0;
+        for _ in 0..200 {
+            let p = [rng.gen_range(-1.0..=1.0), rng.gen_range(-1.5..=0.5)];
+            let t = 0.3;
+            let Some((g, rhs, x0)) = tangent(&nu, &p, t) else {
+                continue;
+            };
+            assert!((nu.eval(&x0) - t).abs() <= 1e-12, "x0 on the level set");
+            let Some(clipped) = clip_to_halfspace(&region, &g, rhs) else {
+                continue;
+            };
+            for _ in 0..50 {
+                let x = [rng.gen_range(-1.0..=1.0), rng.gen_range(-1.5..=0.5)];
+                if g[0] * x[0] + g[1] * x[1] >= rhs {
+                    assert!(
+                        nu.eval(&x) >= t * (1.0 - 1e-12),
+                        "{x:?}: ν = {}",
+                        nu.eval(&x)
+                    );
+                    assert!(clipped.iter().zip(&x).all(|(d, v)| d.contains(*v)), "{x:?}");
+                    checked += 1;
+                }
+            }
+        }
+        assert!(checked > 1000, "only {checked} points checked");
+    }
+}

@@ -234,10 +234,14 @@ pub fn run(args: &CertifyArgs) -> Result<(), CliError> {
     Ok(())
 }
 
-/// Run facts (timings, rates, unproved boxes) as JSON.
+/// Run facts (timings, rates, unproved boxes, C3's passes and MILP refutations) as JSON.
 pub fn write_facts(out: &CertifyOutcome, f: &std::path::Path) -> Result<(), CliError> {
-    let v =
-        serde_json::json!({"timings": out.timings, "rates": out.rates, "unproved": out.unproved});
+    let v = serde_json::json!({
+        "timings": out.timings,
+        "rates": out.rates,
+        "unproved": out.unproved,
+        "c3_search": out.c3_search,
+    });
     std::fs::write(f, serde_json::to_string_pretty(&v).expect("json"))
         .map_err(|e| CliError::Failed(format!("cannot write {}: {e}", f.display())))
 }
