@@ -155,6 +155,7 @@ fn true_level_gets_no_claim_and_false_target_is_refuted() {
         c2,
         region: &region,
         limits: MilpLimits::default(),
+        deadline: None,
     };
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
     let starts: Vec<Vec<f64>> = (0..4000)
@@ -221,6 +222,7 @@ fn every_verified_point_has_nu_above_c2_and_omega_in_its_bound() {
             rounds: 2,
             ..MilpLimits::default()
         },
+        deadline: None,
     };
     let starts: Vec<Vec<f64>> = (0..6)
         .map(|_| vec![rng.gen_range(-1.0..=1.0), rng.gen_range(-1.0..=1.0)])

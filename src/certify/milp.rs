@@ -327,6 +327,8 @@ pub struct C3Milp<'a> {
     pub c2: f64,
     pub region: &'a [Interval],
     pub limits: MilpLimits,
+    /// No MILP starts after this instant, and none runs past it (the certification's clock).
+    pub deadline: Option<Instant>,
 }
 
 impl C3Milp<'_> {
@@ -394,6 +396,16 @@ impl C3Milp<'_> {
                     break;
                 };
                 let t0 = Instant::now();
+                let left = self.deadline.map_or(f64::INFINITY, |d| {
+                    d.saturating_duration_since(t0).as_secs_f64()
+                });
+                if left <= 0.0 {
+                    return best;
+                }
+                let limits = MilpLimits {
+                    time_limit_s: self.limits.time_limit_s.min(left),
+                    ..self.limits
+                };
                 // Around the current point (in the halfspace), not its projection: a minimum of
                 // ω inside {ν > c2} (away from the ellipsoid) stays within reach.
                 let Some(trust) = self.trust_box(&p) else {
@@ -401,7 +413,7 @@ impl C3Milp<'_> {
                 };
                 let inside = p.iter().zip(&trust).all(|(v, d)| d.contains(*v));
                 let warm = (inside && self.nu.eval(&p) >= t).then_some(p.as_slice());
-                let point = minimize(self.milp, self.net, &trust, (&g, rhs), warm, &self.limits);
+                let point = minimize(self.milp, self.net, &trust, (&g, rhs), warm, &limits);
                 let proved = point
                     .as_ref()
                     .and_then(|q| verify(self.net, self.nu, self.c2, &q.x));

@@ -307,6 +307,12 @@ impl<'a> Problem<'a> {
             c2,
             region: &self.region,
             limits: milp::MilpLimits::default(),
+            // At most half of C3's time left, so that the passes keep theirs.
+            deadline: self
+                .settings
+                .clock
+                .remaining()
+                .map(|r| Instant::now() + r / 2),
         };
         let _beat = (!self.quiet).then(|| crate::progress::heartbeat("C3 MILP"));
         let say = |m: &str| {
