@@ -18,11 +18,10 @@
 use crate::error::InputError;
 use crate::interval::Interval;
 use crate::nn::Mlp;
-use crate::partition::PartitionIndex;
+use crate::partition::{AsIndex, NodeRef, PartitionIndex};
 use crate::quadratic::{LinearFeedback, Quadratic};
-use crate::schema::{Certificate, Leaf, LeafKind, Node};
+use crate::schema::{Certificate, Leaf, LeafKind};
 use crate::system::System;
-use serde_json::json;
 use std::fmt;
 
 /// Which branch of the switching rule produced an input.
@@ -224,8 +223,10 @@ fn check_extension(
 ) -> Result<(u32, u32), InputError> {
     let mut layers = 0;
     let mut hold: std::collections::BTreeMap<u32, u32> = Default::default();
-    for (i, node) in idx.nodes().iter().enumerate() {
-        let Node::Leaf(l) = node else { continue };
+    for i in 0..idx.node_count() {
+        let NodeRef::Leaf(l) = idx.node(i) else {
+            continue;
+        };
         let at = |f: &str| format!("conditions.c5.nodes[{i}]{f}");
         match l.t {
             LeafKind::InD | LeafKind::None => {}
@@ -282,13 +283,13 @@ fn check_extension(
 impl Controller {
     /// Build the controller of a certificate (structure is validated; the proofs are the
     /// checker's business).
-    pub fn from_certificate(cert: &Certificate) -> Result<Controller, InputError> {
+    pub fn from_certificate<P: AsIndex>(cert: &Certificate<P>) -> Result<Controller, InputError> {
         Self::from_certificate_named(cert, "certificate")
     }
 
     /// Same, naming `file` in error messages.
-    pub fn from_certificate_named(
-        cert: &Certificate,
+    pub fn from_certificate_named<P: AsIndex>(
+        cert: &Certificate<P>,
         file: &str,
     ) -> Result<Controller, InputError> {
         let system =
@@ -349,11 +350,11 @@ impl Controller {
                 format!("has {} inputs, expected 2n = {}", net.input_dim(), 2 * n),
             ));
         }
-        let c2_index = PartitionIndex::new(&cert.conditions.c2, n, file, "conditions.c2")?;
-        let c4_index = PartitionIndex::new(&cert.conditions.c4, n, file, "conditions.c4")?;
+        let c2_index = cert.conditions.c2.index(n, file, "conditions.c2")?;
+        let c4_index = cert.conditions.c4.index(n, file, "conditions.c4")?;
         for (idx, name) in [(&c2_index, "conditions.c2"), (&c4_index, "conditions.c4")] {
-            for (i, node) in idx.nodes().iter().enumerate() {
-                if let Node::Leaf(l) = node {
+            for i in 0..idx.node_count() {
+                if let NodeRef::Leaf(l) = idx.node(i) {
                     if l.t == LeafKind::Proved {
                         check_witness(l, m, file, format!("{name}.nodes[{i}].u"))?;
                     }
@@ -361,7 +362,7 @@ impl Controller {
             }
         }
         let c5_index = match &cert.conditions.c5 {
-            Some(p) => Some(PartitionIndex::new(p, n, file, "conditions.c5")?),
+            Some(p) => Some(p.index(n, file, "conditions.c5")?),
             None => None,
         };
         let policy = match &cert.model.policy {
@@ -600,69 +601,5 @@ impl Controller {
             }
         }
         best.map(|b| b.2).unwrap_or_else(|| self.u_eq.clone())
-    }
-
-    /// The controller as data: the rule, its parameters, every proved C2/C4 leaf box with its
-    /// input, and every C5 `reach` box with its layer and input (inputs are `[]` when the
-    /// system has no inputs).
-    pub fn to_json(&self) -> serde_json::Value {
-        let corners = |b: &[[f64; 2]]| -> (Vec<f64>, Vec<f64>) {
-            (
-                b.iter().map(|v| v[0]).collect(),
-                b.iter().map(|v| v[1]).collect(),
-            )
-        };
-        let boxes = |idx: &PartitionIndex, with_d: bool| -> Vec<serde_json::Value> {
-            idx.leaves()
-                .into_iter()
-                .filter(|(_, l)| is_witness(l))
-                .map(|(b, l)| {
-                    let (lo, hi) = corners(&b);
-                    let u = self.witness(l);
-                    if with_d {
-                        json!({"lo": lo, "hi": hi, "u": u, "in_d": l.d == Some(true)})
-                    } else {
-                        json!({"lo": lo, "hi": hi, "u": u})
-                    }
-                })
-                .collect()
-        };
-        let reach: Vec<serde_json::Value> = match &self.c5_index {
-            Some(idx) => idx
-                .leaves()
-                .into_iter()
-                .filter(|(_, l)| l.t == LeafKind::Reach)
-                .map(|(b, l)| {
-                    let (lo, hi) = corners(&b);
-                    json!({"lo": lo, "hi": hi, "layer": l.k, "u": self.witness(l),
-                           "hold": l.s.unwrap_or(1)})
-                })
-                .collect(),
-            None => Vec::new(),
-        };
-        json!({
-            "format": "dosverify-controller",
-            "rule": "with e = x - x_eq and nu = (x - c)'P(x - c), c the midpoint of centre: \
-                     x is in D if nu <= c1 (then u = u_eq + K e), else if nu <= c2 and a c2 box \
-                     contains x (then u = its input), else if a c4 box contains x and is marked \
-                     in_d or has omega(x) <= omega2 (omega = the certificate's network at \
-                     (x, x)), then u = its input. Otherwise, if c5 boxes contain x, u = the input of the one of lowest \
-                     layer, held for its hold steps whatever the states in between (the state after \
-                     the hold is in D or in a lower layer); else x is outside the certified set. Boxes are closed; on a shared face any containing box works \
-                     (for c5: any of the lowest layer). A system without inputs has u = [].",
-            "x_eq": self.x_eq,
-            "u_eq": self.u_eq,
-            "centre": self.nu.centre.iter().map(|c| [c.lo, c.hi]).collect::<Vec<_>>(),
-            "P": self.nu.p,
-            "K": self.feedback.k,
-            "c1": self.c1,
-            "c2": self.c2,
-            "omega1": self.omega1,
-            "omega2": self.omega2,
-            "extension_layers": self.extension_layers,
-            "c2_boxes": boxes(&self.c2_index, false),
-            "c4_boxes": boxes(&self.c4_index, true),
-            "c5_boxes": reach,
-        })
     }
 }

@@ -68,17 +68,40 @@ impl CliError {
 /// Write `bytes` to `path` atomically: into a temporary file beside it, then renamed over it, so
 /// a run that is killed or fails never leaves a truncated file or loses the previous one.
 pub fn write_atomic(path: &std::path::Path, bytes: impl AsRef<[u8]>) -> Result<(), CliError> {
+    write_atomic_with(path, |w| w.write_all(bytes.as_ref())).map(|_| ())
+}
+
+/// As `write_atomic`, with the contents written by `body` to a buffered writer (so a large file
+/// is never held in memory). Returns the bytes written.
+pub fn write_atomic_with(
+    path: &std::path::Path,
+    body: impl FnOnce(&mut dyn std::io::Write) -> std::io::Result<()>,
+) -> Result<u64, CliError> {
+    use std::io::Write;
     let name = path
         .file_name()
         .map_or_else(|| "out".into(), |n| n.to_string_lossy().into_owned());
     let tmp = path.with_file_name(format!(".{name}.tmp{}", std::process::id()));
     let fail =
         |e: std::io::Error| CliError::Failed(format!("cannot write {}: {e}", path.display()));
-    std::fs::write(&tmp, bytes).map_err(fail)?;
+    let written = (|| {
+        let mut w = std::io::BufWriter::new(std::fs::File::create(&tmp)?);
+        body(&mut w)?;
+        w.flush()?;
+        Ok(w.get_ref().metadata()?.len())
+    })();
+    let len = match written {
+        Ok(n) => n,
+        Err(e) => {
+            let _ = std::fs::remove_file(&tmp);
+            return Err(fail(e));
+        }
+    };
     std::fs::rename(&tmp, path).map_err(|e| {
         let _ = std::fs::remove_file(&tmp);
         fail(e)
-    })
+    })?;
+    Ok(len)
 }
 
 /// Read a JSON file into `T`, naming the file and the failing field on error.

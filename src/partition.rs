@@ -1,120 +1,394 @@
-//! Reading a certificate's bisection trees (SCHEMA.md "Partitions"): validation, the leaves
-//! with their boxes, point location and box queries — the one tree walker of the tool (the
-//! checker has its own). Guarantee: a `PartitionIndex` exists only for a tree whose splits lie
-//! strictly inside their boxes and whose node list is consumed exactly; leaf boxes are rebuilt by
-//! the SCHEMA.md bisection rule, so they tile the region exactly.
+//! Reading a certificate's bisection trees (SCHEMA.md "Partitions"): the tool's one compact form
+//! of a tree, its reader, validation, the leaves with their boxes, point location and box
+//! queries — the one tree walker of the tool (the checker has its own). Guarantees: a
+//! `PartitionIndex` is read from a certificate's `{"region", "nodes"}` JSON node by node (each
+//! node by the checker's strict node reader, `dosverify_check::nodes`), into 8 bytes a node plus
+//! one row per distinct leaf, never a `Vec<Node>` of the whole tree; it is usable only after
+//! `PartitionIndex::new` (or `of`) accepted it: splits strictly inside their boxes, the node list
+//! consumed exactly. Leaf boxes are rebuilt by the SCHEMA.md bisection rule, so they tile the
+//! region exactly. Clones share the tree (an `Arc`).
 
 use crate::error::InputError;
 use crate::interval::Interval;
-use crate::schema::{Leaf, Node, Partition};
+use crate::schema::{Certificate, Leaf, Node, Partition};
+use serde::de::{self, Deserializer, MapAccess, SeqAccess, Visitor};
+use std::collections::HashMap;
+use std::fmt;
+use std::hash::{Hash, Hasher};
+use std::sync::Arc;
 
-/// A bisection tree (SCHEMA.md "Partitions") with `end[i]`, one past the last node of the subtree
-/// rooted at node `i`, so that point location descends in O(depth).
-#[derive(Clone, Debug)]
+/// A certificate as the tool reads it: the partitions in compact form (`PartitionIndex`).
+pub type Cert = Certificate<PartitionIndex>;
+
+/// A node's code: a split dimension, or `LEAF | row` (the row in `Tree::leaves`).
+const LEAF: u32 = 1 << 31;
+
+/// A node as seen through the index.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum NodeRef<'a> {
+    Split(usize),
+    Leaf(&'a Leaf),
+}
+
+#[derive(Debug, Default, PartialEq)]
+struct Tree {
+    /// Per node: the split dimension or `LEAF | row`.
+    code: Vec<u32>,
+    /// Per node: one past the last node of its subtree (so point location is O(depth)).
+    end: Vec<u32>,
+    /// The distinct leaves (equal to the bit).
+    leaves: Vec<Leaf>,
+    /// What was wrong with the tree as read: (field below the partition, message).
+    error: Option<(String, String)>,
+}
+
+/// A bisection tree (SCHEMA.md "Partitions") with, per node, the end of its subtree.
+#[derive(Clone, Debug, PartialEq)]
 pub struct PartitionIndex {
     pub region: Vec<[f64; 2]>,
-    nodes: Vec<Node>,
-    end: Vec<usize>,
+    tree: Arc<Tree>,
+}
+
+/// A hash of a leaf's fields, bit for bit (rows are merged only when also equal bit for bit).
+fn leaf_hash(l: &Leaf) -> u64 {
+    let mut h = std::collections::hash_map::DefaultHasher::new();
+    (l.t, l.d, l.m.map(|m| m.name()), l.k, l.s, l.w.is_some(), &l.why).hash(&mut h);
+    for v in [&l.u, &l.x] {
+        v.as_ref().map(|v| v.len()).hash(&mut h);
+        for x in v.iter().flatten() {
+            x.to_bits().hash(&mut h);
+        }
+    }
+    h.finish()
+}
+
+fn same_leaf(a: &Leaf, b: &Leaf) -> bool {
+    let bits = |v: &Option<Vec<f64>>| v.as_ref().map(|v| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>());
+    (a.t, a.d, a.m, a.k, a.s, a.w, &a.why) == (b.t, b.d, b.m, b.k, b.s, b.w, &b.why)
+        && bits(&a.u) == bits(&b.u)
+        && bits(&a.x) == bits(&b.x)
+}
+
+/// Collects nodes into codes and distinct leaves.
+#[derive(Default)]
+struct Builder {
+    code: Vec<u32>,
+    leaves: Vec<Leaf>,
+    /// Leaf hash → its row (on a hash collision between different leaves the second gets a row
+    /// of its own: only equal leaves ever share one).
+    rows: HashMap<u64, u32>,
+}
+
+impl Builder {
+    fn push(&mut self, node: Node) -> Result<(), String> {
+        if self.code.len() >= u32::MAX as usize - 1 {
+            return Err(format!("more than {} nodes", u32::MAX - 2));
+        }
+        let c = match node {
+            Node::Split(d) => u32::try_from(d)
+                .ok()
+                .filter(|d| *d < LEAF)
+                .ok_or_else(|| format!("split dimension {d} is too large"))?,
+            Node::Leaf(l) => {
+                let h = leaf_hash(&l);
+                let row = match self.rows.get(&h) {
+                    Some(&r) if same_leaf(&self.leaves[r as usize], &l) => r,
+                    other => {
+                        if self.leaves.len() >= (LEAF - 1) as usize {
+                            return Err("too many distinct leaves".into());
+                        }
+                        let r = self.leaves.len() as u32;
+                        self.leaves.push(l);
+                        if other.is_none() {
+                            self.rows.insert(h, r);
+                        }
+                        r
+                    }
+                };
+                LEAF | row
+            }
+        };
+        self.code.push(c);
+        Ok(())
+    }
+
+    /// The index of the tree over `region`; a malformed tree is recorded, to be reported by
+    /// `PartitionIndex::new` with the field's path.
+    fn finish(self, region: Vec<[f64; 2]>) -> PartitionIndex {
+        let mut leaves = self.leaves;
+        leaves.shrink_to_fit();
+        let mut code = self.code;
+        code.shrink_to_fit();
+        let (end, error) = match structure(&region, &code) {
+            Ok(end) => (end, None),
+            Err(e) => (Vec::new(), Some(e)),
+        };
+        PartitionIndex {
+            region,
+            tree: Arc::new(Tree {
+                code,
+                end,
+                leaves,
+                error,
+            }),
+        }
+    }
+}
+
+/// Walk the preorder `code` over `region` by the bisection rule: `end` per node, or the first
+/// fault (field below the partition, message).
+fn structure(region: &[[f64; 2]], code: &[u32]) -> Result<Vec<u32>, (String, String)> {
+    let n = region.len();
+    for (i, [lo, hi]) in region.iter().enumerate() {
+        if !(lo.is_finite() && hi.is_finite() && lo <= hi) {
+            return Err((
+                format!(".region[{i}]"),
+                format!("[{lo}, {hi}] is not a finite interval"),
+            ));
+        }
+    }
+    let len = code.len();
+    let mut end = vec![0u32; len];
+    let mut bx = region.to_vec();
+    // (split node, dimension, saved interval, upper half started)
+    let mut stack: Vec<(usize, usize, [f64; 2], bool)> = Vec::new();
+    let mut pos = 0usize;
+    'outer: loop {
+        if pos >= len {
+            return Err((
+                ".nodes".to_string(),
+                format!("ends after {len} nodes before the tree is complete"),
+            ));
+        }
+        let c = code[pos];
+        if c & LEAF == 0 {
+            let d = c as usize;
+            if d >= n {
+                return Err((
+                    format!(".nodes[{pos}]"),
+                    format!("splits dimension {d} but there are {n}"),
+                ));
+            }
+            let [lo, hi] = bx[d];
+            let mid = 0.5 * (lo + hi);
+            if !(lo < mid && mid < hi) {
+                return Err((
+                    format!(".nodes[{pos}]"),
+                    format!("cannot split [{lo}, {hi}] at its midpoint"),
+                ));
+            }
+            stack.push((pos, d, bx[d], false));
+            bx[d] = [lo, mid];
+            pos += 1;
+        } else {
+            end[pos] = pos as u32 + 1;
+            pos += 1;
+            loop {
+                match stack.last_mut() {
+                    None => break 'outer,
+                    Some(top) => {
+                        let (idx, d, saved, upper) = *top;
+                        if !upper {
+                            top.3 = true;
+                            bx[d] = [0.5 * (saved[0] + saved[1]), saved[1]];
+                            break;
+                        }
+                        end[idx] = pos as u32;
+                        bx[d] = saved;
+                        stack.pop();
+                    }
+                }
+            }
+        }
+    }
+    if pos != len {
+        return Err((
+            ".nodes".to_string(),
+            format!("the tree ends at node {pos} but there are {len} nodes"),
+        ));
+    }
+    Ok(end)
+}
+
+impl<'de> serde::Deserialize<'de> for PartitionIndex {
+    /// Reads `{"region": […], "nodes": […]}` (any order, no other key) node by node.
+    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<PartitionIndex, D::Error> {
+        d.deserialize_map(PartitionVisitor)
+    }
+}
+
+struct PartitionVisitor;
+
+impl<'de> Visitor<'de> for PartitionVisitor {
+    type Value = PartitionIndex;
+    fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
+        f.write_str("a partition {\"region\", \"nodes\"}")
+    }
+    fn visit_map<A: MapAccess<'de>>(self, mut map: A) -> Result<PartitionIndex, A::Error> {
+        let mut region: Option<Vec<[f64; 2]>> = None;
+        let mut nodes: Option<Builder> = None;
+        while let Some(key) = map.next_key::<String>()? {
+            match key.as_str() {
+                "region" if region.is_none() => region = Some(map.next_value()?),
+                "nodes" if nodes.is_none() => nodes = Some(map.next_value_seed(NodesSeed)?),
+                "region" | "nodes" => return Err(de::Error::duplicate_field("region")),
+                k => return Err(de::Error::unknown_field(k, &["region", "nodes"])),
+            }
+        }
+        let region = region.ok_or_else(|| de::Error::missing_field("region"))?;
+        let nodes = nodes.ok_or_else(|| de::Error::missing_field("nodes"))?;
+        Ok(nodes.finish(region))
+    }
+}
+
+/// The `nodes` array, read one node at a time (never a `Vec<Node>`).
+struct NodesSeed;
+
+impl<'de> de::DeserializeSeed<'de> for NodesSeed {
+    type Value = Builder;
+    fn deserialize<D: Deserializer<'de>>(self, d: D) -> Result<Builder, D::Error> {
+        d.deserialize_seq(self)
+    }
+}
+
+impl<'de> Visitor<'de> for NodesSeed {
+    type Value = Builder;
+    fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
+        f.write_str("an array of nodes")
+    }
+    fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<Builder, A::Error> {
+        let mut b = Builder::default();
+        while let Some(node) = seq.next_element::<Node>()? {
+            b.push(node).map_err(de::Error::custom)?;
+        }
+        Ok(b)
+    }
+}
+
+/// A partition the index can be built from: a certificate's own (`PartitionIndex`, validated and
+/// shared) or one held as its node list (`Partition`, converted).
+pub trait AsIndex {
+    fn index(&self, n: usize, file: &str, field: &str) -> Result<PartitionIndex, InputError>;
+}
+
+impl AsIndex for PartitionIndex {
+    fn index(&self, n: usize, file: &str, field: &str) -> Result<PartitionIndex, InputError> {
+        PartitionIndex::new(self, n, file, field)
+    }
+}
+
+impl AsIndex for Partition {
+    fn index(&self, n: usize, file: &str, field: &str) -> Result<PartitionIndex, InputError> {
+        PartitionIndex::new(&PartitionIndex::from_partition(self), n, file, field)
+    }
+}
+
+/// A certificate held with its node lists (as `certify` makes it) in the tool's compact form.
+pub fn compact(cert: &Certificate) -> Cert {
+    let c = &cert.conditions;
+    let f = PartitionIndex::from_partition;
+    Cert {
+        format: cert.format.clone(),
+        schema_version: cert.schema_version,
+        tool_version: cert.tool_version.clone(),
+        model_sha256: cert.model_sha256.clone(),
+        model: cert.model.clone(),
+        settings: cert.settings.clone(),
+        theorem: cert.theorem.clone(),
+        conditions: crate::schema::Conditions {
+            c1: crate::schema::C1Proof {
+                local_radius: c.c1.local_radius.clone(),
+                local_method: c.c1.local_method,
+                partition: f(&c.c1.partition),
+            },
+            c2: f(&c.c2),
+            c2_matrix: c.c2_matrix.as_ref().map(|m| crate::schema::C2Matrix {
+                level: m.level,
+                kappa: m.kappa,
+                h: m.h.clone(),
+                partition: f(&m.partition),
+            }),
+            c3: f(&c.c3),
+            c4: f(&c.c4),
+            c5: c.c5.as_ref().map(f),
+        },
+        summary: cert.summary.clone(),
+        unproved: cert.unproved.clone(),
+    }
+}
+
+/// Read a certificate file into the tool's compact form (the strict reader of
+/// `crate::error::read_json`: duplicate keys, unknown fields and mistyped leaves are named).
+pub fn read_cert(path: &std::path::Path) -> Result<Cert, InputError> {
+    crate::error::read_json(path)
 }
 
 impl PartitionIndex {
-    /// Validate the tree (dimensions, strict splits, exact consumption of `nodes`); errors name
-    /// `file` and the field below `field`.
-    pub fn new(p: &Partition, n: usize, file: &str, field: &str) -> Result<Self, InputError> {
-        Self::build(p, n, &|f: String, msg: String| {
-            InputError::new(file, format!("{field}{f}"), msg)
-        })
+    /// The compact form of a node list (not yet validated: see `new`).
+    pub fn from_partition(p: &Partition) -> PartitionIndex {
+        let mut b = Builder::default();
+        let mut fault = None;
+        for (i, node) in p.nodes.iter().enumerate() {
+            if let Err(e) = b.push(node.clone()) {
+                fault = Some((format!(".nodes[{i}]"), e));
+                break;
+            }
+        }
+        let mut idx = b.finish(p.region.clone());
+        if let Some(e) = fault {
+            Arc::get_mut(&mut idx.tree).expect("not shared yet").error = Some(e);
+        }
+        idx
+    }
+
+    /// The validated tree (dimensions, strict splits, exact consumption of `nodes`); errors name
+    /// `file` and the field below `field`. Shares `p`'s tree.
+    pub fn new(p: &PartitionIndex, n: usize, file: &str, field: &str) -> Result<Self, InputError> {
+        p.validated(n)
+            .map_err(|(f, msg)| InputError::new(file, format!("{field}{f}"), msg))
     }
 
     /// As `new`, with the error as text (for trees the tool itself just built).
     pub fn of(p: &Partition) -> Result<Self, String> {
-        Self::build(p, p.region.len(), &|f: String, msg: String| {
-            format!("partition{f}: {msg}")
-        })
+        PartitionIndex::from_partition(p)
+            .validated(p.region.len())
+            .map_err(|(f, msg)| format!("partition{f}: {msg}"))
     }
 
-    fn build<E>(p: &Partition, n: usize, err: &dyn Fn(String, String) -> E) -> Result<Self, E> {
-        if p.region.len() != n {
-            return Err(err(
+    fn validated(&self, n: usize) -> Result<Self, (String, String)> {
+        if self.region.len() != n {
+            return Err((
                 ".region".to_string(),
-                format!("has {} entries, expected {n}", p.region.len()),
+                format!("has {} entries, expected {n}", self.region.len()),
             ));
         }
-        for (i, [lo, hi]) in p.region.iter().enumerate() {
-            if !(lo.is_finite() && hi.is_finite() && lo <= hi) {
-                return Err(err(
-                    format!(".region[{i}]"),
-                    format!("[{lo}, {hi}] is not a finite interval"),
-                ));
-            }
+        if let Some(e) = &self.tree.error {
+            return Err(e.clone());
         }
-        let len = p.nodes.len();
-        let mut end = vec![0usize; len];
-        let mut bx = p.region.clone();
-        // (split node, dimension, saved interval, upper half started)
-        let mut stack: Vec<(usize, usize, [f64; 2], bool)> = Vec::new();
-        let mut pos = 0usize;
-        'outer: loop {
-            if pos >= len {
-                return Err(err(
-                    ".nodes".to_string(),
-                    format!("ends after {len} nodes before the tree is complete"),
-                ));
-            }
-            match &p.nodes[pos] {
-                Node::Split(d) => {
-                    let d = *d;
-                    if d >= n {
-                        return Err(err(
-                            format!(".nodes[{pos}]"),
-                            format!("splits dimension {d} but there are {n}"),
-                        ));
-                    }
-                    let [lo, hi] = bx[d];
-                    let mid = 0.5 * (lo + hi);
-                    if !(lo < mid && mid < hi) {
-                        return Err(err(
-                            format!(".nodes[{pos}]"),
-                            format!("cannot split [{lo}, {hi}] at its midpoint"),
-                        ));
-                    }
-                    stack.push((pos, d, bx[d], false));
-                    bx[d] = [lo, mid];
-                    pos += 1;
-                }
-                Node::Leaf(_) => {
-                    end[pos] = pos + 1;
-                    pos += 1;
-                    loop {
-                        match stack.last_mut() {
-                            None => break 'outer,
-                            Some(top) => {
-                                let (idx, d, saved, upper) = *top;
-                                if !upper {
-                                    top.3 = true;
-                                    bx[d] = [0.5 * (saved[0] + saved[1]), saved[1]];
-                                    break;
-                                }
-                                end[idx] = pos;
-                                bx[d] = saved;
-                                stack.pop();
-                            }
-                        }
-                    }
-                }
-            }
+        Ok(self.clone())
+    }
+
+    fn node_at(&self, pos: usize) -> NodeRef<'_> {
+        let c = self.tree.code[pos];
+        if c & LEAF == 0 {
+            NodeRef::Split(c as usize)
+        } else {
+            NodeRef::Leaf(&self.tree.leaves[(c & !LEAF) as usize])
         }
-        if pos != len {
-            return Err(err(
-                ".nodes".to_string(),
-                format!("the tree ends at node {pos} but there are {len} nodes"),
-            ));
-        }
-        Ok(PartitionIndex {
-            region: p.region.clone(),
-            nodes: p.nodes.clone(),
-            end,
-        })
+    }
+
+    /// The node at `pos` (preorder).
+    pub fn node(&self, pos: usize) -> NodeRef<'_> {
+        self.node_at(pos)
+    }
+
+    fn end(&self, pos: usize) -> usize {
+        self.tree.end[pos] as usize
+    }
+
+    /// The distinct leaves (each node's leaf is one of them).
+    pub fn distinct_leaves(&self) -> &[Leaf] {
+        &self.tree.leaves
     }
 
     /// The first leaf (lower halves first) whose closed box contains `x` and satisfies `pred`,
@@ -134,20 +408,19 @@ impl PartitionIndex {
         }
         let mut stack = vec![(0usize, self.region.clone())];
         while let Some((pos, bx)) = stack.pop() {
-            match &self.nodes[pos] {
-                Node::Leaf(l) => {
+            match self.node_at(pos) {
+                NodeRef::Leaf(l) => {
                     if pred(l) {
                         return Some((pos, l, bx));
                     }
                 }
-                Node::Split(d) => {
-                    let d = *d;
+                NodeRef::Split(d) => {
                     let [lo, hi] = bx[d];
                     let mid = 0.5 * (lo + hi);
                     if x[d] >= mid {
                         let mut b = bx.clone();
                         b[d] = [mid, hi];
-                        stack.push((self.end[pos + 1], b));
+                        stack.push((self.end(pos + 1), b));
                     }
                     if x[d] <= mid {
                         let mut b = bx;
@@ -160,12 +433,24 @@ impl PartitionIndex {
         None
     }
 
-    /// All leaves with their boxes, in preorder.
+    /// All leaves with their boxes, in preorder (one box per leaf in memory: for small trees;
+    /// `for_each_leaf` walks a large one).
     pub fn leaves(&self) -> Vec<(Vec<[f64; 2]>, &Leaf)> {
         self.walk(|_| true)
             .into_iter()
             .map(|(_, l, bx)| (bx, l))
             .collect()
+    }
+
+    /// `f(node index, leaf, box)` on every leaf, in preorder, without collecting them.
+    pub fn for_each_leaf<'a>(&'a self, mut f: impl FnMut(usize, &'a Leaf, &[[f64; 2]])) {
+        self.visit(
+            |_| true,
+            |pos, l, bx| {
+                f(pos, l, &bx);
+                true
+            },
+        );
     }
 
     /// Every leaf whose closed box meets the closed box `b`, with its node index and box.
@@ -210,19 +495,18 @@ impl PartitionIndex {
         keep: impl Fn(&[[f64; 2]]) -> bool,
         mut leaf: impl FnMut(usize, &'a Leaf, Vec<[f64; 2]>) -> bool,
     ) {
-        if !keep(&self.region) {
+        if self.tree.code.is_empty() || !keep(&self.region) {
             return;
         }
         let mut stack = vec![(0usize, self.region.clone())];
         while let Some((pos, bx)) = stack.pop() {
-            match &self.nodes[pos] {
-                Node::Leaf(l) => {
+            match self.node_at(pos) {
+                NodeRef::Leaf(l) => {
                     if !leaf(pos, l, bx) {
                         return;
                     }
                 }
-                Node::Split(d) => {
-                    let d = *d;
+                NodeRef::Split(d) => {
                     let [lo, hi] = bx[d];
                     let mid = 0.5 * (lo + hi);
                     let mut up = bx.clone();
@@ -230,7 +514,7 @@ impl PartitionIndex {
                     let mut low = bx;
                     low[d] = [lo, mid];
                     if keep(&up) {
-                        stack.push((self.end[pos + 1], up));
+                        stack.push((self.end(pos + 1), up));
                     }
                     if keep(&low) {
                         stack.push((pos + 1, low));
@@ -242,19 +526,14 @@ impl PartitionIndex {
 
     /// The children of the split node at `pos` (lower half, upper half), `None` for a leaf.
     pub fn children(&self, pos: usize) -> Option<(usize, usize)> {
-        match self.nodes[pos] {
-            Node::Split(_) => Some((pos + 1, self.end[pos + 1])),
-            Node::Leaf(_) => None,
+        match self.node_at(pos) {
+            NodeRef::Split(_) => Some((pos + 1, self.end(pos + 1))),
+            NodeRef::Leaf(_) => None,
         }
     }
 
-    /// The node list (preorder).
-    pub fn nodes(&self) -> &[Node] {
-        &self.nodes
-    }
-
     pub fn node_count(&self) -> usize {
-        self.nodes.len()
+        self.tree.code.len()
     }
 }
 
@@ -265,10 +544,10 @@ pub fn for_each_leaf(
     mut visit: impl FnMut(&[Interval], &Leaf),
 ) -> Result<(), String> {
     let idx = PartitionIndex::of(p)?;
-    for (b, l) in idx.leaves() {
+    idx.for_each_leaf(|_, l, b| {
         let bx: Vec<Interval> = b.iter().map(|[lo, hi]| Interval::new(*lo, *hi)).collect();
         visit(&bx, l);
-    }
+    });
     Ok(())
 }
 

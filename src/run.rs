@@ -11,6 +11,7 @@ use crate::controller::Controller;
 use crate::error::{CliError, InputError};
 use crate::reference::{self, ReferenceSettings};
 use crate::report::{self, ReportOptions};
+use crate::partition::Cert;
 use crate::schema::{BaselineSpec, Certificate, ModelFile};
 use crate::simulate::{self, Policy};
 use crate::system::System;
@@ -94,9 +95,11 @@ fn stage_certify(
     Ok(crate::certify::certify_with(model, &cs, &bs, ell, quiet)?.cert)
 }
 
-/// The independent checker: (accepted, the theorem in words or the first failure).
-fn stage_check(cert: &Certificate) -> Result<(bool, String), CliError> {
-    let r = dosverify_check::verify::check(cert);
+/// The independent checker on the written file (it reads it into its own structures, which are
+/// gone before the report reads the file): (accepted, the theorem in words or the first
+/// failure).
+fn stage_check(path: &Path) -> Result<(bool, String), CliError> {
+    let r = dosverify_check::check_file(path).map_err(CliError::Failed)?;
     let msg = if r.accepted {
         r.theorem.clone().unwrap_or_default()
     } else {
@@ -164,7 +167,7 @@ pub fn run(args: &RunArgs) -> Result<(), CliError> {
         .map_err(|e| CliError::Failed(format!("cannot create {}: {e}", args.out.display())))?;
     let given = match &args.cert {
         Some(p) => {
-            let c: Certificate = crate::error::read_json(p)?;
+            let c: Cert = crate::error::read_json(p)?;
             if c.model.system != sys.spec {
                 return Err(InputError::new(
                     p.display().to_string(),
@@ -173,7 +176,7 @@ pub fn run(args: &RunArgs) -> Result<(), CliError> {
                 )
                 .into());
             }
-            Some(c)
+            Some(p.clone())
         }
         None => None,
     };
@@ -192,10 +195,14 @@ pub fn run(args: &RunArgs) -> Result<(), CliError> {
     // Weights of the stages still ahead (the check, simulation and report keep the last).
     let seeds = args.seeds as f64;
     let cert_path = args.out.join("cert.json");
-    let cert = match given {
-        Some(c) => {
-            write_json(&cert_path, &c, false)?;
-            c
+    match given {
+        Some(p) => {
+            // The file as given (its SHA-256 is the one the controller names).
+            if std::fs::canonicalize(&p).ok() != std::fs::canonicalize(&cert_path).ok() {
+                std::fs::copy(&p, &cert_path).map_err(|e| {
+                    CliError::Failed(format!("cannot write {}: {e}", cert_path.display()))
+                })?;
+            }
         }
         None => {
             let (base, btext) = pg.stage("baseline", || {
@@ -249,12 +256,14 @@ pub fn run(args: &RunArgs) -> Result<(), CliError> {
             let mpath = args.out.join("model.json");
             crate::error::write_atomic(&mpath, crate::train::model_to_string(&model))?;
             crate::certify::write_certificate(&cert, &cert_path)?;
-            cert
+            // `cert` (its trees as node lists) is dropped here: the checker and the report
+            // read the file, each into its own compact structures.
         }
-    };
+    }
     let check: Result<(bool, String), String> = pg
-        .stage("check", || stage_check(&cert))
+        .stage("check", || stage_check(&cert_path))
         .map_err(|e| e.to_string());
+    let cert: Cert = crate::error::read_json(&cert_path)?;
     let ctrl = Controller::from_certificate_named(&cert, &cert_path.display().to_string())?;
     let (trajs, refest, sampled) = pg.stage("simulate", || {
         let x0s = simulate::sample_for_report(&ctrl, args.samples, args.seed, 20_000);
@@ -281,6 +290,7 @@ pub fn run(args: &RunArgs) -> Result<(), CliError> {
     let report_dir = args.out.join("report");
     let opts = ReportOptions {
         cert_name: cert_path.display().to_string(),
+        cert_file: Some(cert_path.clone()),
         samples: args.samples,
         steps: args.steps,
         seed: args.seed,

@@ -380,19 +380,21 @@ pub fn sample_extension(
     let Some(idx) = &ctrl.c5_index else {
         return Vec::new();
     };
-    let leaves: Vec<Vec<[f64; 2]>> = idx
-        .leaves()
-        .into_iter()
-        .filter(|(_, l)| l.t == crate::schema::LeafKind::Reach)
-        .map(|(b, _)| b)
-        .collect();
-    let mut cum = Vec::with_capacity(leaves.len());
+    // The reach leaves' boxes, flat (`n` intervals each: no allocation per leaf), and their
+    // cumulative volumes.
+    let n = idx.region.len();
+    let mut boxes: Vec<[f64; 2]> = Vec::new();
+    let mut cum = Vec::new();
     let mut total = 0.0;
-    for b in &leaves {
-        total += b.iter().map(|[lo, hi]| hi - lo).product::<f64>();
-        cum.push(total);
-    }
-    if leaves.is_empty() || total.is_nan() || total <= 0.0 {
+    idx.for_each_leaf(|_, l, b| {
+        if l.t == crate::schema::LeafKind::Reach {
+            boxes.extend_from_slice(b);
+            total += b.iter().map(|[lo, hi]| hi - lo).product::<f64>();
+            cum.push(total);
+        }
+    });
+    let count_leaves = cum.len();
+    if count_leaves == 0 || total.is_nan() || total <= 0.0 {
         return Vec::new();
     }
     (0..count)
@@ -402,8 +404,8 @@ pub fn sample_extension(
             rng.set_stream((2u64 << 32) + i as u64 + 1);
             for _ in 0..max_tries {
                 let r = rng.gen_range(0.0..total);
-                let j = cum.partition_point(|c| *c <= r).min(leaves.len() - 1);
-                let x: Vec<f64> = leaves[j]
+                let j = cum.partition_point(|c| *c <= r).min(count_leaves - 1);
+                let x: Vec<f64> = boxes[j * n..(j + 1) * n]
                     .iter()
                     .map(|[lo, hi]| rng.gen_range(*lo..=*hi))
                     .collect();
@@ -589,7 +591,7 @@ pub fn table(trajs: &[Trajectory]) -> String {
 
 pub fn run(args: &SimulateArgs) -> Result<(), CliError> {
     let file = args.file.display().to_string();
-    let cert: Certificate = crate::error::read_json(&args.file)?;
+    let cert: crate::partition::Cert = crate::error::read_json(&args.file)?;
     let ctrl = Controller::from_certificate_named(&cert, &file)?;
     if args.steps == 0 {
         return Err(InputError::new("command line", "--steps", "must be at least 1").into());

@@ -129,10 +129,12 @@ pub struct ModelFile {
     pub training: serde_json::Value,
 }
 
-/// `CERT.json`, written by `dosverify certify`, verified by the checker.
+/// `CERT.json`, written by `dosverify certify`, verified by the checker. `P` is how the
+/// partitions are held: `Partition` (the node list as written, what the checker reads), or a
+/// reader's own compact form (the tool's `PartitionIndex`, which reads the same JSON).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct Certificate {
+#[serde(deny_unknown_fields, bound(deserialize = "P: Deserialize<'de>", serialize = "P: Serialize"))]
+pub struct Certificate<P = Partition> {
     /// Always `"dosverify-certificate"`.
     pub format: String,
     pub schema_version: u32,
@@ -143,7 +145,7 @@ pub struct Certificate {
     /// Every setting the certifier used (informational).
     pub settings: serde_json::Value,
     pub theorem: Theorem,
-    pub conditions: Conditions,
+    pub conditions: Conditions<P>,
     pub summary: Summary,
     /// What the certifier could not prove (informational, but each region must lie outside the
     /// certified set at the final levels, which the checker verifies).
@@ -202,20 +204,20 @@ pub enum FixedPoint {
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct Conditions {
-    pub c1: C1Proof,
-    pub c2: Partition,
+#[serde(deny_unknown_fields, bound(deserialize = "P: Deserialize<'de>", serialize = "P: Serialize"))]
+pub struct Conditions<P = Partition> {
+    pub c1: C1Proof<P>,
+    pub c2: P,
     /// C2's matrix argument (SCHEMA.md, "C2: the matrix argument"): the saturated linear
     /// feedback contracts `ν` on `E_cm`, so C2's boxes are needed only above `cm` (absent: only
     /// boxes, as in earlier certificates).
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub c2_matrix: Option<C2Matrix>,
-    pub c3: Partition,
-    pub c4: Partition,
+    pub c2_matrix: Option<C2Matrix<P>>,
+    pub c3: P,
+    pub c4: P,
     /// The backward-reachable extension (absent when not computed).
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub c5: Option<Partition>,
+    pub c5: Option<P>,
 }
 
 /// C1's proof: a local box `x* + [−r, r]` where the interval closed-loop Jacobian `𝐌` satisfies
@@ -223,12 +225,12 @@ pub struct Conditions {
 /// the bounding box of `E_c1` whose leaves are excluded (`ν > c1`), inside the local box, or proved
 /// by interval bounds.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct C1Proof {
+#[serde(deny_unknown_fields, bound(deserialize = "P: Deserialize<'de>", serialize = "P: Serialize"))]
+pub struct C1Proof<P = Partition> {
     pub local_radius: Vec<f64>,
     /// How the matrix argument on the local box is verified.
     pub local_method: LocalMethod,
-    pub partition: Partition,
+    pub partition: P,
 }
 
 /// C2's matrix argument: on `E_cm` (`cm = level`, `c1 ≤ cm ≤ c2`) the saturated feedback
@@ -236,12 +238,12 @@ pub struct C1Proof {
 /// `partition` (a partition of a box `L2 ⊇ bbox(E_cm)` whose leaves are all `local`) for every
 /// vertex `Λ ∈ {0, 1}^m` of the saturation's convex form with the auxiliary gain `h` (m×n).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct C2Matrix {
+#[serde(deny_unknown_fields, bound(deserialize = "P: Deserialize<'de>", serialize = "P: Serialize"))]
+pub struct C2Matrix<P = Partition> {
     pub level: f64,
     pub kappa: f64,
     pub h: Vec<Vec<f64>>,
-    pub partition: Partition,
+    pub partition: P,
 }
 
 /// The two forms of C1's matrix argument (SCHEMA.md, "C1").

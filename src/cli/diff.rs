@@ -44,11 +44,8 @@ fn write(path: &Path, text: &str) -> Result<(), CliError> {
 pub fn run(args: &DiffArgs) -> Result<(), CliError> {
     let gates = diff::parse_gates(&args.fail_on)?;
     let old = diff::load(&args.old, "OLD")?;
-    let new = diff::load(&args.new, "NEW")?;
-    // As `check` does: a NEW written by a newer tool than this checker is a warning only.
-    if let Some(w) = dosverify_check::version::newer_tool_warning(&new.cert.tool_version) {
-        eprintln!("warning: NEW ({}): {w}", new.file);
-    }
+    // The checker reads NEW itself, before the tool reads it, so that their structures are
+    // never in memory together.
     let check = if args.checked {
         CheckOutcome {
             ran: false,
@@ -58,14 +55,22 @@ pub fn run(args: &DiffArgs) -> Result<(), CliError> {
         }
     } else {
         let t0 = std::time::Instant::now();
-        let rep = dosverify_check::check(&new.cert);
+        let (accepted, failure) = match dosverify_check::check_file(&args.new) {
+            Ok(rep) => (rep.accepted, rep.failure),
+            Err(e) => (false, Some(e)),
+        };
         CheckOutcome {
             ran: true,
-            accepted: rep.accepted,
-            failure: rep.failure,
+            accepted,
+            failure,
             seconds: t0.elapsed().as_secs_f64(),
         }
     };
+    let new = diff::load(&args.new, "NEW")?;
+    // As `check` does: a NEW written by a newer tool than this checker is a warning only.
+    if let Some(w) = dosverify_check::version::newer_tool_warning(&new.cert.tool_version) {
+        eprintln!("warning: NEW ({}): {w}", new.file);
+    }
     let mut cmp = diff::compare(&old, &new, args.top, !check.accepted)?;
     cmp.gates = diff::evaluate(&gates, &cmp, &old, &new);
     cmp.passed = check.accepted && cmp.gates.iter().all(|g| g.passed);

@@ -23,7 +23,8 @@ pub mod render;
 
 use crate::error::{parse_json, CliError, InputError};
 use crate::partition::PartitionIndex;
-use crate::schema::{Certificate, ConditionSummary, Leaf, LeafKind, CERT_SCHEMA_VERSION};
+use crate::partition::Cert as Certificate;
+use crate::schema::{ConditionSummary, Leaf, LeafKind, CERT_SCHEMA_VERSION};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeSet;
 use std::path::Path;

@@ -15,8 +15,8 @@
 //! child (checked exactly, an error otherwise); if the cell is as wide, splitting the cell at its
 //! midpoint is the node's own split.
 
-use crate::partition::PartitionIndex;
-use crate::schema::{Leaf, Node};
+use crate::partition::{NodeRef, PartitionIndex};
+use crate::schema::Leaf;
 
 /// A tree with a label per leaf and, per node, the label shared by its whole subtree (if any).
 pub struct LabelledTree<'a> {
@@ -28,12 +28,12 @@ impl<'a> LabelledTree<'a> {
     /// Label every leaf with `label` and summarize subtrees bottom-up (children come after
     /// their parent in preorder, so one reverse pass suffices).
     pub fn new(idx: &'a PartitionIndex, label: impl Fn(&Leaf) -> bool) -> Self {
-        let nodes = idx.nodes();
-        let mut uniform = vec![None; nodes.len()];
-        for pos in (0..nodes.len()).rev() {
-            uniform[pos] = match &nodes[pos] {
-                Node::Leaf(l) => Some(label(l)),
-                Node::Split(_) => {
+        let len = idx.node_count();
+        let mut uniform = vec![None; len];
+        for pos in (0..len).rev() {
+            uniform[pos] = match idx.node(pos) {
+                NodeRef::Leaf(l) => Some(label(l)),
+                NodeRef::Split(_) => {
                     let (lo, hi) = idx.children(pos).expect("a split has children");
                     match (uniform[lo], uniform[hi]) {
                         (Some(a), Some(b)) if a == b => Some(a),
@@ -58,9 +58,9 @@ impl<'a> LabelledTree<'a> {
             if self.uniform[pos].is_some() {
                 return Ok(pos);
             }
-            let d = match self.idx.nodes()[pos] {
-                Node::Split(d) => d,
-                Node::Leaf(_) => return Ok(pos),
+            let d = match self.idx.node(pos) {
+                NodeRef::Split(d) => d,
+                NodeRef::Leaf(_) => return Ok(pos),
             };
             if bt[d] == cell[d] {
                 return Ok(pos);
@@ -118,9 +118,9 @@ pub fn overlay(
             (None, _) => (a, ia, n),
             (Some(_), None) => (b, ib, 2 * n),
         };
-        let d = match tree.idx.nodes()[pos] {
-            Node::Split(d) => d,
-            Node::Leaf(_) => unreachable!("a leaf is label-uniform"),
+        let d = match tree.idx.node(pos) {
+            NodeRef::Split(d) => d,
+            NodeRef::Leaf(_) => unreachable!("a leaf is label-uniform"),
         };
         let (lower, upper) = tree.idx.children(pos).expect("a split has children");
         let [lo, hi] = f[d];
@@ -144,7 +144,7 @@ pub fn overlay(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::schema::{LeafKind, Partition};
+    use crate::schema::{LeafKind, Node, Partition};
     use rand::{Rng, SeedableRng};
 
     fn leaf(proved: bool) -> Node {

@@ -11,8 +11,8 @@ mod rust;
 
 use crate::controller::{ControlError, Controller, Mode};
 use crate::error::{CliError, InputError};
-use crate::partition::PartitionIndex;
-use crate::schema::{Certificate, LayerSpec, LeafKind, Node};
+use crate::partition::{NodeRef, PartitionIndex};
+use crate::schema::{Certificate, LayerSpec, LeafKind};
 use sha2::{Digest, Sha256};
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -53,8 +53,8 @@ pub const POLICY: u8 = 4;
 
 /// One partition as the generated code walks it: per node its split dimension (`-1`: leaf),
 /// the split's midpoint `0.5*(lo + hi)` (as `PartitionIndex::find` computes it) and `next`
-/// (a split's upper child; a leaf's row in [`Tables::leaves`]); `compact` is the preorder with
-/// `d` for a split and `-(1 + row)` for a leaf (the JSON form: midpoints follow from `region`).
+/// (a split's upper child; a leaf's row in [`Tables::leaves`]). The JSON form writes the preorder
+/// as `d` for a split and `-(1 + row)` for a leaf (midpoints follow from `region`).
 #[derive(Clone, Debug)]
 pub struct Tree {
     pub name: &'static str,
@@ -62,7 +62,6 @@ pub struct Tree {
     pub dim: Vec<i8>,
     pub mid: Vec<f64>,
     pub next: Vec<u32>,
-    pub compact: Vec<i64>,
     /// Longest root-to-leaf path (splits); the walk's stack needs `depth + 1` entries.
     pub depth: usize,
 }
@@ -164,36 +163,28 @@ fn tree(
     idx: &PartitionIndex,
     mut row: impl FnMut(&crate::schema::Leaf) -> u32,
 ) -> Tree {
-    let nodes = idx.nodes();
-    let len = nodes.len();
+    let len = idx.node_count();
     let mut t = Tree {
         name,
         region: idx.region.clone(),
         dim: vec![-1; len],
         mid: vec![0.0; len],
         next: vec![0; len],
-        compact: vec![0; len],
         depth: 0,
     };
     // Preorder with the boxes, exactly as PartitionIndex builds them.
     let mut stack = vec![(0usize, idx.region.clone(), 0usize)];
     while let Some((pos, bx, depth)) = stack.pop() {
         t.depth = t.depth.max(depth);
-        match &nodes[pos] {
-            Node::Leaf(l) => {
-                let r = row(l);
-                t.next[pos] = r;
-                t.compact[pos] = -1 - i64::from(r);
-            }
-            Node::Split(d) => {
-                let d = *d;
+        match idx.node(pos) {
+            NodeRef::Leaf(l) => t.next[pos] = row(l),
+            NodeRef::Split(d) => {
                 let [lo, hi] = bx[d];
                 let mid = 0.5 * (lo + hi);
                 let (lower, upper) = idx.children(pos).expect("a split has children");
                 t.dim[pos] = d as i8;
                 t.mid[pos] = mid;
                 t.next[pos] = upper as u32;
-                t.compact[pos] = d as i64;
                 let mut up = bx.clone();
                 up[d] = [mid, hi];
                 let mut low = bx;
@@ -206,8 +197,26 @@ fn tree(
     t
 }
 
-/// Read the controller's tables. `text` is the certificate file's bytes (for its SHA-256).
-pub fn tables(cert: &Certificate, ctrl: &Controller, text: &[u8]) -> Tables {
+pub use crate::certify::shard::sha256_hex;
+
+/// Lower-case hex SHA-256 of a file, read in pieces.
+pub fn sha256_file(path: &Path) -> std::io::Result<String> {
+    use std::io::Read;
+    let mut f = std::fs::File::open(path)?;
+    let mut h = Sha256::new();
+    let mut buf = vec![0u8; 1 << 16];
+    loop {
+        let k = f.read(&mut buf)?;
+        if k == 0 {
+            break;
+        }
+        h.update(&buf[..k]);
+    }
+    Ok(crate::certify::shard::hex(&h.finalize()))
+}
+
+/// Read the controller's tables. `cert_sha256` is the certificate file's SHA-256 (hex).
+pub fn tables<P>(cert: &Certificate<P>, ctrl: &Controller, cert_sha256: String) -> Tables {
     let (n, m) = (ctrl.n, ctrl.m);
     let mut witnesses: Vec<f64> = Vec::new();
     let mut wrow: HashMap<Vec<u64>, u32> = HashMap::new();
@@ -282,7 +291,6 @@ pub fn tables(cert: &Certificate, ctrl: &Controller, text: &[u8]) -> Tables {
         }
     });
     let sum0: f64 = [-0.0f64].iter().sum();
-    let hex = |d: &[u8]| d.iter().map(|b| format!("{b:02x}")).collect::<String>();
     Tables {
         n,
         m,
@@ -306,16 +314,84 @@ pub fn tables(cert: &Certificate, ctrl: &Controller, text: &[u8]) -> Tables {
         c2_tree,
         c4_tree,
         c5_tree,
-        cert_sha256: hex(&Sha256::digest(text)),
+        cert_sha256,
         model_sha256: cert.model_sha256.clone(),
         system_name: cert.model.system.name.clone(),
     }
 }
 
 /// The JSON form: the compact tables (trees as the certificate writes them, leaves and
-/// witnesses deduplicated; the C1 and C3 trees, which the controller never reads, left out).
-pub fn to_json(t: &Tables) -> serde_json::Value {
+/// witnesses deduplicated; the C1 and C3 trees, which the controller never reads, left out),
+/// written straight to `w` (no JSON value of the whole is built: it is as large as the tables).
+pub fn write_json(t: &Tables, w: impl std::io::Write) -> serde_json::Result<()> {
+    use serde::ser::{SerializeMap, SerializeSeq};
+    use serde::{Serialize, Serializer};
     use serde_json::json;
+    /// Rows of `w` (`width` per row; none when `width` is 0), as nested arrays.
+    struct Rows<'a>(&'a [f64], usize);
+    impl Serialize for Rows<'_> {
+        fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+            let rows: Vec<&[f64]> = if self.1 == 0 {
+                Vec::new()
+            } else {
+                self.0.chunks(self.1).collect()
+            };
+            rows.serialize(s)
+        }
+    }
+    /// A tree's preorder: `d` for a split, `-(1 + row)` for a leaf.
+    struct Nodes<'a>(&'a Tree);
+    impl Serialize for Nodes<'_> {
+        fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+            let t = self.0;
+            let mut seq = s.serialize_seq(Some(t.dim.len()))?;
+            for (d, next) in t.dim.iter().zip(&t.next) {
+                let v = if *d >= 0 {
+                    i64::from(*d)
+                } else {
+                    -1 - i64::from(*next)
+                };
+                seq.serialize_element(&v)?;
+            }
+            seq.end()
+        }
+    }
+    struct Trees<'a>(&'a Tables);
+    impl Serialize for Trees<'_> {
+        fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+            let mut map = s.serialize_map(None)?;
+            for tr in self.0.trees() {
+                #[derive(Serialize)]
+                struct T<'a> {
+                    region: &'a [[f64; 2]],
+                    nodes: Nodes<'a>,
+                }
+                map.serialize_entry(
+                    tr.name,
+                    &T {
+                        region: &tr.region,
+                        nodes: Nodes(tr),
+                    },
+                )?;
+            }
+            map.end()
+        }
+    }
+    struct Leaves<'a>(&'a [LeafRow]);
+    impl Serialize for Leaves<'_> {
+        fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+            let mut seq = s.serialize_seq(Some(self.0.len()))?;
+            for r in self.0 {
+                seq.serialize_element(&[
+                    u64::from(r.flags),
+                    u64::from(r.witness),
+                    u64::from(r.layer),
+                    u64::from(r.hold),
+                ])?;
+            }
+            seq.end()
+        }
+    }
     let net = |ls: &[Layer]| -> serde_json::Value {
         ls.iter()
             .map(|l| {
@@ -324,48 +400,52 @@ pub fn to_json(t: &Tables) -> serde_json::Value {
             })
             .collect()
     };
-    let trees: serde_json::Map<String, serde_json::Value> = t
-        .trees()
-        .map(|tr| {
-            (
-                tr.name.to_string(),
-                json!({"region": tr.region, "nodes": tr.compact}),
-            )
-        })
-        .collect();
-    let witnesses: Vec<&[f64]> = if t.m == 0 {
-        Vec::new()
-    } else {
-        t.witnesses.chunks(t.m).collect()
-    };
-    json!({
-        "format": "dosverify-controller-tables",
-        "version": 1,
-        "certificate_sha256": t.cert_sha256,
-        "model_sha256": t.model_sha256,
-        "system": t.system_name,
-        "rule": RULE,
-        "n": t.n,
-        "m": t.m,
-        "x_box": t.x_box,
-        "u_box": t.u_box,
-        "x_eq": t.x_eq,
-        "u_eq": t.u_eq,
-        "nu_centre": t.nu_mid,
-        "p": t.p,
-        "k": t.k,
-        "c1": t.c1,
-        "cm": t.cm,
-        "c2": t.c2,
-        "omega2": t.omega2,
-        "sum0": t.sum0,
-        "omega_network": net(&t.omega),
-        "policy": t.policy.as_ref().map(|p| json!({
-            "network": net(&p.layers), "centred": p.centred, "at_eq": p.at_eq})),
-        "witnesses": witnesses,
-        "leaves": t.leaves.iter().map(|r| [u64::from(r.flags), u64::from(r.witness),
-            u64::from(r.layer), u64::from(r.hold)]).collect::<Vec<_>>(),
-        "trees": trees,
+    // The small parts as values (the networks are copies of the certificate's), then the
+    // witnesses, leaf rows and trees, element by element, in this order.
+    let mut ser = serde_json::Serializer::new(w);
+    let mut map = ser.serialize_map(None)?;
+    let head: [(&str, serde_json::Value); 19] = [
+        ("format", json!("dosverify-controller-tables")),
+        ("version", json!(1)),
+        ("certificate_sha256", json!(t.cert_sha256)),
+        ("model_sha256", json!(t.model_sha256)),
+        ("system", json!(t.system_name)),
+        ("rule", json!(RULE)),
+        ("n", json!(t.n)),
+        ("m", json!(t.m)),
+        ("x_box", json!(t.x_box)),
+        ("u_box", json!(t.u_box)),
+        ("x_eq", json!(t.x_eq)),
+        ("u_eq", json!(t.u_eq)),
+        ("nu_centre", json!(t.nu_mid)),
+        ("p", json!(t.p)),
+        ("k", json!(t.k)),
+        ("c1", json!(t.c1)),
+        ("cm", json!(t.cm)),
+        ("c2", json!(t.c2)),
+        ("omega2", json!(t.omega2)),
+    ];
+    for (k, v) in &head {
+        map.serialize_entry(k, v)?;
+    }
+    map.serialize_entry("sum0", &t.sum0)?;
+    map.serialize_entry("omega_network", &net(&t.omega))?;
+    map.serialize_entry(
+        "policy",
+        &t.policy.as_ref().map(|p| {
+            json!({"network": net(&p.layers), "centred": p.centred, "at_eq": p.at_eq})
+        }),
+    )?;
+    map.serialize_entry("witnesses", &Rows(&t.witnesses, t.m))?;
+    map.serialize_entry("leaves", &Leaves(&t.leaves))?;
+    map.serialize_entry("trees", &Trees(t))?;
+    SerializeMap::end(map)
+}
+
+/// Write `controller.json` (the compact tables) to `path`, atomically, streaming.
+pub fn write_json_file(t: &Tables, path: &Path) -> Result<u64, CliError> {
+    crate::error::write_atomic_with(path, |w| {
+        write_json(t, w).map_err(std::io::Error::other)
     })
 }
 
@@ -401,27 +481,32 @@ pub struct ExportControllerArgs {
     pub check: bool,
 }
 
-/// The files one format writes: (name, contents).
-pub fn render(t: &Tables, format: &str) -> Result<Vec<(String, String)>, CliError> {
-    Ok(match format {
+/// Write the files of one format into `dir` (created if missing): `c` and `rust` as source
+/// text, `json` streamed. Returns (path, bytes) per file.
+pub fn write_format(t: &Tables, format: &str, dir: &Path) -> Result<Vec<(PathBuf, u64)>, CliError> {
+    let files: Vec<(&str, String)> = match format {
         "c" => vec![
-            ("dosverify_controller.h".into(), c::header(t)),
-            ("dosverify_controller.c".into(), c::source(t)),
+            ("dosverify_controller.h", c::header(t)),
+            ("dosverify_controller.c", c::source(t)),
         ],
-        "rust" => vec![("dosverify_controller.rs".into(), rust::source(t))],
-        "json" => vec![(
-            "controller.json".into(),
-            serde_json::to_string(&to_json(t)).expect("json"),
-        )],
-        other => {
-            return Err(InputError::new(
-                "command line",
-                "--format",
-                format!("\"{other}\" is not c, rust or json"),
-            )
-            .into())
-        }
-    })
+        "rust" => vec![("dosverify_controller.rs", rust::source(t))],
+        "json" => Vec::new(),
+        other => return render_err(other).map(|_| Vec::new()),
+    };
+    std::fs::create_dir_all(dir)
+        .map_err(|e| CliError::Failed(format!("cannot create {}: {e}", dir.display())))?;
+    if format == "json" {
+        let p = dir.join("controller.json");
+        let len = write_json_file(t, &p)?;
+        return Ok(vec![(p, len)]);
+    }
+    let mut out = Vec::new();
+    for (name, body) in files {
+        let p = dir.join(name);
+        crate::error::write_atomic(&p, &body)?;
+        out.push((p, body.len() as u64));
+    }
+    Ok(out)
 }
 
 pub fn run(args: &ExportControllerArgs) -> Result<(), CliError> {
@@ -433,11 +518,13 @@ pub fn run(args: &ExportControllerArgs) -> Result<(), CliError> {
     }
     let text = std::fs::read(&args.file)
         .map_err(|e| InputError::new(&file, "", format!("cannot read: {e}")))?;
-    let text_s = String::from_utf8(text.clone())
-        .map_err(|_| InputError::new(&file, "", "not UTF-8 text"))?;
-    let cert: Certificate = crate::error::parse_json(&text_s, &file)?;
+    let text =
+        String::from_utf8(text).map_err(|_| InputError::new(&file, "", "not UTF-8 text"))?;
+    let cert: crate::partition::Cert = crate::error::parse_json(&text, &file)?;
     if args.check {
-        let rep = dosverify_check::check(&cert);
+        // The checker reads the file itself (its own structures, not the tool's).
+        let rep = dosverify_check::check_file(&args.file)
+            .map_err(|e| InputError::new(&file, "", e))?;
         if !rep.accepted {
             return Err(CliError::Failed(format!(
                 "{file}: the checker REJECTS the certificate, so its controller is not exported: {}",
@@ -446,20 +533,16 @@ pub fn run(args: &ExportControllerArgs) -> Result<(), CliError> {
         }
     }
     let ctrl = Controller::from_certificate_named(&cert, &file)?;
-    let t = tables(&cert, &ctrl, &text);
-    let files = render(&t, &args.format)?;
-    write_all(&args.out, &files)?;
-    for (name, body) in &files {
-        println!(
-            "wrote {} ({} bytes)",
-            args.out.join(name).display(),
-            body.len()
-        );
+    let t = tables(&cert, &ctrl, sha256_hex(text.as_bytes()));
+    let len = text.len();
+    drop(text);
+    for (p, bytes) in write_format(&t, &args.format, &args.out)? {
+        println!("wrote {} ({bytes} bytes)", p.display());
     }
     println!(
         "certificate {} ({} bytes, SHA-256 {}); {} leaf rows, {} witnesses; {:.2} s{}",
         file,
-        text.len(),
+        len,
         t.cert_sha256,
         t.leaves.len(),
         t.witnesses.len() / t.m.max(1),
@@ -480,13 +563,4 @@ fn render_err(format: &str) -> Result<(), CliError> {
         format!("\"{format}\" is not c, rust or json"),
     )
     .into())
-}
-
-fn write_all(dir: &Path, files: &[(String, String)]) -> Result<(), CliError> {
-    std::fs::create_dir_all(dir)
-        .map_err(|e| CliError::Failed(format!("cannot create {}: {e}", dir.display())))?;
-    for (name, body) in files {
-        crate::error::write_atomic(&dir.join(name), body)?;
-    }
-    Ok(())
 }

@@ -8,7 +8,8 @@
 use super::render::{boxs, num, pct, vol, Block};
 use crate::controller::Controller;
 use crate::partition::PartitionIndex;
-use crate::schema::{Certificate, LeafKind};
+use crate::partition::Cert as Certificate;
+use crate::schema::LeafKind;
 use rayon::prelude::*;
 use std::collections::BTreeMap;
 
@@ -97,19 +98,14 @@ pub(super) fn analyse(idx: &PartitionIndex, layers: u32, xvol: f64) -> Extension
         none: (0, 0.0),
         frontier: Vec::new(),
     };
-    let leaves = idx.leaves();
     // The frontier test walks the tree once per `none` leaf: in parallel, with an early exit
-    // (collecting every neighbour took ~100 s on a 6-D certificate of 666 k leaves). The
-    // indexed collect keeps the leaves' order, so the report does not depend on the threads.
-    let on_frontier: Vec<bool> = leaves
-        .par_iter()
-        .map(|(b, l)| {
-            l.t == LeafKind::None
-                && idx.any_intersecting(b, |m| matches!(m.t, LeafKind::Reach | LeafKind::InD))
-        })
-        .collect();
-    for ((b, l), frontier) in leaves.into_iter().zip(on_frontier) {
-        let v = vol(&b) / xvol;
+    // (collecting every neighbour took ~100 s on a 6-D certificate of 666 k leaves). Only the
+    // `none` leaves' boxes are collected (flat, `n` intervals each); the indexed collect keeps
+    // their order, so the report does not depend on the threads.
+    let n = idx.region.len();
+    let mut none_boxes: Vec<[f64; 2]> = Vec::new();
+    idx.for_each_leaf(|_, l, b| {
+        let v = vol(b) / xvol;
         let slot = match l.t {
             LeafKind::Reach => {
                 let k = l.k.unwrap_or(1).clamp(1, layers.max(1));
@@ -120,8 +116,17 @@ pub(super) fn analyse(idx: &PartitionIndex, layers: u32, xvol: f64) -> Extension
         };
         slot.0 += 1;
         slot.1 += v;
+        if l.t == LeafKind::None {
+            none_boxes.extend_from_slice(b);
+        }
+    });
+    let on_frontier: Vec<bool> = none_boxes
+        .par_chunks(n.max(1))
+        .map(|b| idx.any_intersecting(b, |m| matches!(m.t, LeafKind::Reach | LeafKind::InD)))
+        .collect();
+    for (b, frontier) in none_boxes.chunks(n.max(1)).zip(on_frontier) {
         if frontier {
-            f.frontier.push(b);
+            f.frontier.push(b.to_vec());
         }
     }
     f.frontier.sort_by(|a, c| vol(c).total_cmp(&vol(a)));

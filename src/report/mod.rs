@@ -21,7 +21,7 @@ pub use render::num;
 use crate::controller::Controller;
 use crate::error::{CliError, InputError};
 use crate::reference::{self, ReferenceEstimate, ReferenceSettings};
-use crate::schema::Certificate;
+use crate::partition::Cert as Certificate;
 use crate::simulate::{self, Policy, Trajectory};
 use extension::Bands;
 use figures::{dos_size, draw_dos, draw_inputs, draw_norms, figure};
@@ -59,6 +59,8 @@ pub struct ReportArgs {
 pub struct ReportOptions {
     /// How the certificate is referred to (its path).
     pub cert_name: String,
+    /// The certificate's file, when there is one: `controller.json` names its SHA-256.
+    pub cert_file: Option<PathBuf>,
     pub samples: usize,
     pub steps: usize,
     pub seed: u64,
@@ -80,6 +82,7 @@ impl Default for ReportOptions {
     fn default() -> Self {
         ReportOptions {
             cert_name: "certificate".into(),
+            cert_file: None,
             samples: 8,
             steps: 1000,
             seed: 0,
@@ -316,9 +319,9 @@ pub fn write_report(
     }
     b.push(Block::H(2, "Files".into()));
     b.push(Block::P(if auto {
-        "`report.html` (this page, self-contained), `report.md`, `figures/*.svg` and `figures/*.png`, `controller.json` (the certified set as data: the levels and every box of C2, C4 and C5, with empty inputs since the system has none), `trajectories.csv`.".into()
+        "`report.html` (this page, self-contained), `report.md`, `figures/*.svg` and `figures/*.png`, `controller.json` (the certified set as data, the tables of `dosverify export-controller --format json`: the levels and the C2, C4 and C5 trees in the certificate's preorder form, with no inputs since the system has none), `trajectories.csv`.".into()
     } else {
-        "`report.html` (this page, self-contained), `report.md`, `figures/*.svg` and `figures/*.png`, `controller.json` (the switching controller as data: K, the levels, every witness box with its input, the C5 boxes with their layers), `trajectories.csv`.".into()
+        "`report.html` (this page, self-contained), `report.md`, `figures/*.svg` and `figures/*.png`, `controller.json` (the switching controller as data, the tables of `dosverify export-controller --format json`: K, the levels, the C2, C4 and C5 trees in the certificate's preorder form, the witnesses, the C5 layers), `trajectories.csv`.".into()
     }));
     if !warnings.is_empty() {
         b.push(Block::H(2, "Warnings".into()));
@@ -329,11 +332,14 @@ pub fn write_report(
     write(&md, &render_markdown(&b))?;
     let html = dir.join("report.html");
     write(&html, &render_html(&title, &b))?;
+    // The compact tables of `export-controller --format json`, streamed.
     let cj = dir.join("controller.json");
-    write(
-        &cj,
-        &serde_json::to_string_pretty(&ctrl.to_json()).expect("json"),
-    )?;
+    let sha = match &opts.cert_file {
+        Some(p) => crate::export::sha256_file(p)
+            .map_err(|e| CliError::Failed(format!("cannot read {}: {e}", p.display())))?,
+        None => String::new(),
+    };
+    crate::export::write_json_file(&crate::export::tables(cert, &ctrl, sha), &cj)?;
     let csv = dir.join("trajectories.csv");
     write(&csv, &simulate::to_csv(&ctrl, trajs))?;
     files.extend([md.clone(), html.clone(), cj, csv]);
@@ -441,6 +447,7 @@ pub fn run(args: &ReportArgs) -> Result<(), CliError> {
     };
     let opts = ReportOptions {
         cert_name: name,
+        cert_file: Some(args.file.clone()),
         samples: args.samples,
         steps: args.steps,
         seed: args.seed,

@@ -147,23 +147,21 @@ pub(super) fn build_panels(
             })
         };
         // Unproved leaves crossing this section, largest first.
-        let mut unp: Vec<(f64, f64, f64, f64, u8)> = ctrl
-            .c4_index
-            .leaves()
-            .into_iter()
-            .filter(|(b, l)| {
-                let (lo, hi): (Vec<f64>, Vec<f64>) = b.iter().map(|[a, c]| (*a, *c)).unzip();
-                unproved(l) && crosses(&lo, &hi)
-            })
-            .map(|(b, l)| {
+        let mut unp: Vec<(f64, f64, f64, f64, u8)> = Vec::new();
+        ctrl.c4_index.for_each_leaf(|_, l, b| {
+            if !unproved(l) {
+                return;
+            }
+            let (lo, hi): (Vec<f64>, Vec<f64>) = b.iter().map(|[a, c]| (*a, *c)).unzip();
+            if crosses(&lo, &hi) {
                 let kind = if l.t == LeafKind::Refuted {
                     REFUTED_C4
                 } else {
                     UNKNOWN_C4
                 };
-                (b[0][0], b[0][1], b[1][0], b[1][1], kind)
-            })
-            .collect();
+                unp.push((b[0][0], b[0][1], b[1][0], b[1][1], kind));
+            }
+        });
         for r in unproved_boxes {
             if r.lo.len() != n || r.hi.len() != n || !crosses(&r.lo, &r.hi) {
                 continue;

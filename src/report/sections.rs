@@ -9,7 +9,8 @@ use super::render::{boxs, mat, num, pct, vecs, vol, Block};
 use super::Evidence;
 use crate::controller::Controller;
 use crate::partition::PartitionIndex;
-use crate::schema::{Certificate, FixedPoint, Leaf, LeafKind};
+use crate::partition::Cert as Certificate;
+use crate::schema::{FixedPoint, Leaf, LeafKind};
 
 pub(super) fn unproved(l: &Leaf) -> bool {
     l.t == LeafKind::Unknown || l.t == LeafKind::Refuted
@@ -19,8 +20,8 @@ pub(super) fn unproved(l: &Leaf) -> bool {
 fn kind_volumes(idx: &PartitionIndex) -> Vec<(String, usize, f64)> {
     let total = vol(&idx.region);
     let mut acc: Vec<(String, usize, f64)> = Vec::new();
-    for (b, l) in idx.leaves() {
-        let v = vol(&b) / total;
+    idx.for_each_leaf(|_, l, b| {
+        let v = vol(b) / total;
         match acc.iter_mut().find(|(k, _, _)| k == l.t.name()) {
             Some(e) => {
                 e.1 += 1;
@@ -28,7 +29,7 @@ fn kind_volumes(idx: &PartitionIndex) -> Vec<(String, usize, f64)> {
             }
             None => acc.push((l.t.name().to_string(), 1, v)),
         }
-    }
+    });
     acc.sort_by(|a, b| a.0.cmp(&b.0));
     acc
 }
@@ -498,11 +499,12 @@ pub(super) fn unproved_regions(
     b.push(Block::H(2, "Unproved regions".into()));
     let mut any_unproved = false;
     for (name, idx) in indices {
-        let leaves: Vec<(Vec<[f64; 2]>, &Leaf)> = idx
-            .leaves()
-            .into_iter()
-            .filter(|(_, l)| unproved(l))
-            .collect();
+        let mut leaves: Vec<(Vec<[f64; 2]>, &Leaf)> = Vec::new();
+        idx.for_each_leaf(|_, l, b| {
+            if unproved(l) {
+                leaves.push((b.to_vec(), l));
+            }
+        });
         if leaves.is_empty() {
             continue;
         }
