@@ -12,15 +12,14 @@
 //! ```
 
 use dosverify::diff;
-use dosverify::schema::{Node, Partition};
+use dosverify::partition::PartitionIndex;
 use std::path::Path;
 use std::time::Instant;
 
-fn leaves(p: &Partition) -> usize {
-    p.nodes
-        .iter()
-        .filter(|n| matches!(n, Node::Leaf(_)))
-        .count()
+fn leaves(p: &PartitionIndex) -> usize {
+    let mut k = 0;
+    p.for_each_leaf(|_, _, _| k += 1);
+    k
 }
 
 fn main() {
@@ -49,7 +48,8 @@ fn main() {
     }
     let t_check = check.then(|| {
         let t = Instant::now();
-        let rep = dosverify_check::check(&new.cert);
+        let rep =
+            dosverify_check::check_file(Path::new(files[1])).unwrap_or_else(|e| panic!("{e}"));
         println!(
             "checker on NEW: {}",
             if rep.accepted { "ACCEPTED" } else { "REJECTED" }

@@ -52,7 +52,16 @@ pub struct PartitionIndex {
 /// A hash of a leaf's fields, bit for bit (rows are merged only when also equal bit for bit).
 fn leaf_hash(l: &Leaf) -> u64 {
     let mut h = std::collections::hash_map::DefaultHasher::new();
-    (l.t, l.d, l.m.map(|m| m.name()), l.k, l.s, l.w.is_some(), &l.why).hash(&mut h);
+    (
+        l.t,
+        l.d,
+        l.m.map(|m| m.name()),
+        l.k,
+        l.s,
+        l.w.is_some(),
+        &l.why,
+    )
+        .hash(&mut h);
     for v in [&l.u, &l.x] {
         v.as_ref().map(|v| v.len()).hash(&mut h);
         for x in v.iter().flatten() {
@@ -63,7 +72,10 @@ fn leaf_hash(l: &Leaf) -> u64 {
 }
 
 fn same_leaf(a: &Leaf, b: &Leaf) -> bool {
-    let bits = |v: &Option<Vec<f64>>| v.as_ref().map(|v| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>());
+    let bits = |v: &Option<Vec<f64>>| {
+        v.as_ref()
+            .map(|v| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>())
+    };
     (a.t, a.d, a.m, a.k, a.s, a.w, &a.why) == (b.t, b.d, b.m, b.k, b.s, b.w, &b.why)
         && bits(&a.u) == bits(&b.u)
         && bits(&a.x) == bits(&b.x)

@@ -227,7 +227,7 @@ fn check_export(name: &str, cert_path: &Path, cert: &Certificate, count: usize) 
     );
     let text = std::fs::read(cert_path).unwrap();
     let ctrl = Controller::from_certificate(cert).unwrap();
-    let t = export::tables(cert, &ctrl, &text);
+    let t = export::tables(cert, &ctrl, export::sha256_hex(&text));
     let xs = states(&t, count, 27);
 
     std::fs::write(dir.join("main.c"), MAIN_C).unwrap();

@@ -4,10 +4,32 @@
 mod use_support;
 
 use dosverify::controller::{ControlError, Controller, Mode};
-use dosverify::partition::PartitionIndex;
+use dosverify::export;
+use dosverify::partition::AsIndex;
 use dosverify::schema::LeafKind;
 use dosverify::schema::{Leaf, Node, Partition};
 use use_support::*;
+
+/// The controller's tables as `export-controller --format json` writes them.
+fn tables_json(c: &Controller, cert: &dosverify::schema::Certificate) -> serde_json::Value {
+    let mut out = Vec::new();
+    export::write_json(&export::tables(cert, c, String::new()), &mut out).unwrap();
+    serde_json::from_slice(&out).unwrap()
+}
+
+/// The usable leaves of a tree of the tables: (flags, witness row, layer, hold) per leaf node.
+fn usable_rows(v: &serde_json::Value, tree: &str) -> Vec<[u64; 4]> {
+    let rows: Vec<[u64; 4]> = serde_json::from_value(v["leaves"].clone()).unwrap();
+    v["trees"][tree]["nodes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter_map(|x| x.as_i64())
+        .filter(|x| *x < 0)
+        .map(|x| rows[(-1 - x) as usize])
+        .filter(|r| r[0] & u64::from(export::USABLE) != 0)
+        .collect()
+}
 
 fn ctrl() -> Controller {
     Controller::from_certificate(&synthetic_certificate(8)).expect("controller")
@@ -16,7 +38,7 @@ fn ctrl() -> Controller {
 #[test]
 fn point_location_matches_an_independent_walk() {
     let cert = synthetic_certificate(8);
-    let idx = PartitionIndex::new(&cert.conditions.c4, 2, "c", "conditions.c4").unwrap();
+    let idx = AsIndex::index(&cert.conditions.c4, 2, "c", "conditions.c4").unwrap();
     let reference = leaf_boxes(&cert.conditions.c4);
     assert_eq!(idx.leaves().len(), reference.len());
     // Interior points of every leaf must find exactly that leaf.
@@ -45,7 +67,7 @@ fn boundary_points_may_use_either_neighbour() {
             }),
         ],
     };
-    let idx = PartitionIndex::new(&p, 2, "c", "p").unwrap();
+    let idx = AsIndex::index(&p, 2, "c", "p").unwrap();
     let (i, _, b) = idx.find(&[0.0, 0.5], |_| true).unwrap();
     assert_eq!((i, b[0]), (1, [-1.0, 0.0]));
     let (i, l, b) = idx.find(&[0.0, 0.5], |l| l.t == LeafKind::Proved).unwrap();
@@ -73,7 +95,7 @@ fn malformed_trees_are_input_errors() {
             region: region.clone(),
             nodes,
         };
-        let e = PartitionIndex::new(&p, 2, "cert.json", "conditions.c4").unwrap_err();
+        let e = AsIndex::index(&p, 2, "cert.json", "conditions.c4").unwrap_err();
         assert_eq!(e.file, "cert.json");
         assert!(e.field.starts_with("conditions.c4"), "{e}");
     }
@@ -86,7 +108,7 @@ fn malformed_trees_are_input_errors() {
             Node::Leaf(leaf("excluded")),
         ],
     };
-    assert!(PartitionIndex::new(&p, 2, "c", "p").is_err());
+    assert!(AsIndex::index(&p, 2, "c", "p").is_err());
 }
 
 #[test]
@@ -173,18 +195,20 @@ fn greedy_picks_the_best_grid_input() {
 #[test]
 fn json_export_lists_proved_boxes() {
     let c = ctrl();
-    let v = c.to_json();
     let cert = synthetic_certificate(8);
+    let v = tables_json(&c, &cert);
     let proved4 = leaf_boxes(&cert.conditions.c4)
         .iter()
         .filter(|(_, l)| l.t == LeafKind::Proved)
         .count();
-    assert_eq!(v["c4_boxes"].as_array().unwrap().len(), proved4);
+    let rows = usable_rows(&v, "c4");
+    assert_eq!(rows.len(), proved4);
     assert!(proved4 > 10);
-    let b = &v["c4_boxes"][0];
-    assert_eq!(b["lo"].as_array().unwrap().len(), 2);
-    assert_eq!(b["u"].as_array().unwrap().len(), 1);
-    assert_eq!(v["K"][0][1].as_f64(), Some(K[1]));
+    let witnesses = v["witnesses"].as_array().unwrap();
+    assert!(rows
+        .iter()
+        .all(|r| witnesses[r[1] as usize].as_array().unwrap().len() == 1));
+    assert_eq!(v["k"][1].as_f64(), Some(K[1]));
 }
 
 #[test]
@@ -314,16 +338,15 @@ fn synthetic_extension_has_two_layers_and_exports_them() {
         }
     }
     assert!(outside >= 5, "{outside}");
-    let v = c.to_json();
-    let boxes = v["c5_boxes"].as_array().unwrap();
-    assert_eq!(boxes.len(), reach.len());
-    assert_eq!(v["extension_layers"].as_u64(), Some(2));
-    for b in boxes {
-        let k = b["layer"].as_u64().unwrap();
-        assert!((1..=2).contains(&k));
-        assert_eq!(b["u"].as_array().unwrap().len(), 1);
-        assert_eq!(b["lo"].as_array().unwrap().len(), 2);
+    let v = tables_json(&c, &cert);
+    let rows = usable_rows(&v, "c5");
+    assert_eq!(rows.len(), reach.len());
+    let witnesses = v["witnesses"].as_array().unwrap();
+    for r in &rows {
+        assert!((1..=2).contains(&r[2]), "{r:?}");
+        assert_eq!(witnesses[r[1] as usize].as_array().unwrap().len(), 1);
     }
+    assert_eq!(rows.iter().map(|r| r[2]).max(), Some(2));
 }
 
 #[test]
@@ -398,13 +421,12 @@ fn systems_without_inputs_use_empty_inputs_in_every_mode() {
     }
     assert!(ext > 0);
     assert!(c.greedy_input(&[0.3, -0.2], 11).is_empty());
-    let v = c.to_json();
-    assert_eq!(v["K"].as_array().unwrap().len(), 0);
+    let v = tables_json(&c, &cert);
+    assert_eq!(v["k"].as_array().unwrap().len(), 0);
     assert_eq!(v["u_eq"].as_array().unwrap().len(), 0);
-    for key in ["c2_boxes", "c4_boxes", "c5_boxes"] {
-        let boxes = v[key].as_array().unwrap();
-        assert!(!boxes.is_empty(), "{key}");
-        assert!(boxes.iter().all(|b| b["u"].as_array().unwrap().is_empty()));
+    assert_eq!(v["witnesses"].as_array().unwrap().len(), 0);
+    for key in ["c2", "c4", "c5"] {
+        assert!(!usable_rows(&v, key).is_empty(), "{key}");
     }
     // A witness on a proved leaf of a system without inputs is refused.
     let mut bad = autonomous_certificate(4);

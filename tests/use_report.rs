@@ -3,6 +3,7 @@
 
 mod use_support;
 
+use dosverify::partition::compact;
 use dosverify::report::{write_report, ReportOptions};
 use use_support::*;
 
@@ -24,7 +25,7 @@ fn writes_every_file_with_the_expected_sections() {
         check: Some((true, "all conditions verified".into())),
         ..Default::default()
     };
-    let out = write_report(&cert, &dir, &opts).unwrap();
+    let out = write_report(&compact(&cert), &dir, &opts).unwrap();
     assert!(out.warnings.is_empty(), "{:?}", out.warnings);
     for f in [
         "report.html",
@@ -89,8 +90,8 @@ fn no_timings_section_without_timings_and_output_is_deterministic() {
         ..Default::default()
     };
     let (a, b) = (tmp("a"), tmp("b"));
-    write_report(&cert, &a, &opts).unwrap();
-    write_report(&cert, &b, &opts).unwrap();
+    write_report(&compact(&cert), &a, &opts).unwrap();
+    write_report(&compact(&cert), &b, &opts).unwrap();
     let ma = std::fs::read_to_string(a.join("report.md")).unwrap();
     assert!(!ma.contains("Timings"));
     assert!(ma.contains("checker was not run"));
@@ -152,7 +153,7 @@ fn three_dimensional_report_draws_sections() {
         steps: 50,
         ..Default::default()
     };
-    let out = write_report(&cert, &dir, &opts).unwrap();
+    let out = write_report(&compact(&cert), &dir, &opts).unwrap();
     assert!(out.warnings.is_empty(), "{:?}", out.warnings);
     let svg = std::fs::read_to_string(dir.join("figures/dos.svg")).unwrap();
     for s in ["Section x3 = -0.5", "Section x3 = 0", "Section x3 = 0.5"] {
@@ -183,7 +184,7 @@ fn extension_section_legend_and_theorem_with_d_plus() {
         reference: false,
         ..Default::default()
     };
-    let out = write_report(&cert, &dir, &opts).unwrap();
+    let out = write_report(&compact(&cert), &dir, &opts).unwrap();
     assert!(out.warnings.is_empty(), "{:?}", out.warnings);
     assert_files(
         &dir,
@@ -237,7 +238,16 @@ fn extension_section_legend_and_theorem_with_d_plus() {
     let cj: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("controller.json")).unwrap())
             .unwrap();
-    assert!(!cj["c5_boxes"].as_array().unwrap().is_empty());
+    // The compact tables: the C5 tree, and leaf rows with layers 1 and 2.
+    assert_eq!(cj["format"], "dosverify-controller-tables");
+    assert!(!cj["trees"]["c5"]["nodes"].as_array().unwrap().is_empty());
+    let layers: std::collections::BTreeSet<u64> = cj["leaves"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|r| r[2].as_u64().unwrap())
+        .collect();
+    assert!(layers.contains(&1) && layers.contains(&2), "{layers:?}");
     std::fs::remove_dir_all(&dir).ok();
 }
 
@@ -263,7 +273,7 @@ fn many_layers_are_shaded_in_bands() {
         reference: false,
         ..Default::default()
     };
-    let out = write_report(&cert, &dir, &opts).unwrap();
+    let out = write_report(&compact(&cert), &dir, &opts).unwrap();
     let md = std::fs::read_to_string(&out.markdown).unwrap();
     assert!(md.contains("(bands of 5 layers, as shaded in the DOS figure)"));
     assert!(
@@ -289,7 +299,7 @@ fn systems_without_inputs_are_reported_as_domains_of_attraction() {
         steps: 150,
         ..Default::default()
     };
-    let out = write_report(&cert, &dir, &opts).unwrap();
+    let out = write_report(&compact(&cert), &dir, &opts).unwrap();
     assert!(out.warnings.is_empty(), "{:?}", out.warnings);
     assert_files(
         &dir,
@@ -351,7 +361,7 @@ fn krawczyk_centre_box_is_named() {
         reference: false,
         ..Default::default()
     };
-    let out = write_report(&cert, &dir, &opts).unwrap();
+    let out = write_report(&compact(&cert), &dir, &opts).unwrap();
     let md = std::fs::read_to_string(&out.markdown).unwrap();
     assert!(
         md.contains(

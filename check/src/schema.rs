@@ -133,7 +133,10 @@ pub struct ModelFile {
 /// partitions are held: `Partition` (the node list as written, what the checker reads), or a
 /// reader's own compact form (the tool's `PartitionIndex`, which reads the same JSON).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, bound(deserialize = "P: Deserialize<'de>", serialize = "P: Serialize"))]
+#[serde(
+    deny_unknown_fields,
+    bound(deserialize = "P: Deserialize<'de>", serialize = "P: Serialize")
+)]
 pub struct Certificate<P = Partition> {
     /// Always `"dosverify-certificate"`.
     pub format: String,
@@ -204,7 +207,10 @@ pub enum FixedPoint {
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, bound(deserialize = "P: Deserialize<'de>", serialize = "P: Serialize"))]
+#[serde(
+    deny_unknown_fields,
+    bound(deserialize = "P: Deserialize<'de>", serialize = "P: Serialize")
+)]
 pub struct Conditions<P = Partition> {
     pub c1: C1Proof<P>,
     pub c2: P,
@@ -225,7 +231,10 @@ pub struct Conditions<P = Partition> {
 /// the bounding box of `E_c1` whose leaves are excluded (`ν > c1`), inside the local box, or proved
 /// by interval bounds.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, bound(deserialize = "P: Deserialize<'de>", serialize = "P: Serialize"))]
+#[serde(
+    deny_unknown_fields,
+    bound(deserialize = "P: Deserialize<'de>", serialize = "P: Serialize")
+)]
 pub struct C1Proof<P = Partition> {
     pub local_radius: Vec<f64>,
     /// How the matrix argument on the local box is verified.
@@ -238,7 +247,10 @@ pub struct C1Proof<P = Partition> {
 /// `partition` (a partition of a box `L2 ⊇ bbox(E_cm)` whose leaves are all `local`) for every
 /// vertex `Λ ∈ {0, 1}^m` of the saturation's convex form with the auxiliary gain `h` (m×n).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, bound(deserialize = "P: Deserialize<'de>", serialize = "P: Serialize"))]
+#[serde(
+    deny_unknown_fields,
+    bound(deserialize = "P: Deserialize<'de>", serialize = "P: Serialize")
+)]
 pub struct C2Matrix<P = Partition> {
     pub level: f64,
     pub kappa: f64,

@@ -5,7 +5,6 @@
 //! sound: cells outside it are `none`, an image leaving it fails the reach test); the choice is a
 //! pure function of its inputs (deterministic).
 
-use super::extension::breakpoints;
 use crate::interval::Interval;
 use crate::settings::ExtensionWindow;
 
@@ -15,6 +14,22 @@ pub const AUTO_FACTOR: f64 = 2.0;
 
 /// The deepest base the window may raise to (as `extension_base`'s limit).
 const MAX_BASE: usize = 12;
+
+/// Breakpoints of `levels` midpoint bisections of `[lo, hi]` (by the SCHEMA.md rule).
+pub fn breakpoints(lo: f64, hi: f64, levels: usize) -> Vec<f64> {
+    fn rec(lo: f64, hi: f64, levels: usize, out: &mut Vec<f64>) {
+        if levels == 0 {
+            out.push(hi);
+            return;
+        }
+        let m = 0.5 * (lo + hi);
+        rec(lo, m, levels - 1, out);
+        rec(m, hi, levels - 1, out);
+    }
+    let mut out = vec![lo];
+    rec(lo, hi, levels, &mut out);
+    out
+}
 
 /// A window: the base level and, per dimension, the range `first..first + count` of level-`base`
 /// cell indices of X it covers.

@@ -22,8 +22,8 @@ pub mod overlay;
 pub mod render;
 
 use crate::error::{parse_json, CliError, InputError};
-use crate::partition::PartitionIndex;
 use crate::partition::Cert as Certificate;
+use crate::partition::PartitionIndex;
 use crate::schema::{ConditionSummary, Leaf, LeafKind, CERT_SCHEMA_VERSION};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeSet;

@@ -432,9 +432,9 @@ pub fn write_json(t: &Tables, w: impl std::io::Write) -> serde_json::Result<()> 
     map.serialize_entry("omega_network", &net(&t.omega))?;
     map.serialize_entry(
         "policy",
-        &t.policy.as_ref().map(|p| {
-            json!({"network": net(&p.layers), "centred": p.centred, "at_eq": p.at_eq})
-        }),
+        &t.policy
+            .as_ref()
+            .map(|p| json!({"network": net(&p.layers), "centred": p.centred, "at_eq": p.at_eq})),
     )?;
     map.serialize_entry("witnesses", &Rows(&t.witnesses, t.m))?;
     map.serialize_entry("leaves", &Leaves(&t.leaves))?;
@@ -444,9 +444,7 @@ pub fn write_json(t: &Tables, w: impl std::io::Write) -> serde_json::Result<()> 
 
 /// Write `controller.json` (the compact tables) to `path`, atomically, streaming.
 pub fn write_json_file(t: &Tables, path: &Path) -> Result<u64, CliError> {
-    crate::error::write_atomic_with(path, |w| {
-        write_json(t, w).map_err(std::io::Error::other)
-    })
+    crate::error::write_atomic_with(path, |w| write_json(t, w).map_err(std::io::Error::other))
 }
 
 /// The rule, in words, for the generated files' headers and the JSON.
@@ -518,13 +516,12 @@ pub fn run(args: &ExportControllerArgs) -> Result<(), CliError> {
     }
     let text = std::fs::read(&args.file)
         .map_err(|e| InputError::new(&file, "", format!("cannot read: {e}")))?;
-    let text =
-        String::from_utf8(text).map_err(|_| InputError::new(&file, "", "not UTF-8 text"))?;
+    let text = String::from_utf8(text).map_err(|_| InputError::new(&file, "", "not UTF-8 text"))?;
     let cert: crate::partition::Cert = crate::error::parse_json(&text, &file)?;
     if args.check {
         // The checker reads the file itself (its own structures, not the tool's).
-        let rep = dosverify_check::check_file(&args.file)
-            .map_err(|e| InputError::new(&file, "", e))?;
+        let rep =
+            dosverify_check::check_file(&args.file).map_err(|e| InputError::new(&file, "", e))?;
         if !rep.accepted {
             return Err(CliError::Failed(format!(
                 "{file}: the checker REJECTS the certificate, so its controller is not exported: {}",

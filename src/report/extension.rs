@@ -7,8 +7,8 @@
 
 use super::render::{boxs, num, pct, vol, Block};
 use crate::controller::Controller;
-use crate::partition::PartitionIndex;
 use crate::partition::Cert as Certificate;
+use crate::partition::PartitionIndex;
 use crate::schema::LeafKind;
 use rayon::prelude::*;
 use std::collections::BTreeMap;

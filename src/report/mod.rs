@@ -20,8 +20,8 @@ pub use render::num;
 
 use crate::controller::Controller;
 use crate::error::{CliError, InputError};
-use crate::reference::{self, ReferenceEstimate, ReferenceSettings};
 use crate::partition::Cert as Certificate;
+use crate::reference::{self, ReferenceEstimate, ReferenceSettings};
 use crate::simulate::{self, Policy, Trajectory};
 use extension::Bands;
 use figures::{dos_size, draw_dos, draw_inputs, draw_norms, figure};

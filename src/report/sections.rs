@@ -8,8 +8,8 @@
 use super::render::{boxs, mat, num, pct, vecs, vol, Block};
 use super::Evidence;
 use crate::controller::Controller;
-use crate::partition::PartitionIndex;
 use crate::partition::Cert as Certificate;
+use crate::partition::PartitionIndex;
 use crate::schema::{FixedPoint, Leaf, LeafKind};
 
 pub(super) fn unproved(l: &Leaf) -> bool {
