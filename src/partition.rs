@@ -243,7 +243,8 @@ impl<'de> Visitor<'de> for PartitionVisitor {
             match key.as_str() {
                 "region" if region.is_none() => region = Some(map.next_value()?),
                 "nodes" if nodes.is_none() => nodes = Some(map.next_value_seed(NodesSeed)?),
-                "region" | "nodes" => return Err(de::Error::duplicate_field("region")),
+                "region" => return Err(de::Error::duplicate_field("region")),
+                "nodes" => return Err(de::Error::duplicate_field("nodes")),
                 k => return Err(de::Error::unknown_field(k, &["region", "nodes"])),
             }
         }
@@ -624,5 +625,65 @@ mod tests {
             nodes: vec![leaf(LeafKind::Excluded), leaf(LeafKind::Excluded)],
         };
         assert!(PartitionIndex::of(&extra).is_err());
+    }
+
+    #[test]
+    fn the_json_reader_reads_what_the_node_list_holds() {
+        // Three leaves, two of them equal: one row for both; the boxes and kinds as written.
+        let mut proved = Leaf::bare(LeafKind::Proved);
+        proved.u = Some(vec![0.5, -0.0]);
+        let p = Partition {
+            region: vec![[0.0, 1.0], [-1.0, 1.0]],
+            nodes: vec![
+                Node::Split(0),
+                Node::Leaf(proved.clone()),
+                Node::Split(1),
+                Node::Leaf(proved.clone()),
+                leaf(LeafKind::Excluded),
+            ],
+        };
+        let text = serde_json::to_string(&p).unwrap();
+        let read: PartitionIndex = serde_json::from_str(&text).unwrap();
+        let read = PartitionIndex::new(&read, 2, "f", "c4").unwrap();
+        let direct = PartitionIndex::of(&p).unwrap();
+        assert_eq!(read, direct);
+        assert_eq!(read.distinct_leaves().len(), 2);
+        assert_eq!(read.node_count(), 5);
+        let mut seen = Vec::new();
+        read.for_each_leaf(|pos, l, b| seen.push((pos, l.clone(), b.to_vec())));
+        let listed: Vec<_> = direct
+            .leaves()
+            .into_iter()
+            .zip([1usize, 3, 4])
+            .map(|((b, l), pos)| (pos, l.clone(), b))
+            .collect();
+        assert_eq!(seen, listed);
+        // -0.0 and 0.0 are different witnesses (rows merge bit for bit only).
+        let mut other = proved.clone();
+        other.u = Some(vec![0.5, 0.0]);
+        let q = Partition {
+            region: vec![[0.0, 1.0]],
+            nodes: vec![Node::Split(0), Node::Leaf(proved), Node::Leaf(other)],
+        };
+        let q = PartitionIndex::of(&q).unwrap();
+        assert_eq!(q.distinct_leaves().len(), 2);
+        // A malformed tree reads, and is refused by `new` with the field's path.
+        let bad = r#"{"region": [[0, 1]], "nodes": [0, {"t": "none"}]}"#;
+        let idx: PartitionIndex = serde_json::from_str(bad).unwrap();
+        let e = PartitionIndex::new(&idx, 1, "f.json", "conditions.c5").unwrap_err();
+        assert_eq!(e.field, "conditions.c5.nodes");
+        let e = PartitionIndex::new(&idx, 2, "f.json", "conditions.c5").unwrap_err();
+        assert_eq!(e.field, "conditions.c5.region");
+        // Unknown and missing keys are errors of the reader.
+        for text in [
+            r#"{"region": [[0, 1]], "nodes": [{"t": "none"}], "x": 1}"#,
+            r#"{"nodes": [{"t": "none"}]}"#,
+            r#"{"region": [[0, 1]], "nodes": [{"t": "none", "s": -1}]}"#,
+        ] {
+            assert!(
+                serde_json::from_str::<PartitionIndex>(text).is_err(),
+                "{text}"
+            );
+        }
     }
 }

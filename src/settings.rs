@@ -574,17 +574,42 @@ impl CertifySettings {
 }
 
 /// The default memory budget in MiB: a quarter of the machine's memory (`MemTotal` of
-/// `/proc/meminfo`), 4 GiB where that cannot be read.
+/// `/proc/meminfo`, 4 GiB where that cannot be read), and at most half of the process's
+/// address-space limit (`RLIMIT_AS`, what `ulimit -v` sets) when there is one: the address space
+/// holds more than the budgeted trees (the libraries, thread stacks, the allocator's reserved
+/// arenas, the certificate's text and, in `run`, the checker after certification), and a budget
+/// derived from the machine alone would end a capped run in an out-of-memory abort instead of a
+/// partial certificate.
 pub fn default_memory_mb() -> u64 {
-    std::fs::read_to_string("/proc/meminfo")
+    let machine = std::fs::read_to_string("/proc/meminfo")
         .ok()
         .and_then(|t| {
             t.lines()
                 .find(|l| l.starts_with("MemTotal:"))
                 .and_then(|l| l.split_whitespace().nth(1)?.parse::<u64>().ok())
         })
-        .map(|kib| (kib / 1024 / 4).max(64))
-        .unwrap_or(4096)
+        .map(|kib| kib / 1024 / 4)
+        .unwrap_or(4096);
+    let capped = address_space_limit().map_or(machine, |b| machine.min((b >> 20) / 2));
+    capped.max(64)
+}
+
+/// The soft address-space limit of this process in bytes (`RLIMIT_AS`, from
+/// `/proc/self/limits`), `None` when unlimited or unknown.
+pub fn address_space_limit() -> Option<u64> {
+    let t = std::fs::read_to_string("/proc/self/limits").ok()?;
+    parse_address_space_limit(&t)
+}
+
+fn parse_address_space_limit(limits: &str) -> Option<u64> {
+    let line = limits
+        .lines()
+        .find(|l| l.starts_with("Max address space"))?;
+    line["Max address space".len()..]
+        .split_whitespace()
+        .next()?
+        .parse::<u64>()
+        .ok()
 }
 
 /// Bytes one leaf of an `n`-dimensional branch-and-bound tree costs at peak: the engine's node
@@ -614,4 +639,25 @@ pub fn from_model(
 
 fn is_one(v: &usize) -> bool {
     *v == 1
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_address_space_limit_is_read_from_proc_limits() {
+        let capped = "Limit                     Soft Limit           Hard Limit           Units     \n\
+                      Max cpu time              unlimited            unlimited            seconds   \n\
+                      Max address space         4294967296           unlimited            bytes     \n";
+        assert_eq!(parse_address_space_limit(capped), Some(4 << 30));
+        let free =
+            "Max address space         unlimited            unlimited            bytes     \n";
+        assert_eq!(parse_address_space_limit(free), None);
+        assert_eq!(parse_address_space_limit(""), None);
+        // The default budget never exceeds half of this process's own limit.
+        if let Some(b) = address_space_limit() {
+            assert!(default_memory_mb() <= ((b >> 20) / 2).max(64));
+        }
+    }
 }

@@ -206,3 +206,40 @@ fn an_expression_beyond_the_checkers_size_limit_is_refused_naming_the_field() {
     );
     std::fs::remove_file(p).ok();
 }
+
+/// `run` under a low address-space cap (700 MB, `ulimit -v`): the memory budgets are derived from
+/// the cap (`settings::default_memory_mb` reads `RLIMIT_AS`), so the run ends with exit 0 (or 1
+/// with a message), never with an out-of-memory abort (exit 134, "memory allocation … failed").
+#[test]
+fn run_under_a_low_address_space_cap_ends_with_a_verdict() {
+    let out = scratch("run_capped");
+    let sys = concat!(env!("CARGO_MANIFEST_DIR"), "/examples/paper_2d.json");
+    let (code, stdout, err, secs) = run_limited(
+        700_000,
+        &[
+            "run",
+            sys,
+            "--out",
+            out.to_str().unwrap(),
+            "--quiet",
+            "--time-budget",
+            "45",
+        ],
+    );
+    eprintln!("run under 700 MB: exit {code:?} in {secs:.1} s");
+    assert!(
+        !err.contains("memory allocation") && matches!(code, Some(0) | Some(1)),
+        "exit {code:?}: {stdout}{err}"
+    );
+    if code == Some(0) {
+        assert!(stdout.contains("checker           ACCEPTED"), "{stdout}");
+        let cert = std::fs::metadata(out.join("cert.json")).unwrap().len();
+        let cj = std::fs::metadata(out.join("report/controller.json"))
+            .unwrap()
+            .len();
+        assert!(cj <= cert, "controller.json {cj} B > certificate {cert} B");
+    } else {
+        assert!(!err.trim().is_empty(), "exit 1 without a message");
+    }
+    std::fs::remove_dir_all(&out).ok();
+}

@@ -373,3 +373,45 @@ fn krawczyk_centre_box_is_named() {
     assert!(md.contains("centre box: holds the unique equilibrium x̂ (Krawczyk)"));
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// The report's `controller.json` (the compact tables, streamed) is no larger than the
+/// certificate, on every golden certificate.
+#[test]
+fn controller_json_is_no_larger_than_the_certificate() {
+    let mut checked = 0;
+    for name in ["paper_2d", "paper_3d", "pendulum_upright", "vdp_reversed"] {
+        let path = std::path::PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/certs"))
+            .join(format!("{name}.cert.json"));
+        let cert = dosverify::partition::read_cert(&path).unwrap();
+        let dir = std::env::temp_dir().join(format!("use_report_cj_{}_{name}", std::process::id()));
+        let opts = ReportOptions {
+            cert_name: path.display().to_string(),
+            cert_file: Some(path.clone()),
+            samples: 2,
+            steps: 50,
+            reference: false,
+            ..Default::default()
+        };
+        write_report(&cert, &dir, &opts).unwrap();
+        let cert_len = std::fs::metadata(&path).unwrap().len();
+        let text = std::fs::read_to_string(dir.join("controller.json")).unwrap();
+        assert!(
+            text.len() as u64 <= cert_len,
+            "{name}: controller.json {} B > certificate {cert_len} B",
+            text.len()
+        );
+        // It names the file it was read off, and holds the C4 tree node for node.
+        let v: serde_json::Value = serde_json::from_str(&text).unwrap();
+        assert_eq!(
+            v["certificate_sha256"].as_str().unwrap(),
+            dosverify::export::sha256_file(&path).unwrap()
+        );
+        assert_eq!(
+            v["trees"]["c4"]["nodes"].as_array().unwrap().len(),
+            cert.conditions.c4.node_count()
+        );
+        std::fs::remove_dir_all(&dir).ok();
+        checked += 1;
+    }
+    assert_eq!(checked, 4);
+}
