@@ -27,31 +27,21 @@ pub fn hex(x: f64) -> String {
 
 fn doubles(out: &mut String, name: &str, v: &[f64]) {
     // C99 has no empty arrays: a placeholder element that is never read.
-    let body: Vec<String> = if v.is_empty() {
-        vec!["0x0p+0".into()]
-    } else {
-        v.iter().map(|x| hex(*x)).collect()
-    };
-    let _ = writeln!(
-        out,
-        "static const double {name}[{}] = {{{}}};",
-        body.len(),
-        body.join(",")
-    );
+    let _ = write!(out, "static const double {name}[{}] = {{", v.len().max(1));
+    if v.is_empty() {
+        out.push_str("0x0p+0");
+    }
+    super::join_into(out, v.iter().map(|x| hex(*x)));
+    out.push_str("};\n");
 }
 
 fn ints<T: std::fmt::Display>(out: &mut String, ty: &str, name: &str, v: &[T]) {
-    let body: Vec<String> = if v.is_empty() {
-        vec!["0".into()]
-    } else {
-        v.iter().map(|x| x.to_string()).collect()
-    };
-    let _ = writeln!(
-        out,
-        "static const {ty} {name}[{}] = {{{}}};",
-        body.len(),
-        body.join(",")
-    );
+    let _ = write!(out, "static const {ty} {name}[{}] = {{", v.len().max(1));
+    if v.is_empty() {
+        out.push('0');
+    }
+    super::join_into(out, v.iter());
+    out.push_str("};\n");
 }
 
 fn net(out: &mut String, prefix: &str, layers: &[Layer]) {

@@ -45,6 +45,18 @@ pub fn status(r: &Result<(Vec<f64>, Mode), ControlError>) -> (i32, u32, u32) {
     }
 }
 
+/// Append `items` to `out` separated by commas (no string per element: the trees' arrays have a
+/// few million entries).
+pub(crate) fn join_into<T: std::fmt::Display>(out: &mut String, items: impl Iterator<Item = T>) {
+    use std::fmt::Write;
+    for (i, x) in items.enumerate() {
+        if i > 0 {
+            out.push(',');
+        }
+        let _ = write!(out, "{x}");
+    }
+}
+
 /// Leaf flags: the leaf's witness may be used (C2/C4 `proved`, C5 `reach`), the C4 leaf is
 /// marked `d`, the C5 leaf's witness is the policy.
 pub const USABLE: u8 = 1;

@@ -11,23 +11,15 @@ fn lit(x: f64) -> String {
 }
 
 fn doubles(out: &mut String, name: &str, v: &[f64]) {
-    let body: Vec<String> = v.iter().map(|x| lit(*x)).collect();
-    let _ = writeln!(
-        out,
-        "static {name}: [f64; {}] = [{}];",
-        v.len(),
-        body.join(",")
-    );
+    let _ = write!(out, "static {name}: [f64; {}] = [", v.len());
+    super::join_into(out, v.iter().map(|x| lit(*x)));
+    out.push_str("];\n");
 }
 
 fn ints<T: std::fmt::Display>(out: &mut String, ty: &str, name: &str, v: &[T]) {
-    let body: Vec<String> = v.iter().map(|x| x.to_string()).collect();
-    let _ = writeln!(
-        out,
-        "static {name}: [{ty}; {}] = [{}];",
-        v.len(),
-        body.join(",")
-    );
+    let _ = write!(out, "static {name}: [{ty}; {}] = [", v.len());
+    super::join_into(out, v.iter());
+    out.push_str("];\n");
 }
 
 fn net(out: &mut String, prefix: &str, layers: &[Layer]) {
