@@ -3,6 +3,7 @@
 
 mod use_support;
 
+use dosverify::partition::compact;
 use dosverify::report::{write_report, ReportOptions};
 use use_support::*;
 
@@ -24,7 +25,7 @@ fn writes_every_file_with_the_expected_sections() {
         check: Some((true, "all conditions verified".into())),
         ..Default::default()
     };
-    let out = write_report(&cert, &dir, &opts).unwrap();
+    let out = write_report(&compact(&cert), &dir, &opts).unwrap();
     assert!(out.warnings.is_empty(), "{:?}", out.warnings);
     for f in [
         "report.html",
@@ -89,8 +90,8 @@ fn no_timings_section_without_timings_and_output_is_deterministic() {
         ..Default::default()
     };
     let (a, b) = (tmp("a"), tmp("b"));
-    write_report(&cert, &a, &opts).unwrap();
-    write_report(&cert, &b, &opts).unwrap();
+    write_report(&compact(&cert), &a, &opts).unwrap();
+    write_report(&compact(&cert), &b, &opts).unwrap();
     let ma = std::fs::read_to_string(a.join("report.md")).unwrap();
     assert!(!ma.contains("Timings"));
     assert!(ma.contains("checker was not run"));
@@ -152,7 +153,7 @@ fn three_dimensional_report_draws_sections() {
         steps: 50,
         ..Default::default()
     };
-    let out = write_report(&cert, &dir, &opts).unwrap();
+    let out = write_report(&compact(&cert), &dir, &opts).unwrap();
     assert!(out.warnings.is_empty(), "{:?}", out.warnings);
     let svg = std::fs::read_to_string(dir.join("figures/dos.svg")).unwrap();
     for s in ["Section x3 = -0.5", "Section x3 = 0", "Section x3 = 0.5"] {
@@ -183,7 +184,7 @@ fn extension_section_legend_and_theorem_with_d_plus() {
         reference: false,
         ..Default::default()
     };
-    let out = write_report(&cert, &dir, &opts).unwrap();
+    let out = write_report(&compact(&cert), &dir, &opts).unwrap();
     assert!(out.warnings.is_empty(), "{:?}", out.warnings);
     assert_files(
         &dir,
@@ -237,7 +238,16 @@ fn extension_section_legend_and_theorem_with_d_plus() {
     let cj: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("controller.json")).unwrap())
             .unwrap();
-    assert!(!cj["c5_boxes"].as_array().unwrap().is_empty());
+    // The compact tables: the C5 tree, and leaf rows with layers 1 and 2.
+    assert_eq!(cj["format"], "dosverify-controller-tables");
+    assert!(!cj["trees"]["c5"]["nodes"].as_array().unwrap().is_empty());
+    let layers: std::collections::BTreeSet<u64> = cj["leaves"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|r| r[2].as_u64().unwrap())
+        .collect();
+    assert!(layers.contains(&1) && layers.contains(&2), "{layers:?}");
     std::fs::remove_dir_all(&dir).ok();
 }
 
@@ -263,7 +273,7 @@ fn many_layers_are_shaded_in_bands() {
         reference: false,
         ..Default::default()
     };
-    let out = write_report(&cert, &dir, &opts).unwrap();
+    let out = write_report(&compact(&cert), &dir, &opts).unwrap();
     let md = std::fs::read_to_string(&out.markdown).unwrap();
     assert!(md.contains("(bands of 5 layers, as shaded in the DOS figure)"));
     assert!(
@@ -289,7 +299,7 @@ fn systems_without_inputs_are_reported_as_domains_of_attraction() {
         steps: 150,
         ..Default::default()
     };
-    let out = write_report(&cert, &dir, &opts).unwrap();
+    let out = write_report(&compact(&cert), &dir, &opts).unwrap();
     assert!(out.warnings.is_empty(), "{:?}", out.warnings);
     assert_files(
         &dir,
@@ -351,7 +361,7 @@ fn krawczyk_centre_box_is_named() {
         reference: false,
         ..Default::default()
     };
-    let out = write_report(&cert, &dir, &opts).unwrap();
+    let out = write_report(&compact(&cert), &dir, &opts).unwrap();
     let md = std::fs::read_to_string(&out.markdown).unwrap();
     assert!(
         md.contains(
@@ -362,4 +372,46 @@ fn krawczyk_centre_box_is_named() {
     assert!(md.contains("Krawczyk test proves"));
     assert!(md.contains("centre box: holds the unique equilibrium x̂ (Krawczyk)"));
     std::fs::remove_dir_all(&dir).ok();
+}
+
+/// The report's `controller.json` (the compact tables, streamed) is no larger than the
+/// certificate, on every golden certificate.
+#[test]
+fn controller_json_is_no_larger_than_the_certificate() {
+    let mut checked = 0;
+    for name in ["paper_2d", "paper_3d", "pendulum_upright", "vdp_reversed"] {
+        let path = std::path::PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/certs"))
+            .join(format!("{name}.cert.json"));
+        let cert = dosverify::partition::read_cert(&path).unwrap();
+        let dir = std::env::temp_dir().join(format!("use_report_cj_{}_{name}", std::process::id()));
+        let opts = ReportOptions {
+            cert_name: path.display().to_string(),
+            cert_file: Some(path.clone()),
+            samples: 2,
+            steps: 50,
+            reference: false,
+            ..Default::default()
+        };
+        write_report(&cert, &dir, &opts).unwrap();
+        let cert_len = std::fs::metadata(&path).unwrap().len();
+        let text = std::fs::read_to_string(dir.join("controller.json")).unwrap();
+        assert!(
+            text.len() as u64 <= cert_len,
+            "{name}: controller.json {} B > certificate {cert_len} B",
+            text.len()
+        );
+        // It names the file it was read off, and holds the C4 tree node for node.
+        let v: serde_json::Value = serde_json::from_str(&text).unwrap();
+        assert_eq!(
+            v["certificate_sha256"].as_str().unwrap(),
+            dosverify::export::sha256_file(&path).unwrap()
+        );
+        assert_eq!(
+            v["trees"]["c4"]["nodes"].as_array().unwrap().len(),
+            cert.conditions.c4.node_count()
+        );
+        std::fs::remove_dir_all(&dir).ok();
+        checked += 1;
+    }
+    assert_eq!(checked, 4);
 }
