@@ -97,11 +97,11 @@ fn four_to_six_states_end_on_a_short_budget_accepted() {
     let mut ran = 0;
     // The cart-pole's designs and C2 matrix argument take 10–40 s (3 008 pieces for
     // `lmi-logdet`), more than the baseline's share of a 45 s budget (15 %: measured, under load
-    // no candidate was proved); the PVTOL (6-D like the quadrotor) is left to the README's
-    // measurements to keep CI short.
+    // no candidate was proved; with 180 s, a run sharing the machine ran out at 27 s); the PVTOL
+    // (6-D like the quadrotor) is left to the README's measurements to keep CI short.
     for (name, budget) in [
         ("chain_4d", 45.0),
-        ("cartpole", 180.0),
+        ("cartpole", 240.0),
         ("quadrotor2d", 45.0),
     ] {
         let (_, stderr, cert) = run_budget(name, budget);
