@@ -3,9 +3,10 @@
 //! maximum of ω in the band, where no input can decrease ω) makes the certifier shrink ω2 below
 //! the bump instead of claiming it; bad settings are named.
 
+mod use_support;
 use dosverify::baseline::BaselineSettings;
 use dosverify::certify::{self, CertifySettings};
-use dosverify::schema::{LayerSpec, ModelFile};
+use dosverify::schema::ModelFile;
 use dosverify::settings::ExtensionWindow;
 use std::path::Path;
 
@@ -138,35 +139,6 @@ fn reach_leaves_hold_at_sampled_points(cert: &dosverify::schema::Certificate) {
     );
 }
 
-/// Add `(height / r) · relu(r − |x1 − p1| − |x2 − p2|)` (peak `height` at `p`) to ω: four first-layer neurons for the
-/// absolute values, one second-layer neuron for the pyramid, one output weight.
-fn with_bump(m: &ModelFile, p: [f64; 2], r: f64, height: f64) -> ModelFile {
-    let mut m = m.clone();
-    let layers = &mut m.network.layers;
-    assert_eq!(layers.len(), 3, "expects two hidden layers");
-    let (l1, rest) = layers.split_at_mut(1);
-    let (l2, l3) = rest.split_at_mut(1);
-    let (l1, l2, l3): (&mut LayerSpec, &mut LayerSpec, &mut LayerSpec) =
-        (&mut l1[0], &mut l2[0], &mut l3[0]);
-    let h1 = l1.biases.len();
-    // relu(x1 − p1), relu(p1 − x1), relu(x2 − p2), relu(p2 − x2) on the lower-end inputs.
-    for (j, s) in [(0usize, 1.0), (0, -1.0), (1, 1.0), (1, -1.0)] {
-        let mut w = vec![0.0; 4];
-        w[j] = s;
-        l1.weights.push(w);
-        l1.biases.push(-s * p[j]);
-    }
-    for row in l2.weights.iter_mut() {
-        row.extend_from_slice(&[0.0; 4]);
-    }
-    let mut w = vec![0.0; h1];
-    w.extend_from_slice(&[-1.0; 4]);
-    l2.weights.push(w);
-    l2.biases.push(r);
-    l3.weights[0].push(height / r);
-    m
-}
-
 #[test]
 fn planted_bump_shrinks_omega2() {
     let m = model();
@@ -194,7 +166,7 @@ fn planted_bump_shrinks_omega2() {
         }
     }
     let x0 = pick.expect("a band point outside the ellipsoid");
-    let bumped = with_bump(&m, x0, 0.08, 0.3);
+    let bumped = use_support::with_pyramid(&m, x0, 0.08, 0.3);
     let bnet = dosverify::certify::net::StateNet::new(&bumped.network, 2).unwrap();
     let peak = bnet.eval(&x0);
     assert!(peak > net.eval(&x0) + 0.2, "the bump is in place");

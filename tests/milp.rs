@@ -2,12 +2,13 @@
 //! point and the certifier ends below it in fewer passes than without the MILP; at a true level
 //! the MILP claims nothing; every re-verified point really has `ν > c2` and `ω` in its bound.
 
+mod use_support;
 use dosverify::certify::milp::{verify, C3Milp, MilpLimits, MilpNet};
 use dosverify::certify::net::StateNet;
 use dosverify::certify::{self, CertifySettings};
 use dosverify::interval::Interval;
 use dosverify::quadratic::Quadratic;
-use dosverify::schema::{Certificate, LayerSpec, LeafKind, ModelFile};
+use dosverify::schema::{Certificate, LeafKind, ModelFile};
 use rand::{Rng, SeedableRng};
 use std::path::Path;
 
@@ -19,33 +20,6 @@ fn model() -> ModelFile {
 fn golden() -> Certificate {
     let text = std::fs::read_to_string(Path::new("certs/paper_2d.cert.json")).unwrap();
     serde_json::from_str(&text).unwrap()
-}
-
-/// ω plus a dip `−depth·relu(1 − |x − p|₁/r)` (a sharp local minimum of ω at `p`).
-fn with_dip(m: &ModelFile, p: [f64; 2], r: f64, depth: f64) -> ModelFile {
-    let mut m = m.clone();
-    let layers = &mut m.network.layers;
-    assert_eq!(layers.len(), 3, "expects two hidden layers");
-    let (l1, rest) = layers.split_at_mut(1);
-    let (l2, l3) = rest.split_at_mut(1);
-    let (l1, l2, l3): (&mut LayerSpec, &mut LayerSpec, &mut LayerSpec) =
-        (&mut l1[0], &mut l2[0], &mut l3[0]);
-    let h1 = l1.biases.len();
-    for (j, s) in [(0usize, 1.0), (0, -1.0), (1, 1.0), (1, -1.0)] {
-        let mut w = vec![0.0; 4];
-        w[j] = s;
-        l1.weights.push(w);
-        l1.biases.push(-s * p[j]);
-    }
-    for row in l2.weights.iter_mut() {
-        row.extend_from_slice(&[0.0; 4]);
-    }
-    let mut w = vec![0.0; h1];
-    w.extend_from_slice(&[-1.0; 4]);
-    l2.weights.push(w);
-    l2.biases.push(r);
-    l3.weights[0].push(-depth / r);
-    m
 }
 
 #[test]
@@ -61,7 +35,7 @@ fn false_level_is_refuted_and_costs_fewer_passes() {
         .into_iter()
         .find(|p| nu.eval(p) > 1.5 * c2 && net.eval(p) > 0.15)
         .expect("a dyadic point outside the ellipsoid");
-    let m = with_dip(&base, p, 0.1, net.eval(&p) - 0.1);
+    let m = use_support::with_pyramid(&base, p, 0.1, -(net.eval(&p) - 0.1));
     let (cs, bs) = dosverify::settings::from_model(&m, "paper_2d").unwrap();
     let level = 0.3;
     let run = |milp: bool| {

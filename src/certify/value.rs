@@ -23,7 +23,7 @@ pub struct C3<'a> {
 impl Condition for C3<'_> {
     type Witness = ();
 
-    fn assess(&self, b: &[Interval], _depth: usize) -> Verdict<()> {
+    fn assess(&self, b: &[Interval], depth: usize) -> Verdict<()> {
         let nu = self.nu.bound(b);
         if slack::at_most(nu.hi, self.c2) {
             return Verdict::Proved {
@@ -35,7 +35,7 @@ impl Condition for C3<'_> {
         if above(w.lo, self.omega1) {
             return Verdict::Excluded;
         }
-        if let Some(v) = escalated(self.net, b, w, Some(self.omega1), None, _depth) {
+        if let Some(v) = escalated(self.net, b, w, Some(self.omega1), None, depth) {
             return v;
         }
         Verdict::Split(widest_dim(b))
@@ -51,7 +51,7 @@ impl Condition for C3<'_> {
 /// about 0.5× (`examples/bench_bounds`), so boxes further off are split at once.
 const ESCALATE_REACH: f64 = 0.5;
 /// As `ESCALATE_REACH`, for the slope optimization after the refined bound missed (its share
-/// of the cheap width): twenty projected-gradient steps cost about ten cheap bounds.
+/// of the cheap width): its twenty steps cost 10–16 cheap bounds on large boxes.
 const SLOPES_REACH: f64 = 0.2;
 /// Exclusions are escalated only on boxes of depth ≤ `ESCALATE_DEPTH_PER_DIM · n` (sides of at
 /// least 1/8 of X's): deeper, splitting the box costs less than the refined bounds (measured on

@@ -653,3 +653,33 @@ pub fn autonomous_certificate(depth: usize) -> Certificate {
     }
     cert
 }
+
+/// Add `(height / r) · relu(r − |x1 − p1| − |x2 − p2|)` (peak `height` at `p`, a dip when it is
+/// negative) to a two-hidden-layer ω of a 2-D system: four first-layer neurons for the
+/// absolute values, one second-layer neuron for the pyramid, one output weight.
+pub fn with_pyramid(m: &ModelFile, p: [f64; 2], r: f64, height: f64) -> ModelFile {
+    let mut m = m.clone();
+    let layers = &mut m.network.layers;
+    assert_eq!(layers.len(), 3, "expects two hidden layers");
+    let (l1, rest) = layers.split_at_mut(1);
+    let (l2, l3) = rest.split_at_mut(1);
+    let (l1, l2, l3): (&mut LayerSpec, &mut LayerSpec, &mut LayerSpec) =
+        (&mut l1[0], &mut l2[0], &mut l3[0]);
+    let h1 = l1.biases.len();
+    // relu(x1 − p1), relu(p1 − x1), relu(x2 − p2), relu(p2 − x2) on the lower-end inputs.
+    for (j, s) in [(0usize, 1.0), (0, -1.0), (1, 1.0), (1, -1.0)] {
+        let mut w = vec![0.0; 4];
+        w[j] = s;
+        l1.weights.push(w);
+        l1.biases.push(-s * p[j]);
+    }
+    for row in l2.weights.iter_mut() {
+        row.extend_from_slice(&[0.0; 4]);
+    }
+    let mut w = vec![0.0; h1];
+    w.extend_from_slice(&[-1.0; 4]);
+    l2.weights.push(w);
+    l2.biases.push(r);
+    l3.weights[0].push(height / r);
+    m
+}
