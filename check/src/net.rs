@@ -298,6 +298,8 @@ impl Net {
         let mut cz = std::mem::take(&mut bd.cz);
         loop {
             let w = self.layers[k].nout;
+            // Where layer k's slopes start in a leaf's `al` / `au`.
+            let off: usize = self.layers[..k].iter().map(|d| d.nout).sum();
             // ReLU of hidden layer k: coefficients on a_k → on z_k.
             for i in 0..w {
                 let c = cur[i];
@@ -310,7 +312,6 @@ impl Net {
                     // Lower relaxation relu(z) ≥ α z: the leaf's α (any f64 in [0, c] is c·α'
                     // for some α' in [0, 1]), else α = 1 if u > −l, else 0.
                     if !bd.alpha.is_empty() {
-                        let off: usize = self.layers[..k].iter().map(|d| d.nout).sum();
                         (c * bd.alpha[off + i]).clamp(0.0, c)
                     } else if u > -l {
                         c

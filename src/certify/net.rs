@@ -126,6 +126,8 @@ fn mid_rad(
 pub struct StateNet {
     n: usize,
     layers: Vec<Dense>,
+    /// Start of each hidden layer's slopes in an `Alphas`, then their total.
+    alpha_offs: Vec<usize>,
     /// The f64 network (hints: sampling, witness ranking).
     mlp: crate::nn::Mlp,
 }
@@ -149,17 +151,19 @@ pub const ALPHA_STEPS: usize = 20;
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct Alphas {
     q: Vec<u8>,
-    /// Start of each hidden layer in `q`.
+    /// Start of each hidden layer in `q`, then `q.len()`.
     offs: Vec<usize>,
 }
 
 impl Alphas {
-    fn quantize(a: &[f64]) -> Alphas {
+    /// Quantize `a` (one slope per hidden neuron) for a network with hidden-layer offsets
+    /// `offs` (`StateNet::alpha_offs`).
+    fn quantize(a: &[f64], offs: &[usize]) -> Alphas {
         Alphas {
             q: a.iter()
                 .map(|v| (v.clamp(0.0, 1.0) * 255.0).round() as u8)
                 .collect(),
-            offs: Vec::new(),
+            offs: offs.to_vec(),
         }
     }
 
@@ -171,20 +175,6 @@ impl Alphas {
     /// The hex form written to certificates.
     pub fn to_hex(&self) -> String {
         self.q.iter().map(|k| format!("{k:02x}")).collect()
-    }
-
-    /// Bind to a network's layer widths (done by `StateNet::alphas`).
-    fn with_layers(mut self, widths: &[usize]) -> Alphas {
-        self.offs = widths
-            .iter()
-            .scan(0, |o, w| {
-                let v = *o;
-                *o += w;
-                Some(v)
-            })
-            .collect();
-        self.offs.push(self.q.len());
-        self
     }
 
     fn layer(&self, l: usize) -> Vec<f64> {
@@ -207,7 +197,7 @@ impl StateNet {
                 2 * n
             ));
         }
-        let layers = spec
+        let layers: Vec<Dense> = spec
             .layers
             .iter()
             .enumerate()
@@ -238,7 +228,19 @@ impl StateNet {
                 )
             })
             .collect();
-        Ok(StateNet { n, layers, mlp })
+        let hidden: &[Dense] = &layers[..layers.len() - 1];
+        let alpha_offs = std::iter::once(0)
+            .chain(hidden.iter().scan(0, |o, d| {
+                *o += d.nout;
+                Some(*o)
+            }))
+            .collect();
+        Ok(StateNet {
+            n,
+            layers,
+            alpha_offs,
+            mlp,
+        })
     }
 
     pub fn n(&self) -> usize {
@@ -494,10 +496,7 @@ impl StateNet {
 
     /// The number of hidden neurons (the length of an `Alphas`).
     pub fn hidden_width(&self) -> usize {
-        self.layers[..self.layers.len() - 1]
-            .iter()
-            .map(|d| d.nout)
-            .sum()
+        *self.alpha_offs.last().expect("at least the 0 offset")
     }
 
     /// Lower ReLU slopes for `crown_linear_alpha` that make the upper bound of `sign·ω` over
@@ -519,13 +518,12 @@ impl StateNet {
             alpha.extend(z.iter().map(|z| if z.hi > -z.lo { 1.0 } else { 0.0 }));
         }
         let mut grad = vec![0.0; alpha.len()];
-        let widths: Vec<usize> = self.layers[..last].iter().map(|d| d.nout).collect();
         // Adam on the slopes: the bound is piecewise linear in α, its gradient jumps.
         let lr = 0.1;
         let (mut m1, mut m2) = (vec![0.0; alpha.len()], vec![0.0; alpha.len()]);
-        let mut best = (f64::INFINITY, Alphas::quantize(&alpha));
+        let mut best = (f64::INFINITY, Alphas::quantize(&alpha, &self.alpha_offs));
         for step in 0..=steps {
-            let q = Alphas::quantize(&alpha);
+            let q = Alphas::quantize(&alpha, &self.alpha_offs);
             let v = self.relaxed_bound(pre, sign, &q.values(), &mid, &rad, &mut grad);
             if v < best.0 {
                 best = (v, q);
@@ -542,12 +540,11 @@ impl StateNet {
                 *a = (*a - lr * (*m / c1) / ((*v / c2).sqrt() + 1e-12)).clamp(0.0, 1.0);
             }
         }
-        best.1.with_layers(&widths)
+        best.1
     }
 
     /// Read slopes written by `Alphas::to_hex` for this network (its hidden width).
     pub fn alphas_from_hex(&self, hex: &str) -> Result<Alphas, String> {
-        let last = self.layers.len() - 1;
         let w = self.hidden_width();
         if hex.len() != 2 * w || !hex.bytes().all(|c| c.is_ascii_hexdigit()) {
             return Err(format!(
@@ -559,12 +556,10 @@ impl StateNet {
         let q = (0..w)
             .map(|i| u8::from_str_radix(&hex[2 * i..2 * i + 2], 16).map_err(|e| e.to_string()))
             .collect::<Result<Vec<u8>, String>>()?;
-        let widths: Vec<usize> = self.layers[..last].iter().map(|d| d.nout).collect();
         Ok(Alphas {
             q,
-            offs: Vec::new(),
-        }
-        .with_layers(&widths))
+            offs: self.alpha_offs.clone(),
+        })
     }
 
     /// The CROWN upper bound of `sign·ω` over the box `mid ± rad` in plain f64 with slopes
@@ -580,14 +575,7 @@ impl StateNet {
         grad: &mut [f64],
     ) -> f64 {
         let last = self.layers.len() - 1;
-        let offs: Vec<usize> = self.layers[..last]
-            .iter()
-            .scan(0, |o, d| {
-                let v = *o;
-                *o += d.nout;
-                Some(v)
-            })
-            .collect();
+        let offs = &self.alpha_offs;
         // Forward through the backward pass, keeping every layer's coefficients: lams[l] over
         // the output of layer l, nus[l] = W_lᵀ lams[l].
         let mut lams: Vec<Vec<f64>> = vec![Vec::new(); last + 1];
@@ -1257,8 +1245,8 @@ mod tests {
                 &(0..width)
                     .map(|_| rng.gen_range(0.0..=1.0))
                     .collect::<Vec<_>>(),
-            )
-            .with_layers(&[16, 12, 8]);
+                &net.alpha_offs,
+            );
             let zeros = net.alphas_from_hex(&"00".repeat(width)).unwrap();
             let ones = net.alphas_from_hex(&"ff".repeat(width)).unwrap();
             let mut ends = Vec::new();
