@@ -631,7 +631,7 @@ pub fn to_partition_with<W>(
                     .map(|(a, b)| Interval::new(*a, *b))
                     .collect();
                 tag(&b, verdict, &mut l);
-                Node::Leaf(l)
+                Node::leaf(l)
             }
         })
         .collect();

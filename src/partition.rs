@@ -1,9 +1,10 @@
 //! Reading a certificate's bisection trees (SCHEMA.md "Partitions"): the tool's one compact form
 //! of a tree, its reader, validation, the leaves with their boxes, point location and box
 //! queries — the one tree walker of the tool (the checker has its own). Guarantees: a
-//! `PartitionIndex` is read from a certificate's `{"region", "nodes"}` JSON node by node (each
-//! node by the checker's strict node reader, `dosverify_check::nodes`), into 8 bytes a node plus
-//! one row per distinct leaf, never a `Vec<Node>` of the whole tree; it is usable only after
+//! `PartitionIndex` is read from a certificate's `{"region", "nodes"}` (schema 2, node by node,
+//! each by the checker's strict node reader) or `{"region", "leaves", "tree"}` (schema 3, the
+//! checker's tree decoder; both in `dosverify_check::nodes`) into 8 bytes a node plus one row per
+//! distinct leaf, never a `Vec<Node>` of the whole tree; it is usable only after
 //! `PartitionIndex::new` (or `of`) accepted it: splits strictly inside their boxes, the node list
 //! consumed exactly. Leaf boxes are rebuilt by the SCHEMA.md bisection rule, so they tile the
 //! region exactly. Clones share the tree (an `Arc`).
@@ -11,6 +12,7 @@
 use crate::error::InputError;
 use crate::interval::Interval;
 use crate::schema::{Certificate, Leaf, Node, Partition};
+use dosverify_check::nodes::{decode_tree, Token};
 use serde::de::{self, Deserializer, MapAccess, SeqAccess, Visitor};
 use std::collections::HashMap;
 use std::fmt;
@@ -60,6 +62,8 @@ fn leaf_hash(l: &Leaf) -> u64 {
         l.s,
         l.w.is_some(),
         &l.why,
+        &l.al,
+        &l.au,
     )
         .hash(&mut h);
     for v in [&l.u, &l.x] {
@@ -76,52 +80,99 @@ fn same_leaf(a: &Leaf, b: &Leaf) -> bool {
         v.as_ref()
             .map(|v| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>())
     };
-    (a.t, a.d, a.m, a.k, a.s, a.w, &a.why) == (b.t, b.d, b.m, b.k, b.s, b.w, &b.why)
+    (a.t, a.d, a.m, a.k, a.s, a.w, &a.why, &a.al, &a.au)
+        == (b.t, b.d, b.m, b.k, b.s, b.w, &b.why, &b.al, &b.au)
         && bits(&a.u) == bits(&b.u)
         && bits(&a.x) == bits(&b.x)
 }
 
 /// Collects nodes into codes and distinct leaves.
-#[derive(Default)]
 struct Builder {
     code: Vec<u32>,
     leaves: Vec<Leaf>,
     /// Leaf hash → its row (on a hash collision between different leaves the second gets a row
     /// of its own: only equal leaves ever share one).
     rows: HashMap<u64, u32>,
+    /// The field the nodes were read from (`.nodes`, or `.tree` for schema 3), for messages.
+    field: &'static str,
+}
+
+impl Default for Builder {
+    fn default() -> Builder {
+        Builder {
+            code: Vec::new(),
+            leaves: Vec::new(),
+            rows: HashMap::new(),
+            field: ".nodes",
+        }
+    }
 }
 
 impl Builder {
     fn push(&mut self, node: Node) -> Result<(), String> {
-        if self.code.len() >= u32::MAX as usize - 1 {
-            return Err(format!("more than {} nodes", u32::MAX - 2));
-        }
         let c = match node {
             Node::Split(d) => u32::try_from(d)
                 .ok()
                 .filter(|d| *d < LEAF)
                 .ok_or_else(|| format!("split dimension {d} is too large"))?,
-            Node::Leaf(l) => {
-                let h = leaf_hash(&l);
-                let row = match self.rows.get(&h) {
-                    Some(&r) if same_leaf(&self.leaves[r as usize], &l) => r,
-                    other => {
-                        if self.leaves.len() >= (LEAF - 1) as usize {
-                            return Err("too many distinct leaves".into());
-                        }
-                        let r = self.leaves.len() as u32;
-                        self.leaves.push(l);
-                        if other.is_none() {
-                            self.rows.insert(h, r);
-                        }
-                        r
-                    }
-                };
-                LEAF | row
-            }
+            Node::Leaf(l) => LEAF | self.row(Arc::unwrap_or_clone(l))?,
         };
+        self.push_code(c)
+    }
+
+    fn push_code(&mut self, c: u32) -> Result<(), String> {
+        if self.code.len() >= u32::MAX as usize - 1 {
+            return Err(format!("more than {} nodes", u32::MAX - 2));
+        }
         self.code.push(c);
         Ok(())
+    }
+
+    /// The row of a leaf (a new one unless an equal leaf has one).
+    fn row(&mut self, l: Leaf) -> Result<u32, String> {
+        let h = leaf_hash(&l);
+        Ok(match self.rows.get(&h) {
+            Some(&r) if same_leaf(&self.leaves[r as usize], &l) => r,
+            other => {
+                if self.leaves.len() >= (LEAF - 1) as usize {
+                    return Err("too many distinct leaves".into());
+                }
+                let r = self.leaves.len() as u32;
+                self.leaves.push(l);
+                if other.is_none() {
+                    self.rows.insert(h, r);
+                }
+                r
+            }
+        })
+    }
+
+    /// A schema-3 partition: its leaf table and tree string (`dosverify_check::nodes`).
+    fn from_tree(table: Vec<Leaf>, tree: &str) -> Result<Builder, String> {
+        let mut b = Builder {
+            field: ".tree",
+            ..Builder::default()
+        };
+        let mut rows = Vec::new();
+        for l in table {
+            rows.push(b.row(l)?);
+        }
+        let mut used = vec![false; rows.len()];
+        decode_tree(tree, |t| match t {
+            Token::Split(d) => b.push_code(d as u32),
+            Token::Leaf(i) => {
+                let r = rows
+                    .get(i)
+                    .ok_or_else(|| format!("leaf {i}, but the table has {} leaves", rows.len()))?;
+                used[i] = true;
+                b.push_code(LEAF | r)
+            }
+        })
+        .map_err(|e| format!("`tree`: {e}"))?;
+        if let Some(i) = used.iter().position(|u| !u) {
+            return Err(format!("`leaves[{i}]`: not used by `tree`"));
+        }
+        Ok(b)
     }
 
     /// The index of the tree over `region`; a malformed tree is recorded, to be reported by
@@ -131,7 +182,7 @@ impl Builder {
         leaves.shrink_to_fit();
         let mut code = self.code;
         code.shrink_to_fit();
-        let (end, error) = match structure(&region, &code) {
+        let (end, error) = match structure(&region, &code, self.field) {
             Ok(end) => (end, None),
             Err(e) => (Vec::new(), Some(e)),
         };
@@ -149,7 +200,15 @@ impl Builder {
 
 /// Walk the preorder `code` over `region` by the bisection rule: `end` per node, or the first
 /// fault (field below the partition, message).
-fn structure(region: &[[f64; 2]], code: &[u32]) -> Result<Vec<u32>, (String, String)> {
+fn structure(region: &[[f64; 2]], code: &[u32], field: &str) -> Result<Vec<u32>, (String, String)> {
+    // Node `pos` of the list: `.nodes[pos]`, or `.tree` with the node's number.
+    let node = |pos: usize| {
+        if field == ".nodes" {
+            (format!(".nodes[{pos}]"), String::new())
+        } else {
+            (field.to_string(), format!("node {pos} "))
+        }
+    };
     let n = region.len();
     for (i, [lo, hi]) in region.iter().enumerate() {
         if !(lo.is_finite() && hi.is_finite() && lo <= hi) {
@@ -168,7 +227,7 @@ fn structure(region: &[[f64; 2]], code: &[u32]) -> Result<Vec<u32>, (String, Str
     'outer: loop {
         if pos >= len {
             return Err((
-                ".nodes".to_string(),
+                field.to_string(),
                 format!("ends after {len} nodes before the tree is complete"),
             ));
         }
@@ -176,17 +235,16 @@ fn structure(region: &[[f64; 2]], code: &[u32]) -> Result<Vec<u32>, (String, Str
         if c & LEAF == 0 {
             let d = c as usize;
             if d >= n {
-                return Err((
-                    format!(".nodes[{pos}]"),
-                    format!("splits dimension {d} but there are {n}"),
-                ));
+                let (at, which) = node(pos);
+                return Err((at, format!("{which}splits dimension {d} but there are {n}")));
             }
             let [lo, hi] = bx[d];
             let mid = 0.5 * (lo + hi);
             if !(lo < mid && mid < hi) {
+                let (at, which) = node(pos);
                 return Err((
-                    format!(".nodes[{pos}]"),
-                    format!("cannot split [{lo}, {hi}] at its midpoint"),
+                    at,
+                    format!("{which}cannot split [{lo}, {hi}] at its midpoint"),
                 ));
             }
             stack.push((pos, d, bx[d], false));
@@ -215,7 +273,7 @@ fn structure(region: &[[f64; 2]], code: &[u32]) -> Result<Vec<u32>, (String, Str
     }
     if pos != len {
         return Err((
-            ".nodes".to_string(),
+            field.to_string(),
             format!("the tree ends at node {pos} but there are {len} nodes"),
         ));
     }
@@ -234,23 +292,39 @@ struct PartitionVisitor;
 impl<'de> Visitor<'de> for PartitionVisitor {
     type Value = PartitionIndex;
     fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
-        f.write_str("a partition {\"region\", \"nodes\"}")
+        f.write_str("a partition {\"region\", \"leaves\", \"tree\"} or {\"region\", \"nodes\"}")
     }
     fn visit_map<A: MapAccess<'de>>(self, mut map: A) -> Result<PartitionIndex, A::Error> {
+        const KEYS: &[&str] = &["region", "nodes", "leaves", "tree"];
         let mut region: Option<Vec<[f64; 2]>> = None;
         let mut nodes: Option<Builder> = None;
+        let mut leaves: Option<Vec<Leaf>> = None;
+        let mut tree: Option<String> = None;
         while let Some(key) = map.next_key::<String>()? {
             match key.as_str() {
                 "region" if region.is_none() => region = Some(map.next_value()?),
                 "nodes" if nodes.is_none() => nodes = Some(map.next_value_seed(NodesSeed)?),
-                "region" => return Err(de::Error::duplicate_field("region")),
-                "nodes" => return Err(de::Error::duplicate_field("nodes")),
-                k => return Err(de::Error::unknown_field(k, &["region", "nodes"])),
+                "leaves" if leaves.is_none() => leaves = Some(map.next_value()?),
+                "tree" if tree.is_none() => tree = Some(map.next_value()?),
+                k if KEYS.contains(&k) => {
+                    return Err(de::Error::custom(format!("`{k}` occurs twice")))
+                }
+                k => return Err(de::Error::unknown_field(k, KEYS)),
             }
         }
         let region = region.ok_or_else(|| de::Error::missing_field("region"))?;
-        let nodes = nodes.ok_or_else(|| de::Error::missing_field("nodes"))?;
-        Ok(nodes.finish(region))
+        let b = match (nodes, leaves, tree) {
+            (Some(b), None, None) => b,
+            (None, Some(l), Some(t)) => Builder::from_tree(l, &t).map_err(de::Error::custom)?,
+            (None, Some(_), None) => return Err(de::Error::missing_field("tree")),
+            (None, _, _) => return Err(de::Error::missing_field("leaves")),
+            _ => {
+                return Err(de::Error::custom(
+                    "a partition has either `nodes` or `leaves` and `tree`, not both",
+                ))
+            }
+        };
+        Ok(b.finish(region))
     }
 }
 
@@ -570,7 +644,7 @@ mod tests {
     use crate::schema::LeafKind;
 
     fn leaf(t: LeafKind) -> Node {
-        Node::Leaf(Leaf::bare(t))
+        Node::leaf(Leaf::bare(t))
     }
 
     #[test]
@@ -636,9 +710,9 @@ mod tests {
             region: vec![[0.0, 1.0], [-1.0, 1.0]],
             nodes: vec![
                 Node::Split(0),
-                Node::Leaf(proved.clone()),
+                Node::leaf(proved.clone()),
                 Node::Split(1),
-                Node::Leaf(proved.clone()),
+                Node::leaf(proved.clone()),
                 leaf(LeafKind::Excluded),
             ],
         };
@@ -663,7 +737,7 @@ mod tests {
         other.u = Some(vec![0.5, 0.0]);
         let q = Partition {
             region: vec![[0.0, 1.0]],
-            nodes: vec![Node::Split(0), Node::Leaf(proved), Node::Leaf(other)],
+            nodes: vec![Node::Split(0), Node::leaf(proved), Node::leaf(other)],
         };
         let q = PartitionIndex::of(&q).unwrap();
         assert_eq!(q.distinct_leaves().len(), 2);

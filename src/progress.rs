@@ -136,19 +136,23 @@ pub fn heartbeat(msg: &str) -> Heartbeat {
     let (tx, rx) = std::sync::mpsc::channel::<()>();
     let msg = msg.to_string();
     let t0 = std::time::Instant::now();
-    let thread = std::thread::spawn(move || {
-        while let Err(std::sync::mpsc::RecvTimeoutError::Timeout) = rx.recv_timeout(HEARTBEAT) {
-            if !quiet() {
-                eprintln!(
-                    "  {msg}: still running, {:.0} s",
-                    t0.elapsed().as_secs_f64()
-                );
+    // Without a thread to spare (a tight address-space limit) the stage runs without the
+    // heartbeat rather than fail.
+    let thread = std::thread::Builder::new()
+        .spawn(move || {
+            while let Err(std::sync::mpsc::RecvTimeoutError::Timeout) = rx.recv_timeout(HEARTBEAT) {
+                if !quiet() {
+                    eprintln!(
+                        "  {msg}: still running, {:.0} s",
+                        t0.elapsed().as_secs_f64()
+                    );
+                }
             }
-        }
-    });
+        })
+        .ok();
     Heartbeat {
         stop: Some(tx),
-        thread: Some(thread),
+        thread,
     }
 }
 

@@ -45,7 +45,7 @@ fn leaves(p: &Partition) -> Vec<(usize, Vec<Interval>)> {
 
 fn leaf_mut(p: &mut Partition, i: usize) -> &mut Leaf {
     match &mut p.nodes[i] {
-        Node::Leaf(l) => l,
+        Node::Leaf(l) => std::sync::Arc::make_mut(l),
         Node::Split(_) => unreachable!(),
     }
 }

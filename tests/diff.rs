@@ -293,7 +293,7 @@ fn a_tampered_new_is_refused_because_the_checker_rejects_it() {
             _ => None,
         })
         .unwrap();
-    leaf.u.as_mut().unwrap()[0] = 0.75;
+    std::sync::Arc::make_mut(leaf).u.as_mut().unwrap()[0] = 0.75;
     // (3) a leaf removed from the C5 tree (the tree no longer parses).
     let mut removed = a.clone();
     let c5 = removed.conditions.c5.as_mut().unwrap();

@@ -77,7 +77,7 @@ fn run_and_check(file: &Path, out: &Path, steps: &str) -> (Certificate, String) 
 
 fn leaves(p: &Partition) -> impl Iterator<Item = &dosverify::schema::Leaf> {
     p.nodes.iter().filter_map(|n| match n {
-        Node::Leaf(l) => Some(l),
+        Node::Leaf(l) => Some(&**l),
         _ => None,
     })
 }

@@ -339,6 +339,7 @@ fn with_policy(centre: &str) -> Certificate {
             if l.t == dosverify::schema::LeafKind::Reach {
                 flip = !flip;
                 if flip {
+                    let l = std::sync::Arc::make_mut(l);
                     l.u = None;
                     l.w = Some(dosverify::schema::WitnessKind::Policy);
                 }

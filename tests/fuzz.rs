@@ -269,7 +269,8 @@ fn get_mut<'a>(mut v: &'a mut Value, path: &[Seg]) -> Option<&'a mut Value> {
 }
 
 fn in_tree_nodes(p: &[Seg]) -> bool {
-    p.iter().any(|s| matches!(s, Seg::Key(k) if k == "nodes"))
+    p.iter()
+        .any(|s| matches!(s, Seg::Key(k) if k == "nodes" || k == "leaves" || k == "tree"))
 }
 
 /// A node path for which `want` holds. Half the time the partition trees' nodes are avoided,
@@ -973,7 +974,7 @@ fn leaves(p: &Partition) -> Vec<(Vec<[f64; 2]>, &Leaf)> {
                 stack.push(hi);
                 stack.push(lo);
             }
-            Node::Leaf(l) => out.push((b, l)),
+            Node::Leaf(l) => out.push((b, &**l)),
         }
     }
     out

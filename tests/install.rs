@@ -33,7 +33,7 @@ fn version_names_tool_schemas_and_checker() {
     let v = env!("CARGO_PKG_VERSION");
     assert!(s.starts_with(&format!("dosverify {v}\n")), "{s}");
     assert!(
-        s.contains("certificates: writes schema_version 2; reads 2"),
+        s.contains("certificates: writes schema_version 3; reads 2 and 3"),
         "{s}"
     );
     assert!(
@@ -41,7 +41,7 @@ fn version_names_tool_schemas_and_checker() {
         "{s}"
     );
     assert!(s.contains(&format!(
-        "checker: dosverify-check {v} (reads certificate schema_version 2"
+        "checker: dosverify-check {v} (reads certificate schema_version 2 and 3"
     )));
 }
 
@@ -91,8 +91,8 @@ fn check_and_diff_pin_versions() {
     std::fs::create_dir_all(&dir).unwrap();
     let v = env!("CARGO_PKG_VERSION");
 
-    let unknown = tampered(&dir, "v3.json", 3, "0.3.0");
-    let junit = dir.join("v3.junit.xml");
+    let unknown = tampered(&dir, "v4.json", 4, "0.3.0");
+    let junit = dir.join("v4.junit.xml");
     for args in [
         vec!["check", unknown.to_str().unwrap()],
         vec![
@@ -106,8 +106,8 @@ fn check_and_diff_pin_versions() {
         let e = stderr(&o);
         assert_eq!(o.status.code(), Some(2), "{args:?}: {e}");
         assert!(
-            e.contains("schema_version 3 is unknown to this checker, written by dosverify 0.3.0")
-                && e.contains(&format!("dosverify-check {v} reads schema_version 2")),
+            e.contains("schema_version 4 is unknown to this checker, written by dosverify 0.3.0")
+                && e.contains(&format!("dosverify-check {v} reads schema_version 2 and 3")),
             "{e}"
         );
     }

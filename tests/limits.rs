@@ -45,7 +45,7 @@ fn with_top_layer(k: u32) -> Certificate {
     for nd in c.conditions.c5.as_mut().unwrap().nodes.iter_mut() {
         if let Node::Leaf(l) = nd {
             if l.k == Some(36) {
-                l.k = Some(k);
+                std::sync::Arc::make_mut(l).k = Some(k);
                 moved += 1;
             }
         }
@@ -93,15 +93,14 @@ fn huge_layer_numbers_pass_check_diff_report_and_simulate_in_bounded_memory() {
 fn a_mistyped_leaf_field_is_named_by_check_and_diff() {
     let mut c: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(GOLDEN).unwrap()).unwrap();
-    let nodes = c["conditions"]["c5"]["nodes"].as_array_mut().unwrap();
-    let i = (0..nodes.len())
-        .find(|&j| nodes[j]["t"] == "reach")
-        .unwrap();
-    nodes[i]["s"] = serde_json::json!(-1);
+    // A reach row of C5's leaf table (schema 3).
+    let rows = c["conditions"]["c5"]["leaves"].as_array_mut().unwrap();
+    let i = (0..rows.len()).find(|&j| rows[j]["t"] == "reach").unwrap();
+    rows[i]["s"] = serde_json::json!(-1);
     let p = scratch("s_neg.json");
     std::fs::write(&p, serde_json::to_string(&c).unwrap()).unwrap();
     let ps = p.to_str().unwrap();
-    let at = format!("conditions.c5.nodes[{i}].s");
+    let at = format!("conditions.c5.leaves[{i}].s");
     let mut checked = 0;
     for args in [vec!["check", ps], vec!["diff", GOLDEN, ps]] {
         let (code, out, err, _) = run_limited(LIMIT_KB, &args);

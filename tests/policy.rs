@@ -104,7 +104,8 @@ fn policy_leaves_are_accepted_and_a_changed_policy_is_rejected() {
             _ => None,
         })
         .unwrap();
-    leaf.u = Some(both.model.system.equilibrium.as_ref().unwrap().u.clone());
+    std::sync::Arc::make_mut(leaf).u =
+        Some(both.model.system.equilibrium.as_ref().unwrap().u.clone());
     let rep = check_rehashed(both);
     assert!(!rep.accepted, "a policy leaf with a `u` was accepted");
     eprintln!("{n_policy} policy leaves; 3 tampered certificates rejected");

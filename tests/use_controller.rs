@@ -19,16 +19,19 @@ fn tables_json(c: &Controller, cert: &dosverify::schema::Certificate) -> serde_j
 
 /// The usable leaves of a tree of the tables: (flags, witness row, layer, hold) per leaf node.
 fn usable_rows(v: &serde_json::Value, tree: &str) -> Vec<[u64; 4]> {
+    use dosverify_check::nodes::{decode_tree, Token};
     let rows: Vec<[u64; 4]> = serde_json::from_value(v["leaves"].clone()).unwrap();
-    v["trees"][tree]["nodes"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .filter_map(|x| x.as_i64())
-        .filter(|x| *x < 0)
-        .map(|x| rows[(-1 - x) as usize])
-        .filter(|r| r[0] & u64::from(export::USABLE) != 0)
-        .collect()
+    let mut out = Vec::new();
+    decode_tree(v["trees"][tree]["tree"].as_str().unwrap(), |t| {
+        if let Token::Leaf(i) = t {
+            if rows[i][0] & u64::from(export::USABLE) != 0 {
+                out.push(rows[i]);
+            }
+        }
+        Ok(())
+    })
+    .unwrap();
+    out
 }
 
 fn ctrl() -> Controller {
@@ -60,8 +63,8 @@ fn boundary_points_may_use_either_neighbour() {
         region: vec![[-1.0, 1.0], [-1.0, 1.0]],
         nodes: vec![
             Node::Split(0),
-            Node::Leaf(leaf("excluded")),
-            Node::Leaf(Leaf {
+            Node::leaf(leaf("excluded")),
+            Node::leaf(Leaf {
                 u: Some(vec![0.1]),
                 ..leaf("proved")
             }),
@@ -81,12 +84,12 @@ fn boundary_points_may_use_either_neighbour() {
 fn malformed_trees_are_input_errors() {
     let region = vec![[-1.0, 1.0], [-1.0, 1.0]];
     let bad = [
-        vec![Node::Split(0), Node::Leaf(leaf("excluded"))],
-        vec![Node::Leaf(leaf("excluded")), Node::Leaf(leaf("excluded"))],
+        vec![Node::Split(0), Node::leaf(leaf("excluded"))],
+        vec![Node::leaf(leaf("excluded")), Node::leaf(leaf("excluded"))],
         vec![
             Node::Split(2),
-            Node::Leaf(leaf("excluded")),
-            Node::Leaf(leaf("excluded")),
+            Node::leaf(leaf("excluded")),
+            Node::leaf(leaf("excluded")),
         ],
         vec![],
     ];
@@ -104,8 +107,8 @@ fn malformed_trees_are_input_errors() {
         region: vec![[0.0, 0.0], [-1.0, 1.0]],
         nodes: vec![
             Node::Split(0),
-            Node::Leaf(leaf("excluded")),
-            Node::Leaf(leaf("excluded")),
+            Node::leaf(leaf("excluded")),
+            Node::leaf(leaf("excluded")),
         ],
     };
     assert!(AsIndex::index(&p, 2, "c", "p").is_err());
@@ -217,7 +220,7 @@ fn proved_leaf_without_witness_is_rejected() {
     for n in cert.conditions.c4.nodes.iter_mut() {
         if let Node::Leaf(l) = n {
             if l.t == LeafKind::Proved {
-                l.u = None;
+                std::sync::Arc::make_mut(l).u = None;
                 break;
             }
         }
@@ -236,13 +239,13 @@ fn hand_made_extension() -> dosverify::schema::Certificate {
         nodes: vec![
             Node::Split(0),
             Node::Split(1),
-            Node::Leaf(leaf("none")),
-            Node::Leaf(Leaf {
+            Node::leaf(leaf("none")),
+            Node::leaf(Leaf {
                 k: Some(2),
                 u: Some(vec![0.1]),
                 ..leaf("reach")
             }),
-            Node::Leaf(Leaf {
+            Node::leaf(Leaf {
                 k: Some(1),
                 u: Some(vec![0.2]),
                 ..leaf("reach")
@@ -354,7 +357,7 @@ fn malformed_extensions_are_input_errors() {
     let set = |f: &dyn Fn(&mut Leaf)| {
         let mut cert = hand_made_extension();
         if let Node::Leaf(l) = &mut cert.conditions.c5.as_mut().unwrap().nodes[3] {
-            f(l);
+            f(std::sync::Arc::make_mut(l));
         }
         Controller::from_certificate_named(&cert, "x.json").unwrap_err()
     };
@@ -433,7 +436,7 @@ fn systems_without_inputs_use_empty_inputs_in_every_mode() {
     for n in bad.conditions.c4.nodes.iter_mut() {
         if let Node::Leaf(l) = n {
             if l.t == LeafKind::Proved {
-                l.u = Some(vec![]);
+                std::sync::Arc::make_mut(l).u = Some(vec![]);
                 break;
             }
         }

@@ -240,7 +240,7 @@ fn extension_section_legend_and_theorem_with_d_plus() {
             .unwrap();
     // The compact tables: the C5 tree, and leaf rows with layers 1 and 2.
     assert_eq!(cj["format"], "dosverify-controller-tables");
-    assert!(!cj["trees"]["c5"]["nodes"].as_array().unwrap().is_empty());
+    assert!(!cj["trees"]["c5"]["tree"].as_str().unwrap().is_empty());
     let layers: std::collections::BTreeSet<u64> = cj["leaves"]
         .as_array()
         .unwrap()
@@ -261,7 +261,7 @@ fn many_layers_are_shaded_in_bands() {
     // Spread the layers: k ↦ 6k + 1 (layers 7, 13, …, 37).
     for n in cert.conditions.c5.as_mut().unwrap().nodes.iter_mut() {
         if let dosverify::schema::Node::Leaf(l) = n {
-            if let Some(k) = l.k.as_mut() {
+            if let Some(k) = std::sync::Arc::make_mut(l).k.as_mut() {
                 *k = 6 * *k + 1;
             }
         }
@@ -406,10 +406,13 @@ fn controller_json_is_no_larger_than_the_certificate() {
             v["certificate_sha256"].as_str().unwrap(),
             dosverify::export::sha256_file(&path).unwrap()
         );
-        assert_eq!(
-            v["trees"]["c4"]["nodes"].as_array().unwrap().len(),
-            cert.conditions.c4.node_count()
-        );
+        let mut nodes = 0;
+        dosverify_check::nodes::decode_tree(v["trees"]["c4"]["tree"].as_str().unwrap(), |_| {
+            nodes += 1;
+            Ok(())
+        })
+        .unwrap();
+        assert_eq!(nodes, cert.conditions.c4.node_count());
         std::fs::remove_dir_all(&dir).ok();
         checked += 1;
     }

@@ -301,7 +301,7 @@ fn a_witness_that_does_not_drop_the_layer_is_a_violation() {
     for node in nodes.iter_mut() {
         if let dosverify::schema::Node::Leaf(l) = node {
             if n == i {
-                l.u = Some(u.clone());
+                std::sync::Arc::make_mut(l).u = Some(u.clone());
             }
             n += 1;
         }

@@ -7,7 +7,10 @@ use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 
 /// Current certificate schema version (see `certs/SCHEMA.md`).
-pub const CERT_SCHEMA_VERSION: u32 = 2;
+pub const CERT_SCHEMA_VERSION: u32 = 3;
+/// The certificate schema versions this crate reads and verifies: 2 (partitions as `nodes`
+/// arrays) and 3 (partitions as a leaf table and a tree string, SCHEMA.md "Partitions").
+pub const READ_CERT_SCHEMAS: [u32; 2] = [2, CERT_SCHEMA_VERSION];
 /// Current model file schema version.
 pub const MODEL_SCHEMA_VERSION: u32 = 1;
 
@@ -274,22 +277,30 @@ pub enum LocalMethod {
 /// A binary space partition of `region` by midpoint bisection, in preorder: a `Split(d)` node
 /// halves the current box along dimension `d` at `0.5*(lo+hi)` (computed in f64, lower child
 /// first), followed by its two subtrees; a `Leaf` ends a branch. Coverage is exact by
-/// construction.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+/// construction. Written in the compact form of schema 3 (a table of distinct leaves and a tree
+/// string) and read in either form, by `crate::nodes` (not derived).
+#[derive(Clone, Debug, PartialEq)]
 pub struct Partition {
     pub region: Vec<[f64; 2]>,
     pub nodes: Vec<Node>,
 }
 
-/// Read by `crate::nodes` (not derived): a mistyped node or leaf field is an error naming the
-/// field and what was found, not serde's "did not match any variant of untagged enum Node".
-#[derive(Clone, Debug, PartialEq, Serialize)]
-#[serde(untagged)]
+/// Read and written by `crate::nodes` (not derived): a mistyped node or leaf field is an error
+/// naming the field and what was found, not serde's "did not match any variant of untagged enum
+/// Node". A leaf is shared (`Arc`): the leaves of a compact tree point at its table's rows, so a
+/// tree of millions of leaves holds each distinct leaf once.
+#[derive(Clone, Debug, PartialEq)]
 pub enum Node {
     /// Bisect along this dimension.
     Split(usize),
-    Leaf(Leaf),
+    Leaf(std::sync::Arc<Leaf>),
+}
+
+impl Node {
+    /// A leaf node.
+    pub fn leaf(l: Leaf) -> Node {
+        Node::Leaf(std::sync::Arc::new(l))
+    }
 }
 
 /// The kind of a partition leaf (SCHEMA.md, "Leaf kinds" and "C5").

@@ -4,15 +4,21 @@
 //! checker does not know of, yet still reads as schema 2); a schema version the checker does not
 //! know is refused as unreadable (exit 2), naming both versions.
 
-use crate::schema::CERT_SCHEMA_VERSION;
+use crate::schema::{CERT_SCHEMA_VERSION, READ_CERT_SCHEMAS};
 use std::cmp::Ordering;
 
 /// The checker's version (the workspace's: the tool and its checker are released together).
 pub const CHECKER_VERSION: &str = env!("CARGO_PKG_VERSION");
 
-/// Certificate schema versions this checker knows: it verifies `CERT_SCHEMA_VERSION`, and refuses
-/// version 1 (written before C5) as a rejection with the command to re-certify.
-pub const KNOWN_CERT_SCHEMAS: [u32; 2] = [1, CERT_SCHEMA_VERSION];
+/// Certificate schema versions this checker knows: it verifies `READ_CERT_SCHEMAS` (2 and 3), and
+/// refuses version 1 (written before C5) as a rejection with the command to re-certify.
+pub const KNOWN_CERT_SCHEMAS: [u32; 3] = [1, READ_CERT_SCHEMAS[0], READ_CERT_SCHEMAS[1]];
+
+/// "2 and 3": the versions this checker verifies, for messages.
+pub fn read_versions() -> String {
+    let v: Vec<String> = READ_CERT_SCHEMAS.iter().map(|v| v.to_string()).collect();
+    v.join(" and ")
+}
 
 /// One pre-release identifier (semver 2.0.0 §9): numeric ones order numerically and below
 /// alphanumeric ones.
@@ -130,13 +136,18 @@ pub fn unknown_schema(version: u64, tool_version: Option<&str>) -> Option<String
     };
     Some(format!(
         "certificate schema_version {version} is unknown to this checker{by}: dosverify-check \
-         {CHECKER_VERSION} reads schema_version {CERT_SCHEMA_VERSION}{hint}"
+         {CHECKER_VERSION} reads schema_version {}{hint}",
+        read_versions()
     ))
 }
 
 /// What `--version` says about the checker: its version and the schema it reads.
 pub fn describe() -> String {
-    format!("dosverify-check {CHECKER_VERSION} (reads certificate schema_version {CERT_SCHEMA_VERSION}; refuses 1 with the command to re-certify)")
+    format!(
+        "dosverify-check {CHECKER_VERSION} (reads certificate schema_version {}; refuses 1 with \
+         the command to re-certify)",
+        read_versions()
+    )
 }
 
 #[cfg(test)]
@@ -201,8 +212,9 @@ mod tests {
     fn unknown_schemas_name_both_versions() {
         assert!(unknown_schema(1, None).is_none());
         assert!(unknown_schema(u64::from(CERT_SCHEMA_VERSION), None).is_none());
-        let m = unknown_schema(3, Some("0.9.0")).expect("refused");
-        assert!(m.contains("schema_version 3") && m.contains("reads schema_version 2"));
+        assert!(unknown_schema(2, None).is_none());
+        let m = unknown_schema(4, Some("0.9.0")).expect("refused");
+        assert!(m.contains("schema_version 4") && m.contains("reads schema_version 2 and 3"));
         assert!(m.contains("0.9.0") && m.contains(CHECKER_VERSION), "{m}");
         assert!(unknown_schema(0, None).is_some());
     }

@@ -202,7 +202,7 @@ fn tampered_files_are_rejected_and_written_sets_verify() {
 
 #[test]
 fn version_1_is_refused_with_a_clear_message() {
-    let want = "schema_version 1 is not supported by this checker (it reads 2): re-certify the model with the current dosverify";
+    let want = "schema_version 1 is not supported by this checker (it reads 2 and 3): re-certify the model with the current dosverify";
     let mut c = tiny_cert();
     c.schema_version = 1;
     assert_eq!(rejected(&c), want);
@@ -219,11 +219,11 @@ fn version_1_is_refused_with_a_clear_message() {
     assert_eq!(dosverify_check::run_cli(&[p.display().to_string()]), 1);
     // A schema this checker does not know is unreadable (exit 2), not a rejection
     // (tests/version_pinning.rs).
-    v["schema_version"] = 3.into();
+    v["schema_version"] = 4.into();
     std::fs::write(&p, v.to_string()).unwrap();
     let f = check_file(&p).unwrap_err();
     assert!(
-        f.contains("schema_version 3 is unknown to this checker"),
+        f.contains("schema_version 4 is unknown to this checker"),
         "{f}"
     );
     std::fs::remove_dir_all(&dir).ok();
@@ -276,7 +276,7 @@ fn cli_exit_codes() {
 fn leaf_node(p: &mut Partition, li: usize) -> &mut Leaf {
     let ni = walk(p)[li].node;
     match &mut p.nodes[ni] {
-        Node::Leaf(l) => l,
+        Node::Leaf(l) => std::sync::Arc::make_mut(l),
         _ => unreachable!(),
     }
 }
@@ -326,7 +326,7 @@ fn specific_rejections() {
     // A d flag on a leaf above ω2.
     let mut c = tiny_cert();
     if let Node::Leaf(l) = &mut c.conditions.c4.nodes[7] {
-        l.d = Some(true);
+        std::sync::Arc::make_mut(l).d = Some(true);
     }
     let f = rejected(&c);
     assert!(
@@ -385,7 +385,7 @@ fn specific_rejections() {
     // Unknown leaves must still satisfy the excluded test.
     let mut c = tiny_cert();
     if let Node::Leaf(l) = &mut c.conditions.c3.nodes[5] {
-        l.t = LeafKind::Unknown;
+        std::sync::Arc::make_mut(l).t = LeafKind::Unknown;
     }
     let s = c.summary.conditions.get_mut("c3").unwrap();
     s.proved = 5;

@@ -16,7 +16,7 @@ use dosverify_check::schema::Certificate;
 use dosverify_check::{check, check_file};
 use std::path::{Path, PathBuf};
 
-const V1_REFUSAL: &str = "schema_version 1 is not supported by this checker (it reads 2): re-certify the model with the current dosverify";
+const V1_REFUSAL: &str = "schema_version 1 is not supported by this checker (it reads 2 and 3): re-certify the model with the current dosverify";
 
 fn certs_dir() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../certs")
@@ -66,7 +66,7 @@ fn golden_certificates_are_accepted() {
     let mut v1 = 0;
     for (p, v) in &certs {
         match v {
-            2 => {
+            2 | 3 => {
                 let rep = check_file(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
                 assert!(rep.accepted, "{}: REJECTED: {:?}", p.display(), rep.failure);
             }

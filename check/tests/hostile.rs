@@ -180,7 +180,7 @@ fn with_top_layer(k: u32) -> Certificate {
     for nd in c.conditions.c5.as_mut().unwrap().nodes.iter_mut() {
         if let dosverify_check::schema::Node::Leaf(l) = nd {
             if l.k == Some(36) {
-                l.k = Some(k);
+                std::sync::Arc::make_mut(l).k = Some(k);
                 moved += 1;
             }
         }
@@ -235,16 +235,25 @@ fn huge_layer_numbers_are_judged_in_bounded_memory_and_time() {
     assert_eq!(checked, 2);
 }
 
-/// The golden certificate text with field `f` of C4's fourth leaf set to `v` (raw JSON).
-fn with_leaf_field(f: &str, v: &str) -> (String, usize) {
+/// The golden certificate text with field `f` of C4's fourth leaf set to `v` (raw JSON), and
+/// the JSON path of the leaf: row 3 of the leaf table (schema 3), or the fourth leaf of the node
+/// list (schema 2).
+fn with_leaf_field(f: &str, v: &str) -> (String, String) {
     let mut c: serde_json::Value = serde_json::from_str(&golden_text()).unwrap();
-    let nodes = c["conditions"]["c4"]["nodes"].as_array_mut().unwrap();
-    let i = (0..nodes.len())
-        .filter(|&j| nodes[j].is_object())
-        .nth(3)
-        .unwrap();
-    nodes[i][f] = serde_json::from_str(v).unwrap();
-    (serde_json::to_string(&c).unwrap(), i)
+    let c4 = &mut c["conditions"]["c4"];
+    let at = if let Some(rows) = c4.get_mut("leaves").and_then(|l| l.as_array_mut()) {
+        rows[3][f] = serde_json::from_str(v).unwrap();
+        "conditions.c4.leaves[3]".to_string()
+    } else {
+        let nodes = c4["nodes"].as_array_mut().unwrap();
+        let i = (0..nodes.len())
+            .filter(|&j| nodes[j].is_object())
+            .nth(3)
+            .unwrap();
+        nodes[i][f] = serde_json::from_str(v).unwrap();
+        format!("conditions.c4.nodes[{i}]")
+    };
+    (serde_json::to_string(&c).unwrap(), at)
 }
 
 #[test]
@@ -260,10 +269,10 @@ fn mistyped_leaf_fields_are_unreadable_naming_the_leaf_path() {
         ("k", "\"6\"", "found the string \"6\""),
         ("m", "\"magic\"", "found the string \"magic\""),
     ] {
-        let (text, i) = with_leaf_field(f, v);
+        let (text, leaf) = with_leaf_field(f, v);
         let p = write(&format!("leaf_{f}_{checked}.json"), &text);
         let (code, out, err) = run(&p);
-        let at = format!("conditions.c4.nodes[{i}].{f}");
+        let at = format!("{leaf}.{f}");
         assert_eq!(code, Some(2), "{f} = {v}: {out}{err}");
         assert!(
             err.contains(&at) && err.contains(found) && err.contains(p.to_str().unwrap()),
@@ -301,14 +310,12 @@ fn a_file_that_is_not_an_object_is_unreadable() {
 #[test]
 fn a_null_witness_entry_is_still_a_non_finite_number() {
     // Where a float belongs, null is how serde_json writes NaN: a rejection naming the path.
-    let (text, i) = with_leaf_field("u", "[null]");
+    let (text, leaf) = with_leaf_field("u", "[null]");
     let p = write("u_null.json", &text);
     let (code, out, err) = run(&p);
     assert_eq!(code, Some(1), "{out}{err}");
     assert!(
-        out.contains(&format!(
-            "non-finite number at conditions.c4.nodes[{i}].u[0]"
-        )),
+        out.contains(&format!("non-finite number at {leaf}.u[0]")),
         "{out}"
     );
     std::fs::remove_file(&p).ok();
@@ -335,4 +342,169 @@ fn the_golden_certificate_is_checked_without_a_dom_of_the_file() {
         String::from_utf8_lossy(&out.stdout),
         String::from_utf8_lossy(&out.stderr)
     );
+}
+
+/// Every partition of a certificate's JSON rewritten as a node list (schema 2's form), with
+/// `schema_version` 2; returns how many partitions were rewritten.
+fn to_node_lists(v: &mut serde_json::Value) -> usize {
+    fn walk(v: &mut serde_json::Value) -> usize {
+        let Some(obj) = v.as_object_mut() else {
+            return 0;
+        };
+        if let (Some(l), Some(t)) = (obj.get("leaves"), obj.get("tree")) {
+            let table: Vec<dosverify_check::schema::Leaf> =
+                serde_json::from_value(l.clone()).unwrap();
+            let nodes = dosverify_check::nodes::expand_tree(table, t.as_str().unwrap()).unwrap();
+            obj.remove("leaves");
+            obj.remove("tree");
+            obj.insert("nodes".into(), serde_json::to_value(nodes).unwrap());
+            return 1;
+        }
+        obj.values_mut().map(walk).sum()
+    }
+    v["schema_version"] = 2.into();
+    walk(&mut v["conditions"])
+}
+
+#[test]
+fn the_compact_form_writes_back_byte_for_byte_and_reads_as_its_node_lists() {
+    let text = golden_text();
+    let v: serde_json::Value = serde_json::from_str(&text).unwrap();
+    assert_eq!(v["schema_version"], 3, "the golden file is schema 3");
+    assert!(v["conditions"]["c5"]["tree"].is_string());
+    // Read and written again: the same bytes (the table order and the letters are canonical).
+    let c: Certificate = serde_json::from_str(&text).unwrap();
+    assert_eq!(serde_json::to_string(&c).unwrap(), text.trim_end());
+    // The same certificate as schema 2 node lists: the same verdict and the same facts, from a
+    // file about ten times larger.
+    let mut old = v.clone();
+    let rewritten = to_node_lists(&mut old);
+    assert!(rewritten >= 5, "{rewritten} partitions");
+    let old_text = serde_json::to_string(&old).unwrap();
+    assert!(
+        old_text.len() > 4 * text.len(),
+        "node lists {} B, compact {} B",
+        old_text.len(),
+        text.len()
+    );
+    let p = write("as_schema_2.json", &old_text);
+    let a = check_file(&p).unwrap();
+    let b = check(&c);
+    assert!(a.accepted && b.accepted, "{:?} {:?}", a.failure, b.failure);
+    let facts = |r: &dosverify_check::Report| {
+        r.facts
+            .iter()
+            .filter(|f| !f.starts_with("certificate schema_version"))
+            .cloned()
+            .collect::<Vec<_>>()
+    };
+    assert_eq!(facts(&a), facts(&b));
+    let c2: Certificate = serde_json::from_str(&old_text).unwrap();
+    assert_eq!(c2.conditions, c.conditions);
+    std::fs::remove_file(&p).ok();
+}
+
+#[test]
+fn malformed_tree_strings_are_unreadable_naming_the_field() {
+    let v: serde_json::Value = serde_json::from_str(&golden_text()).unwrap();
+    let tree = v["conditions"]["c4"]["tree"].as_str().unwrap().to_string();
+    let rows = v["conditions"]["c4"]["leaves"].as_array().unwrap().len();
+    let mut checked = 0;
+    let (beyond, unused) = (
+        format!("but the table has {rows} leaves"),
+        format!("conditions.c4.leaves[{rows}]"),
+    );
+    type Edit = Box<dyn Fn(&mut serde_json::Value)>;
+    let set_tree = |t: String| -> Edit { Box::new(move |c4| c4["tree"] = t.clone().into()) };
+    let cases: Vec<(&str, Edit, &str, &str)> = vec![
+        (
+            "a character",
+            set_tree(format!("{tree}!")),
+            "conditions.c4.tree",
+            "is neither a split",
+        ),
+        (
+            "a leading zero",
+            set_tree(format!("aB{}", &tree[1..])),
+            "conditions.c4.tree",
+            "offset 0: a leaf index starts with `a`",
+        ),
+        (
+            "an open index",
+            set_tree(format!("{tree}b")),
+            "conditions.c4.tree",
+            "is not ended by an uppercase letter",
+        ),
+        (
+            "a split inside an index",
+            set_tree(format!("b0A{tree}")),
+            "conditions.c4.tree",
+            "offset 1: a split inside the leaf index",
+        ),
+        (
+            "a row beyond the table",
+            set_tree(format!("0{tree}zzZ")),
+            "conditions.c4.tree",
+            &beyond,
+        ),
+        (
+            "a huge row",
+            set_tree(format!("0{tree}zzzzzzzZ")),
+            "conditions.c4.tree",
+            "leaf index above 4294967295",
+        ),
+        (
+            "an unused row",
+            Box::new(|c4| {
+                c4["leaves"]
+                    .as_array_mut()
+                    .unwrap()
+                    .push(serde_json::json!({"t": "excluded", "why": "spare"}))
+            }),
+            &unused,
+            "not used by `tree`",
+        ),
+        (
+            "no tree",
+            Box::new(|c4| {
+                c4.as_object_mut().unwrap().remove("tree");
+            }),
+            "conditions.c4.tree",
+            "missing",
+        ),
+        (
+            "a tree that is not a string",
+            Box::new(|c4| c4["tree"] = serde_json::json!([0])),
+            "conditions.c4.tree",
+            "expected a string",
+        ),
+    ];
+    for (what, edit, at, msg) in cases {
+        let mut c = v.clone();
+        edit(&mut c["conditions"]["c4"]);
+        let p = write(
+            &format!("tree_{checked}.json"),
+            &serde_json::to_string(&c).unwrap(),
+        );
+        let (code, out, err) = run(&p);
+        assert_eq!(code, Some(2), "{what}: {out}{err}");
+        assert!(
+            err.contains(&format!("field `{at}`")) && err.contains(msg),
+            "{what}: {err}"
+        );
+        std::fs::remove_file(&p).ok();
+        checked += 1;
+    }
+    // Both forms in one partition.
+    let mut c = v.clone();
+    c["conditions"]["c4"]["nodes"] = serde_json::json!([]);
+    let p = write("both_forms.json", &serde_json::to_string(&c).unwrap());
+    let (code, out, err) = run(&p);
+    assert_eq!(code, Some(2), "{out}{err}");
+    assert!(
+        err.contains("either `nodes` or `leaves` and `tree`"),
+        "{err}"
+    );
+    std::fs::remove_file(&p).ok();
+    assert_eq!(checked + 1, 10);
 }

@@ -272,7 +272,7 @@ fn mutate(c: &mut Certificate, which: usize, factor: f64) -> bool {
         for nd in p.nodes.iter_mut() {
             if let Node::Leaf(l) = nd {
                 if l.t == kind {
-                    if let Some(u) = &mut l.u {
+                    if let Some(u) = &mut std::sync::Arc::make_mut(l).u {
                         if !u.is_empty() {
                             u[0] = u[0] * factor + (factor - 1.0) * 0.3;
                             return true;
@@ -335,7 +335,7 @@ fn mutate(c: &mut Certificate, which: usize, factor: f64) -> bool {
                 return false;
             };
             let k = ((l.k.unwrap_or(1) as f64 * factor).round()).max(1.0) as u32;
-            l.k = Some(k);
+            std::sync::Arc::make_mut(l).k = Some(k);
             common::fill_summary(c);
         }
     }

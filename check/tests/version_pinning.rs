@@ -87,7 +87,7 @@ fn a_newer_tool_is_a_warning_and_keeps_the_verdict() {
 #[test]
 fn an_unknown_schema_is_exit_2_naming_both_versions() {
     let d = dir("schema");
-    for (schema, tool) in [(3u64, "0.3.0"), (0, "0.0.1"), (17, "5.0.0")] {
+    for (schema, tool) in [(4u64, "0.3.0"), (0, "0.0.1"), (17, "5.0.0")] {
         let mut v = serde_json::to_value(tiny_cert()).unwrap();
         v["schema_version"] = schema.into();
         v["tool_version"] = tool.into();
@@ -96,7 +96,7 @@ fn an_unknown_schema_is_exit_2_naming_both_versions() {
         assert!(out.is_empty(), "{out}");
         assert!(
             err.contains(&format!("schema_version {schema} is unknown"))
-                && err.contains("reads schema_version 2")
+                && err.contains("reads schema_version 2 and 3")
                 && err.contains(tool)
                 && err.contains(CHECKER_VERSION),
             "{err}"
@@ -114,7 +114,7 @@ fn version_names_the_checker_and_its_schema() {
     assert!(out.status.success());
     let s = String::from_utf8_lossy(&out.stdout);
     assert!(
-        s.contains(CHECKER_VERSION) && s.contains("schema_version 2"),
+        s.contains(CHECKER_VERSION) && s.contains("schema_version 2 and 3"),
         "{s}"
     );
 }

@@ -81,12 +81,13 @@ pub fn version_text() -> &'static str {
     TEXT.get_or_init(|| {
         format!(
             "{tool}\n\
-             certificates: writes schema_version {CERT_SCHEMA_VERSION}; reads {CERT_SCHEMA_VERSION} \
+             certificates: writes schema_version {CERT_SCHEMA_VERSION}; reads {reads} \
              (diff also reads 1 as OLD)\n\
              models: writes and reads schema_version {MODEL_SCHEMA_VERSION}\n\
              checker: {checker}",
             tool = crate::TOOL_VERSION,
             checker = dosverify_check::version::describe(),
+            reads = dosverify_check::version::read_versions(),
         )
     })
 }

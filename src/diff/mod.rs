@@ -24,7 +24,7 @@ pub mod render;
 use crate::error::{parse_json, CliError, InputError};
 use crate::partition::Cert as Certificate;
 use crate::partition::PartitionIndex;
-use crate::schema::{ConditionSummary, Leaf, LeafKind, CERT_SCHEMA_VERSION};
+use crate::schema::{ConditionSummary, Leaf, LeafKind, CERT_SCHEMA_VERSION, READ_CERT_SCHEMAS};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeSet;
 use std::path::Path;
@@ -88,13 +88,15 @@ pub fn load(path: &Path, role: &'static str) -> Result<Side, CliError> {
         .to_string();
     let version = probe.schema_version.as_ref().and_then(|v| v.as_u64());
     match version {
-        Some(v) if v == CERT_SCHEMA_VERSION as u64 => {
+        Some(v) if READ_CERT_SCHEMAS.iter().any(|&r| u64::from(r) == v) => {
+            // Versions 2 and 3 hold the same content (3 writes the partitions compactly); the
+            // partition reader takes either form.
             let cert: Certificate = parse_json(&text, &file)?;
             Ok(Side {
                 role,
                 file,
                 cert,
-                file_schema_version: CERT_SCHEMA_VERSION,
+                file_schema_version: v as u32,
             })
         }
         Some(1) if role == "OLD" => {
@@ -119,19 +121,21 @@ pub fn load(path: &Path, role: &'static str) -> Result<Side, CliError> {
         }
         Some(1) => Err(CliError::Failed(format!(
             "{file}: NEW is schema version 1 (written by dosverify {tool}); this dosverify and \
-             its checker read version {CERT_SCHEMA_VERSION} only, so NEW is rejected: \
-             re-certify its model with this dosverify (dosverify certify MODEL.json -o NEW.json)"
+             its checker read versions {} only, so NEW is rejected: \
+             re-certify its model with this dosverify (dosverify certify MODEL.json -o NEW.json)",
+            dosverify_check::version::read_versions()
         ))),
         _ => Err(InputError::new(
             &file,
             "schema_version",
             format!(
                 "{role} has schema version {} (dosverify {tool}); this dosverify writes version \
-                 {CERT_SCHEMA_VERSION} (and reads version 1 only as OLD)",
+                 {CERT_SCHEMA_VERSION}, reads {} (and reads version 1 only as OLD)",
                 probe
                     .schema_version
                     .as_ref()
-                    .map_or("absent".to_string(), |v| v.to_string())
+                    .map_or("absent".to_string(), |v| v.to_string()),
+                dosverify_check::version::read_versions()
             ),
         )
         .into()),
@@ -143,7 +147,8 @@ pub fn load(path: &Path, role: &'static str) -> Result<Side, CliError> {
 /// volume bound (version 1 had `certified_volume_fraction` = vol(D)). Never checked: OLD only.
 fn migrate_v1(v: &mut serde_json::Value) {
     use serde_json::{json, Value};
-    v["schema_version"] = json!(CERT_SCHEMA_VERSION);
+    // Version 2's content (its `nodes` partitions read as they are).
+    v["schema_version"] = json!(2);
     if let Some(th) = v.get_mut("theorem").and_then(Value::as_object_mut) {
         if !th.contains_key("centre") {
             let centre: Vec<Value> = th
@@ -728,7 +733,7 @@ pub fn compare(
     let (co, cn) = (&old.cert, &new.cert);
     let identity = identity(co, cn);
     let mut notes = Vec::new();
-    if old.file_schema_version != CERT_SCHEMA_VERSION {
+    if old.file_schema_version == 1 {
         notes.push(format!(
             "OLD ({}) is schema version {} (dosverify {}): read by an in-memory migration — it \
              has no C5 extension, so its certified set is D and its certified_volume_fraction \

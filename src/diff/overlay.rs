@@ -148,7 +148,7 @@ mod tests {
     use rand::{Rng, SeedableRng};
 
     fn leaf(proved: bool) -> Node {
-        Node::Leaf(Leaf::bare(if proved {
+        Node::leaf(Leaf::bare(if proved {
             LeafKind::Proved
         } else {
             LeafKind::Excluded

@@ -66,7 +66,8 @@ pub const POLICY: u8 = 4;
 /// One partition as the generated code walks it: per node its split dimension (`-1`: leaf),
 /// the split's midpoint `0.5*(lo + hi)` (as `PartitionIndex::find` computes it) and `next`
 /// (a split's upper child; a leaf's row in [`Tables::leaves`]). The JSON form writes the preorder
-/// as `d` for a split and `-(1 + row)` for a leaf (midpoints follow from `region`).
+/// as one string in the certificate's tree symbols (`dosverify_check::nodes`: a digit `d` for a
+/// split, the row in base-26 letters for a leaf; midpoints follow from `region`).
 #[derive(Clone, Debug)]
 pub struct Tree {
     pub name: &'static str,
@@ -209,6 +210,34 @@ fn tree(
     t
 }
 
+/// The leaf rows renumbered most used first (ties: first use), so the JSON tree strings spell
+/// the common rows with one letter; the trees' leaf nodes follow.
+fn by_use<'a>(rows: Vec<LeafRow>, trees: impl Iterator<Item = &'a mut Tree>) -> Vec<LeafRow> {
+    let trees: Vec<&mut Tree> = trees.collect();
+    let mut count = vec![0u64; rows.len()];
+    for t in &trees {
+        for (d, r) in t.dim.iter().zip(&t.next) {
+            if *d < 0 {
+                count[*r as usize] += 1;
+            }
+        }
+    }
+    let mut order: Vec<usize> = (0..rows.len()).collect();
+    order.sort_by_key(|&i| (std::cmp::Reverse(count[i]), i));
+    let mut rank = vec![0u32; rows.len()];
+    for (r, &i) in order.iter().enumerate() {
+        rank[i] = r as u32;
+    }
+    for t in trees {
+        for (d, r) in t.dim.iter().zip(t.next.iter_mut()) {
+            if *d < 0 {
+                *r = rank[*r as usize];
+            }
+        }
+    }
+    order.into_iter().map(|i| rows[i]).collect()
+}
+
 pub use crate::certify::shard::sha256_hex;
 
 /// Lower-case hex SHA-256 of a file, read in pieces.
@@ -287,6 +316,13 @@ pub fn tables<P>(cert: &Certificate<P>, ctrl: &Controller, cert_sha256: String) 
             }
         })
     });
+    let (mut c2_tree, mut c4_tree, mut c5_tree) = (c2_tree, c4_tree, c5_tree);
+    let leaves = by_use(
+        leaves,
+        [&mut c2_tree, &mut c4_tree]
+            .into_iter()
+            .chain(c5_tree.as_mut()),
+    );
     let policy = ctrl.policy.as_ref().map(|p| {
         let centred = p.centre == crate::policy::Centre::Equilibrium;
         // π̃(x*) by the same call as `Policy::from_spec`, so the same bits.
@@ -351,21 +387,22 @@ pub fn write_json(t: &Tables, w: impl std::io::Write) -> serde_json::Result<()> 
             rows.serialize(s)
         }
     }
-    /// A tree's preorder: `d` for a split, `-(1 + row)` for a leaf.
+    /// A tree's preorder in the certificate's tree symbols (a split `d`, a leaf its row).
     struct Nodes<'a>(&'a Tree);
     impl Serialize for Nodes<'_> {
         fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+            use dosverify_check::nodes::{push_token, Token};
             let t = self.0;
-            let mut seq = s.serialize_seq(Some(t.dim.len()))?;
+            let mut out = String::with_capacity(2 * t.dim.len());
             for (d, next) in t.dim.iter().zip(&t.next) {
-                let v = if *d >= 0 {
-                    i64::from(*d)
+                let tok = if *d >= 0 {
+                    Token::Split(*d as usize)
                 } else {
-                    -1 - i64::from(*next)
+                    Token::Leaf(*next as usize)
                 };
-                seq.serialize_element(&v)?;
+                push_token(&mut out, tok).map_err(serde::ser::Error::custom)?;
             }
-            seq.end()
+            s.serialize_str(&out)
         }
     }
     struct Trees<'a>(&'a Tables);
@@ -376,13 +413,13 @@ pub fn write_json(t: &Tables, w: impl std::io::Write) -> serde_json::Result<()> 
                 #[derive(Serialize)]
                 struct T<'a> {
                     region: &'a [[f64; 2]],
-                    nodes: Nodes<'a>,
+                    tree: Nodes<'a>,
                 }
                 map.serialize_entry(
                     tr.name,
                     &T {
                         region: &tr.region,
-                        nodes: Nodes(tr),
+                        tree: Nodes(tr),
                     },
                 )?;
             }
@@ -418,7 +455,7 @@ pub fn write_json(t: &Tables, w: impl std::io::Write) -> serde_json::Result<()> 
     let mut map = ser.serialize_map(None)?;
     let head: [(&str, serde_json::Value); 19] = [
         ("format", json!("dosverify-controller-tables")),
-        ("version", json!(1)),
+        ("version", json!(2)),
         ("certificate_sha256", json!(t.cert_sha256)),
         ("model_sha256", json!(t.model_sha256)),
         ("system", json!(t.system_name)),
@@ -468,8 +505,10 @@ leaf containing x that is marked d or has omega <= omega2 gives its witness (C4_
 the C5 reach leaf of lowest layer (then lowest node index) containing x gives its witness, or the \
 policy clamp_U(u_eq + pi(x) - pi(x_eq)) (clamp_U(pi(x)) when not centred), to be held for its \
 hold steps (C5_WITNESS, C5_POLICY); else NO_WITNESS if nu <= c2, OUTSIDE otherwise. Trees: a \
-node is a split dimension d (lower half [lo, 0.5*(lo+hi)] first) or a leaf -(1 + row) of \
-leaves = [flags (1 usable, 2 d, 4 policy), witness row, layer, hold]; the first qualifying leaf in \
+node is a split dimension d (lower half [lo, 0.5*(lo+hi)] first) or a leaf, a row of leaves = \
+[flags (1 usable, 2 d, 4 policy), witness row, layer, hold] (in the JSON tree string: a digit d \
+is a split, a row is written in base 26, lowercase letters a-z for the leading digits and an \
+uppercase letter A-Z for the last: A = 0, Z = 25, bA = 26); the first qualifying leaf in \
 this order whose closed box contains x is used. Sums run left to right from sum0; the networks' \
 dot products use four partial sums (lane k: terms k, k+4, ...), then ((s0+s1)+(s2+s3)), then the \
 remaining terms, then bias + dot, ReLU = (s > 0 ? s : 0).";

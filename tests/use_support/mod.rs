@@ -63,7 +63,7 @@ pub fn uniform(
         out: &mut Vec<Node>,
     ) {
         if level == depth {
-            out.push(Node::Leaf(leaf(b)));
+            out.push(Node::leaf(leaf(b)));
             return;
         }
         let d = level % b.len();
@@ -200,12 +200,12 @@ pub fn synthetic_certificate(depth: usize) -> Certificate {
         local_radius: vec![0.1, 0.1],
         partition: Partition {
             region: vec![[-0.11, 0.11], [-0.11, 0.11]],
-            nodes: vec![Node::Leaf(leaf("local"))],
+            nodes: vec![Node::leaf(leaf("local"))],
         },
     };
     let c3 = Partition {
         region: x_region.clone(),
-        nodes: vec![Node::Leaf(leaf("excluded"))],
+        nodes: vec![Node::leaf(leaf("excluded"))],
     };
     let count = |p: &Partition| {
         let mut c = BTreeMap::<String, u64>::new();
@@ -317,7 +317,7 @@ pub fn leaf_boxes(p: &Partition) -> Vec<(Vec<[f64; 2]>, Leaf)> {
         match &nodes[*pos] {
             Node::Leaf(l) => {
                 *pos += 1;
-                out.push((b.clone(), l.clone()));
+                out.push((b.clone(), (**l).clone()));
             }
             Node::Split(d) => {
                 let d = *d;
@@ -436,12 +436,12 @@ pub fn synthetic_certificate_3d(depth: usize) -> Certificate {
         local_radius: vec![0.06; 3],
         partition: Partition {
             region: vec![[-0.07, 0.07]; 3],
-            nodes: vec![Node::Leaf(leaf("local"))],
+            nodes: vec![Node::leaf(leaf("local"))],
         },
     };
     cert.conditions.c3 = Partition {
         region: x_region,
-        nodes: vec![Node::Leaf(leaf("excluded"))],
+        nodes: vec![Node::leaf(leaf("excluded"))],
     };
     let th = &mut cert.theorem;
     th.x_eq = vec![0.0; 3];
@@ -555,11 +555,11 @@ pub fn with_extension(mut cert: Certificate, depth: usize, max_layers: u32) -> C
             if let Node::Leaf(l) = node {
                 if next.peek().is_some_and(|(i, _)| *i == leaf_no) {
                     let (_, u) = next.next().unwrap();
-                    *l = Leaf {
+                    *l = std::sync::Arc::new(Leaf {
                         k: Some(k),
                         u: if m == 0 { None } else { Some(u) },
                         ..leaf("reach")
-                    };
+                    });
                 }
                 leaf_no += 1;
             }
@@ -647,7 +647,7 @@ pub fn autonomous_certificate(depth: usize) -> Certificate {
     for p in [&mut cert.conditions.c2, &mut cert.conditions.c4] {
         for n in p.nodes.iter_mut() {
             if let Node::Leaf(l) = n {
-                l.u = None;
+                std::sync::Arc::make_mut(l).u = None;
             }
         }
     }

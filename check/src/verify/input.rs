@@ -8,7 +8,7 @@
 
 use super::Report;
 use crate::schema::{
-    Certificate, ModelFile, Node, Partition, CERT_SCHEMA_VERSION, MODEL_SCHEMA_VERSION,
+    Certificate, ModelFile, Node, Partition, MODEL_SCHEMA_VERSION, READ_CERT_SCHEMAS,
 };
 use serde::Deserialize;
 use sha2::{Digest, Sha256};
@@ -17,10 +17,15 @@ use std::path::Path;
 /// The refusal of a certificate of another schema version.
 pub(crate) fn version_refusal(v: u64) -> String {
     if v == 1 {
-        format!("schema_version 1 is not supported by this checker (it reads {CERT_SCHEMA_VERSION}): re-certify the model with the current dosverify")
+        format!(
+            "schema_version 1 is not supported by this checker (it reads {}): re-certify the \
+             model with the current dosverify",
+            crate::version::read_versions()
+        )
     } else {
         format!(
-            "schema_version {v} is not supported by this checker (it reads {CERT_SCHEMA_VERSION})"
+            "schema_version {v} is not supported by this checker (it reads {})",
+            crate::version::read_versions()
         )
     }
 }
@@ -87,7 +92,7 @@ pub fn check_file(path: &Path) -> Result<Report, String> {
                 if let Some(e) = crate::version::unknown_schema(v, tool) {
                     return Err(format!("{}: {e}", path.display()));
                 }
-                if v != CERT_SCHEMA_VERSION as u64 {
+                if !READ_CERT_SCHEMAS.iter().any(|&r| u64::from(r) == v) {
                     let mut rep = Report::rejected(version_refusal(v));
                     rep.warnings.extend(warnings);
                     return Ok(rep);
@@ -164,7 +169,10 @@ fn find_null(v: &serde_json::Value, path: String, at: &mut Option<String>) {
                 // (unreadable, named by `nodes::locate`), not a non-finite number.
                 let info = matches!(k.as_str(), "training" | "settings" | "certification")
                     || (k == "baseline" && path.ends_with("system"))
-                    || (path.ends_with(']') && path.contains(".nodes[") && k != "u" && k != "x");
+                    || (path.ends_with(']')
+                        && (path.contains(".nodes[") || path.contains(".leaves["))
+                        && k != "u"
+                        && k != "x");
                 if !info {
                     let p = if path.is_empty() {
                         k.clone()
@@ -194,7 +202,7 @@ pub(super) fn check(cert: &Certificate, facts: &mut Vec<String>) -> Result<(), S
             cert.format
         ));
     }
-    if cert.schema_version != CERT_SCHEMA_VERSION {
+    if !READ_CERT_SCHEMAS.contains(&cert.schema_version) {
         return Err(version_refusal(cert.schema_version as u64));
     }
     let model = &cert.model;
@@ -221,7 +229,8 @@ pub(super) fn check(cert: &Certificate, facts: &mut Vec<String>) -> Result<(), S
         ));
     }
     facts.push(format!(
-        "certificate schema_version {CERT_SCHEMA_VERSION}, every number finite, model SHA-256 {h} matches"
+        "certificate schema_version {}, every number finite, model SHA-256 {h} matches",
+        cert.schema_version
     ));
     Ok(())
 }

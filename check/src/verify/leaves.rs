@@ -340,42 +340,52 @@ where
     let fails: Mutex<Vec<(usize, String)>> = Mutex::new(Vec::new());
     let counts: Mutex<HowCounts> = Mutex::new([0; 9]);
     let nt = threads().min(nchunks.max(1));
-    std::thread::scope(|scope| {
-        for _ in 0..nt {
-            scope.spawn(|| {
-                let mut sc = Scratch::new(ctx);
-                let mut local: HowCounts = [0; 9];
-                loop {
-                    let c = next.fetch_add(1, Ordering::Relaxed);
-                    if c >= nchunks {
-                        break;
-                    }
-                    let start = c * CHUNK;
-                    // Chunks are handed out in order, so every later chunk starts beyond an
-                    // already found failure too.
-                    if start > min_fail.load(Ordering::Relaxed) {
-                        break;
-                    }
-                    for (i, lb) in leaves.iter().enumerate().skip(start).take(CHUNK) {
-                        match f(lb, &mut sc) {
-                            Ok(h) => local[h.idx()] += 1,
-                            Err(msg) => {
-                                min_fail.fetch_min(i, Ordering::Relaxed);
-                                if let Ok(mut fl) = fails.lock() {
-                                    fl.push((i, msg));
-                                }
-                                break;
-                            }
+    let work = || {
+        let mut sc = Scratch::new(ctx);
+        let mut local: HowCounts = [0; 9];
+        loop {
+            let c = next.fetch_add(1, Ordering::Relaxed);
+            if c >= nchunks {
+                break;
+            }
+            let start = c * CHUNK;
+            // Chunks are handed out in order, so every later chunk starts beyond an
+            // already found failure too.
+            if start > min_fail.load(Ordering::Relaxed) {
+                break;
+            }
+            for (i, lb) in leaves.iter().enumerate().skip(start).take(CHUNK) {
+                match f(lb, &mut sc) {
+                    Ok(h) => local[h.idx()] += 1,
+                    Err(msg) => {
+                        min_fail.fetch_min(i, Ordering::Relaxed);
+                        if let Ok(mut fl) = fails.lock() {
+                            fl.push((i, msg));
                         }
+                        break;
                     }
                 }
-                if let Ok(mut c) = counts.lock() {
-                    for (a, b) in c.iter_mut().zip(local) {
-                        *a += b;
-                    }
-                }
-            });
+            }
         }
+        if let Ok(mut c) = counts.lock() {
+            for (a, b) in c.iter_mut().zip(local) {
+                *a += b;
+            }
+        }
+    };
+    std::thread::scope(|scope| {
+        // Helper threads where the system gives them (under a tight address-space limit it may
+        // not: each thread reserves a stack and a malloc arena); this thread works too, so the
+        // pass always ends, with the same result.
+        for _ in 1..nt {
+            if std::thread::Builder::new()
+                .spawn_scoped(scope, work)
+                .is_err()
+            {
+                break;
+            }
+        }
+        work();
     });
     let fails = fails.into_inner().unwrap_or_default();
     if let Some((i, msg)) = fails.into_iter().min_by_key(|f| f.0) {

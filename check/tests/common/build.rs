@@ -65,7 +65,7 @@ fn fail_in(c: &Certificate, p: Part) -> Option<usize> {
 /// Grow partition `p` (its region as given) until no leaf of it fails.
 pub fn grow(c: &mut Certificate, p: Part, cands: Cands, max_leaves: usize) {
     let region = part(c, p).region.clone();
-    part_mut(c, p).nodes = vec![Node::Leaf(cands(&region).remove(0))];
+    part_mut(c, p).nodes = vec![Node::leaf(cands(&region).remove(0))];
     let mut tried = vec![0usize];
     while let Some(li) = fail_in(c, p) {
         let (ni, bx) = {
@@ -75,7 +75,7 @@ pub fn grow(c: &mut Certificate, p: Part, cands: Cands, max_leaves: usize) {
         let cs = cands(&bx);
         if tried[ni] + 1 < cs.len() {
             tried[ni] += 1;
-            part_mut(c, p).nodes[ni] = Node::Leaf(cs[tried[ni]].clone());
+            part_mut(c, p).nodes[ni] = Node::leaf(cs[tried[ni]].clone());
             continue;
         }
         let d = (0..bx.len())
@@ -92,8 +92,8 @@ pub fn grow(c: &mut Certificate, p: Part, cands: Cands, max_leaves: usize) {
         hi[d][0] = mid;
         let new = [
             Node::Split(d),
-            Node::Leaf(cands(&lo).remove(0)),
-            Node::Leaf(cands(&hi).remove(0)),
+            Node::leaf(cands(&lo).remove(0)),
+            Node::leaf(cands(&hi).remove(0)),
         ];
         part_mut(c, p).nodes.splice(ni..ni + 1, new);
         tried.splice(ni..ni + 1, [0, 0, 0]);
@@ -111,7 +111,7 @@ pub fn grow(c: &mut Certificate, p: Part, cands: Cands, max_leaves: usize) {
 pub fn grid(n: usize, depth: usize, t: LeafKind) -> Vec<Node> {
     fn rec(level: usize, total: usize, n: usize, t: LeafKind, out: &mut Vec<Node>) {
         if level == total {
-            out.push(Node::Leaf(leaf(t)));
+            out.push(Node::leaf(leaf(t)));
             return;
         }
         out.push(Node::Split(level % n));
@@ -138,7 +138,7 @@ fn set_layers(c: &mut Certificate) {
 
 fn leaf_at(c: &mut Certificate, node: usize) -> &mut Leaf {
     match &mut part_mut(c, Part::C5).nodes[node] {
-        Node::Leaf(l) => l,
+        Node::Leaf(l) => std::sync::Arc::make_mut(l),
         _ => unreachable!(),
     }
 }

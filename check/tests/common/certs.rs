@@ -81,7 +81,7 @@ pub fn skeleton(s: Spec) -> Certificate {
     };
     let one = |region: Vec<[f64; 2]>, t: LeafKind| Partition {
         region,
-        nodes: vec![Node::Leaf(leaf(t))],
+        nodes: vec![Node::leaf(leaf(t))],
     };
     let (w1, w2, dw) = s.omega;
     let mut conditions = BTreeMap::new();
@@ -436,7 +436,7 @@ pub fn big_c5_cert(depth: usize) -> Certificate {
             l.k = Some(k);
             l.u = Some(vec![0.0]);
         }
-        nodes[*ni] = Node::Leaf(l);
+        nodes[*ni] = Node::leaf(l);
     }
     c.conditions.c5 = Some(Partition {
         region: c.model.system.domain.clone(),

@@ -20,25 +20,25 @@ fn s() -> Node {
     Node::Split(0)
 }
 fn e() -> Node {
-    Node::Leaf(leaf(LeafKind::Excluded))
+    Node::leaf(leaf(LeafKind::Excluded))
 }
 fn ed() -> Node {
     let mut l = leaf(LeafKind::Excluded);
     l.d = Some(true);
-    Node::Leaf(l)
+    Node::leaf(l)
 }
 fn loc() -> Node {
-    Node::Leaf(leaf(LeafKind::Local))
+    Node::leaf(leaf(LeafKind::Local))
 }
 fn p() -> Node {
-    Node::Leaf(leaf(LeafKind::Proved))
+    Node::leaf(leaf(LeafKind::Proved))
 }
 fn pu(u: f64, d: bool) -> Node {
     let mut l = leaf(LeafKind::Proved);
     l.u = Some(vec![u]);
     l.d = d.then_some(true);
     l.m = Some(Method::MeanValue);
-    Node::Leaf(l)
+    Node::leaf(l)
 }
 
 pub fn cs(proved: u64, excluded: u64) -> ConditionSummary {

@@ -50,7 +50,7 @@ fn leaves_of<'a>(c: &'a Certificate, cond: &str, kind: LeafKind) -> Vec<(usize, 
         .iter()
         .enumerate()
         .filter_map(|(ni, n)| match n {
-            Node::Leaf(l) => Some((ni, l)),
+            Node::Leaf(l) => Some((ni, &**l)),
             _ => None,
         })
         .enumerate()
@@ -61,7 +61,7 @@ fn leaves_of<'a>(c: &'a Certificate, cond: &str, kind: LeafKind) -> Vec<(usize, 
 
 fn leaf_mut<'a>(c: &'a mut Certificate, cond: &str, node: usize) -> &'a mut Leaf {
     match &mut part_mut(c, cond).nodes[node] {
-        Node::Leaf(l) => l,
+        Node::Leaf(l) => std::sync::Arc::make_mut(l),
         Node::Split(_) => panic!("node {node} of {cond} is not a leaf"),
     }
 }

@@ -54,7 +54,7 @@ impl ExtensionProblem<'_> {
                                 }
                             }
                         }
-                        nodes.push(Node::Leaf(Leaf {
+                        nodes.push(Node::leaf(Leaf {
                             t: l.kind,
                             u: l.u.clone(),
                             d: None,
@@ -95,7 +95,7 @@ impl ExtensionProblem<'_> {
             });
             if misses {
                 *leaves += 1;
-                nodes.push(Node::Leaf(Leaf::bare(LeafKind::None)));
+                nodes.push(Node::leaf(Leaf::bare(LeafKind::None)));
                 return;
             }
             if depth == t.total_depth {
