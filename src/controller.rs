@@ -35,6 +35,8 @@ pub enum Mode {
     EllipsoidWitness,
     /// `ν(x) > c2`, `ω(x) ≤ ω2`: the constant witness of the C4 leaf containing `x`.
     ValueWitness,
+    /// As `ValueWitness`, on a C4 leaf whose witness is the policy: `π(x)`.
+    ValuePolicy,
     /// `x ∉ D`: the witness of the lowest-layer C5 `reach` leaf containing `x` (condition C5),
     /// to be held for `hold` steps (the leaf's `s`, 1 without it) whatever the states in
     /// between: only the state after the hold is certified to be in D or a lower layer.
@@ -52,6 +54,7 @@ impl Mode {
             Mode::Saturated => "saturated_linear",
             Mode::EllipsoidWitness => "c2_witness",
             Mode::ValueWitness => "c4_witness",
+            Mode::ValuePolicy => "c4_policy",
             Mode::Extension { .. } => "c5_witness",
             Mode::ExtensionPolicy { .. } => "c5_policy",
         }
@@ -352,10 +355,30 @@ impl Controller {
         }
         let c2_index = cert.conditions.c2.index(n, file, "conditions.c2")?;
         let c4_index = cert.conditions.c4.index(n, file, "conditions.c4")?;
+        let policy = match &cert.model.policy {
+            Some(ps) => Some(
+                crate::policy::Policy::from_spec(ps, &system)
+                    .map_err(|(f, msg)| InputError::new(file, format!("model.{f}"), msg))?,
+            ),
+            None => None,
+        };
         for (idx, name) in [(&c2_index, "conditions.c2"), (&c4_index, "conditions.c4")] {
             for i in 0..idx.node_count() {
                 if let NodeRef::Leaf(l) = idx.node(i) {
-                    if l.t == LeafKind::Proved {
+                    if l.w.is_some() {
+                        // Only C4's proved leaves may name the policy (as C5's reach leaves).
+                        if name != "conditions.c4"
+                            || l.t != LeafKind::Proved
+                            || l.u.is_some()
+                            || policy.is_none()
+                        {
+                            return Err(InputError::new(
+                                file,
+                                format!("{name}.nodes[{i}].w"),
+                                "only a proved C4 leaf may have the policy as witness, with no `u` and a model with a policy",
+                            ));
+                        }
+                    } else if l.t == LeafKind::Proved {
                         check_witness(l, m, file, format!("{name}.nodes[{i}].u"))?;
                     }
                 }
@@ -363,13 +386,6 @@ impl Controller {
         }
         let c5_index = match &cert.conditions.c5 {
             Some(p) => Some(p.index(n, file, "conditions.c5")?),
-            None => None,
-        };
-        let policy = match &cert.model.policy {
-            Some(ps) => Some(
-                crate::policy::Policy::from_spec(ps, &system)
-                    .map_err(|(f, msg)| InputError::new(file, format!("model.{f}"), msg))?,
-            ),
             None => None,
         };
         let (layers, steps) = match &c5_index {
@@ -563,6 +579,7 @@ impl Controller {
             is_witness(l) && (l.d == Some(true) || omega <= self.omega2)
         });
         match leaf {
+            Some((_, l, _)) if l.w.is_some() => Ok((self.policy_input(x), Mode::ValuePolicy)),
             Some((_, l, _)) => Ok((self.witness(l), Mode::ValueWitness)),
             None if nu <= self.c2 => Err(ControlError::NoWitness { x: x.to_vec(), nu }),
             None => Err(ControlError::OutsideD {

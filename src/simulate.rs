@@ -152,7 +152,7 @@ impl Trajectory {
             match m {
                 Mode::Linear => c.linear += 1,
                 Mode::EllipsoidWitness | Mode::Saturated => c.c2 += 1,
-                Mode::ValueWitness => c.c4 += 1,
+                Mode::ValueWitness | Mode::ValuePolicy => c.c4 += 1,
                 Mode::Extension { .. } | Mode::ExtensionPolicy { .. } => c.c5 += 1,
             }
         }

@@ -1,6 +1,6 @@
 //! The policy mode end to end on the bundled 2-D model with the saturated feedback as its policy
-//! (`linear_policy`, exact): the certificate has C5 reach leaves whose witness is the policy
-//! (`w`), it is ACCEPTED, and it is REJECTED when the policy is changed so that those leaves no
+//! (`linear_policy`, exact): the certificate has C5 reach leaves and C4 proved leaves whose
+//! witness is the policy (`w`), it is ACCEPTED, and it is REJECTED when the policy is changed so that those leaves no
 //! longer hold (the leaves' images are re-computed from the weights in the file). Bad policies —
 //! wrong shapes, an unknown centre, non-finite weights — are exit 2 naming the field under
 //! `policy`; `"policy": "only"` without a policy is exit 2 naming the setting.
@@ -61,6 +61,9 @@ fn policy_leaves_are_accepted_and_a_changed_policy_is_rejected() {
     let c5 = cert.conditions.c5.as_ref().expect("C5 ran");
     let n_policy = policy_leaves(c5);
     assert!(n_policy > 0, "no reach leaf uses the policy");
+    // C4's proved leaves may name the policy too (a universal statement over the box).
+    let n_policy_c4 = policy_leaves(&cert.conditions.c4);
+    assert!(n_policy_c4 > 0, "no proved C4 leaf uses the policy");
     let rep = dosverify_check::verify::check(&cert);
     assert!(rep.accepted, "checker rejected: {:?}", rep.failure);
 
@@ -78,7 +81,7 @@ fn policy_leaves_are_accepted_and_a_changed_policy_is_rejected() {
     assert!(!rep.accepted, "a reversed policy was accepted");
     let why = format!("{:?}", rep.failure);
     assert!(
-        why.contains("condition C5"),
+        why.contains("condition C4") || why.contains("condition C5"),
         "rejected for another reason: {why}"
     );
 
@@ -108,7 +111,25 @@ fn policy_leaves_are_accepted_and_a_changed_policy_is_rejected() {
         Some(both.model.system.equilibrium.as_ref().unwrap().u.clone());
     let rep = check_rehashed(both);
     assert!(!rep.accepted, "a policy leaf with a `u` was accepted");
-    eprintln!("{n_policy} policy leaves; 3 tampered certificates rejected");
+    // The same on a C4 leaf.
+    let mut both4 = cert.clone();
+    let leaf = both4
+        .conditions
+        .c4
+        .nodes
+        .iter_mut()
+        .find_map(|n| match n {
+            Node::Leaf(l) if l.w == Some(WitnessKind::Policy) => Some(l),
+            _ => None,
+        })
+        .unwrap();
+    std::sync::Arc::make_mut(leaf).u =
+        Some(both4.model.system.equilibrium.as_ref().unwrap().u.clone());
+    let rep = check_rehashed(both4);
+    assert!(!rep.accepted, "a C4 policy leaf with a `u` was accepted");
+    eprintln!(
+        "{n_policy} C5 and {n_policy_c4} C4 policy leaves; 4 tampered certificates rejected"
+    );
 }
 
 /// The checker on a tampered certificate whose model hash is made to match again, so that a

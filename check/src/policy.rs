@@ -6,7 +6,7 @@
 //! midpoint's trajectory). Written independently of the tool on purpose. Guarantee: every
 //! enclosure contains the exact real values for every point of the box.
 
-use crate::eval::{Dual, Dynamics, MAXD};
+use crate::eval::{Dual, Dynamics, FixedUImage, MAXD};
 use crate::interval::I;
 use crate::schema::PolicySpec;
 
@@ -205,6 +205,24 @@ pub enum Witness<'a> {
 /// One closed-loop step over `b`: the image enclosure (natural ∩ mean value about the midpoint)
 /// and the closed loop's interval Jacobian over `b` (n×n row-major).
 pub fn step(dynm: &Dynamics, w: Witness, b: &[I]) -> (Vec<I>, Vec<I>) {
+    let (z, jac, _) = step_parts(dynm, w, b);
+    (z, jac)
+}
+
+/// The closed loop under the policy over `b` in the form C4's bounds read (SCHEMA.md "C4 with
+/// the policy"): the image `z`, the midpoint `c`, `f(c, π(c))` and the Jacobian `J_x + J_u·J_π`.
+pub fn image(dynm: &Dynamics, p: &Policy, b: &[I], img: &mut FixedUImage) {
+    let (z, jac, fc) = step_parts(dynm, Witness::Policy(p), b);
+    img.z = z;
+    img.jac = jac;
+    img.fc = fc;
+    for (c, x) in img.c.iter_mut().zip(b) {
+        *c = x.mid();
+    }
+}
+
+/// `step`'s image and Jacobian, and the enclosure of the midpoint's image.
+fn step_parts(dynm: &Dynamics, w: Witness, b: &[I]) -> (Vec<I>, Vec<I>, Vec<I>) {
     let (n, m) = (dynm.n, dynm.m);
     let nd = n + m;
     let (ub, jp) = match w {
@@ -246,7 +264,7 @@ pub fn step(dynm: &Dynamics, w: Witness, b: &[I]) -> (Vec<I>, Vec<I>) {
         }
         z[i] = out[i].v.meet(mv);
     }
-    (z, jac)
+    (z, jac, fc)
 }
 
 /// The held images `Y_1..Y_steps` of `b` under `w` (SCHEMA.md "Held images"): `Y_j` is one step

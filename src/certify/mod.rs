@@ -492,12 +492,17 @@ impl<'a> Problem<'a> {
             omega1,
             omega2,
             delta_omega: s.delta_omega,
-            candidates: crate::grid::input_grid(&self.sys.input_box, s.u_grid),
+            candidates: if s.policy == crate::settings::PolicyMode::Only {
+                Vec::new()
+            } else {
+                crate::grid::input_grid(&self.sys.input_box, s.u_grid)
+            },
             tries: s.tries,
             refute_depth: s.refute_depth,
             lp_depth: s.lp_depth,
             volume_depth: s.volume_depth.unwrap_or(0),
             memo: Some(&self.c4_memo),
+            policy: self.policy.as_ref(),
         }
     }
 
@@ -614,6 +619,22 @@ impl<'a> Problem<'a> {
                     self.unproved.iter().filter(|u| u.condition == "C4").count()
                 );
             }
+        }
+        if !self.quiet && self.policy.is_some() {
+            let (mut proved, mut by_policy) = (0usize, 0usize);
+            for node in &result.out.partition_nodes {
+                if let bnb::BnbNode::Leaf {
+                    verdict: bnb::Verdict::Proved { witness: Some(w), .. },
+                    ..
+                } = node
+                {
+                    proved += 1;
+                    by_policy += usize::from(value::is_policy_witness(w, self.sys.m));
+                }
+            }
+            crate::progress::line(&format!(
+                "  C4: {by_policy} of {proved} proved leaves with the policy as witness"
+            ));
         }
         let dt = started.elapsed().as_secs_f64();
         self.timings.push(("c4".to_string(), dt));
@@ -780,6 +801,7 @@ impl<'a> Problem<'a> {
         let (omega1, omega2) = (c4.omega1, c4.omega2);
         let nu = &self.nu;
         let net = &self.net;
+        let m = self.sys.m;
         // Mark leaves inside D = {ω ≤ ω2} ∪ E_c2: inside the ellipsoid by ν, or below ω2 by ω.
         let mut vol_d = 0.0;
         let mut vol_d_out = 0.0;
@@ -787,7 +809,15 @@ impl<'a> Problem<'a> {
             &self.region,
             &c4.out,
             |u: &Vec<f64>| u.clone(),
-            |b, _, leaf| {
+            |b, verdict, leaf| {
+                if let bnb::Verdict::Proved {
+                    witness: Some(w), ..
+                } = verdict
+                {
+                    if value::is_policy_witness(w, m) {
+                        leaf.w = Some(crate::schema::WitnessKind::Policy);
+                    }
+                }
                 let nb = nu.bound(b);
                 if slack::at_most(nb.hi, c2)
                     || value::upper_at_most_escalated(net, b, net.bounds(b), omega2)

@@ -941,6 +941,41 @@ pub fn step_bound_with(
     let n = sys.n;
     let ui: Vec<Interval> = u.iter().map(|&v| Interval::point(v)).collect();
     let (fx, jx, _) = sys.jacobian_interval(b, &ui);
+    let mut fc = vec![Interval::ZERO; n];
+    sys.step_interval(&xs.centre_i, &ui, &mut fc);
+    step_bound_of_image(net, b, xs, fx, &jx, &fc)
+}
+
+/// As `step_bound_with` for the closed loop under the policy, `h(x) = ω(f(x, π(x))) − ω(x)`:
+/// the same three bounds on the closed loop's image, its interval Jacobian `J_x + J_u·J_π`
+/// (valid along any segment for the piecewise-linear `π`, see `policy::closed_loop_image`) and
+/// the midpoint's image `f(c, π(c))`. The checker recomputes exactly this form (SCHEMA.md "C4
+/// with the policy").
+pub fn step_bound_policy(
+    net: &StateNet,
+    sys: &System,
+    pol: &crate::policy::Policy,
+    b: &[Interval],
+    xs: &BoxSide,
+) -> StepBound {
+    let (fx, jx) = crate::policy::closed_loop_image(sys, pol, b);
+    let uc = pol.bound(&xs.centre_i);
+    let mut fc = vec![Interval::ZERO; sys.n];
+    sys.step_interval(&xs.centre_i, &uc, &mut fc);
+    step_bound_of_image(net, b, xs, fx, &jx, &fc)
+}
+
+/// The one-step bound from an enclosure `fx` of the image of `b`, the slope matrix `jx` of the
+/// map over `b` (n×n, row-major) and an enclosure `fc` of the midpoint's image.
+fn step_bound_of_image(
+    net: &StateNet,
+    b: &[Interval],
+    xs: &BoxSide,
+    fx: Vec<Interval>,
+    jx: &[Interval],
+    fc: &[Interval],
+) -> StepBound {
+    let n = b.len();
     let ibp_y = if xs.refined {
         net.refine(&fx, &net.ibp(&fx))
     } else {
@@ -956,11 +991,9 @@ pub fn step_bound_with(
         None => ibp_y.out.hi,
     };
     let ibp_sup = round::sub_up(w_y_hi, xs.omega.lo);
-    // Mean-value form around the centre.
-    let mut fc = vec![Interval::ZERO; n];
-    sys.step_interval(&xs.centre_i, &ui, &mut fc);
-    // `fc` is a point up to rounding: IBP alone is as tight as CROWN there.
-    let w_fc_hi = net.ibp(&fc).out.hi;
+    // Mean-value form around the centre. `fc` is a point up to rounding (up to the policy's
+    // enclosure at the midpoint): IBP alone is as tight as CROWN there.
+    let w_fc_hi = net.ibp(fc).out.hi;
     // Only the upper end of h(c) enters an upper bound.
     let h_c = Interval::new(f64::NEG_INFINITY, round::sub_up(w_fc_hi, xs.omega_c_lo));
     let gy = net.gradient(&ibp_y);
@@ -974,7 +1007,7 @@ pub fn step_bound_with(
     }
     let spread = round::sub_up(mv.hi, h_c.hi).max(0.0);
     let crown = match &y_lin {
-        Some(lin) => crown_step_sup(lin, &xs.neg_lin, b, &fx, &jx, &fc, &xs.centre),
+        Some(lin) => crown_step_sup(lin, &xs.neg_lin, b, &fx, jx, fc, &xs.centre),
         None => f64::INFINITY,
     };
     let (mut sup, mut method) = if mv.hi <= ibp_sup {
@@ -1418,5 +1451,76 @@ mod tests {
             crown_wins >= 3,
             "composed CROWN won only {crown_wins} times"
         );
+    }
+
+    /// C4's closed-loop bound under a random ReLU policy (kinks and the clamp inside the boxes):
+    /// every sampled `ω(f(x, π(x))) − ω(x)` lies below each of its three bounds, and every image
+    /// in its enclosure.
+    #[test]
+    fn policy_step_bound_contains_samples() {
+        let sys = System::load(std::path::Path::new("examples/paper_2d.json")).unwrap();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        let (mut checked, mut linear_wins, mut kinked) = (0usize, 0usize, 0usize);
+        for seed in 0..60u64 {
+            let net = StateNet::new(&random_net(2, &[10, 10], seed), 2).unwrap();
+            // A policy net 2 → 6 → 1 (random_net's input is 2n, so build it here).
+            let layer = |rows: usize, cols: usize, rng: &mut rand_chacha::ChaCha8Rng| LayerSpec {
+                weights: (0..rows)
+                    .map(|_| (0..cols).map(|_| rng.gen_range(-2.0..2.0)).collect())
+                    .collect(),
+                biases: (0..rows).map(|_| rng.gen_range(-0.5..0.5)).collect(),
+            };
+            let spec = crate::schema::PolicySpec {
+                network: MlpSpec {
+                    layers: vec![layer(6, 2, &mut rng), layer(1, 6, &mut rng)],
+                },
+                centre: if seed % 2 == 0 { "equilibrium" } else { "none" }.into(),
+            };
+            let pol = crate::policy::Policy::from_spec(&spec, &sys).unwrap();
+            let c = [rng.gen_range(-0.9..0.9), rng.gen_range(-0.9..0.9)];
+            let w = if seed % 2 == 0 {
+                rng.gen_range(0.0005..0.01)
+            } else {
+                rng.gen_range(0.01..0.3)
+            };
+            let b = [
+                Interval::new(c[0] - w, c[0] + w),
+                Interval::new(c[1] - w, c[1] + w),
+            ];
+            let xs = BoxSide::new(&net, &b);
+            let sb = step_bound_policy(&net, &sys, &pol, &b, &xs);
+            let sr = step_bound_policy(&net, &sys, &pol, &b, &BoxSide::refined(&net, &b));
+            let mut us = Vec::new();
+            for _ in 0..50 {
+                let x = [
+                    rng.gen_range(b[0].lo..=b[0].hi),
+                    rng.gen_range(b[1].lo..=b[1].hi),
+                ];
+                let u = pol.eval(&x);
+                us.push(u[0]);
+                let mut y = [0.0; 2];
+                sys.step(&x, &u, &mut y);
+                let h = net.eval(&y) - net.eval(&x);
+                for (name, v) in [
+                    ("sup", sb.sup),
+                    ("mean-value", sb.mean_value_sup),
+                    ("ibp", sb.ibp_sup),
+                    ("crown", sb.crown_sup),
+                    ("refined", sr.sup),
+                ] {
+                    assert!(h <= v + 1e-12, "h = {h} > {name} bound {v} (seed {seed})");
+                }
+                assert!(sb.image[0].contains(y[0]) && sb.image[1].contains(y[1]));
+                checked += 1;
+            }
+            // The input varies over the box: the bound is about a policy, not a constant.
+            let spread = us.iter().fold(f64::NEG_INFINITY, |a, &b| a.max(b))
+                - us.iter().fold(f64::INFINITY, |a, &b| a.min(b));
+            kinked += usize::from(spread > 1e-9);
+            linear_wins += usize::from(sb.method != Method::Ibp);
+        }
+        assert_eq!(checked, 3000);
+        assert!(kinked >= 40, "the policy varied on only {kinked} boxes");
+        assert!(linear_wins >= 10, "linear forms won only {linear_wins} times");
     }
 }

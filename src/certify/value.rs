@@ -5,7 +5,7 @@
 //! margin (so that an independent checker with slightly different rounding also accepts it);
 //! `Refuted` only when no input in `U` works at the reported point, proved with intervals.
 
-use super::net::{step_bound_with, BoxSide, StateNet};
+use super::net::{step_bound_policy, step_bound_with, BoxSide, StateNet};
 use super::slack::{self, above, below};
 use crate::bnb::{widest_dim, Condition, Method, Verdict};
 use crate::interval::Interval;
@@ -137,6 +137,21 @@ pub struct C4<'a> {
     pub volume_depth: usize,
     /// The witness searches by box, shared by the passes of a level search.
     pub memo: Option<&'a WitnessMemo>,
+    /// The model's policy, tried before the constant candidates: a universal statement over the
+    /// box, so it proves boxes on which the input must vary (`certification.policy`).
+    pub policy: Option<&'a crate::policy::Policy>,
+}
+
+/// How a C4 witness names the policy: the empty input. No constant input of a system with
+/// inputs is empty, and a system without inputs has no policy, so the two cannot be confused;
+/// the certificate writes it as `"w": "policy"` (`is_policy_witness`).
+pub fn policy_witness() -> Vec<f64> {
+    Vec::new()
+}
+
+/// Whether a C4 witness of a system with `m` inputs is the policy (`policy_witness`).
+pub fn is_policy_witness(w: &[f64], m: usize) -> bool {
+    m > 0 && w.is_empty()
 }
 
 /// What the witness search (sampled candidates, then the LP) found for one box. It depends on
@@ -230,6 +245,13 @@ impl C4<'_> {
             .collect();
         scored.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
         let target = -self.delta_omega;
+        if let Some(pol) = self.policy {
+            let sb = step_bound_policy(self.net, self.sys, pol, b, xs);
+            let margin = slack::LEVEL_REL * target.abs() + 0.02 * sb.spread;
+            if self.image_in_domain(&sb.image) && sb.sup + margin <= target {
+                return WitnessSearch::Proved(policy_witness(), sb.method);
+            }
+        }
         // Deep boxes are the hard ones, and few: there every candidate that decreases ω at the
         // centre gets a full bound, not only the best `tries`.
         let tries = if depth >= self.lp_depth {
@@ -272,7 +294,7 @@ impl C4<'_> {
         }
         // Hard box: ask the LP for a candidate around the best sampled input (not without
         // inputs: the one trajectory has nothing to choose).
-        if depth >= self.lp_depth && self.sys.m > 0 {
+        if depth >= self.lp_depth && self.sys.m > 0 && !self.candidates.is_empty() {
             let u0 = scored
                 .first()
                 .map(|&(_, k)| self.candidates[k].clone())

@@ -367,5 +367,20 @@ pub fn run_export_vnnlib(a: &ExportVnnlibArgs) -> Result<(), CliError> {
         count("C4"),
         count("C4-excluded")
     );
+    use crate::partition::AsIndex;
+    let n = cert.theorem.x_eq.len();
+    let with_policy = cert
+        .conditions
+        .c4
+        .index(n, &file, "conditions.c4")?
+        .leaves()
+        .iter()
+        .filter(|(_, l)| l.t == crate::schema::LeafKind::Proved && l.w.is_some())
+        .count();
+    if with_policy > 0 {
+        println!(
+            "           {with_policy} proved C4 leaves with the policy as witness are not exported (the step graph takes a constant input)"
+        );
+    }
     Ok(())
 }

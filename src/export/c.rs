@@ -101,6 +101,7 @@ pub fn header(t: &Tables) -> String {
 #define DOSVERIFY_C4_WITNESS 3  /* omega <= omega2: the C4 leaf's witness */
 #define DOSVERIFY_C5_WITNESS 4  /* outside D: the C5 reach leaf's witness, hold it *hold steps */
 #define DOSVERIFY_C5_POLICY 5   /* outside D: the policy, applied at each of *hold steps */
+#define DOSVERIFY_C4_POLICY 6   /* omega <= omega2: the policy, on a C4 leaf that names it */
 #define DOSVERIFY_BAD_STATE (-1)  /* x not finite */
 #define DOSVERIFY_OUTSIDE (-2)    /* x not in the certified set */
 #define DOSVERIFY_NO_WITNESS (-3) /* nu <= c2 in f64 but no proved leaf holds x (rounding) */
@@ -339,6 +340,12 @@ int dosverify_control(const double x[N], double *u, uint32_t *layer, uint32_t *h
     dv_forward(dv_omega, DV_OMEGA_LAYERS, in2, &omega);
     r = dv_find(&dv_c4, x, 1, omega, 0);
     if (r >= 0) {
+#if DV_POLICY
+        if (dv_leaf_flags[r] & 4u) {
+            dv_policy(x, u);
+            return DOSVERIFY_C4_POLICY;
+        }
+#endif
         dv_witness_to(r, u);
         return DOSVERIFY_C4_WITNESS;
     }

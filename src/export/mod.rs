@@ -25,6 +25,7 @@ pub const C2_WITNESS: i32 = 2;
 pub const C4_WITNESS: i32 = 3;
 pub const C5_WITNESS: i32 = 4;
 pub const C5_POLICY: i32 = 5;
+pub const C4_POLICY: i32 = 6;
 pub const BAD_STATE: i32 = -1;
 pub const OUTSIDE: i32 = -2;
 pub const NO_WITNESS: i32 = -3;
@@ -37,6 +38,7 @@ pub fn status(r: &Result<(Vec<f64>, Mode), ControlError>) -> (i32, u32, u32) {
         Ok((_, Mode::Saturated)) => (SATURATED, 0, 0),
         Ok((_, Mode::EllipsoidWitness)) => (C2_WITNESS, 0, 0),
         Ok((_, Mode::ValueWitness)) => (C4_WITNESS, 0, 0),
+        Ok((_, Mode::ValuePolicy)) => (C4_POLICY, 0, 0),
         Ok((_, Mode::Extension { layer, hold })) => (C5_WITNESS, *layer, *hold),
         Ok((_, Mode::ExtensionPolicy { layer, hold })) => (C5_POLICY, *layer, *hold),
         Err(ControlError::BadState { .. }) => (BAD_STATE, 0, 0),
@@ -58,7 +60,7 @@ pub(crate) fn join_into<T: std::fmt::Display>(out: &mut String, items: impl Iter
 }
 
 /// Leaf flags: the leaf's witness may be used (C2/C4 `proved`, C5 `reach`), the C4 leaf is
-/// marked `d`, the C5 leaf's witness is the policy.
+/// marked `d`, the C4 or C5 leaf's witness is the policy.
 pub const USABLE: u8 = 1;
 pub const IN_D: u8 = 2;
 pub const POLICY: u8 = 4;
@@ -295,7 +297,9 @@ pub fn tables<P>(cert: &Certificate<P>, ctrl: &Controller, cert_sha256: String) 
     });
     let c4_tree = tree("c4", &ctrl.c4_index, |l| {
         let d = if l.d == Some(true) { IN_D } else { 0 };
-        if usable(l) {
+        if usable(l) && l.w.is_some() {
+            add(USABLE | POLICY | d, None, 0, 0)
+        } else if usable(l) {
             add(USABLE | d, l.u.as_ref(), 0, 0)
         } else {
             add(d, None, 0, 0)
@@ -501,8 +505,8 @@ pub const RULE: &str = "x must be finite (else BAD_STATE) and in X (else OUTSIDE
 nu = sum_i (x_i - c_i) * sum_j P_ij (x_j - c_j), c = nu_centre. If nu <= c1: u = u_eq + K(x - x_eq) \
 (LINEAR); else if nu <= cm: the same clamped to U (SATURATED); else if nu <= c2 and a usable C2 \
 leaf contains x: its witness (C2_WITNESS); else omega = the value network at (x, x), and a usable C4 \
-leaf containing x that is marked d or has omega <= omega2 gives its witness (C4_WITNESS). Otherwise \
-the C5 reach leaf of lowest layer (then lowest node index) containing x gives its witness, or the \
+leaf containing x that is marked d or has omega <= omega2 gives its witness (C4_WITNESS), or the \
+policy when the leaf's flags say so (C4_POLICY). Otherwise the C5 reach leaf of lowest layer (then lowest node index) containing x gives its witness, or the \
 policy clamp_U(u_eq + pi(x) - pi(x_eq)) (clamp_U(pi(x)) when not centred), to be held for its \
 hold steps (C5_WITNESS, C5_POLICY); else NO_WITNESS if nu <= c2, OUTSIDE otherwise. Trees: a \
 node is a split dimension d (lower half [lo, 0.5*(lo+hi)] first) or a leaf, a row of leaves = \

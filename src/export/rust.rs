@@ -79,7 +79,7 @@ pub fn source(t: &Tables) -> String {
     );
     s.push_str(
         "pub const LINEAR: i32 = 0;\npub const SATURATED: i32 = 1;\npub const C2_WITNESS: i32 = 2;\n\
-         pub const C4_WITNESS: i32 = 3;\npub const C5_WITNESS: i32 = 4;\npub const C5_POLICY: i32 = 5;\n\
+         pub const C4_WITNESS: i32 = 3;\npub const C5_WITNESS: i32 = 4;\npub const C5_POLICY: i32 = 5;\npub const C4_POLICY: i32 = 6;\n\
          pub const BAD_STATE: i32 = -1;\npub const OUTSIDE: i32 = -2;\npub const NO_WITNESS: i32 = -3;\n\
          struct Layer { fin: usize, fout: usize, w: &'static [f64], b: &'static [f64] }\n\
          struct Tree { lo: &'static [f64], hi: &'static [f64], dim: &'static [i8], mid: &'static [f64], next: &'static [u32] }\n",
@@ -300,6 +300,10 @@ pub fn control(x: &[f64; N], u: &mut [f64]) -> (i32, u32, u32) {
     let mut omega = [0.0f64; 1];
     forward(&OMEGA, &in2, &mut omega);
     if let Some(r) = find(&C4_TREE, x, true, omega[0], false) {
+        if LEAF_FLAGS[r] & 4 != 0 {
+            policy(x, u);
+            return (C4_POLICY, 0, 0);
+        }
         witness_to(r, u);
         return (C4_WITNESS, 0, 0);
     }

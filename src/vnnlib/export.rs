@@ -313,6 +313,9 @@ pub fn export(
                     num(th.omega2),
                     num(th.c2)
                 )),
+                // The step graph takes a constant input: a leaf whose witness is the policy is
+                // not exported (`run_export_vnnlib` says how many).
+                (LeafKind::Proved, _) if leaf.w.is_some() => {}
                 (LeafKind::Proved, u) => {
                     let u = u.clone().unwrap_or_default();
                     let lead = format!("(and{}", bounds_of(&layout, &bx, Some(&u), &th.centre));

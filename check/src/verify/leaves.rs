@@ -12,6 +12,7 @@ use super::{box_subset, fmt_box, fmt_vec};
 use crate::interval::rnd::sub_up;
 use crate::interval::I;
 use crate::net::{h4_crown, h4_mean_value};
+use crate::policy::Witness;
 use crate::schema::{Certificate, Leaf, LeafKind};
 use std::collections::BTreeMap;
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -291,8 +292,10 @@ fn check_leaf(ctx: &Ctx, cond: Cond, lb: &LeafBox, sc: &mut Scratch) -> Result<H
             How::Level
         }
         (Cond::C4, LeafKind::Proved) => {
-            let u = ctx.witness(leaf, "proved")?;
-            ctx.dynm.image_fixed_u(b, u, &mut sc.img);
+            match ctx.c5_witness(leaf, "proved")? {
+                Witness::Const(u) => ctx.dynm.image_fixed_u(b, u, &mut sc.img),
+                Witness::Policy(p) => crate::policy::image(&ctx.dynm, p, b, &mut sc.img),
+            }
             ctx.image_in_domain(&sc.img)?;
             h4_proved(ctx, b, sc)?
         }
