@@ -287,6 +287,19 @@ fn check_export(name: &str, cert_path: &Path, cert: &Certificate, count: usize) 
     assert_eq!(bad_c, 0, "{name}: C mismatches");
     assert_eq!(bad_rs, 0, "{name}: Rust mismatches");
     std::fs::remove_dir_all(&dir).ok();
+    // Every policy leaf kind the certificate has must have been reached (else the comparison
+    // says nothing about it).
+    let has = |kind: dosverify::schema::LeafKind, p: &dosverify::schema::Partition| {
+        p.nodes.iter().any(|nd| {
+            matches!(nd, Node::Leaf(l) if l.t == kind && l.w == Some(dosverify::schema::WitnessKind::Policy))
+        })
+    };
+    if has(dosverify::schema::LeafKind::Proved, &cert.conditions.c4) {
+        assert!(by_status.get(&export::C4_POLICY).is_some_and(|&k| k > 0), "{name}: no state reached a C4 policy leaf");
+    }
+    if cert.conditions.c5.as_ref().is_some_and(|p| has(dosverify::schema::LeafKind::Reach, p)) {
+        assert!(by_status.get(&export::C5_POLICY).is_some_and(|&k| k > 0), "{name}: no state reached a C5 policy leaf");
+    }
     xs.len()
 }
 
@@ -316,7 +329,7 @@ fn other_golden_controllers_are_bit_identical() {
 }
 
 /// paper_2d with a policy `2 → 6 → 1` (seeded weights) as the witness of every other C5 reach
-/// leaf, and C2's saturated band up to the middle of `[c1, c2]` (structure only: the controller
+/// leaf and of every other proved C4 leaf, and C2's saturated band up to the middle of `[c1, c2]` (structure only: the controller
 /// does not re-check proofs, so neither does this comparison).
 fn with_policy(centre: &str) -> Certificate {
     let mut c = read(&certs().join("paper_2d.cert.json"));
@@ -337,6 +350,20 @@ fn with_policy(centre: &str) -> Certificate {
     for nd in c.conditions.c5.as_mut().unwrap().nodes.iter_mut() {
         if let Node::Leaf(l) = nd {
             if l.t == dosverify::schema::LeafKind::Reach {
+                flip = !flip;
+                if flip {
+                    let l = std::sync::Arc::make_mut(l);
+                    l.u = None;
+                    l.w = Some(dosverify::schema::WitnessKind::Policy);
+                }
+            }
+        }
+    }
+    // And every other proved C4 leaf (C4_POLICY).
+    let mut flip = false;
+    for nd in c.conditions.c4.nodes.iter_mut() {
+        if let Node::Leaf(l) = nd {
+            if l.t == dosverify::schema::LeafKind::Proved {
                 flip = !flip;
                 if flip {
                     let l = std::sync::Arc::make_mut(l);

@@ -127,6 +127,20 @@ fn policy_leaves_are_accepted_and_a_changed_policy_is_rejected() {
         Some(both4.model.system.equilibrium.as_ref().unwrap().u.clone());
     let rep = check_rehashed(both4);
     assert!(!rep.accepted, "a C4 policy leaf with a `u` was accepted");
+
+    // The controller refuses policy leaves it could not apply, naming the leaf's field.
+    let mut no_policy = cert.clone();
+    no_policy.model.policy = None;
+    no_policy.conditions.c5 = None;
+    no_policy.theorem.extension_layers = 0;
+    let e = dosverify::controller::Controller::from_certificate(&no_policy)
+        .err()
+        .expect("a C4 policy leaf without a policy was accepted by the controller");
+    let msg = e.to_string();
+    assert!(
+        msg.contains("conditions.c4.nodes[") && msg.contains("].w"),
+        "{msg}"
+    );
     eprintln!(
         "{n_policy} C5 and {n_policy_c4} C4 policy leaves; 4 tampered certificates rejected"
     );

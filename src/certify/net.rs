@@ -1466,7 +1466,7 @@ mod tests {
             // A policy net 2 → 6 → 1 (random_net's input is 2n, so build it here).
             let layer = |rows: usize, cols: usize, rng: &mut rand_chacha::ChaCha8Rng| LayerSpec {
                 weights: (0..rows)
-                    .map(|_| (0..cols).map(|_| rng.gen_range(-2.0..2.0)).collect())
+                    .map(|_| (0..cols).map(|_| rng.gen_range(-0.5..0.5)).collect())
                     .collect(),
                 biases: (0..rows).map(|_| rng.gen_range(-0.5..0.5)).collect(),
             };
