@@ -295,10 +295,21 @@ fn check_export(name: &str, cert_path: &Path, cert: &Certificate, count: usize) 
         })
     };
     if has(dosverify::schema::LeafKind::Proved, &cert.conditions.c4) {
-        assert!(by_status.get(&export::C4_POLICY).is_some_and(|&k| k > 0), "{name}: no state reached a C4 policy leaf");
+        assert!(
+            by_status.get(&export::C4_POLICY).is_some_and(|&k| k > 0),
+            "{name}: no state reached a C4 policy leaf"
+        );
     }
-    if cert.conditions.c5.as_ref().is_some_and(|p| has(dosverify::schema::LeafKind::Reach, p)) {
-        assert!(by_status.get(&export::C5_POLICY).is_some_and(|&k| k > 0), "{name}: no state reached a C5 policy leaf");
+    if cert
+        .conditions
+        .c5
+        .as_ref()
+        .is_some_and(|p| has(dosverify::schema::LeafKind::Reach, p))
+    {
+        assert!(
+            by_status.get(&export::C5_POLICY).is_some_and(|&k| k > 0),
+            "{name}: no state reached a C5 policy leaf"
+        );
     }
     xs.len()
 }

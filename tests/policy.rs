@@ -28,9 +28,14 @@ fn settings(m: &ModelFile) -> (CertifySettings, dosverify::baseline::BaselineSet
     let (cs, bs) = dosverify::settings::from_model(m, "model.json").expect("settings");
     (
         CertifySettings {
-            policy: PolicyMode::Auto,
+            // The policy as the only witness, so that C4's proved leaves use it too (with the
+            // constants as well, none needs it on this system).
+            policy: PolicyMode::Only,
             // Short holds keep the test quick; the policy still has to move boxes into D.
             policy_hold: 8,
+            // The band the policy proves (found by the level search from the sampled target
+            // 0.7234 in a 178 s first pass; pinned to keep the test at seconds).
+            omega2: Some(0.42),
             ..cs
         },
         bs,
@@ -141,9 +146,7 @@ fn policy_leaves_are_accepted_and_a_changed_policy_is_rejected() {
         msg.contains("conditions.c4.nodes[") && msg.contains("].w"),
         "{msg}"
     );
-    eprintln!(
-        "{n_policy} C5 and {n_policy_c4} C4 policy leaves; 4 tampered certificates rejected"
-    );
+    eprintln!("{n_policy} C5 and {n_policy_c4} C4 policy leaves; 4 tampered certificates rejected");
 }
 
 /// The checker on a tampered certificate whose model hash is made to match again, so that a

@@ -551,6 +551,26 @@ impl<'a> Problem<'a> {
     /// moves on. Returns whether the search is over.
     fn c4_record(&self, search: &mut C4Search, pass: &C4Pass, out: &Outcome<Vec<f64>>) -> bool {
         search.omega1 = pass.omega1;
+        if !self.quiet && self.policy.is_some() {
+            let (mut proved, mut by_policy) = (0usize, 0usize);
+            for node in &out.partition_nodes {
+                if let bnb::BnbNode::Leaf {
+                    verdict:
+                        bnb::Verdict::Proved {
+                            witness: Some(w), ..
+                        },
+                    ..
+                } = node
+                {
+                    proved += 1;
+                    by_policy += usize::from(value::is_policy_witness(w, self.sys.m));
+                }
+            }
+            crate::progress::line(&format!(
+                "  C4 pass {}: {by_policy} of {proved} proved leaves with the policy as witness",
+                pass.pass + 1
+            ));
+        }
         // A pass that is not the last (and failed) is never written: its refuted leaves may
         // count at their points.
         let last = search.shrink.k + 1 >= search.shrink.limit;
@@ -619,22 +639,6 @@ impl<'a> Problem<'a> {
                     self.unproved.iter().filter(|u| u.condition == "C4").count()
                 );
             }
-        }
-        if !self.quiet && self.policy.is_some() {
-            let (mut proved, mut by_policy) = (0usize, 0usize);
-            for node in &result.out.partition_nodes {
-                if let bnb::BnbNode::Leaf {
-                    verdict: bnb::Verdict::Proved { witness: Some(w), .. },
-                    ..
-                } = node
-                {
-                    proved += 1;
-                    by_policy += usize::from(value::is_policy_witness(w, self.sys.m));
-                }
-            }
-            crate::progress::line(&format!(
-                "  C4: {by_policy} of {proved} proved leaves with the policy as witness"
-            ));
         }
         let dt = started.elapsed().as_secs_f64();
         self.timings.push(("c4".to_string(), dt));

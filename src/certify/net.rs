@@ -1521,6 +1521,9 @@ mod tests {
         }
         assert_eq!(checked, 3000);
         assert!(kinked >= 40, "the policy varied on only {kinked} boxes");
-        assert!(linear_wins >= 10, "linear forms won only {linear_wins} times");
+        assert!(
+            linear_wins >= 10,
+            "linear forms won only {linear_wins} times"
+        );
     }
 }

@@ -137,7 +137,7 @@ pub struct C4<'a> {
     pub volume_depth: usize,
     /// The witness searches by box, shared by the passes of a level search.
     pub memo: Option<&'a WitnessMemo>,
-    /// The model's policy, tried before the constant candidates: a universal statement over the
+    /// The model's policy, tried after the constant candidates: a universal statement over the
     /// box, so it proves boxes on which the input must vary (`certification.policy`).
     pub policy: Option<&'a crate::policy::Policy>,
 }
@@ -245,13 +245,6 @@ impl C4<'_> {
             .collect();
         scored.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
         let target = -self.delta_omega;
-        if let Some(pol) = self.policy {
-            let sb = step_bound_policy(self.net, self.sys, pol, b, xs);
-            let margin = slack::LEVEL_REL * target.abs() + 0.02 * sb.spread;
-            if self.image_in_domain(&sb.image) && sb.sup + margin <= target {
-                return WitnessSearch::Proved(policy_witness(), sb.method);
-            }
-        }
         // Deep boxes are the hard ones, and few: there every candidate that decreases ω at the
         // centre gets a full bound, not only the best `tries`.
         let tries = if depth >= self.lp_depth {
@@ -289,6 +282,22 @@ impl C4<'_> {
                 let margin = slack::LEVEL_REL * target.abs() + 0.02 * sb.spread;
                 if self.image_in_domain(&sb.image) && sb.sup + margin <= target {
                     return WitnessSearch::Proved(u.clone(), sb.method);
+                }
+            }
+        }
+        // The policy, where it decreases ω at the centre: after the constants, which are the
+        // cheaper bound and on the cart-pole's band the better witness (211 against 74 of 300
+        // boxes of side 1/64 proved), so it costs only on boxes they leave.
+        if let Some(pol) = self.policy {
+            let uc = pol.eval(&c);
+            if self
+                .sampled_change(&c, wc, &uc)
+                .is_some_and(|h| h <= target)
+            {
+                let sb = step_bound_policy(self.net, self.sys, pol, b, xs);
+                let margin = slack::LEVEL_REL * target.abs() + 0.02 * sb.spread;
+                if self.image_in_domain(&sb.image) && sb.sup + margin <= target {
+                    return WitnessSearch::Proved(policy_witness(), sb.method);
                 }
             }
         }
