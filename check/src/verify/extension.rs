@@ -26,7 +26,7 @@ pub(super) fn check(
     stats: &mut BTreeMap<String, f64>,
 ) -> Result<(), String> {
     let c = pool(ctx, tree, |lb, sc| check_leaf(ctx, tree, lb, sc))?;
-    record(Cond::C5, tree.leaves.len(), &c, facts, stats);
+    record(Cond::C5, tree.len(), &c, facts, stats);
     Ok(())
 }
 
@@ -93,7 +93,7 @@ fn query(ctx: &Ctx, tree: &Tree, y: &[I], k: u32, sc: &mut Scratch) -> Result<()
         let t = tree.nodes[node as usize];
         if t.dim == LEAF {
             let j = t.next as usize;
-            let other = &tree.leaves[j];
+            let other = tree.leaf(j);
             let ok = match other.leaf.t {
                 LeafKind::InD => true,
                 LeafKind::Reach => other.leaf.k.is_some_and(|k2| k2 < k),

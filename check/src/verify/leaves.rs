@@ -78,7 +78,7 @@ pub(crate) fn attributes(cond: Cond, lb: &LeafBox, n: usize) -> Result<(), Strin
         if t != LeafKind::Refuted {
             return Err("a point `x` is only allowed on refuted leaves".into());
         }
-        if x.len() != n || !x.iter().zip(&lb.bx).all(|(v, i)| i.contains(*v)) {
+        if x.len() != n || !x.iter().zip(lb.bx).all(|(v, i)| i.contains(*v)) {
             return Err(format!(
                 "refuted point x = {} is not in the leaf box",
                 fmt_vec(x)
@@ -336,8 +336,7 @@ where
     F: Fn(&LeafBox, &mut Scratch) -> Result<How, String> + Sync,
 {
     const CHUNK: usize = 64;
-    let leaves = &tree.leaves;
-    let nchunks = leaves.len().div_ceil(CHUNK);
+    let nchunks = tree.len().div_ceil(CHUNK);
     let next = AtomicUsize::new(0);
     let min_fail = AtomicUsize::new(usize::MAX);
     let fails: Mutex<Vec<(usize, String)>> = Mutex::new(Vec::new());
@@ -357,8 +356,8 @@ where
             if start > min_fail.load(Ordering::Relaxed) {
                 break;
             }
-            for (i, lb) in leaves.iter().enumerate().skip(start).take(CHUNK) {
-                match f(lb, &mut sc) {
+            for i in start..(start + CHUNK).min(tree.len()) {
+                match f(&tree.leaf(i), &mut sc) {
                     Ok(h) => local[h.idx()] += 1,
                     Err(msg) => {
                         min_fail.fetch_min(i, Ordering::Relaxed);
@@ -392,7 +391,7 @@ where
     });
     let fails = fails.into_inner().unwrap_or_default();
     if let Some((i, msg)) = fails.into_iter().min_by_key(|f| f.0) {
-        let lb = &leaves[i];
+        let lb = tree.leaf(i);
         return Err(format!(
             "condition {}, leaf {i} (box {}, kind {}): {msg}",
             tree.cond.name(),
@@ -435,7 +434,7 @@ pub(super) fn check(
 ) -> Result<(), String> {
     for tree in &trees.c {
         let c = pool(ctx, tree, |lb, sc| check_leaf(ctx, tree.cond, lb, sc))?;
-        record(tree.cond, tree.leaves.len(), &c, facts, stats);
+        record(tree.cond, tree.len(), &c, facts, stats);
     }
     Ok(())
 }

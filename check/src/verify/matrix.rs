@@ -84,7 +84,7 @@ pub(super) fn check(
             ));
         }
     }
-    for (i, lb) in tree.leaves.iter().enumerate() {
+    for (i, lb) in tree.leaves().enumerate() {
         let l = lb.leaf;
         if l.t != LeafKind::Local
             || l.u.is_some()
@@ -126,7 +126,7 @@ pub(super) fn check(
     let mut ju = vec![I::ZERO; n * m];
     let mut mm = vec![I::ZERO; n * n];
     let mut vertex_pieces = 0usize;
-    for (i, lb) in tree.leaves.iter().enumerate() {
+    for (i, lb) in tree.leaves().enumerate() {
         jacobians(ctx, &lb.bx, &v, &mut jx, &mut ju);
         if jx.iter().chain(&ju).any(|e| !e.is_finite()) {
             return Err(format!(
@@ -168,7 +168,7 @@ pub(super) fn check(
     }
     facts.push(format!(
         "C2 matrix argument: on E_cm (cm = {cm:e}) the saturated feedback clamp_U(u* + K(x − x*)) contracts ν by 1 − κ2 = 1 − {k2:e}: {} pieces of L2 = {} × {} saturation vertices ({vertex_pieces} pieces needed the vertex form), ρ(H) = [{}]; δν ≤ κ2·c1",
-        tree.leaves.len(),
+        tree.len(),
         fmt_box(&l2),
         1usize << m,
         rhos.join(", ")

@@ -25,7 +25,7 @@ fn sreq(ok: bool, what: impl FnOnce() -> String) -> Result<(), String> {
 /// (proved, excluded, unknown, refuted) of a tree, as the summary counts them.
 fn counts(tree: &Tree) -> (u64, u64, u64, u64) {
     let mut c = (0, 0, 0, 0);
-    for lb in &tree.leaves {
+    for lb in tree.leaves() {
         match lb.leaf.t {
             LeafKind::Proved | LeafKind::Local | LeafKind::InD | LeafKind::Reach => c.0 += 1,
             LeafKind::Excluded | LeafKind::None => c.1 += 1,
@@ -40,7 +40,7 @@ fn counts(tree: &Tree) -> (u64, u64, u64, u64) {
 /// `E_c2`), both rounded down.
 fn volumes(ctx: &Ctx, tree: &Tree, select: impl Fn(&crate::schema::Leaf) -> bool) -> (f64, f64) {
     let (mut all, mut out) = (0.0f64, 0.0f64);
-    for lb in tree.leaves.iter().filter(|lb| select(lb.leaf)) {
+    for lb in tree.leaves().filter(|lb| select(lb.leaf)) {
         let v = volume_down(&lb.bx);
         all = add_down(all, v);
         if ctx.nu(&lb.bx).lo > ctx.c2 {
@@ -136,8 +136,7 @@ pub(super) fn check(
         let (v5, out5) = volumes(ctx, c5, in_plus);
         plus_bound = plus_bound.max(frac(v5)).max(frac(add_down(e_vol, out5)));
         nreach = c5
-            .leaves
-            .iter()
+            .leaves()
             .filter(|lb| lb.leaf.t == LeafKind::Reach)
             .count() as u64;
     }

@@ -14,8 +14,9 @@ use crate::linalg;
 use crate::schema::{Certificate, Leaf, Node, Partition};
 
 /// A leaf with its box (from the tree).
+#[derive(Clone, Copy)]
 pub(crate) struct LeafBox<'a> {
-    pub bx: Vec<I>,
+    pub bx: &'a [I],
     pub leaf: &'a Leaf,
 }
 
@@ -36,8 +37,32 @@ pub(crate) struct Tree<'a> {
     pub cond: Cond,
     pub region: Vec<I>,
     pub nodes: Vec<TNode>,
-    /// In tree order.
-    pub leaves: Vec<LeafBox<'a>>,
+    /// The leaves' boxes in tree order, `n` intervals each: one allocation, not one per leaf
+    /// (a box per leaf cost 80 bytes of a checker's ~150 per leaf on a 3.5 M-leaf certificate).
+    boxes: Vec<I>,
+    /// The leaves in tree order.
+    refs: Vec<&'a Leaf>,
+}
+
+impl Tree<'_> {
+    /// The number of leaves.
+    pub fn len(&self) -> usize {
+        self.refs.len()
+    }
+
+    /// Leaf `i` (in tree order) with its box.
+    pub fn leaf(&self, i: usize) -> LeafBox<'_> {
+        let n = self.region.len();
+        LeafBox {
+            bx: &self.boxes[i * n..(i + 1) * n],
+            leaf: self.refs[i],
+        }
+    }
+
+    /// The leaves in tree order.
+    pub fn leaves(&self) -> impl Iterator<Item = LeafBox<'_>> + '_ {
+        (0..self.len()).map(|i| self.leaf(i))
+    }
 }
 
 /// The five partitions (C5 optional).
@@ -67,7 +92,8 @@ pub(crate) fn parse<'a>(cond: Cond, p: &'a Partition, n: usize) -> Result<Tree<'
         return Err(format!("{name}: {} nodes are too many", p.nodes.len()));
     }
     let region = to_box(&p.region);
-    let mut leaves = Vec::new();
+    let mut boxes = Vec::new();
+    let mut refs = Vec::new();
     let mut nodes = Vec::with_capacity(p.nodes.len());
     let mut stack = vec![region.clone()];
     let mut pos = 0usize;
@@ -106,10 +132,11 @@ pub(crate) fn parse<'a>(cond: Cond, p: &'a Partition, n: usize) -> Result<Tree<'
             Node::Leaf(l) => {
                 nodes.push(TNode {
                     dim: LEAF,
-                    next: leaves.len() as u32,
+                    next: refs.len() as u32,
                     mid: 0.0,
                 });
-                leaves.push(LeafBox { bx, leaf: l });
+                boxes.extend_from_slice(&bx);
+                refs.push(&**l);
             }
         }
         pos += 1;
@@ -132,11 +159,14 @@ pub(crate) fn parse<'a>(cond: Cond, p: &'a Partition, n: usize) -> Result<Tree<'
             end[i] = end[upper as usize];
         }
     }
+    boxes.shrink_to_fit();
+    refs.shrink_to_fit();
     Ok(Tree {
         cond,
         region,
         nodes,
-        leaves,
+        boxes,
+        refs,
     })
 }
 
@@ -203,7 +233,7 @@ pub(super) fn check<'a>(
         .c
         .iter()
         .chain(trees.c5.as_ref())
-        .map(|t| format!("{} {}", t.cond.name(), t.leaves.len()))
+        .map(|t| format!("{} {}", t.cond.name(), t.len()))
         .collect();
     facts.push(format!(
         "trees parsed (leaves: {}); regions: E_c1 (c1 = {:e}) and E_c2 (c2 = {:e}) lie in their partitions' regions ⊆ X; C3, C4{} partition X",
