@@ -195,7 +195,13 @@ impl<'de> Deserialize<'de> for Partition {
 pub fn expand_tree(leaves: Vec<Leaf>, tree: &str) -> Result<Vec<Node>, String> {
     let leaves: Vec<Arc<Leaf>> = leaves.into_iter().map(Arc::new).collect();
     let mut used = vec![false; leaves.len()];
-    let mut nodes = Vec::new();
+    // One token per split digit and per leaf's last (uppercase) letter: sized once, so the list
+    // is never held twice while it doubles.
+    let tokens = tree
+        .bytes()
+        .filter(|c| c.is_ascii_digit() || c.is_ascii_uppercase())
+        .count();
+    let mut nodes = Vec::with_capacity(tokens);
     decode_tree(tree, |t| {
         nodes.push(match t {
             Token::Split(d) => Node::Split(d),

@@ -92,8 +92,11 @@ pub(crate) fn parse<'a>(cond: Cond, p: &'a Partition, n: usize) -> Result<Tree<'
         return Err(format!("{name}: {} nodes are too many", p.nodes.len()));
     }
     let region = to_box(&p.region);
-    let mut boxes = Vec::new();
-    let mut refs = Vec::new();
+    // A full binary tree of `len` nodes has `(len + 1) / 2` leaves: sized once, no doubling
+    // (which held up to twice the boxes at the peak).
+    let nleaves = p.nodes.len().div_ceil(2);
+    let mut boxes = Vec::with_capacity(nleaves * n);
+    let mut refs = Vec::with_capacity(nleaves);
     let mut nodes = Vec::with_capacity(p.nodes.len());
     let mut stack = vec![region.clone()];
     let mut pos = 0usize;
