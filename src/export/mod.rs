@@ -49,13 +49,95 @@ pub fn status(r: &Result<(Vec<f64>, Mode), ControlError>) -> (i32, u32, u32) {
 
 /// Append `items` to `out` separated by commas (no string per element: the trees' arrays have a
 /// few million entries).
-pub(crate) fn join_into<T: std::fmt::Display>(out: &mut String, items: impl Iterator<Item = T>) {
+pub(crate) fn join_into<T: std::fmt::Display>(out: &mut Sink, items: impl Iterator<Item = T>) {
     use std::fmt::Write;
     for (i, x) in items.enumerate() {
         if i > 0 {
             out.push(',');
         }
         let _ = write!(out, "{x}");
+    }
+}
+
+/// Generated source text, handed to a writer in pieces of about 1 MiB: the C and Rust of a
+/// large tree are far larger than the certificate (156 MB of C, 302 MB of Rust for the VdP
+/// run's 9.4 MB one), so they are never held whole. Without a writer it collects the text.
+pub struct Sink<'w> {
+    buf: String,
+    w: Option<&'w mut dyn std::io::Write>,
+    err: Option<std::io::Error>,
+    written: u64,
+}
+
+impl<'w> Sink<'w> {
+    const SPILL: usize = 1 << 20;
+
+    /// Text to `w`; `finish` reports the first write error.
+    pub fn to(w: &'w mut dyn std::io::Write) -> Sink<'w> {
+        Sink {
+            buf: String::with_capacity(Self::SPILL + 4096),
+            w: Some(w),
+            err: None,
+            written: 0,
+        }
+    }
+
+    /// Text collected in memory (`into_string`).
+    pub fn collect() -> Sink<'static> {
+        Sink {
+            buf: String::new(),
+            w: None,
+            err: None,
+            written: 0,
+        }
+    }
+
+    pub fn push_str(&mut self, s: &str) {
+        self.buf.push_str(s);
+        if self.buf.len() >= Self::SPILL {
+            self.spill();
+        }
+    }
+
+    pub fn push(&mut self, c: char) {
+        self.buf.push(c);
+        if self.buf.len() >= Self::SPILL {
+            self.spill();
+        }
+    }
+
+    fn spill(&mut self) {
+        let Some(w) = self.w.as_mut() else {
+            return;
+        };
+        if self.err.is_none() {
+            if let Err(e) = w.write_all(self.buf.as_bytes()) {
+                self.err = Some(e);
+            }
+        }
+        self.written += self.buf.len() as u64;
+        self.buf.clear();
+    }
+
+    /// Write what is left; the bytes written, or the first write error.
+    pub fn finish(mut self) -> std::io::Result<u64> {
+        self.spill();
+        match self.err {
+            Some(e) => Err(e),
+            None => Ok(self.written),
+        }
+    }
+
+    /// The collected text (a `collect` sink).
+    pub fn into_string(self) -> String {
+        self.buf
+    }
+}
+
+impl std::fmt::Write for Sink<'_> {
+    fn write_str(&mut self, s: &str) -> std::fmt::Result {
+        self.push_str(s);
+        Ok(())
     }
 }
 
@@ -534,15 +616,16 @@ pub struct ExportControllerArgs {
     pub check: bool,
 }
 
-/// Write the files of one format into `dir` (created if missing): `c` and `rust` as source
-/// text, `json` streamed. Returns (path, bytes) per file.
+/// Write the files of one format into `dir` (created if missing), each streamed. Returns
+/// (path, bytes) per file.
 pub fn write_format(t: &Tables, format: &str, dir: &Path) -> Result<Vec<(PathBuf, u64)>, CliError> {
-    let files: Vec<(&str, String)> = match format {
+    type Gen = fn(&Tables, &mut Sink);
+    let files: Vec<(&str, Gen)> = match format {
         "c" => vec![
-            ("dosverify_controller.h", c::header(t)),
-            ("dosverify_controller.c", c::source(t)),
+            ("dosverify_controller.h", c::header),
+            ("dosverify_controller.c", c::source),
         ],
-        "rust" => vec![("dosverify_controller.rs", rust::source(t))],
+        "rust" => vec![("dosverify_controller.rs", rust::source)],
         "json" => Vec::new(),
         other => return render_err(other).map(|_| Vec::new()),
     };
@@ -554,10 +637,14 @@ pub fn write_format(t: &Tables, format: &str, dir: &Path) -> Result<Vec<(PathBuf
         return Ok(vec![(p, len)]);
     }
     let mut out = Vec::new();
-    for (name, body) in files {
+    for (name, gen) in files {
         let p = dir.join(name);
-        crate::error::write_atomic(&p, &body)?;
-        out.push((p, body.len() as u64));
+        let len = crate::error::write_atomic_with(&p, |w| {
+            let mut s = Sink::to(w);
+            gen(t, &mut s);
+            s.finish().map(|_| ())
+        })?;
+        out.push((p, len));
     }
     Ok(out)
 }

@@ -3,26 +3,26 @@
 //! operations in the same order as `Controller::input` (Rust never contracts to FMA), constants
 //! written as `f64::from_bits` of their bits (exact).
 
-use super::{Layer, Tables, Tree, RULE};
+use super::{Layer, Sink, Tables, Tree, RULE};
 use std::fmt::Write;
 
 fn lit(x: f64) -> String {
     format!("f64::from_bits(0x{:016x})", x.to_bits())
 }
 
-fn doubles(out: &mut String, name: &str, v: &[f64]) {
+fn doubles(out: &mut Sink, name: &str, v: &[f64]) {
     let _ = write!(out, "static {name}: [f64; {}] = [", v.len());
     super::join_into(out, v.iter().map(|x| lit(*x)));
     out.push_str("];\n");
 }
 
-fn ints<T: std::fmt::Display>(out: &mut String, ty: &str, name: &str, v: &[T]) {
+fn ints<T: std::fmt::Display>(out: &mut Sink, ty: &str, name: &str, v: &[T]) {
     let _ = write!(out, "static {name}: [{ty}; {}] = [", v.len());
     super::join_into(out, v.iter());
     out.push_str("];\n");
 }
 
-fn net(out: &mut String, prefix: &str, layers: &[Layer]) {
+fn net(out: &mut Sink, prefix: &str, layers: &[Layer]) {
     for (l, layer) in layers.iter().enumerate() {
         doubles(out, &format!("{prefix}_W{l}"), &layer.w);
         doubles(out, &format!("{prefix}_B{l}"), &layer.b);
@@ -41,7 +41,7 @@ fn net(out: &mut String, prefix: &str, layers: &[Layer]) {
     );
 }
 
-fn tree(out: &mut String, t: &Tree) {
+fn tree(out: &mut Sink, t: &Tree) {
     let p = t.name.to_uppercase();
     let tr = format!("{p}_TREE");
     let lo: Vec<f64> = t.region.iter().map(|r| r[0]).collect();
@@ -58,8 +58,7 @@ fn tree(out: &mut String, t: &Tree) {
 }
 
 /// `dosverify_controller.rs`.
-pub fn source(t: &Tables) -> String {
-    let mut s = String::new();
+pub fn source(t: &Tables, s: &mut Sink) {
     let _ = writeln!(
         s,
         "//! The certified switching controller of {} (certificate SHA-256 {}, model SHA-256 {}),\n\
@@ -85,15 +84,15 @@ pub fn source(t: &Tables) -> String {
          struct Tree { lo: &'static [f64], hi: &'static [f64], dim: &'static [i8], mid: &'static [f64], next: &'static [u32] }\n",
     );
     let col = |i: usize, v: &[[f64; 2]]| -> Vec<f64> { v.iter().map(|r| r[i]).collect() };
-    doubles(&mut s, "X_LO", &col(0, &t.x_box));
-    doubles(&mut s, "X_HI", &col(1, &t.x_box));
-    doubles(&mut s, "U_LO", &col(0, &t.u_box));
-    doubles(&mut s, "U_HI", &col(1, &t.u_box));
-    doubles(&mut s, "X_EQ", &t.x_eq);
-    doubles(&mut s, "U_EQ", &t.u_eq);
-    doubles(&mut s, "NU_MID", &t.nu_mid);
-    doubles(&mut s, "P", &t.p);
-    doubles(&mut s, "K", &t.k);
+    doubles(s, "X_LO", &col(0, &t.x_box));
+    doubles(s, "X_HI", &col(1, &t.x_box));
+    doubles(s, "U_LO", &col(0, &t.u_box));
+    doubles(s, "U_HI", &col(1, &t.u_box));
+    doubles(s, "X_EQ", &t.x_eq);
+    doubles(s, "U_EQ", &t.u_eq);
+    doubles(s, "NU_MID", &t.nu_mid);
+    doubles(s, "P", &t.p);
+    doubles(s, "K", &t.k);
     for (name, v) in [
         ("C1", t.c1),
         ("CM", t.cm),
@@ -103,25 +102,25 @@ pub fn source(t: &Tables) -> String {
     ] {
         let _ = writeln!(s, "const {name}: f64 = {};", lit(v));
     }
-    net(&mut s, "OMEGA", &t.omega);
+    net(s, "OMEGA", &t.omega);
     match &t.policy {
         Some(p) => {
-            net(&mut s, "PI", &p.layers);
-            doubles(&mut s, "PI_AT_EQ", &p.at_eq);
+            net(s, "PI", &p.layers);
+            doubles(s, "PI_AT_EQ", &p.at_eq);
             let _ = writeln!(s, "const PI_CENTRED: bool = {};", p.centred);
         }
         None => {
             s.push_str("static PI: [Layer; 0] = [];\nstatic PI_AT_EQ: [f64; 0] = [];\nconst PI_CENTRED: bool = false;\n")
         }
     }
-    doubles(&mut s, "WITNESS", &t.witnesses);
+    doubles(s, "WITNESS", &t.witnesses);
     let col4 = |f: fn(&super::LeafRow) -> u32| -> Vec<u32> { t.leaves.iter().map(f).collect() };
-    ints(&mut s, "u8", "LEAF_FLAGS", &col4(|r| u32::from(r.flags)));
-    ints(&mut s, "u32", "LEAF_W", &col4(|r| r.witness));
-    ints(&mut s, "u32", "LEAF_LAYER", &col4(|r| r.layer));
-    ints(&mut s, "u32", "LEAF_HOLD", &col4(|r| r.hold));
+    ints(s, "u8", "LEAF_FLAGS", &col4(|r| u32::from(r.flags)));
+    ints(s, "u32", "LEAF_W", &col4(|r| r.witness));
+    ints(s, "u32", "LEAF_LAYER", &col4(|r| r.layer));
+    ints(s, "u32", "LEAF_HOLD", &col4(|r| r.hold));
     for tr in t.trees() {
-        tree(&mut s, tr);
+        tree(s, tr);
     }
     s.push_str(if t.c5_tree.is_some() {
         "static C5_OPT: Option<&Tree> = Some(&C5_TREE);\n"
@@ -129,7 +128,6 @@ pub fn source(t: &Tables) -> String {
         "static C5_OPT: Option<&Tree> = None;\n"
     });
     s.push_str(RULES);
-    s
 }
 
 const RULES: &str = r#"

@@ -131,8 +131,8 @@ pub(crate) struct Ctx {
 pub(crate) struct Scratch {
     pub h4: H4Scratch,
     pub img: FixedUImage,
-    /// Node stack of the C5 tree query.
-    pub stack: Vec<u32>,
+    /// Node stack of the C5 tree query, each node with its box.
+    pub stack: Vec<(u32, [I; crate::eval::MAXD])>,
 }
 
 impl Scratch {

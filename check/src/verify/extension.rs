@@ -87,9 +87,11 @@ fn query(ctx: &Ctx, tree: &Tree, y: &[I], k: u32, sc: &mut Scratch) -> Result<()
     let n = ctx.n;
     let mut stack = std::mem::take(&mut sc.stack);
     stack.clear();
-    stack.push(0);
+    let mut root = [I::ZERO; MAXD];
+    root[..n].copy_from_slice(&tree.region);
+    stack.push((0, root));
     let mut res = Ok(());
-    while let Some(node) = stack.pop() {
+    while let Some((node, bx)) = stack.pop() {
         let t = tree.nodes[node as usize];
         if t.dim == LEAF {
             let j = t.next as usize;
@@ -127,12 +129,18 @@ fn query(ctx: &Ctx, tree: &Tree, y: &[I], k: u32, sc: &mut Scratch) -> Result<()
             continue;
         }
         let d = t.dim as usize;
+        // The split's midpoint as the parse computed it from the same box.
+        let mid = 0.5 * (bx[d].lo + bx[d].hi);
         // Children in tree order: push the upper one first so the lower one is visited first.
-        if y[d].hi >= t.mid {
-            stack.push(t.next);
+        if y[d].hi >= mid {
+            let mut upper = bx;
+            upper[d].lo = mid;
+            stack.push((t.next, upper));
         }
-        if y[d].lo <= t.mid {
-            stack.push(node + 1);
+        if y[d].lo <= mid {
+            let mut lower = bx;
+            lower[d].hi = mid;
+            stack.push((node + 1, lower));
         }
     }
     sc.stack = stack;

@@ -23,13 +23,15 @@ pub(crate) struct LeafBox<'a> {
 /// Marks a leaf in [`TNode::dim`].
 pub(crate) const LEAF: u32 = u32::MAX;
 
-/// One node of a parsed tree: a split along `dim` at `mid` (lower child at the next node index,
-/// upper child at `next`), or a leaf (`dim == LEAF`, leaf index `next`).
+/// One node of a parsed tree: a split along `dim` (lower child at the next node index, upper
+/// child at `next`; the split is at the midpoint `0.5·(lo + hi)` of the node's box, which a walk
+/// from the region recomputes exactly as the parse did), or a leaf (`dim == LEAF`, leaf index
+/// `next`). Eight bytes a node: with the flat boxes this keeps a 3.5 M-leaf certificate's
+/// checker under 2 × the file + 300 MB.
 #[derive(Clone, Copy, Debug)]
 pub(crate) struct TNode {
     pub dim: u32,
     pub next: u32,
-    pub mid: f64,
 }
 
 /// A parsed partition.
@@ -40,22 +42,28 @@ pub(crate) struct Tree<'a> {
     /// The leaves' boxes in tree order, `n` intervals each: one allocation, not one per leaf
     /// (a box per leaf cost 80 bytes of a checker's ~150 per leaf on a 3.5 M-leaf certificate).
     boxes: Vec<I>,
-    /// The leaves in tree order.
-    refs: Vec<&'a Leaf>,
+    /// The partition's node list, and the position in it of each leaf (tree order).
+    src: &'a [Node],
+    at: Vec<u32>,
 }
 
 impl Tree<'_> {
     /// The number of leaves.
     pub fn len(&self) -> usize {
-        self.refs.len()
+        self.at.len()
     }
 
     /// Leaf `i` (in tree order) with its box.
     pub fn leaf(&self, i: usize) -> LeafBox<'_> {
         let n = self.region.len();
+        let leaf = match &self.src[self.at[i] as usize] {
+            Node::Leaf(l) => &**l,
+            // `at` holds the positions of leaves only (`parse`).
+            Node::Split(_) => unreachable!("a tree's leaf index names a split"),
+        };
         LeafBox {
             bx: &self.boxes[i * n..(i + 1) * n],
-            leaf: self.refs[i],
+            leaf,
         }
     }
 
@@ -96,11 +104,16 @@ pub(crate) fn parse<'a>(cond: Cond, p: &'a Partition, n: usize) -> Result<Tree<'
     // (which held up to twice the boxes at the peak).
     let nleaves = p.nodes.len().div_ceil(2);
     let mut boxes = Vec::with_capacity(nleaves * n);
-    let mut refs = Vec::with_capacity(nleaves);
-    let mut nodes = Vec::with_capacity(p.nodes.len());
-    let mut stack = vec![region.clone()];
+    let mut at = Vec::with_capacity(nleaves);
+    let mut nodes: Vec<TNode> = Vec::with_capacity(p.nodes.len());
+    // Boxes still to visit, each with the split whose upper child it is (`LEAF`: none): that
+    // split's `next` is the position where the box's subtree starts.
+    let mut stack = vec![(region.clone(), LEAF)];
     let mut pos = 0usize;
-    while let Some(bx) = stack.pop() {
+    while let Some((bx, parent)) = stack.pop() {
+        if parent != LEAF {
+            nodes[parent as usize].next = pos as u32;
+        }
         let Some(node) = p.nodes.get(pos) else {
             return Err(format!(
                 "{name}: the tree needs more nodes than the {} given (a leaf is missing)",
@@ -124,22 +137,20 @@ pub(crate) fn parse<'a>(cond: Cond, p: &'a Partition, n: usize) -> Result<Tree<'
                 lower[d].hi = mid;
                 let mut upper = bx;
                 upper[d].lo = mid;
-                stack.push(upper);
-                stack.push(lower);
+                stack.push((upper, pos as u32));
+                stack.push((lower, LEAF));
                 nodes.push(TNode {
                     dim: d as u32,
                     next: 0,
-                    mid,
                 });
             }
-            Node::Leaf(l) => {
+            Node::Leaf(_) => {
                 nodes.push(TNode {
                     dim: LEAF,
-                    next: refs.len() as u32,
-                    mid: 0.0,
+                    next: at.len() as u32,
                 });
                 boxes.extend_from_slice(&bx);
-                refs.push(&**l);
+                at.push(pos as u32);
             }
         }
         pos += 1;
@@ -150,26 +161,13 @@ pub(crate) fn parse<'a>(cond: Cond, p: &'a Partition, n: usize) -> Result<Tree<'
             p.nodes.len()
         ));
     }
-    // Subtree ends, from the back: a split's upper child starts where its lower subtree ends.
-    let len = nodes.len();
-    let mut end = vec![0u32; len];
-    for i in (0..len).rev() {
-        if nodes[i].dim == LEAF {
-            end[i] = (i + 1) as u32;
-        } else {
-            let upper = end[i + 1];
-            nodes[i].next = upper;
-            end[i] = end[upper as usize];
-        }
-    }
-    boxes.shrink_to_fit();
-    refs.shrink_to_fit();
     Ok(Tree {
         cond,
         region,
         nodes,
         boxes,
-        refs,
+        src: &p.nodes,
+        at,
     })
 }
 
