@@ -43,9 +43,12 @@ fn write(path: &Path, text: &str) -> Result<(), CliError> {
 
 pub fn run(args: &DiffArgs) -> Result<(), CliError> {
     let gates = diff::parse_gates(&args.fail_on)?;
-    let old = diff::load(&args.old, "OLD")?;
-    // The checker reads NEW itself, before the tool reads it, so that their structures are
-    // never in memory together.
+    // OLD must at least exist before the checker's pass over NEW is spent.
+    if !args.old.is_file() {
+        diff::load(&args.old, "OLD")?;
+    }
+    // The checker reads NEW itself, before the tool reads OLD and NEW, so that its structures
+    // and theirs are never in memory together.
     let check = if args.checked {
         CheckOutcome {
             ran: false,
@@ -66,6 +69,7 @@ pub fn run(args: &DiffArgs) -> Result<(), CliError> {
             seconds: t0.elapsed().as_secs_f64(),
         }
     };
+    let old = diff::load(&args.old, "OLD")?;
     let new = diff::load(&args.new, "NEW")?;
     // As `check` does: a NEW written by a newer tool than this checker is a warning only.
     if let Some(w) = dosverify_check::version::newer_tool_warning(&new.cert.tool_version) {
