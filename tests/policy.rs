@@ -139,8 +139,7 @@ fn policy_leaves_are_accepted_and_a_changed_policy_is_rejected() {
     no_policy.conditions.c5 = None;
     no_policy.theorem.extension_layers = 0;
     let e = dosverify::controller::Controller::from_certificate(&no_policy)
-        .err()
-        .expect("a C4 policy leaf without a policy was accepted by the controller");
+        .expect_err("a C4 policy leaf without a policy was accepted by the controller");
     let msg = e.to_string();
     assert!(
         msg.contains("conditions.c4.nodes[") && msg.contains("].w"),

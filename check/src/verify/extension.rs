@@ -119,7 +119,7 @@ fn query(ctx: &Ctx, tree: &Tree, y: &[I], k: u32, sc: &mut Scratch) -> Result<()
                 res = Err(format!(
                     "the image f(B, u) ⊆ Y = {} is not provably in D ∪ (reach leaves of lower layers): it meets C5 leaf {j} (box {}) {what}, where the piece Y ∩ B' = {} is not provably in D (ν_hi = {nu:e} > c2 = {:e}, ω_hi = {w:e} > ω2 = {:e})",
                     fmt_box(y),
-                    fmt_box(&other.bx),
+                    fmt_box(other.bx),
                     fmt_box(&piece[..n]),
                     ctx.c2,
                     ctx.w2

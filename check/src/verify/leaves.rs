@@ -395,7 +395,7 @@ where
         return Err(format!(
             "condition {}, leaf {i} (box {}, kind {}): {msg}",
             tree.cond.name(),
-            fmt_box(&lb.bx),
+            fmt_box(lb.bx),
             lb.leaf.t
         ));
     }

@@ -127,11 +127,11 @@ pub(super) fn check(
     let mut mm = vec![I::ZERO; n * n];
     let mut vertex_pieces = 0usize;
     for (i, lb) in tree.leaves().enumerate() {
-        jacobians(ctx, &lb.bx, &v, &mut jx, &mut ju);
+        jacobians(ctx, lb.bx, &v, &mut jx, &mut ju);
         if jx.iter().chain(&ju).any(|e| !e.is_finite()) {
             return Err(format!(
                 "{name}: the Jacobian over piece {i} = {} × V is unbounded or not provably defined",
-                fmt_box(&lb.bx)
+                fmt_box(lb.bx)
             ));
         }
         let mut used_vertices = false;
@@ -158,7 +158,7 @@ pub(super) fn check(
             super::local::vertices(ctx, omk, &mm).map_err(|e| {
                 format!(
                     "{name}: the LMI {e} on piece {i} = {} for the saturation vertex Λ = {mask:0w$b} (the margin and scaled forms failed too)",
-                    fmt_box(&lb.bx),
+                    fmt_box(lb.bx),
                     w = m.max(1)
                 )
             })?;

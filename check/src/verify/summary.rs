@@ -41,9 +41,9 @@ fn counts(tree: &Tree) -> (u64, u64, u64, u64) {
 fn volumes(ctx: &Ctx, tree: &Tree, select: impl Fn(&crate::schema::Leaf) -> bool) -> (f64, f64) {
     let (mut all, mut out) = (0.0f64, 0.0f64);
     for lb in tree.leaves().filter(|lb| select(lb.leaf)) {
-        let v = volume_down(&lb.bx);
+        let v = volume_down(lb.bx);
         all = add_down(all, v);
-        if ctx.nu(&lb.bx).lo > ctx.c2 {
+        if ctx.nu(lb.bx).lo > ctx.c2 {
             out = add_down(out, v);
         }
     }
