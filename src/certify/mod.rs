@@ -574,7 +574,21 @@ impl<'a> Problem<'a> {
         // A pass that is not the last (and failed) is never written: its refuted leaves may
         // count at their points.
         let last = search.shrink.k + 1 >= search.shrink.limit;
-        let forced = record_failures(&self.net, out, "C4", &mut search.unproved, !last);
+        let mut forced = record_failures(&self.net, out, "C4", &mut search.unproved, !last);
+        if out.stop == bnb::StopReason::TimeLimit {
+            // The boxes the clock cut off say nothing about the level: their bounds are those
+            // of large unsplit boxes and would collapse the band. The next pass tries a quarter
+            // of the band instead (reusing the memo); a failing box below that level fails it
+            // again and shrinks it as usual.
+            let quarter = pass.omega1 + 0.25 * (pass.omega2 - pass.omega1);
+            forced = forced.max(quarter);
+            if !self.quiet {
+                crate::progress::line(&format!(
+                    "  C4 pass {} cut by its time limit: the next pass tries ω2 below {quarter:.6}",
+                    pass.pass + 1
+                ));
+            }
+        }
         let omega1 = search.omega1;
         // A collapse of the band earns the passes of a fresh level search.
         search.shrink.record(
@@ -655,9 +669,14 @@ impl<'a> Problem<'a> {
     fn c4(&mut self, c2: f64, c3: &C3Result) -> C4Result {
         let t = Instant::now();
         let mut search = self.c4_start(c3);
-        let budget = self.budget(self.settings.max_depth_c4);
         loop {
             let pass = search.next_pass();
+            // Each pass reads the clock and takes at most half of what is left of C4's share,
+            // so that a pass cut by its limit leaves time for the narrower band `c4_record`
+            // gives the next one (the 4–6-state runs' first pass never finished, and its
+            // band collapsed to the fallback D = E_c2).
+            let mut budget = self.budget(self.settings.max_depth_c4);
+            budget.time_limit = budget.time_limit.map(|d| d / 2);
             let out = crate::progress::solve(
                 &self.c4_at(pass.omega1, pass.omega2),
                 &self.region,
