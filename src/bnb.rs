@@ -67,6 +67,9 @@ pub trait Condition: Sync {
     fn witness_to_json(&self, w: &Self::Witness) -> Vec<f64>;
 }
 
+/// The reason of the leaves that a search's time limit cut off (`Verdict::Unknown`).
+pub const TIME_LIMIT: &str = "time limit";
+
 /// Limits of one search. `max_depth` is the deterministic budget; a `time_limit` makes the
 /// result depend on machine speed and thread count (boxes left when it hits become
 /// `Unknown("time limit")`), so it breaks run-to-run identity.
@@ -217,7 +220,7 @@ enum Step<W> {
 #[inline]
 fn step<C: Condition>(ctx: &Ctx<C>, b: Vec<Interval>, depth: usize) -> Step<C::Witness> {
     let verdict = if ctx.timed_out.load(Ordering::Relaxed) {
-        Verdict::Unknown("time limit".into())
+        Verdict::Unknown(TIME_LIMIT.into())
     } else if ctx.budget.stop_on_failure && ctx.failed.load(Ordering::Relaxed) {
         Verdict::Unknown("stopped after a failure".into())
     } else if ctx
@@ -226,7 +229,7 @@ fn step<C: Condition>(ctx: &Ctx<C>, b: Vec<Interval>, depth: usize) -> Step<C::W
         .is_some_and(|t| ctx.start.elapsed() > t)
     {
         ctx.timed_out.store(true, Ordering::Relaxed);
-        Verdict::Unknown("time limit".into())
+        Verdict::Unknown(TIME_LIMIT.into())
     } else if ctx
         .budget
         .max_leaves

@@ -681,3 +681,45 @@ fn refuted_boxes_of_early_passes_are_listed_at_their_points() {
         "no refuted point listed: the path was not exercised"
     );
 }
+
+/// C4 passes cut by the clock (a per-search limit of milliseconds): a pass that is not the last
+/// tries a quarter of the band next instead of collapsing, and every certificate, whichever pass
+/// the clock cut and whatever band it ended on, is ACCEPTED by the independent checker (the boxes
+/// the clock cut off must not be listed as unproved above the final level). Counts the cut passes
+/// so that the test cannot pass without any.
+#[test]
+fn c4_passes_cut_by_the_clock_end_on_an_accepted_certificate() {
+    let dir = std::env::temp_dir().join(format!("c4_cut_{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let text = std::fs::read_to_string("certs/paper_2d.model.json").unwrap();
+    let (mut cut, mut runs) = (0, 0);
+    for limit in [0.005, 0.02, 0.05, 0.1, 0.3] {
+        let mut m: serde_json::Value = serde_json::from_str(&text).unwrap();
+        let mut c = m["system"]["certification"].take();
+        if !c.is_object() {
+            c = serde_json::json!({});
+        }
+        c["time_limit_s"] = serde_json::json!(limit);
+        m["system"]["certification"] = c;
+        let model = dir.join(format!("model_{limit}.json"));
+        let cert = dir.join(format!("cert_{limit}.json"));
+        std::fs::write(&model, serde_json::to_string(&m).unwrap()).unwrap();
+        let o = std::process::Command::new(env!("CARGO_BIN_EXE_dosverify"))
+            .args(["certify", "--no-extension"])
+            .arg(&model)
+            .arg("-o")
+            .arg(&cert)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(0), "limit {limit}: {err}");
+        cut += err.matches("cut by its time limit").count();
+        let rep = dosverify_check::check_file(&cert).expect("readable");
+        assert!(rep.accepted, "limit {limit}: {:?}", rep.failure);
+        runs += 1;
+    }
+    std::fs::remove_dir_all(&dir).ok();
+    assert_eq!(runs, 5);
+    assert!(cut >= 1, "no C4 pass was cut by the clock in {runs} runs");
+    eprintln!("{runs} certificates ACCEPTED; {cut} C4 passes cut by the clock");
+}

@@ -1,7 +1,8 @@
 //! The checker's own policy `u = π(x) = clamp_U(u* + (π̃(x) − π̃(x*)))` (SCHEMA.md, "The
 //! policy"): interval bound propagation of the ReLU network `π̃`, its interval Jacobian (ReLU and
 //! clamp slopes `0`, `1` or `[0, 1]` from the pre-activation bounds), the closed loop's one-step
-//! image `f(B, π(B))` (natural extension ∩ mean-value form about the midpoint) and the held
+//! image `f(B, π(B))` (natural extension ∩ mean-value form about the midpoint; with `f(c, π(c))`
+//! for C4's bounds) and the held
 //! images of a C5 witness (one step from the previous enclosure ∩ the chain-rule form about the
 //! midpoint's trajectory). Written independently of the tool on purpose. Guarantee: every
 //! enclosure contains the exact real values for every point of the box.

@@ -39,16 +39,22 @@ fn failures<W>(out: &Outcome<W>) -> Vec<(Vec<Interval>, &Verdict<W>)> {
 /// works at `x`" only forces the level below `ω(x)`, while the rest of a wide box may still be
 /// provable at a level above the box's lower bound. That is a hint for a pass that is not the
 /// last: the last pass's tree is written at the shrunk level, where each failing leaf must be
-/// excluded whole, so there the box bound is used.
+/// excluded whole, so there the box bound is used. With `skip_time_cut` the leaves the clock cut
+/// off are neither listed nor counted (a pass that is not the last chooses its next level
+/// without them, `Problem::c4_record`); every listed box still forces the level below it.
 pub fn record_failures<W>(
     net: &super::net::StateNet,
     out: &Outcome<W>,
     condition: &str,
     list: &mut Vec<Unproved>,
     refuted_at_point: bool,
+    skip_time_cut: bool,
 ) -> f64 {
     let mut least = f64::INFINITY;
     for (b, v) in failures(out) {
+        if skip_time_cut && matches!(v, Verdict::Unknown(why) if why == crate::bnb::TIME_LIMIT) {
+            continue;
+        }
         let b = match v {
             Verdict::Refuted { point, .. } if refuted_at_point => {
                 point.iter().map(|&x| Interval::point(x)).collect()

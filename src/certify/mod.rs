@@ -438,7 +438,7 @@ impl<'a> Problem<'a> {
                 );
                 let mut list = unproved.borrow_mut();
                 let first = list.len();
-                let forced = record_failures(&self.net, &out, "C3", &mut list, false);
+                let forced = record_failures(&self.net, &out, "C3", &mut list, false, false);
                 facts.borrow_mut().passes.push(levels::Attempt {
                     level: omega1,
                     proved: forced.is_infinite(),
@@ -574,14 +574,18 @@ impl<'a> Problem<'a> {
         // A pass that is not the last (and failed) is never written: its refuted leaves may
         // count at their points.
         let last = search.shrink.k + 1 >= search.shrink.limit;
-        let mut forced = record_failures(&self.net, out, "C4", &mut search.unproved, !last);
-        if out.stop == bnb::StopReason::TimeLimit {
-            // The boxes the clock cut off say nothing about the level: their bounds are those
-            // of large unsplit boxes and would collapse the band. The next pass tries a quarter
-            // of the band instead (reusing the memo); a failing box below that level fails it
-            // again and shrinks it as usual.
+        // A pass that is not the last and was cut by the clock: the boxes it cut off say
+        // nothing about the level (their bounds are those of large unsplit boxes and would
+        // collapse the band), so they are not listed, and the next pass tries at most a quarter
+        // of the band (reusing the memo). Its proved failures still force the level below
+        // them, so every listed box stays excluded at the final level. The last pass's tree is
+        // written, so there every cut-off box forces the level as any failure does.
+        let time_cut = out.stop == bnb::StopReason::TimeLimit && !last;
+        let mut forced =
+            record_failures(&self.net, out, "C4", &mut search.unproved, !last, time_cut);
+        if time_cut {
             let quarter = pass.omega1 + 0.25 * (pass.omega2 - pass.omega1);
-            forced = forced.max(quarter);
+            forced = forced.min(quarter);
             if !self.quiet {
                 crate::progress::line(&format!(
                     "  C4 pass {} cut by its time limit: the next pass tries ω2 below {quarter:.6}",

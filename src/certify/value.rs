@@ -1,5 +1,6 @@
-//! Conditions C3 (`ω ≤ ω1 ⇒ ν ≤ c2`) and C4 (decrease of `ω` by `δω` with a witness input on the
-//! band `ω1 ≤ ω ≤ ω2` outside `E_c2`) as branch-and-bound `Condition`s, plus the proof of
+//! Conditions C3 (`ω ≤ ω1 ⇒ ν ≤ c2`) and C4 (decrease of `ω` by `δω` with a witness — a constant
+//! input, or the model's policy — on the band `ω1 ≤ ω ≤ ω2` outside `E_c2`) as branch-and-bound
+//! `Condition`s, plus the proof of
 //! counterexamples by interval branch-and-bound over `U`. Guarantee: a box is `Excluded` /
 //! `Proved` only when the claim of `certs/SCHEMA.md` for that leaf kind holds with a safety
 //! margin (so that an independent checker with slightly different rounding also accepts it);
