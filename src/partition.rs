@@ -158,13 +158,9 @@ impl Builder {
             rows.push(b.row(l)?);
         }
         let mut used = vec![false; rows.len()];
-        // One node per split digit and per leaf's last (uppercase) letter: sized once, so the
-        // code is never held twice while it doubles or shrinks.
-        b.code.reserve_exact(
-            tree.bytes()
-                .filter(|c| c.is_ascii_digit() || c.is_ascii_uppercase())
-                .count(),
-        );
+        // Sized once, so the code is never held twice while it doubles or shrinks.
+        b.code
+            .reserve_exact(dosverify_check::nodes::tree_nodes(tree));
         decode_tree(tree, |t| match t {
             Token::Split(d) => b.push_code(d as u32),
             Token::Leaf(i) => {

@@ -101,37 +101,30 @@ fn policy_leaves_are_accepted_and_a_changed_policy_is_rejected() {
     let why = format!("{:?}", rep.failure);
     assert!(why.contains("policy"), "{why}");
 
-    // A policy leaf given a constant input as well: the witness is ambiguous.
-    let mut both = cert.clone();
-    let c5 = both.conditions.c5.as_mut().unwrap();
-    let leaf = c5
-        .nodes
-        .iter_mut()
-        .find_map(|n| match n {
-            Node::Leaf(l) if l.w == Some(WitnessKind::Policy) => Some(l),
-            _ => None,
-        })
-        .unwrap();
-    std::sync::Arc::make_mut(leaf).u =
-        Some(both.model.system.equilibrium.as_ref().unwrap().u.clone());
-    let rep = check_rehashed(both);
-    assert!(!rep.accepted, "a policy leaf with a `u` was accepted");
-    // The same on a C4 leaf.
-    let mut both4 = cert.clone();
-    let leaf = both4
-        .conditions
-        .c4
-        .nodes
-        .iter_mut()
-        .find_map(|n| match n {
-            Node::Leaf(l) if l.w == Some(WitnessKind::Policy) => Some(l),
-            _ => None,
-        })
-        .unwrap();
-    std::sync::Arc::make_mut(leaf).u =
-        Some(both4.model.system.equilibrium.as_ref().unwrap().u.clone());
-    let rep = check_rehashed(both4);
-    assert!(!rep.accepted, "a C4 policy leaf with a `u` was accepted");
+    // A policy leaf given a constant input as well: the witness is ambiguous (C5, then C4).
+    for c4 in [false, true] {
+        let mut both = cert.clone();
+        let u = both.model.system.equilibrium.as_ref().unwrap().u.clone();
+        let p = if c4 {
+            &mut both.conditions.c4
+        } else {
+            both.conditions.c5.as_mut().unwrap()
+        };
+        let leaf = p
+            .nodes
+            .iter_mut()
+            .find_map(|n| match n {
+                Node::Leaf(l) if l.w == Some(WitnessKind::Policy) => Some(l),
+                _ => None,
+            })
+            .unwrap();
+        std::sync::Arc::make_mut(leaf).u = Some(u);
+        let rep = check_rehashed(both);
+        assert!(
+            !rep.accepted,
+            "a policy leaf with a `u` was accepted (C4: {c4})"
+        );
+    }
 
     // The controller refuses policy leaves it could not apply, naming the leaf's field.
     let mut no_policy = cert.clone();

@@ -190,18 +190,21 @@ impl<'de> Deserialize<'de> for Partition {
     }
 }
 
+/// The number of nodes a well-formed tree string holds: one per split digit and one per leaf's
+/// last (uppercase) letter (a capacity to reserve; `decode_tree` judges the string).
+pub fn tree_nodes(tree: &str) -> usize {
+    tree.bytes()
+        .filter(|c| c.is_ascii_digit() || c.is_ascii_uppercase())
+        .count()
+}
+
 /// Expand a leaf table and a tree string into the node list (the leaves share the table's
 /// rows); every row must be used.
 pub fn expand_tree(leaves: Vec<Leaf>, tree: &str) -> Result<Vec<Node>, String> {
     let leaves: Vec<Arc<Leaf>> = leaves.into_iter().map(Arc::new).collect();
     let mut used = vec![false; leaves.len()];
-    // One token per split digit and per leaf's last (uppercase) letter: sized once, so the list
-    // is never held twice while it doubles.
-    let tokens = tree
-        .bytes()
-        .filter(|c| c.is_ascii_digit() || c.is_ascii_uppercase())
-        .count();
-    let mut nodes = Vec::with_capacity(tokens);
+    // Sized once, so the list is never held twice while it doubles.
+    let mut nodes = Vec::with_capacity(tree_nodes(tree));
     decode_tree(tree, |t| {
         nodes.push(match t {
             Token::Split(d) => Node::Split(d),

@@ -61,10 +61,10 @@ pub(crate) fn join_into<T: std::fmt::Display>(out: &mut Sink, items: impl Iterat
 
 /// Generated source text, handed to a writer in pieces of about 1 MiB: the C and Rust of a
 /// large tree are far larger than the certificate (156 MB of C, 302 MB of Rust for the VdP
-/// run's 9.4 MB one), so they are never held whole. Without a writer it collects the text.
+/// run's 9.4 MB one), so they are never held whole.
 pub struct Sink<'w> {
     buf: String,
-    w: Option<&'w mut dyn std::io::Write>,
+    w: &'w mut dyn std::io::Write,
     err: Option<std::io::Error>,
     written: u64,
 }
@@ -76,17 +76,7 @@ impl<'w> Sink<'w> {
     pub fn to(w: &'w mut dyn std::io::Write) -> Sink<'w> {
         Sink {
             buf: String::with_capacity(Self::SPILL + 4096),
-            w: Some(w),
-            err: None,
-            written: 0,
-        }
-    }
-
-    /// Text collected in memory (`into_string`).
-    pub fn collect() -> Sink<'static> {
-        Sink {
-            buf: String::new(),
-            w: None,
+            w,
             err: None,
             written: 0,
         }
@@ -107,11 +97,8 @@ impl<'w> Sink<'w> {
     }
 
     fn spill(&mut self) {
-        let Some(w) = self.w.as_mut() else {
-            return;
-        };
         if self.err.is_none() {
-            if let Err(e) = w.write_all(self.buf.as_bytes()) {
+            if let Err(e) = self.w.write_all(self.buf.as_bytes()) {
                 self.err = Some(e);
             }
         }
@@ -126,11 +113,6 @@ impl<'w> Sink<'w> {
             Some(e) => Err(e),
             None => Ok(self.written),
         }
-    }
-
-    /// The collected text (a `collect` sink).
-    pub fn into_string(self) -> String {
-        self.buf
     }
 }
 
