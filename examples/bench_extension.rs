@@ -52,7 +52,10 @@ fn main() {
         stages,
         max_layers: env_or("BENCH_LAYERS", 2000),
         tries: env_or("BENCH_TRIES", 4),
-        hold: env_or("BENCH_HOLD", 1),
+        hold: env_or(
+            "BENCH_HOLD",
+            dosverify::settings::default_extension_hold(sys.n),
+        ),
         policy: None,
         policy_hold: 1,
         time_limit: None,

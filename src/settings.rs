@@ -350,12 +350,13 @@ pub struct CertifySettings {
     pub extension_layers: usize,
     /// Witness candidates fully bounded per box.
     pub extension_tries: usize,
-    /// The longest hold of a C5 witness in steps (1..=64; default 1). A box joins when some
-    /// candidate held for `s ≤ extension_hold` steps maps it into the set, every image in X:
-    /// where one step moves a box less than its own width (small time steps), longer holds
-    /// reach further. The certified controller then holds that input for `s` steps.
-    #[serde(skip_serializing_if = "is_one")]
-    pub extension_hold: usize,
+    /// The longest hold of a C5 witness in steps (1..=64). A box joins when some candidate
+    /// held for `s ≤ extension_hold` steps maps it into the set, every image in X: where one
+    /// step moves a box less than its own width (small time steps), longer holds reach further.
+    /// The certified controller then holds that input for `s` steps. Default by dimension
+    /// (`default_extension_hold`): 8 up to 3 states, 1 above.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub extension_hold: Option<usize>,
     /// Wall-clock limit of the extension in seconds (breaks run-to-run identity when hit).
     pub extension_time_limit_s: Option<f64>,
     /// The closed-loop policy of the model (SCHEMA.md "The policy"): `auto` uses it where the
@@ -400,7 +401,7 @@ impl Default for CertifySettings {
             extension_window: None,
             extension_layers: 2000,
             extension_tries: 4,
-            extension_hold: 1,
+            extension_hold: None,
             extension_time_limit_s: None,
             policy: PolicyMode::Auto,
             policy_hold: 32,
@@ -484,7 +485,7 @@ impl CertifySettings {
         if self.extension_tries == 0 {
             return field("extension_tries", "must be at least 1");
         }
-        if !(1..=64).contains(&self.extension_hold) {
+        if self.extension_hold.is_some_and(|h| !(1..=64).contains(&h)) {
             return field("extension_hold", "must be in 1..=64 (steps)");
         }
         if !(1..=64).contains(&self.policy_hold) {
@@ -643,8 +644,17 @@ pub fn from_model(
     Ok((cs, bs))
 }
 
-fn is_one(v: &usize) -> bool {
-    *v == 1
+/// C5's longest hold when the file sets none. Up to 3 states a hold of 8 costs C5 about 1.3–2×
+/// its time and certifies more on every bundled system (3-D golden: 45.0 → 55.4 % of X, 78 →
+/// 96 % of the reference; 2-D paper 26.9 → 27.8 %; VdP 27.1 → 35.4 %; README "Held witnesses
+/// by default"); from 4 states a longer hold multiplies a C5 layer's cost there, where C5 is
+/// the stage that the time budget cuts, so it stays 1.
+pub fn default_extension_hold(n: usize) -> usize {
+    if n <= 3 {
+        8
+    } else {
+        1
+    }
 }
 
 fn is_true(v: &bool) -> bool {

@@ -237,14 +237,14 @@ fn bad_settings_are_named() {
         ),
         (
             CertifySettings {
-                extension_hold: 0,
+                extension_hold: Some(0),
                 ..CertifySettings::default()
             },
             "certification.extension_hold",
         ),
         (
             CertifySettings {
-                extension_hold: 65,
+                extension_hold: Some(65),
                 ..CertifySettings::default()
             },
             "certification.extension_hold",
@@ -487,7 +487,7 @@ fn memory_budget_smaller_than_the_extension_grid_skips_it() {
 fn held_witnesses_are_thread_independent_accepted_and_reach_further() {
     let m = model();
     let (mut cs, bs) = settings();
-    cs.extension_hold = 3;
+    cs.extension_hold = Some(3);
     let run = |threads: usize| run_settings_with_threads(&m, &cs, &bs, threads);
     let one = run(1);
     assert!(
@@ -507,8 +507,13 @@ fn held_witnesses_are_thread_independent_accepted_and_reach_further() {
         .filter(|nd| matches!(nd, dosverify::schema::Node::Leaf(l) if l.s.is_some()))
         .count();
     assert!(held > 10, "{held} held leaves");
+    // One-step witnesses (the default up to 3 states is a hold of 8).
+    let one_step = CertifySettings {
+        extension_hold: Some(1),
+        ..cs.clone()
+    };
     let plain: dosverify::schema::Certificate =
-        serde_json::from_slice(&run_with_threads(&m, 2)).unwrap();
+        serde_json::from_slice(&run_settings_with_threads(&m, &one_step, &bs, 2)).unwrap();
     let (r, r_plain) = (
         cert.summary
             .extension
@@ -573,8 +578,13 @@ fn staged_extension_is_thread_independent_and_accepted() {
     let cert: dosverify::schema::Certificate = serde_json::from_slice(&one).unwrap();
     let rep = dosverify_check::verify::check(&cert);
     assert!(rep.accepted, "checker rejected: {:?}", rep.failure);
+    // One-step witnesses (the default up to 3 states is a hold of 8).
+    let one_step = CertifySettings {
+        extension_hold: Some(1),
+        ..cs.clone()
+    };
     let plain: dosverify::schema::Certificate =
-        serde_json::from_slice(&run_with_threads(&m, 2)).unwrap();
+        serde_json::from_slice(&run_settings_with_threads(&m, &one_step, &bs, 2)).unwrap();
     let ext = cert.summary.extension.as_ref().expect("an extension ran");
     let ext_plain = plain.summary.extension.as_ref().expect("an extension ran");
     // The coarse stage alone converges in fewer layers than the whole staged run has.

@@ -788,7 +788,9 @@ impl<'a> Problem<'a> {
             stages: s.extension_stages.clone(),
             max_layers: s.extension_layers,
             tries: s.extension_tries,
-            hold: s.extension_hold,
+            hold: s
+                .extension_hold
+                .unwrap_or_else(|| crate::settings::default_extension_hold(n)),
             policy: self.policy.as_ref(),
             policy_hold: s.policy_hold,
             time_limit: s.clock.limit(s.extension_time_limit_s),
