@@ -7,7 +7,7 @@
 //! floor no sound bound can beat. Every enclosure is checked against the samples (a violation
 //! aborts the benchmark).
 
-use dosverify::certify::net::{linear_sup, Ibp, StateNet};
+use dosverify::certify::net::{linear_sup, Ibp, StateNet, ALPHA_STEPS};
 use dosverify::interval::Interval;
 use dosverify::schema::Certificate;
 use dosverify::system::System;
@@ -16,17 +16,15 @@ use std::time::Instant;
 
 const BOXES: usize = 1000;
 const SIDES: [f64; 3] = [0.5, 0.125, 0.03];
-/// Projected-gradient steps of the slope optimization.
-const STEPS: usize = 20;
 
 fn alpha_bounds(net: &StateNet, b: &[Interval], ibp: &Ibp) -> Interval {
     let up = {
-        let a = net.optimize_alpha(b, &ibp.pre, 1.0, STEPS);
+        let a = net.optimize_alpha(b, &ibp.pre, 1.0, ALPHA_STEPS);
         let (c, k) = net.crown_linear_alpha(&ibp.pre, 1.0, &a);
         linear_sup(&c, k, b)
     };
     let lo = {
-        let a = net.optimize_alpha(b, &ibp.pre, -1.0, STEPS);
+        let a = net.optimize_alpha(b, &ibp.pre, -1.0, ALPHA_STEPS);
         let (c, k) = net.crown_linear_alpha(&ibp.pre, -1.0, &a);
         -linear_sup(&c, k, b)
     };

@@ -578,13 +578,8 @@ fn staged_extension_is_thread_independent_and_accepted() {
     let cert: dosverify::schema::Certificate = serde_json::from_slice(&one).unwrap();
     let rep = dosverify_check::verify::check(&cert);
     assert!(rep.accepted, "checker rejected: {:?}", rep.failure);
-    // One-step witnesses (the default up to 3 states is a hold of 8).
-    let one_step = CertifySettings {
-        extension_hold: Some(1),
-        ..cs.clone()
-    };
     let plain: dosverify::schema::Certificate =
-        serde_json::from_slice(&run_settings_with_threads(&m, &one_step, &bs, 2)).unwrap();
+        serde_json::from_slice(&run_with_threads(&m, 2)).unwrap();
     let ext = cert.summary.extension.as_ref().expect("an extension ran");
     let ext_plain = plain.summary.extension.as_ref().expect("an extension ran");
     // The coarse stage alone converges in fewer layers than the whole staged run has.

@@ -36,15 +36,16 @@ fn run_limited(kb: u64, args: &[&str]) -> (Option<i32>, String, String, f64) {
     )
 }
 
-/// The golden certificate with its only layer-36 leaf at layer `k` and the counts naming the
-/// layer changed to match.
+/// The golden certificate with its only leaf of the top layer at layer `k` and the counts naming
+/// the layer changed to match.
 fn with_top_layer(k: u32) -> Certificate {
     let mut c: Certificate =
         serde_json::from_str(&std::fs::read_to_string(GOLDEN).unwrap()).unwrap();
+    let top = c.theorem.extension_layers;
     let mut moved = 0;
     for nd in c.conditions.c5.as_mut().unwrap().nodes.iter_mut() {
         if let Node::Leaf(l) = nd {
-            if l.k == Some(36) {
+            if l.k == Some(top) {
                 std::sync::Arc::make_mut(l).k = Some(k);
                 moved += 1;
             }

@@ -2,7 +2,7 @@
 //! throwaway git repository, with the built binary on the PATH as the installed dosverify: a
 //! golden certificate is committed with its model, then two model changes follow. The first
 //! (the extension capped at 100 layers; 36 are used) keeps the guarantee and passes; the second
-//! (capped at 4 layers) loses about 2% of the certified volume and fails on the volume gate.
+//! (capped at 1 layer) loses about 2% of the certified volume and fails on the volume gate.
 //! Each run is checked for what it did (one model certified, ACCEPTED, diffed; the summary's
 //! row; JUnit test cases), so the test cannot pass on a run that did nothing.
 
@@ -131,13 +131,13 @@ fn the_recipe_passes_a_kept_guarantee_and_fails_a_lost_volume() {
         "{summary}"
     );
     assert!(
-        summary.contains("| `paper_2d` | ACCEPTED | ✅ pass | 26.9104% → 26.9104% |"),
+        summary.contains("| `paper_2d` | ACCEPTED | ✅ pass | 27.8389% → 27.8389% |"),
         "{summary}"
     );
     assert!(summary.contains("verify diff: ✅ PASS"), "{summary}");
 
     // Commit 2: a change that loses volume: the volume gate trips, nothing else.
-    commit_model_change(&repo, 4, "cap the extension at 4 layers");
+    commit_model_change(&repo, 1, "cap the extension at 1 layer");
     let run = gate(&repo, "out2");
     let log = text(&run);
     assert_eq!(run.status.code(), Some(1), "{log}");
@@ -151,7 +151,7 @@ fn the_recipe_passes_a_kept_guarantee_and_fails_a_lost_volume() {
     );
     assert!(
         summary
-            .contains("| ACCEPTED | ❌ gate tripped: `volume-drop=0.01` | 26.9104% → 26.3799% |"),
+            .contains("| ACCEPTED | ❌ gate tripped: `volume-drop=0.01` | 27.8389% → 27.3026% |"),
         "{summary}"
     );
     let junit = std::fs::read_to_string(repo.join("out2/junit/paper_2d.diff.xml")).unwrap();

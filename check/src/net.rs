@@ -63,6 +63,8 @@ pub struct Bounds {
     /// Lower ReLU slopes given by a leaf (`al` / `au`), one per hidden neuron, layer by layer;
     /// empty: the adaptive choice.
     alpha: Vec<f64>,
+    /// All lower ReLU slopes 0 (the second pass of `refine`).
+    zero_slopes: bool,
 }
 
 impl Net {
@@ -156,6 +158,7 @@ impl Net {
             glo: vec![0.0; wmax],
             ghi: vec![0.0; wmax],
             alpha: Vec::new(),
+            zero_slopes: false,
         }
     }
 
@@ -311,7 +314,9 @@ impl Net {
                 } else if c > 0.0 {
                     // Lower relaxation relu(z) ≥ α z: the leaf's α (any f64 in [0, c] is c·α'
                     // for some α' in [0, 1]), else α = 1 if u > −l, else 0.
-                    if !bd.alpha.is_empty() {
+                    if bd.zero_slopes {
+                        0.0
+                    } else if !bd.alpha.is_empty() {
                         (c * bd.alpha[off + i]).clamp(0.0, c)
                     } else if u > -l {
                         c
@@ -389,7 +394,8 @@ impl Net {
         I::new(lo, hi)
     }
 
-    /// Refine hidden layers `k ≥ 1` by CROWN (intersected with IBP from the refined layer below).
+    /// Refine hidden layers `k ≥ 1` by CROWN with adaptive lower slopes and, where a neuron is
+    /// still unstable, with all lower slopes 0 (intersected with IBP from the refined layer below).
     pub fn refine(&self, bd: &mut Bounds) {
         let h = self.hidden();
         let mut coef = std::mem::take(&mut bd.coef);
@@ -410,15 +416,25 @@ impl Net {
                     continue;
                 }
                 let row = &d.w[i * d.nin..(i + 1) * d.nin];
-                bd.cur[..d.nin].copy_from_slice(row);
-                let mu = self.backward(bd, k - 1, d.b[i], &mut coef);
-                let lo = Self::concretize(&coef, mu, &bd.x);
-                for j in 0..d.nin {
-                    bd.cur[j] = -row[j];
+                // Adaptive lower slopes, then (while the neuron is still unstable) all slopes
+                // 0: the intersection of both, as the certifier's `refine`.
+                let mut z = z0;
+                for zero in [false, true] {
+                    if z.lo >= 0.0 || z.hi <= 0.0 {
+                        break;
+                    }
+                    bd.zero_slopes = zero;
+                    bd.cur[..d.nin].copy_from_slice(row);
+                    let mu = self.backward(bd, k - 1, d.b[i], &mut coef);
+                    let lo = Self::concretize(&coef, mu, &bd.x);
+                    for j in 0..d.nin {
+                        bd.cur[j] = -row[j];
+                    }
+                    let mu = self.backward(bd, k - 1, -d.b[i], &mut coef);
+                    let hi = -Self::concretize(&coef, mu, &bd.x);
+                    z = z.meet(I::new(lo, hi));
                 }
-                let mu = self.backward(bd, k - 1, -d.b[i], &mut coef);
-                let hi = -Self::concretize(&coef, mu, &bd.x);
-                let z = z0.meet(I::new(lo, hi));
+                bd.zero_slopes = false;
                 bd.l[k][i] = z.lo;
                 bd.u[k][i] = z.hi;
             }

@@ -172,20 +172,25 @@ fn duplicate_keys_are_unreadable_with_path_and_key() {
     }
 }
 
-/// The golden certificate with its only layer-36 C5 leaf moved to layer `k` and the counts
-/// that name the layer (theorem, summary.extension) changed to match: every claim stays true.
+/// The golden certificate with its only C5 leaf of the top layer moved to layer `k` and the
+/// counts that name the layer (theorem, summary.extension) changed to match: every claim stays
+/// true.
 fn with_top_layer(k: u32) -> Certificate {
     let mut c = golden();
+    let top = c.theorem.extension_layers;
     let mut moved = 0;
     for nd in c.conditions.c5.as_mut().unwrap().nodes.iter_mut() {
         if let dosverify_check::schema::Node::Leaf(l) = nd {
-            if l.k == Some(36) {
+            if l.k == Some(top) {
                 std::sync::Arc::make_mut(l).k = Some(k);
                 moved += 1;
             }
         }
     }
-    assert_eq!(moved, 1, "the golden certificate has one layer-36 leaf");
+    assert_eq!(
+        moved, 1,
+        "the golden certificate has one leaf in its top layer"
+    );
     c.theorem.extension_layers = k;
     c.summary.extension.as_mut().unwrap().layers = k;
     c

@@ -141,6 +141,16 @@ pub struct Ibp {
     pub refined: bool,
 }
 
+/// Buffers of one CROWN backward pass (`StateNet::backward_ws`).
+#[derive(Default)]
+struct BackWs {
+    lam: Vec<f64>,
+    next: Vec<f64>,
+    abs: Vec<f64>,
+    rad: Vec<f64>,
+    al: Vec<f64>,
+}
+
 /// Projected-gradient steps of the slope optimization (`StateNet::optimize_alpha`); the gain
 /// levels off by about 20 (`examples/bench_bounds`).
 pub const ALPHA_STEPS: usize = 20;
@@ -175,13 +185,6 @@ impl Alphas {
     /// The hex form written to certificates.
     pub fn to_hex(&self) -> String {
         self.q.iter().map(|k| format!("{k:02x}")).collect()
-    }
-
-    fn layer(&self, l: usize) -> Vec<f64> {
-        self.q[self.offs[l]..self.offs[l + 1]]
-            .iter()
-            .map(|&k| f64::from(k) / 255.0)
-            .collect()
     }
 }
 
@@ -350,12 +353,29 @@ impl StateNet {
         lam0: &[f64],
         alpha: Option<&Alphas>,
     ) -> (Vec<Interval>, Interval) {
+        self.backward_ws(pre, top, lam0, alpha, &mut BackWs::default())
+    }
+
+    /// `backward` with its buffers in `ws` (`refine` runs thousands of passes per box).
+    fn backward_ws(
+        &self,
+        pre: &[Vec<Interval>],
+        top: usize,
+        lam0: &[f64],
+        alpha: Option<&Alphas>,
+        ws: &mut BackWs,
+    ) -> (Vec<Interval>, Interval) {
+        let BackWs {
+            lam,
+            next,
+            abs,
+            rad,
+            al,
+        } = ws;
         // Coefficients over the output of layer `l` (exact f64 numbers).
-        let mut lam: Vec<f64> = lam0.to_vec();
+        lam.clear();
+        lam.extend_from_slice(lam0);
         let mut cst = 0.0f64;
-        let mut next = Vec::new();
-        let mut abs = Vec::new();
-        let mut rad = Vec::new();
         for l in (0..=top).rev() {
             let d = &self.layers[l];
             let gamma = 2.0 * (d.nout as f64 + 4.0) * f64::EPSILON * 0.5;
@@ -392,9 +412,19 @@ impl StateNet {
                     }
                 }
             }
-            // The error bound of each sum: γ·(its absolute sum) + an underflow guard.
+            // The error bound of each sum: γ·(its absolute sum) + an underflow guard; none for
+            // `λ = ±e_i` on exact weights (a refined neuron's first step), where each sum is
+            // one exact product `±w_ij`.
+            let exact = !d.radial && {
+                let mut nz = lam.iter().filter(|&&v| v != 0.0);
+                matches!((nz.next(), nz.next()), (Some(&v), None) if v.abs() == 1.0)
+            };
             let err = |j: usize| {
-                round::add_up(round::mul_up(gamma, round::add_up(abs[j], rad[j])), 1e-300)
+                if exact {
+                    0.0
+                } else {
+                    round::add_up(round::mul_up(gamma, round::add_up(abs[j], rad[j])), 1e-300)
+                }
             };
             if l == 0 {
                 let coef = (0..d.nin)
@@ -412,41 +442,53 @@ impl StateNet {
             // `next` is over the previous layer's post-activations a = relu(z) >= 0, so for an
             // upper bound any f64 at or above each coefficient is a valid scalar coefficient.
             let zb = &pre[l - 1];
-            let al = alpha.map(|a| a.layer(l - 1));
-            lam = (0..d.nin)
-                .map(|j| {
-                    let c = round::add_up(next[j], round::add_up(rad[j], err(j)));
-                    let z = zb[j];
-                    if z.lo >= 0.0 {
-                        c
-                    } else if z.hi <= 0.0 || c == 0.0 {
-                        0.0
-                    } else if c > 0.0 {
-                        // a <= s (z - l) for any s >= u/(u-l): the chord or steeper; c·s is
-                        // rounded up, which only steepens it.
-                        let s = round::div_up(z.hi, round::sub_down(z.hi, z.lo));
-                        let cs = round::mul_up(c, s);
-                        cst = round::add_up(cst, round::mul_up(cs, -z.lo));
-                        cs
-                    } else if let Some(al) = &al {
-                        // c < 0: a >= α z for any α in [0, 1]; any f64 in [c, 0] is c·α' for
-                        // some α' in [0, 1], so the rounded product needs only the clamp.
-                        (c * al[j]).clamp(c, 0.0)
-                    } else if z.hi > -z.lo {
-                        // c < 0: a >= alpha z with alpha in {0, 1}.
-                        c
-                    } else {
-                        0.0
-                    }
-                })
-                .collect();
+            if let Some(a) = alpha {
+                al.clear();
+                al.extend(
+                    a.q[a.offs[l - 1]..a.offs[l]]
+                        .iter()
+                        .map(|&k| f64::from(k) / 255.0),
+                );
+            }
+            let al = alpha.map(|_| &*al);
+            lam.clear();
+            lam.extend((0..d.nin).map(|j| {
+                let c = if exact {
+                    next[j]
+                } else {
+                    round::add_up(next[j], round::add_up(rad[j], err(j)))
+                };
+                let z = zb[j];
+                if z.lo >= 0.0 {
+                    c
+                } else if z.hi <= 0.0 || c == 0.0 {
+                    0.0
+                } else if c > 0.0 {
+                    // a <= s (z - l) for any s >= u/(u-l): the chord or steeper; c·s is
+                    // rounded up, which only steepens it.
+                    let s = round::div_up(z.hi, round::sub_down(z.hi, z.lo));
+                    let cs = round::mul_up(c, s);
+                    cst = round::add_up(cst, round::mul_up(cs, -z.lo));
+                    cs
+                } else if let Some(al) = &al {
+                    // c < 0: a >= α z for any α in [0, 1]; any f64 in [c, 0] is c·α' for
+                    // some α' in [0, 1], so the rounded product needs only the clamp.
+                    (c * al[j]).clamp(c, 0.0)
+                } else if z.hi > -z.lo {
+                    // c < 0: a >= alpha z with alpha in {0, 1}.
+                    c
+                } else {
+                    0.0
+                }
+            }));
         }
         unreachable!()
     }
 
     /// Hidden pre-activation bounds tightened by CROWN: for layers `k ≥ 1`, each neuron still
     /// unstable under IBP (from the refined layer below) gets both ends from a backward pass
-    /// over the refined layers below it, intersected with IBP (layer 0 is affine in `x`, where
+    /// over the refined layers below it with adaptive lower slopes and, while it is still
+    /// unstable, from one with all lower slopes 0, intersected with IBP (layer 0 is affine in `x`, where
     /// IBP is already exact up to rounding). The output enclosure is IBP from the refined last
     /// hidden layer, intersected with `ibp.out`. Sound for any input `ibp` of the same box.
     pub fn refine(&self, b: &[Interval], ibp: &Ibp) -> Ibp {
@@ -461,6 +503,8 @@ impl StateNet {
         }
         let (mut c, mut r, mut ca, mut am) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
         let mut unit = Vec::new();
+        let zero = Alphas::quantize(&vec![0.0; self.hidden_width()], &self.alpha_offs);
+        let mut ws = BackWs::default();
         for k in 1..=last {
             let d = &self.layers[k];
             let a: Vec<Interval> = pre[k - 1].iter().map(|v| v.relu()).collect();
@@ -477,13 +521,20 @@ impl StateNet {
             }
             for (i, zi) in z.iter_mut().enumerate() {
                 let mut v = zi.intersect(&pre[k][i]).unwrap_or(*zi);
-                if v.lo < 0.0 && v.hi > 0.0 {
+                // Adaptive lower slopes, then all zero: the two relaxations are tight in
+                // different places, and their intersection is narrower than either (side-0.5
+                // boxes: the refined width 0.65 → 0.58 × the cheap one, bench_bounds). The
+                // second pass runs only while the neuron is still unstable.
+                for a in [None, Some(&zero)] {
+                    if v.lo >= 0.0 || v.hi <= 0.0 {
+                        break;
+                    }
                     unit.clear();
                     unit.resize(d.nout, 0.0);
                     unit[i] = 1.0;
-                    let (cu, ku) = self.backward(&pre, k, &unit, None);
+                    let (cu, ku) = self.backward_ws(&pre, k, &unit, a, &mut ws);
                     unit[i] = -1.0;
-                    let (cl, kl) = self.backward(&pre, k, &unit, None);
+                    let (cl, kl) = self.backward_ws(&pre, k, &unit, a, &mut ws);
                     let crown = Interval::new(-linear_sup(&cl, kl, b), linear_sup(&cu, ku, b));
                     v = v.intersect(&crown).unwrap_or(v);
                 }
