@@ -1298,7 +1298,7 @@ mod tests {
     #[test]
     fn refined_and_slope_bounds_contain_samples() {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(28);
-        let (mut boxes, mut samples, mut narrower, mut opt_wins) = (0, 0, 0, 0);
+        let (mut boxes, mut samples, mut narrower, mut opt_wins, mut zero_wins) = (0, 0, 0, 0, 0);
         for seed in 0..40u64 {
             let n = 3;
             let net = StateNet::new(&random_net(n, &[16, 12, 8], seed), n).unwrap();
@@ -1324,6 +1324,18 @@ mod tests {
                     .zip(ibp.pre[1..].iter().flatten())
                     .any(|(a, c)| a.width() < c.width()),
             );
+            // The all-zero pass counts: layer 1 (over the unrefined layer 0) narrower than IBP
+            // ∩ the adaptive pass alone.
+            for (i, (zr, zi)) in r.pre[1].iter().zip(&ibp.pre[1]).enumerate() {
+                let mut unit = vec![0.0; net.layers[1].nout];
+                unit[i] = 1.0;
+                let (cu, ku) = net.backward(&ibp.pre, 1, &unit, None);
+                unit[i] = -1.0;
+                let (cl, kl) = net.backward(&ibp.pre, 1, &unit, None);
+                let adaptive = Interval::new(-linear_sup(&cl, kl, &b), linear_sup(&cu, ku, &b));
+                let one_pass = zi.intersect(&adaptive).unwrap_or(*zi);
+                zero_wins += usize::from(zr.width() < one_pass.width() - 1e-12);
+            }
             let width = net.hidden_width();
             let random = Alphas::quantize(
                 &(0..width)
@@ -1394,6 +1406,10 @@ mod tests {
         assert!(
             opt_wins >= 10,
             "optimized slopes beat the adaptive ones only {opt_wins} times"
+        );
+        assert!(
+            zero_wins >= 10,
+            "the all-zero pass narrowed a layer-1 bound only {zero_wins} times"
         );
     }
 
