@@ -138,24 +138,11 @@ pub fn source(t: &Tables, s: &mut Sink) {
     );
     let _ = writeln!(s, "#define N {}\n#define M {}", t.n, t.m);
     let _ = writeln!(s, "#define WMAX {}\n#define STACK {}", t.wmax(), t.stack());
-    let col = |i: usize, v: &[[f64; 2]]| -> Vec<f64> { v.iter().map(|r| r[i]).collect() };
-    doubles(s, "dv_x_lo", &col(0, &t.x_box));
-    doubles(s, "dv_x_hi", &col(1, &t.x_box));
-    doubles(s, "dv_u_lo", &col(0, &t.u_box));
-    doubles(s, "dv_u_hi", &col(1, &t.u_box));
-    doubles(s, "dv_x_eq", &t.x_eq);
-    doubles(s, "dv_u_eq", &t.u_eq);
-    doubles(s, "dv_nu_mid", &t.nu_mid);
-    doubles(s, "dv_p", &t.p);
-    doubles(s, "dv_k", &t.k);
-    for (name, v) in [
-        ("DV_C1", t.c1),
-        ("DV_CM", t.cm),
-        ("DV_C2", t.c2),
-        ("DV_OMEGA2", t.omega2),
-        ("DV_SUM0", t.sum0),
-    ] {
-        let _ = writeln!(s, "#define {name} ({})", hex(v));
+    for (name, v) in t.vectors() {
+        doubles(s, &format!("dv_{name}"), &v);
+    }
+    for (name, v) in t.scalars() {
+        let _ = writeln!(s, "#define DV_{} ({})", name.to_uppercase(), hex(v));
     }
     net(s, "dv_omega", &t.omega);
     match &t.policy {

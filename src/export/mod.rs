@@ -218,6 +218,34 @@ impl Tables {
         self.trees().map(|t| t.depth + 1).max().unwrap_or(1)
     }
 
+    /// The system's and the baseline's arrays, named in lower case; each emitter writes them
+    /// in this order under its own naming (C `dv_x_lo`, Rust `X_LO`).
+    pub fn vectors(&self) -> [(&'static str, Vec<f64>); 9] {
+        let col = |i: usize, v: &[[f64; 2]]| -> Vec<f64> { v.iter().map(|r| r[i]).collect() };
+        [
+            ("x_lo", col(0, &self.x_box)),
+            ("x_hi", col(1, &self.x_box)),
+            ("u_lo", col(0, &self.u_box)),
+            ("u_hi", col(1, &self.u_box)),
+            ("x_eq", self.x_eq.clone()),
+            ("u_eq", self.u_eq.clone()),
+            ("nu_mid", self.nu_mid.clone()),
+            ("p", self.p.clone()),
+            ("k", self.k.clone()),
+        ]
+    }
+
+    /// The levels and the certified constants, in lower case (C `DV_C1`, Rust `C1`).
+    pub fn scalars(&self) -> [(&'static str, f64); 5] {
+        [
+            ("c1", self.c1),
+            ("cm", self.cm),
+            ("c2", self.c2),
+            ("omega2", self.omega2),
+            ("sum0", self.sum0),
+        ]
+    }
+
     pub fn trees(&self) -> impl Iterator<Item = &Tree> {
         [&self.c2_tree, &self.c4_tree]
             .into_iter()

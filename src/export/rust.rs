@@ -83,24 +83,11 @@ pub fn source(t: &Tables, s: &mut Sink) {
          struct Layer { fin: usize, fout: usize, w: &'static [f64], b: &'static [f64] }\n\
          struct Tree { lo: &'static [f64], hi: &'static [f64], dim: &'static [i8], mid: &'static [f64], next: &'static [u32] }\n",
     );
-    let col = |i: usize, v: &[[f64; 2]]| -> Vec<f64> { v.iter().map(|r| r[i]).collect() };
-    doubles(s, "X_LO", &col(0, &t.x_box));
-    doubles(s, "X_HI", &col(1, &t.x_box));
-    doubles(s, "U_LO", &col(0, &t.u_box));
-    doubles(s, "U_HI", &col(1, &t.u_box));
-    doubles(s, "X_EQ", &t.x_eq);
-    doubles(s, "U_EQ", &t.u_eq);
-    doubles(s, "NU_MID", &t.nu_mid);
-    doubles(s, "P", &t.p);
-    doubles(s, "K", &t.k);
-    for (name, v) in [
-        ("C1", t.c1),
-        ("CM", t.cm),
-        ("C2", t.c2),
-        ("OMEGA2", t.omega2),
-        ("SUM0", t.sum0),
-    ] {
-        let _ = writeln!(s, "const {name}: f64 = {};", lit(v));
+    for (name, v) in t.vectors() {
+        doubles(s, &name.to_uppercase(), &v);
+    }
+    for (name, v) in t.scalars() {
+        let _ = writeln!(s, "const {}: f64 = {};", name.to_uppercase(), lit(v));
     }
     net(s, "OMEGA", &t.omega);
     match &t.policy {
