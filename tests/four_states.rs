@@ -106,11 +106,49 @@ fn four_to_six_states_end_on_a_short_budget_accepted() {
     ] {
         let (_, stderr, cert) = run_budget(name, budget);
         assert!(cert.model.system.states.len() >= 4);
+        if name == "quadrotor2d" {
+            tamper_matrix_argument(&cert);
+        }
         // Progress: the baseline's design and proofs are not silent.
         assert!(stderr.contains("baseline: proving"), "{name}: {stderr}");
         ran += 1;
     }
     assert_eq!(ran, 3);
+}
+
+/// The quadrotor's matrix argument has many pieces, each with its own input range: the checker
+/// accepts it as written and rejects it with a margin or a gain it does not have.
+fn tamper_matrix_argument(cert: &dosverify::schema::Certificate) {
+    let mat = cert
+        .conditions
+        .c2_matrix
+        .as_ref()
+        .expect("the quadrotor's C2 is a matrix argument");
+    let pieces = dosverify::certify::matrix::pieces(&mat.partition);
+    assert!(pieces > 1, "{pieces} pieces");
+    let mut rejected = 0;
+    for (what, edit) in [
+        (
+            "kappa",
+            Box::new(|m: &mut dosverify::schema::C2Matrix| m.kappa = (m.kappa * 1e3).min(0.5))
+                as Box<dyn Fn(&mut dosverify::schema::C2Matrix)>,
+        ),
+        (
+            "h",
+            Box::new(|m: &mut dosverify::schema::C2Matrix| {
+                m.h.iter_mut().flatten().for_each(|v| *v *= 40.0)
+            }),
+        ),
+    ] {
+        let mut bad = cert.clone();
+        edit(bad.conditions.c2_matrix.as_mut().unwrap());
+        let rep = dosverify_check::verify::check(&bad);
+        assert!(!rep.accepted, "c2_matrix.{what} tampered: accepted");
+        let why = rep.failure.unwrap_or_default();
+        assert!(why.contains("matrix argument"), "c2_matrix.{what}: {why}");
+        rejected += 1;
+    }
+    assert_eq!(rejected, 2);
 }
 
 #[test]

@@ -3,7 +3,8 @@
 //! "C2: the matrix argument") by interval closed-loop Jacobians over the pieces of a partition of
 //! a box `L2 ⊇ bbox(E_cm)`, the saturation written as a convex combination of `K` and an auxiliary
 //! gain `H` (Hu & Lin: `clamp(û + Ke) − û = ΛKe + (I − Λ)He` for a diagonal `Λ ∈ [0, 1]^m` when
-//! `û + He ∈ U`), each piece and each vertex of `Λ` by the margin or vertex form of C1.
+//! `û + He ∈ U`), each piece and each vertex of `Λ` by the margin or vertex form of C1, with the
+//! inputs that the segments through that piece can take (`piece_input_range`).
 //! Guarantee: a `MatrixProof` returned here passes those tests in outward-rounded arithmetic
 //! with the certifier's slack; `H`, `κ2`, the level and the pieces are hints the checker
 //! re-verifies.
@@ -55,6 +56,27 @@ pub fn input_range(q: &Quad, h: &[Vec<f64>], l: &[Interval]) -> Option<Vec<Inter
         .collect()
 }
 
+/// The input range of one piece `B`: `V(B) = V ∩ hull(u* + K(B − x*), u* + K(B̂ − x*) + H(B − B̂))`,
+/// or `V` when that is empty. Sound because a point `x(t)` of the segment from `x̂` to `x` lies
+/// in some piece `B`, and its input `û + t·(clamp(û + Ke) − û)` is, per input, a convex
+/// combination of `u* + K(x(t) − x*)` and `û + H(x(t) − x̂)` (SCHEMA.md).
+pub fn piece_input_range(
+    q: &Quad,
+    h: &[Vec<f64>],
+    piece: &[Interval],
+    v: &[Interval],
+) -> Vec<Interval> {
+    let k = q.fb.bound(piece);
+    let hr = h_range(q, h, piece);
+    let out: Option<Vec<Interval>> = k
+        .iter()
+        .zip(&hr)
+        .zip(v)
+        .map(|((a, b), vi)| a.hull(b).intersect(vi))
+        .collect();
+    out.unwrap_or_else(|| v.to_vec())
+}
+
 /// The ellipsoidal input bound of `H` at level `c`: `u* + K(B̂ − x*) ± ρ_i ⊆ U_i` with
 /// `ρ_i ≥ sqrt(c·H_iP⁻¹H_iᵀ)`, so `û + He ∈ U` on all of `E_c` (as C1's bound for `K`).
 pub fn h_input_ok(q: &Quad, h: &[Vec<f64>], c: f64) -> bool {
@@ -88,7 +110,8 @@ impl<'a> MatrixArg<'a> {
     /// `Λ ∈ {0, 1}^m`, and the Jacobians' finiteness.
     fn matrices(&self, piece: &[Interval]) -> Option<Vec<IMat>> {
         let (n, m) = (self.q.sys.n, self.q.sys.m);
-        let (_, jx, ju) = self.q.sys.jacobian_interval(piece, &self.v);
+        let v = piece_input_range(self.q, &self.h, piece, &self.v);
+        let (_, jx, ju) = self.q.sys.jacobian_interval(piece, &v);
         if !jx.iter().chain(&ju).all(|v| v.is_finite()) {
             return None;
         }

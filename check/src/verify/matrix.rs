@@ -2,14 +2,16 @@
 //! `κ2` its margin and `H` its auxiliary gain, `c1 ≤ cm ≤ c2`, `δν ≤ κ2·c1`, `0 < κ2 < 1`; its
 //! partition covers a region `L2 ⊆ X` that contains the bounding box of `E_cm`, and every leaf is
 //! `local`; `û + H(x − x̂) ∈ U` on `E_cm` by the ellipsoidal bound of `H` at `cm`; with
-//! `V = U ∩ hull(u* + K(L2 − x*), u* + K(B̂ − x*) + H(L2 − B̂))`, for every piece `B` and every
-//! `Λ ∈ {0, 1}^m` the interval matrix `J_x(B, V) + J_u(B, V)·(ΛK + (I − Λ)H)` satisfies
+//! `V = U ∩ hull(u* + K(L2 − x*), u* + K(B̂ − x*) + H(L2 − B̂))` and, per piece `B`,
+//! `V(B) = V ∩ hull(u* + K(B − x*), u* + K(B̂ − x*) + H(B − B̂))` (`V` where that is empty), for
+//! every piece `B` and every `Λ ∈ {0, 1}^m` the interval matrix
+//! `J_x(B, V(B)) + J_u(B, V(B))·(ΛK + (I − Λ)H)` satisfies
 //! `MᵀPM ⪯ (1 − κ2)P` (margin, scaled or vertex form). Guarantee: then for every `x ∈ E_cm` the
 //! saturated feedback `u = clamp_U(u* + K(x − x*))` gives `ν(f(x, u)) ≤ (1 − κ2)·ν(x)`, hence
 //! `f(x, u) ∈ E_cm ⊆ X` and, on `c1 ≤ ν ≤ cm`, a decrease of at least `κ2·c1 ≥ δν`: C2 holds on
 //! `E_cm` without boxes. (Why: `clamp(û + Ke) − û = ΛKe + (I − Λ)He` for some diagonal
-//! `Λ ∈ [0, 1]^m` because `û + He ∈ U`; the segment from `(x̂, û)` to `(x, u)` lies in
-//! `L2 × V`, so `f(x, u) − x̂` is the integral of the Jacobian along it times `e`, a convex
+//! `Λ ∈ [0, 1]^m` because `û + He ∈ U`; each point of the segment from `(x̂, û)` to `(x, u)`
+//! lies in `B × V(B)` for a piece `B`, so `f(x, u) − x̂` is the integral of the Jacobian along it times `e`, a convex
 //! combination of the checked matrices, and `{M : MᵀPM ⪯ (1 − κ2)P}` is convex.)
 
 use super::ctx::{Cond, Ctx};
@@ -20,6 +22,30 @@ use crate::interval::rnd::{add_up, mul_down, mul_up, sqrt_up, sub_down};
 use crate::interval::I;
 use crate::linalg;
 use crate::schema::{Certificate, LeafKind};
+
+/// The input range of one piece `B`: `V ∩ hull(u* + K(B − x*), u* + K(B̂ − x*) + H(B − B̂))`
+/// per input, or `V` where that is empty. A point `x(t)` of the segment from `x̂` to `x` lies in
+/// some piece, and its input `û + t·(clamp(û + Ke) − û)` is per input a convex combination of
+/// `u* + K(x(t) − x*)` and `û + H(x(t) − x̂)`, so it lies in this range (and in `V`).
+fn piece_inputs(ctx: &Ctx, h: &[f64], b: &[I], v: &[I]) -> Vec<I> {
+    let n = ctx.n;
+    let kb = ctx.u_lin(b);
+    let kc = ctx.u_lin(&ctx.centre);
+    let mut out = Vec::with_capacity(v.len());
+    for (j, vj) in v.iter().enumerate() {
+        let mut hr = kc[j];
+        for i in 0..n {
+            hr = hr + I::point(h[j * n + i]) * (b[i] - ctx.centre[i]);
+        }
+        let lo = kb[j].lo.min(hr.lo).max(vj.lo);
+        let hi = kb[j].hi.max(hr.hi).min(vj.hi);
+        if !(lo <= hi) {
+            return v.to_vec();
+        }
+        out.push(I::new(lo, hi));
+    }
+    out
+}
 
 /// The most inputs whose `2^m` saturation vertices are enumerated.
 pub(crate) const MAX_SATURATION_INPUTS: usize = 6;
@@ -127,7 +153,8 @@ pub(super) fn check(
     let mut mm = vec![I::ZERO; n * n];
     let mut vertex_pieces = 0usize;
     for (i, lb) in tree.leaves().enumerate() {
-        jacobians(ctx, lb.bx, &v, &mut jx, &mut ju);
+        let vb = piece_inputs(ctx, &h, lb.bx, &v);
+        jacobians(ctx, lb.bx, &vb, &mut jx, &mut ju);
         if jx.iter().chain(&ju).any(|e| !e.is_finite()) {
             return Err(format!(
                 "{name}: the Jacobian over piece {i} = {} × V is unbounded or not provably defined",
