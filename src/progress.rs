@@ -89,7 +89,17 @@ pub fn search<W>(
     if log {
         line(&format!("  {msg} ..."));
     }
+    // ... and a line every ten seconds with the leaves so far, so that a long search is not
+    // silent in a log (a C4 pass of a 6-state system runs for minutes).
+    let leaves_beat = match (&pb, log) {
+        (Some(p), true) => {
+            let p = p.clone();
+            Some(beat(msg, move || format!("{} leaves so far", p.position())))
+        }
+        _ => None,
+    };
     let out = run(pb.as_ref());
+    drop(leaves_beat);
     if let Some(pb) = pb {
         pb.finish_and_clear();
     }
@@ -127,6 +137,11 @@ pub const HEARTBEAT: std::time::Duration = std::time::Duration::from_secs(10);
 
 /// Start a heartbeat for `msg` (the line reads `  {msg}: still running, {t} s`).
 pub fn heartbeat(msg: &str) -> Heartbeat {
+    beat(msg, || "still running".to_string())
+}
+
+/// A heartbeat whose line reads `  {msg}: {detail()}, {t} s`.
+fn beat(msg: &str, detail: impl Fn() -> String + Send + 'static) -> Heartbeat {
     if quiet() {
         return Heartbeat {
             stop: None,
@@ -142,10 +157,7 @@ pub fn heartbeat(msg: &str) -> Heartbeat {
         .spawn(move || {
             while let Err(std::sync::mpsc::RecvTimeoutError::Timeout) = rx.recv_timeout(HEARTBEAT) {
                 if !quiet() {
-                    eprintln!(
-                        "  {msg}: still running, {:.0} s",
-                        t0.elapsed().as_secs_f64()
-                    );
+                    eprintln!("  {msg}: {}, {:.0} s", detail(), t0.elapsed().as_secs_f64());
                 }
             }
         })

@@ -109,6 +109,11 @@ fn four_to_six_states_end_on_a_short_budget_accepted() {
         if name == "quadrotor2d" {
             tamper_matrix_argument(&cert);
         }
+        if name == "cartpole" {
+            // Its C4 pass runs until its time limit (tens of seconds): without a terminal the
+            // search still prints its leaves every ten seconds.
+            assert!(stderr.contains("leaves so far"), "{name}: {stderr}");
+        }
         // Progress: the baseline's design and proofs are not silent.
         assert!(stderr.contains("baseline: proving"), "{name}: {stderr}");
         ran += 1;

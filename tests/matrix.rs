@@ -1,6 +1,7 @@
 //! C2's matrix argument with per-piece input ranges, on the 6-state quadrotor (where the
 //! saturated feedback's inputs vary most): its contraction claim is sampled on `E_cm`, and the
-//! per-piece ranges must be what the proof used (counted, so the test cannot pass vacuously).
+//! per-piece ranges must be what the proof used (counted, so the test cannot pass vacuously);
+//! the polytopic designs, which see inputs scaled like their box, must be feasible there.
 
 use dosverify::baseline::{design, BaselineSettings};
 use dosverify::certify::matrix;
@@ -25,6 +26,17 @@ fn per_piece_inputs_widen_the_quadrotor_matrix_argument_and_its_claim_holds_on_s
     let sys = load("quadrotor2d.json");
     let settings = BaselineSettings::default().resolved(&sys);
     let cands = design::candidates(&sys, &settings);
+    // The polytopic designs see the inputs scaled like their box: with U's full range (zero
+    // thrust included) they were infeasible at every scale.
+    let feasible: Vec<&str> = cands
+        .iter()
+        .filter(|c| c.name.starts_with("lmi-robust-") && !c.p.is_empty())
+        .map(|c| c.name.as_str())
+        .collect();
+    assert!(
+        feasible.len() >= 2,
+        "feasible polytopic designs: {feasible:?}"
+    );
     let c = cands
         .iter()
         .find(|c| c.name == "lmi-shaped" && !c.p.is_empty())

@@ -67,16 +67,17 @@ fn from_q_y(q: &DMatrix<f64>, y: &DMatrix<f64>) -> Option<(Vec<Vec<f64>>, Vec<Ve
         .then_some((p, k))
 }
 
-/// The vertex pairs `(A_v, B_v)` of the interval Jacobians of `f` over `(L, U)`: every entry
+/// The vertex pairs `(A_v, B_v)` of the interval Jacobians of `f` over `(L, U_L)`: every entry
 /// that varies takes its two ends; beyond `max_entries` varying entries only the widest vary and
 /// the others sit at their midpoints (the design is a hint; C1 re-proves the closed loop).
 pub fn jacobian_vertices(
     sys: &System,
     l: &[Interval],
+    ul: &[Interval],
     max_entries: usize,
 ) -> Option<Vec<(DMatrix<f64>, DMatrix<f64>)>> {
     let (n, m) = (sys.n, sys.m);
-    let (_, jx, ju) = sys.jacobian_interval(l, &sys.input_box);
+    let (_, jx, ju) = sys.jacobian_interval(l, ul);
     let all: Vec<Interval> = jx.iter().chain(&ju).copied().collect();
     if !all.iter().all(|v| v.is_finite()) {
         return None;
@@ -272,7 +273,16 @@ pub fn candidates(sys: &System, settings: &BaselineSettings) -> Vec<Candidate> {
                     .zip(&rs)
                     .map(|(&x, &r)| Interval::new(x - r, x + r))
                     .collect();
-                let verts = jacobian_vertices(sys, &l, max_vertex_entries(sys.n));
+                // The inputs scaled like the box: a feedback that keeps E_1 in L_s uses about
+                // that share of U, and U's full range makes every thrust-dependent entry span
+                // zero thrust (infeasible on the quadrotor at every scale).
+                let ul: Vec<Interval> = sys
+                    .u_eq
+                    .iter()
+                    .zip(&sys.input_box)
+                    .map(|(&u, b)| Interval::new(u - s * (u - b.lo), u + s * (b.hi - u)))
+                    .collect();
+                let verts = jacobian_vertices(sys, &l, &ul, max_vertex_entries(sys.n));
                 for (kind, boxr) in [("contained", &rs), ("robust", &rb)] {
                     let name = format!("lmi-{kind}-{s}");
                     match &verts {
