@@ -11,8 +11,9 @@
 //! `f(x, u) ∈ E_cm ⊆ X` and, on `c1 ≤ ν ≤ cm`, a decrease of at least `κ2·c1 ≥ δν`: C2 holds on
 //! `E_cm` without boxes. (Why: `clamp(û + Ke) − û = ΛKe + (I − Λ)He` for some diagonal
 //! `Λ ∈ [0, 1]^m` because `û + He ∈ U`; each point of the segment from `(x̂, û)` to `(x, u)`
-//! lies in `B × V(B)` for a piece `B`, so `f(x, u) − x̂` is the integral of the Jacobian along it times `e`, a convex
-//! combination of the checked matrices, and `{M : MᵀPM ⪯ (1 − κ2)P}` is convex.)
+//! lies in `B × V(B)` for a piece `B`, so `f(x, u) − x̂` is the integral of the Jacobian along
+//! it times `e`, a convex combination of the checked matrices, and `{M : MᵀPM ⪯ (1 − κ2)P}` is
+//! convex.)
 
 use super::ctx::{Cond, Ctx};
 use super::trees;
@@ -157,7 +158,7 @@ pub(super) fn check(
         jacobians(ctx, lb.bx, &vb, &mut jx, &mut ju);
         if jx.iter().chain(&ju).any(|e| !e.is_finite()) {
             return Err(format!(
-                "{name}: the Jacobian over piece {i} = {} × V is unbounded or not provably defined",
+                "{name}: the Jacobian over piece {i} = {} × V(B) is unbounded or not provably defined",
                 fmt_box(lb.bx)
             ));
         }
