@@ -135,6 +135,16 @@ pub struct Heartbeat {
 /// The interval of `Heartbeat` lines.
 pub const HEARTBEAT: std::time::Duration = std::time::Duration::from_secs(10);
 
+/// The heartbeat interval: `HEARTBEAT`, or `DOSVERIFY_HEARTBEAT_S` seconds when that is set
+/// to a positive number (tests use a short one to see the lines of a short search).
+fn interval() -> std::time::Duration {
+    std::env::var("DOSVERIFY_HEARTBEAT_S")
+        .ok()
+        .and_then(|v| v.parse::<f64>().ok())
+        .filter(|s| s.is_finite() && *s > 0.0)
+        .map_or(HEARTBEAT, std::time::Duration::from_secs_f64)
+}
+
 /// Start a heartbeat for `msg` (the line reads `  {msg}: still running, {t} s`).
 pub fn heartbeat(msg: &str) -> Heartbeat {
     beat(msg, || "still running".to_string())
@@ -155,7 +165,8 @@ fn beat(msg: &str, detail: impl Fn() -> String + Send + 'static) -> Heartbeat {
     // heartbeat rather than fail.
     let thread = std::thread::Builder::new()
         .spawn(move || {
-            while let Err(std::sync::mpsc::RecvTimeoutError::Timeout) = rx.recv_timeout(HEARTBEAT) {
+            let every = interval();
+            while let Err(std::sync::mpsc::RecvTimeoutError::Timeout) = rx.recv_timeout(every) {
                 if !quiet() {
                     eprintln!("  {msg}: {}, {:.0} s", detail(), t0.elapsed().as_secs_f64());
                 }

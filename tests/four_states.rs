@@ -109,11 +109,6 @@ fn four_to_six_states_end_on_a_short_budget_accepted() {
         if name == "quadrotor2d" {
             tamper_matrix_argument(&cert);
         }
-        if name == "cartpole" {
-            // Its C4 pass runs until its time limit (tens of seconds): without a terminal the
-            // search still prints its leaves every ten seconds.
-            assert!(stderr.contains("leaves so far"), "{name}: {stderr}");
-        }
         // Progress: the baseline's design and proofs are not silent.
         assert!(stderr.contains("baseline: proving"), "{name}: {stderr}");
         ran += 1;
@@ -154,6 +149,36 @@ fn tamper_matrix_argument(cert: &dosverify::schema::Certificate) {
         rejected += 1;
     }
     assert_eq!(rejected, 2);
+}
+
+/// Without a terminal a branch-and-bound search prints its leaves every heartbeat (10 s; here
+/// 0.25 s, so that the 3-D golden's C4 pass of several seconds shows them).
+#[test]
+fn searches_in_a_log_print_their_leaves_while_they_run() {
+    let d = tmp("heartbeat");
+    let o = Command::new(env!("CARGO_BIN_EXE_dosverify"))
+        .arg("certify")
+        .arg(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/certs/paper_3d.model.json"
+        ))
+        .arg("--no-extension")
+        .arg("-o")
+        .arg(d.join("cert.json"))
+        .env("DOSVERIFY_HEARTBEAT_S", "0.25")
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(0), "{stderr}");
+    let beats = stderr
+        .lines()
+        .filter(|l| l.starts_with("  C4 pass 1 ") && l.contains(" leaves so far, "))
+        .count();
+    assert!(
+        beats >= 3,
+        "{beats} heartbeat lines of C4 pass 1:\n{stderr}"
+    );
+    std::fs::remove_dir_all(&d).ok();
 }
 
 #[test]

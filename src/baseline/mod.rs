@@ -108,10 +108,10 @@ fn sampled_volume(sys: &System, p: &[Vec<f64>], k: &[Vec<f64>], kappa: f64) -> O
     ))
 }
 
-/// The candidates to prove in full: the best `full` by the sampled measure, plus the best by the
-/// local floor when it is not among them (the sampled level is optimistic where C2 outgrows its
-/// budget: on the 4-D chain the two best by sampled volume certified `E_c2` = 0.01 % of X, while
-/// the best by local volume certifies 1.13 %). Ties: the earlier candidate.
+/// The candidates to prove in full, in this order: the best by the local floor, then the best
+/// `full` by the sampled measure (the sampled level is optimistic where C2 outgrows its budget:
+/// on the 4-D chain the two best by sampled volume certified `E_c2` = 0.01 % of X, while the
+/// best by local volume certifies 1.13 %). Ties: the earlier candidate.
 fn proof_order(reports: &[CandidateReport], full: usize) -> Vec<usize> {
     let ranked = |key: fn(&CandidateReport) -> Option<f64>| {
         let mut v: Vec<usize> = (0..reports.len())
@@ -125,13 +125,22 @@ fn proof_order(reports: &[CandidateReport], full: usize) -> Vec<usize> {
         });
         v
     };
-    let mut order: Vec<usize> = ranked(|r| r.sampled_volume_fraction)
+    let best: Vec<usize> = ranked(|r| r.sampled_volume_fraction)
         .into_iter()
         .take(full)
         .collect();
+    // The floor first: its ellipsoid already lies where C1's local argument holds, so its proof
+    // is cheap and a budget cut later still leaves a certified candidate (on the cart-pole, with
+    // a 36 s share, the two best by the sampled measure used it all and failed).
+    let mut order: Vec<usize> = Vec::with_capacity(full + 1);
     if let Some(&i) = ranked(|r| r.local_volume_fraction).first() {
-        if full > 0 && !order.contains(&i) {
+        if full > 0 {
             order.push(i);
+        }
+    }
+    for j in best {
+        if !order.contains(&j) {
+            order.push(j);
         }
     }
     order
@@ -383,10 +392,10 @@ mod tests {
         }
     }
 
-    /// The best `full` by the sampled measure, then the best by the local floor if it is not
-    /// among them; ties go to the earlier candidate, and designs without measures are skipped.
+    /// The best by the local floor first, then the best `full` by the sampled measure that are
+    /// not it; ties go to the earlier candidate, and designs without measures are skipped.
     #[test]
-    fn proof_order_adds_the_best_local_floor() {
+    fn proof_order_puts_the_best_local_floor_first() {
         let r = vec![
             report(Some(0.9), Some(0.001)),
             report(None, None),
@@ -394,9 +403,9 @@ mod tests {
             report(Some(0.8), Some(0.002)),
             report(Some(0.5), Some(0.2)),
         ];
-        assert_eq!(proof_order(&r, 2), vec![0, 3, 2]);
-        assert_eq!(proof_order(&r, 3), vec![0, 3, 2]);
-        assert_eq!(proof_order(&r, 1), vec![0, 2]);
+        assert_eq!(proof_order(&r, 2), vec![2, 0, 3]);
+        assert_eq!(proof_order(&r, 3), vec![2, 0, 3]);
+        assert_eq!(proof_order(&r, 1), vec![2, 0]);
         assert_eq!(proof_order(&r, 0), Vec::<usize>::new());
     }
 }
