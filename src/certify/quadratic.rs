@@ -1086,11 +1086,20 @@ pub fn prove_ellipsoids(
         None if settings.c1_search => c1_hint.unwrap_or(c_hi) * (1.0 - settings.c1_backoff),
         None => c_loc,
     };
+    // At the local level C1 is one `local` leaf (the ellipsoid lies in the local box): that
+    // search must not fail on a clock that ran out meanwhile.
+    let b1_local = Budget {
+        time_limit: None,
+        ..b1.clone()
+    };
     let found = level_search(
         c_loc.min(c1_hi),
         c1_hi,
         settings.level_backoff,
-        |c| run_c1(&q, c, kappa, &r, &b1).map(|(_, o)| o),
+        |c| {
+            let b = if c <= c_loc { &b1_local } else { &b1 };
+            run_c1(&q, c, kappa, &r, b).map(|(_, o)| o)
+        },
         &mut c1_attempts,
     );
     let Some((c1, out1)) = found else {
@@ -1170,11 +1179,20 @@ pub fn prove_ellipsoids(
         (None, Some(g)) => (g * (1.0 - settings.level_backoff)).min(c_dom),
         (None, None) => c_dom,
     };
+    // At c2 = cm every box is excluded (the annulus is covered by the matrix argument or by
+    // C1), so that search is one leaf and must not fail on a clock that ran out meanwhile.
+    let b2_vacuous = Budget {
+        time_limit: None,
+        ..b2.clone()
+    };
     let found = level_search(
         cm,
         c2_hi.max(cm),
         settings.level_backoff,
-        |c| run_c2(&q, c, &prm, &b2).map(|(_, o)| o),
+        |c| {
+            let b = if c <= cm { &b2_vacuous } else { &b2 };
+            run_c2(&q, c, &prm, b).map(|(_, o)| o)
+        },
         &mut c2_attempts,
     );
     let Some((c2, out2)) = found else {
