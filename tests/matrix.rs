@@ -1,7 +1,8 @@
 //! C2's matrix argument with per-piece input ranges, on the 6-state quadrotor (where the
 //! saturated feedback's inputs vary most): its contraction claim is sampled on `E_cm`, and the
 //! per-piece ranges must be what the proof used (counted, so the test cannot pass vacuously);
-//! the polytopic designs, which see inputs scaled like their box, must be feasible there.
+//! the polytopic designs, which see inputs scaled like their box, must be feasible there. The
+//! per-piece range itself is sampled where the feedback saturates (the upright pendulum).
 
 use dosverify::baseline::{design, BaselineSettings};
 use dosverify::certify::matrix;
@@ -109,7 +110,7 @@ fn per_piece_inputs_widen_the_quadrotor_matrix_argument_and_its_claim_holds_on_s
         sys.step(&x, &u, &mut fx);
         let (v0, v1) = (nu(&x), nu(&fx));
         assert!(
-            v1 <= (1.0 - k2) * v0 + 1e-12 * (1.0 + v0),
+            v1 <= (1.0 - k2) * v0,
             "x = {x:?}: ν {v0:e} → {v1:e}, more than 1 − κ2 = 1 − {k2:e}"
         );
         checked += 1;
@@ -119,4 +120,99 @@ fn per_piece_inputs_widen_the_quadrotor_matrix_argument_and_its_claim_holds_on_s
         "cm = {cm:e} (c1 = {:e}), {pieces} pieces, {narrower} with narrower inputs, {saturated} saturated inputs in {checked} samples",
         proof.c1
     );
+}
+
+/// The rule itself: for `x` with `û + H(x − x̂) ∈ U`, every point `x(t)` of the segment from `x̂`
+/// and its input `û + t·(clamp(û + K(x − x̂)) − û)` lie in `B × V(B)` for the grid cell `B` that
+/// holds `x(t)`. On the upright pendulum (`U` narrowed to ±1) with `H = 0.35·K`, where `K` saturates (the
+/// saturated samples are counted, so the clamp is exercised).
+#[test]
+fn per_piece_input_ranges_contain_the_segment_inputs() {
+    let text = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/certs/pendulum_upright.cert.json"
+    ))
+    .unwrap();
+    let cert: dosverify::schema::Certificate = serde_json::from_str(&text).unwrap();
+    // U narrowed to [−1, 1] (from ±3) so that the feedback saturates inside X.
+    let mut spec = cert.model.system.clone();
+    spec.input_box = vec![[-1.0, 1.0]];
+    let sys = System::from_spec(spec, "pendulum_upright").unwrap();
+    let t = &cert.theorem;
+    let centre: Vec<Interval> = t
+        .centre
+        .iter()
+        .map(|[a, b]| Interval::new(*a, *b))
+        .collect();
+    let q = levels::Quad::with_centre(&sys, &t.p, &t.k, centre.clone());
+    let h: Vec<Vec<f64>> =
+        t.k.iter()
+            .map(|r| r.iter().map(|v| 0.35 * v).collect())
+            .collect();
+    // The largest level (by thirds from the domain cap) where H's ellipsoidal bound holds.
+    let mut c = 0.999 * levels::c_domain_cap(&q);
+    while !matrix::h_input_ok(&q, &h, c) {
+        c /= 1.5;
+        assert!(c > 1e-9, "H = 0.35·K leaves U at every level");
+    }
+    let l = levels::region_in_domain(&q, c).unwrap();
+    let v = matrix::input_range(&q, &h, &l).unwrap();
+    let n = sys.n;
+    let xh: Vec<f64> = centre.iter().map(|i| i.mid()).collect();
+    let uh: Vec<f64> = (0..sys.m)
+        .map(|j| {
+            sys.u_eq[j]
+                + (0..n)
+                    .map(|i| t.k[j][i] * (xh[i] - sys.x_eq[i]))
+                    .sum::<f64>()
+        })
+        .collect();
+    let cells = 16usize;
+    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    let (mut checked, mut saturated) = (0usize, 0usize);
+    while checked < 20_000 {
+        let x: Vec<f64> = l.iter().map(|b| rng.gen_range(b.lo..=b.hi)).collect();
+        if q.nu.eval(&x) > c {
+            continue;
+        }
+        let e: Vec<f64> = (0..n).map(|i| x[i] - xh[i]).collect();
+        let s: Vec<f64> = (0..sys.m)
+            .map(|j| {
+                let b = sys.input_box[j];
+                let ke = uh[j] + (0..n).map(|i| t.k[j][i] * e[i]).sum::<f64>();
+                let he = uh[j] + (0..n).map(|i| h[j][i] * e[i]).sum::<f64>();
+                assert!(b.lo <= he && he <= b.hi, "û + He leaves U at {x:?}");
+                saturated += usize::from(ke < b.lo || ke > b.hi);
+                ke.clamp(b.lo, b.hi) - uh[j]
+            })
+            .collect();
+        let tt: f64 = rng.gen();
+        let xt: Vec<f64> = (0..n).map(|i| xh[i] + tt * e[i]).collect();
+        let cell: Vec<Interval> = (0..n)
+            .map(|i| {
+                let w = (l[i].hi - l[i].lo) / cells as f64;
+                let k = (((xt[i] - l[i].lo) / w).floor() as usize).min(cells - 1);
+                let lo = l[i].lo + k as f64 * w;
+                let hi = if k + 1 == cells { l[i].hi } else { lo + w };
+                // The segment point lies in the cell up to the rounding of its bounds.
+                Interval::new(lo.min(xt[i]), hi.max(xt[i]))
+            })
+            .collect();
+        let vb = matrix::piece_input_range(&q, &h, &cell, &v);
+        for j in 0..sys.m {
+            let ut = uh[j] + tt * s[j];
+            assert!(
+                vb[j].lo <= ut && ut <= vb[j].hi,
+                "x = {x:?}, t = {tt}: input {ut} outside V(B)_{j} = [{}, {}]",
+                vb[j].lo,
+                vb[j].hi
+            );
+        }
+        checked += 1;
+    }
+    assert!(
+        saturated >= 1000,
+        "{saturated} saturated samples of {checked}"
+    );
+    eprintln!("{checked} segment points inside V(B), {saturated} with K saturated");
 }

@@ -47,12 +47,17 @@ fn h_range(q: &Quad, h: &[Vec<f64>], l: &[Interval]) -> Vec<Interval> {
 
 /// `V = U ∩ hull(u* + K(L − x*), u* + K(B̂ − x*) + H(L − B̂))` (SCHEMA.md), `None` if empty.
 pub fn input_range(q: &Quad, h: &[Vec<f64>], l: &[Interval]) -> Option<Vec<Interval>> {
-    let k = q.fb.bound(l);
-    let hr = h_range(q, h, l);
+    input_hull(q, h, l, &q.sys.input_box)
+}
+
+/// `W ∩ hull(u* + K(B − x*), u* + K(B̂ − x*) + H(B − B̂))` per input, `None` if empty for one.
+fn input_hull(q: &Quad, h: &[Vec<f64>], b: &[Interval], w: &[Interval]) -> Option<Vec<Interval>> {
+    let k = q.fb.bound(b);
+    let hr = h_range(q, h, b);
     k.iter()
         .zip(&hr)
-        .zip(&q.sys.input_box)
-        .map(|((a, b), u)| a.hull(b).intersect(u))
+        .zip(w)
+        .map(|((a, c), wi)| a.hull(c).intersect(wi))
         .collect()
 }
 
@@ -66,15 +71,7 @@ pub fn piece_input_range(
     piece: &[Interval],
     v: &[Interval],
 ) -> Vec<Interval> {
-    let k = q.fb.bound(piece);
-    let hr = h_range(q, h, piece);
-    let out: Option<Vec<Interval>> = k
-        .iter()
-        .zip(&hr)
-        .zip(v)
-        .map(|((a, b), vi)| a.hull(b).intersect(vi))
-        .collect();
-    out.unwrap_or_else(|| v.to_vec())
+    input_hull(q, h, piece, v).unwrap_or_else(|| v.to_vec())
 }
 
 /// The ellipsoidal input bound of `H` at level `c`: `u* + K(B̂ − x*) ± ρ_i ⊆ U_i` with

@@ -24,28 +24,39 @@ use crate::interval::I;
 use crate::linalg;
 use crate::schema::{Certificate, LeafKind};
 
-/// The input range of one piece `B`: `V ∩ hull(u* + K(B − x*), u* + K(B̂ − x*) + H(B − B̂))`
-/// per input, or `V` where that is empty. A point `x(t)` of the segment from `x̂` to `x` lies in
-/// some piece, and its input `û + t·(clamp(û + Ke) − û)` is per input a convex combination of
-/// `u* + K(x(t) − x*)` and `û + H(x(t) − x̂)`, so it lies in this range (and in `V`).
-fn piece_inputs(ctx: &Ctx, h: &[f64], b: &[I], v: &[I]) -> Vec<I> {
+/// Per input `j`, `W_j ∩ hull(u* + K(B − x*), u* + K(B̂ − x*) + H(B − B̂))` as `(lo, hi)`
+/// (empty when `lo > hi`): with `W = U` and `B = L2` this is `V`, with `W = V` and a piece `B`
+/// it is `V(B)`.
+fn input_hull(ctx: &Ctx, h: &[f64], b: &[I], w: &[I]) -> Vec<(f64, f64)> {
     let n = ctx.n;
     let kb = ctx.u_lin(b);
     let kc = ctx.u_lin(&ctx.centre);
-    let mut out = Vec::with_capacity(v.len());
-    for (j, vj) in v.iter().enumerate() {
-        let mut hr = kc[j];
-        for i in 0..n {
-            hr = hr + I::point(h[j * n + i]) * (b[i] - ctx.centre[i]);
-        }
-        let lo = kb[j].lo.min(hr.lo).max(vj.lo);
-        let hi = kb[j].hi.max(hr.hi).min(vj.hi);
-        if !(lo <= hi) {
-            return v.to_vec();
-        }
-        out.push(I::new(lo, hi));
+    w.iter()
+        .enumerate()
+        .map(|(j, wj)| {
+            let mut hr = kc[j];
+            for i in 0..n {
+                hr = hr + I::point(h[j * n + i]) * (b[i] - ctx.centre[i]);
+            }
+            (
+                kb[j].lo.min(hr.lo).max(wj.lo),
+                kb[j].hi.max(hr.hi).min(wj.hi),
+            )
+        })
+        .collect()
+}
+
+/// The input range `V(B)` of one piece, or `V` where it is empty for some input. A point `x(t)`
+/// of the segment from `x̂` to `x` lies in some piece, and its input `û + t·(clamp(û + Ke) − û)`
+/// is per input a convex combination of `u* + K(x(t) − x*)` and `û + H(x(t) − x̂)`, so it lies
+/// in this range (and in `V`).
+fn piece_inputs(ctx: &Ctx, h: &[f64], b: &[I], v: &[I]) -> Vec<I> {
+    let r = input_hull(ctx, h, b, v);
+    if r.iter().all(|(lo, hi)| lo <= hi) {
+        r.into_iter().map(|(lo, hi)| I::new(lo, hi)).collect()
+    } else {
+        v.to_vec()
     }
-    out
 }
 
 /// The most inputs whose `2^m` saturation vertices are enumerated.
@@ -131,16 +142,8 @@ pub(super) fn check(
     let rhos = super::local::gain_input_bound(ctx, &h, cm)
         .map_err(|e| format!("{name}: the ellipsoidal bound of H fails for {e} over E_cm"))?;
     // V = U ∩ hull(u* + K(L2 − x*), u* + K(B̂ − x*) + H(L2 − B̂)).
-    let kl = ctx.u_lin(&l2);
-    let kc = ctx.u_lin(&ctx.centre);
     let mut v = Vec::with_capacity(m);
-    for j in 0..m {
-        let mut hr = kc[j];
-        for i in 0..n {
-            hr = hr + I::point(h[j * n + i]) * (l2[i] - ctx.centre[i]);
-        }
-        let lo = kl[j].lo.min(hr.lo).max(ctx.ubox[j].lo);
-        let hi = kl[j].hi.max(hr.hi).min(ctx.ubox[j].hi);
+    for (j, (lo, hi)) in input_hull(ctx, &h, &l2, &ctx.ubox).into_iter().enumerate() {
         if !(lo <= hi) {
             return Err(format!(
                 "{name}: the input range V_{j} = U_{j} ∩ hull(u* + K(L2 − x*), u* + K(B̂ − x*) + H(L2 − B̂)) is empty"
