@@ -31,6 +31,9 @@ pub enum Verdict<W> {
         witness: Option<W>,
         /// The bound that proved it (a hint written to the certificate).
         method: Method,
+        /// C4: the CROWN slopes (hex) of the composed bound that proved it, of the lower end of
+        /// `ω` over the box and of its upper end over the image (leaf `al`, `au`: SCHEMA.md).
+        slopes: Option<Box<(String, String)>>,
     },
     /// Cannot decide: bisect along the given dimension (or the widest one).
     Split(Option<usize>),
@@ -612,11 +615,19 @@ pub fn to_partition_with<W>(
             BnbNode::Leaf { lo, hi, verdict } => {
                 let mut l = Leaf::bare(verdict.kind().expect("leaves never carry Split"));
                 match verdict {
-                    Verdict::Proved { witness: w, method } => {
+                    Verdict::Proved {
+                        witness: w,
+                        method,
+                        slopes,
+                    } => {
                         // An empty witness (a system without inputs) is written as no `u`,
                         // as SCHEMA.md requires.
                         l.u = w.as_ref().map(&witness).filter(|u| !u.is_empty());
                         l.m = Some(*method);
+                        if let Some(s) = slopes {
+                            l.al = Some(s.0.clone());
+                            l.au = Some(s.1.clone());
+                        }
                     }
                     Verdict::Unknown(why) => l.why = Some(why.clone()),
                     Verdict::ExcludedBySlopes { lower, hex } => {
@@ -661,6 +672,7 @@ mod tests {
                 Verdict::Proved {
                     witness: Some(vec![b[0].lo]),
                     method: Method::Ibp,
+                    slopes: None,
                 }
             } else {
                 Verdict::Split(None)

@@ -2,7 +2,8 @@
 //! has excluded leaves that only the CROWN slopes `α` they carry (`al` / `au`) show, it is
 //! ACCEPTED, and it is REJECTED when a leaf's slopes are changed to ones whose bound no longer
 //! shows the exclusion (found with the tool's own bound, so the test knows it must fail), when
-//! the slopes do not fit the network, and when a leaf of another kind carries them.
+//! the slopes do not fit the network, and when a leaf of another kind carries them; and its
+//! C4 leaves proved by the difference bound or by slopes of the composed bound.
 
 use dosverify::certify::net::StateNet;
 use dosverify::certify::{self, CertifySettings};
@@ -127,10 +128,109 @@ fn slope_leaves_are_accepted_and_tampered_slopes_rejected() {
         .find(|&j| matches!(&c4.nodes[j], Node::Leaf(l) if l.t == LeafKind::Proved))
         .expect("a proved C4 leaf");
     leaf_mut(c4, proved).al = Some("00".repeat(net.hidden_width()));
+    leaf_mut(c4, proved).au = None;
+    let rep = dosverify_check::verify::check(&t);
+    assert!(!rep.accepted);
+    let why = format!("{:?}", rep.failure);
+    assert!(why.contains("for both ends"), "{why}");
+    let mut t = cert.clone();
+    let c3 = &mut t.conditions.c3;
+    let proved = (0..c3.nodes.len())
+        .find(|&j| matches!(&c3.nodes[j], Node::Leaf(l) if l.t == LeafKind::Proved))
+        .expect("a proved C3 leaf");
+    leaf_mut(c3, proved).al = Some("00".repeat(net.hidden_width()));
     let rep = dosverify_check::verify::check(&t);
     assert!(!rep.accepted);
     let why = format!("{:?}", rep.failure);
     assert!(why.contains("only allowed on excluded leaves"), "{why}");
+}
+
+/// C4 leaves proved by the composed bound with optimized slopes (`al` over the box, `au` over
+/// the image) and by the difference bound: both occur in the 2-D certificate (counted), and a
+/// slope leaf is REJECTED when its slopes are replaced by ones whose bound, by the tool's own
+/// arithmetic, misses `−δω` while every bound without slopes misses too (so the checker has
+/// nothing else to prove it with).
+#[test]
+fn c4_slope_leaves_are_checked_with_their_slopes() {
+    use dosverify::certify::net::{crown_step_sup_given, difference_sup, step_bound_with, BoxSide};
+    let cert = certified();
+    let rep = dosverify_check::verify::check(&cert);
+    assert!(rep.accepted, "checker rejected: {:?}", rep.failure);
+    let sys = System::from_spec(cert.model.system.clone(), "model.json").unwrap();
+    let net = StateNet::new(&cert.model.network, sys.n).unwrap();
+    let target = -cert.theorem.delta_omega;
+    let c4 = &cert.conditions.c4;
+    let is = |i: usize, f: &dyn Fn(&Leaf) -> bool| matches!(&c4.nodes[i], Node::Leaf(l) if f(l));
+    let all = leaves(c4);
+    let differences = all
+        .iter()
+        .filter(|(i, _)| is(*i, &|l| l.m == Some(dosverify::bnb::Method::Difference)))
+        .count();
+    assert!(
+        differences >= 10,
+        "only {differences} C4 leaves proved by the difference bound"
+    );
+    let with_slopes: Vec<&(usize, Vec<Interval>)> = all
+        .iter()
+        .filter(|(i, _)| is(*i, &|l| l.t == LeafKind::Proved && l.au.is_some()))
+        .collect();
+    assert!(
+        with_slopes.len() >= 10,
+        "only {} C4 slope leaves",
+        with_slopes.len()
+    );
+    let mut rejected = 0;
+    for (i, b) in with_slopes {
+        let Node::Leaf(l) = &c4.nodes[*i] else {
+            unreachable!()
+        };
+        let u: Vec<Interval> =
+            l.u.as_ref()
+                .unwrap()
+                .iter()
+                .map(|&v| Interval::point(v))
+                .collect();
+        let uf: Vec<f64> = l.u.clone().unwrap();
+        let (fx, jx, _) = sys.jacobian_interval(b, &u);
+        let ci: Vec<Interval> = b.iter().map(|x| Interval::point(x.mid())).collect();
+        let mut fc = vec![Interval::ZERO; sys.n];
+        sys.step_interval(&ci, &u, &mut fc);
+        let (rx, ry) = (net.refine(b, &net.ibp(b)), net.refine(&fx, &net.ibp(&fx)));
+        // Leaves where nothing but the slopes proves (with a margin for the two arithmetics).
+        let margin = 1e-3 * target.abs() + 1e-9;
+        let others = step_bound_with(&net, &sys, b, &BoxSide::refined(&net, b), &uf)
+            .sup
+            .min(step_bound_with(&net, &sys, b, &BoxSide::new(&net, b), &uf).sup)
+            .min(difference_sup(&net, b, &rx, &ry, &jx, &fc));
+        if others <= target + margin {
+            continue;
+        }
+        let w = net.hidden_width();
+        let bad = ["00".repeat(w), "ff".repeat(w)].into_iter().find(|hex| {
+            let a = net.alphas_from_hex(hex).unwrap();
+            crown_step_sup_given(&net, b, &rx, &ry, &fx, &jx, &fc, &a, &a) > target + margin
+        });
+        let Some(bad) = bad else { continue };
+        let mut t = cert.clone();
+        let leaf = leaf_mut(&mut t.conditions.c4, *i);
+        leaf.al = Some(bad.clone());
+        leaf.au = Some(bad);
+        let rep = dosverify_check::verify::check(&t);
+        assert!(
+            !rep.accepted,
+            "C4 leaf {i} with failing slopes was accepted"
+        );
+        let why = format!("{:?}", rep.failure);
+        assert!(
+            why.contains("sup h4(B)"),
+            "rejected for another reason: {why}"
+        );
+        rejected += 1;
+    }
+    assert!(
+        rejected >= 1,
+        "no tampered C4 slopes found that fail: nothing was checked"
+    );
 }
 
 /// A certificate file with slopes reads back through the checker's streaming reader, and a

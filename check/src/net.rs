@@ -10,7 +10,7 @@
 
 use crate::eval::FixedUImage;
 use crate::interval::rnd::{
-    add_down, add_up, div_up, fadd_down, fmul_down, fmul_up, sub_down, sub_up,
+    add_down, add_up, div_up, fadd_down, fmul_down, fmul_up, mul_up, sub_down, sub_up,
 };
 use crate::interval::{dot_enc, I};
 use crate::schema::MlpSpec;
@@ -571,6 +571,179 @@ pub fn h4_mean_value(net: &Net, s: &mut H4Scratch, b: &[I], img: &FixedUImage) -
 
 /// Upper bound on `h4` over `B` by CROWN through both network copies: `ω(z) ≤ −a·z − μ_a` over
 /// `F(B)`, `ω(x) ≥ g·x + μ_g` over `B`, and `f(x) ∈ f(c) + J(x − c)`.
+/// Upper bound on `h4(x) = ω(f(x)) − ω(x)` over `b` by CROWN on the differences of the two
+/// copies of the network (SCHEMA.md "C4: the difference bound"): with `d(x) = f(x) − x`,
+/// `δ_0 = W_0 d`, `Δa = relu(z + δ) − relu(z)`, `δ_k = W_k Δa_{k−1}` (the biases cancel) and
+/// `h4 = δ_L`. Each `Δa` is bounded linearly in its `δ` (`diff_upper`, `diff_lower`); the bounds
+/// of every `δ` come from the same backward pass, met with `z(f(B)) − z(B)`. Uses the hidden
+/// bounds in `s.bb` (over `B`) and `s.bz` (over the image `img.z`), and
+/// `d(x) ∈ f(c) − c + (J − I)(x − c)` with the image's slope enclosure `J` over `B`.
+pub fn h4_difference(net: &Net, s: &H4Scratch, b: &[I], img: &FixedUImage) -> f64 {
+    let nl = net.layers.len();
+    if nl < 2 {
+        return f64::INFINITY;
+    }
+    let mut dz: Vec<Vec<I>> = Vec::with_capacity(nl - 1);
+    for k in 0..nl - 1 {
+        let w = net.layers[k].nout;
+        let mut row = Vec::with_capacity(w);
+        for i in 0..w {
+            let mut e = vec![I::ZERO; w];
+            e[i] = I::ONE;
+            let hi = diff_back(net, s, b, img, &dz, k, e.clone());
+            e[i] = -I::ONE;
+            let lo = -diff_back(net, s, b, img, &dz, k, e);
+            let ibp = I::new(
+                sub_down(s.bz.l[k][i], s.bb.u[k][i]),
+                sub_up(s.bz.u[k][i], s.bb.l[k][i]),
+            );
+            row.push(if lo <= hi {
+                I::new(lo, hi).meet(ibp)
+            } else {
+                ibp
+            });
+        }
+        dz.push(row);
+    }
+    diff_back(net, s, b, img, &dz, nl - 1, vec![I::ONE])
+}
+
+/// `Δa ≤ s·δ + t` for one neuron with pre-activation in `[zl, zu]` at `x`, `[yl, yu]` at the
+/// image and `δ ∈ [dl, du]`: `δ` where the image neuron is active, 0 where it is inactive,
+/// else the chord of `max(0, δ)`.
+fn diff_upper(yl: f64, yu: f64, dl: f64, du: f64) -> (f64, f64) {
+    if yl >= 0.0 {
+        (1.0, 0.0)
+    } else if yu <= 0.0 {
+        (0.0, 0.0)
+    } else if dl >= 0.0 {
+        (1.0, 0.0)
+    } else if du <= 0.0 {
+        (0.0, 0.0)
+    } else {
+        let sl = div_up(du, sub_down(du, dl));
+        (sl, mul_up(sl, -dl))
+    }
+}
+
+/// `Δa ≥ s·δ + t`: `δ` where the neuron is active at `x`, 0 where inactive, else the chord of
+/// `min(0, δ)`.
+fn diff_lower(zl: f64, zu: f64, dl: f64, du: f64) -> (f64, f64) {
+    if zl >= 0.0 {
+        (1.0, 0.0)
+    } else if zu <= 0.0 {
+        (0.0, 0.0)
+    } else if du <= 0.0 {
+        (1.0, 0.0)
+    } else if dl >= 0.0 {
+        (0.0, 0.0)
+    } else {
+        let sl = div_up(-dl, sub_down(du, dl));
+        (sl, -mul_up(sl, du))
+    }
+}
+
+/// An upper bound of `lam·δ_top` over `b` (`δ_top`: the differences at the output of layer
+/// `top`), backward through the differences below it (bounds `dz`) down to `d(x)`.
+fn diff_back(
+    net: &Net,
+    s: &H4Scratch,
+    b: &[I],
+    img: &FixedUImage,
+    dz: &[Vec<I>],
+    top: usize,
+    mut lam: Vec<I>,
+) -> f64 {
+    let n = net.n;
+    let mut cst = I::ZERO;
+    let mut k = top;
+    loop {
+        let d = &net.layers[k];
+        let nin = if k == 0 { n } else { d.nin };
+        let mut nu = vec![I::ZERO; nin];
+        for (i, li) in lam.iter().enumerate() {
+            if li.lo == 0.0 && li.hi == 0.0 {
+                continue;
+            }
+            for (j, v) in nu.iter_mut().enumerate() {
+                let w = if k == 0 {
+                    net.w0f[i * n + j]
+                } else {
+                    I::point(d.w[i * d.nin + j])
+                };
+                *v = *v + w * *li;
+            }
+        }
+        if k == 0 {
+            // nu·d(x) with d(x) ∈ (f(c) − c) + (J − I)(x − c).
+            let mut v = cst;
+            for i in 0..n {
+                v = v + nu[i] * (img.fc[i] - I::point(img.c[i]));
+            }
+            for j in 0..n {
+                let mut q = I::ZERO;
+                for i in 0..n {
+                    let a = if i == j {
+                        img.jac[i * n + j] - I::ONE
+                    } else {
+                        img.jac[i * n + j]
+                    };
+                    q = q + nu[i] * a;
+                }
+                v = v + q * (b[j] - I::point(img.c[j]));
+            }
+            return if v.hi.is_nan() { f64::INFINITY } else { v.hi };
+        }
+        let h = k - 1;
+        lam = (0..nin)
+            .map(|j| {
+                let c = nu[j];
+                if c.lo == 0.0 && c.hi == 0.0 {
+                    return I::ZERO;
+                }
+                let (zl, zu) = (s.bb.l[h][j], s.bb.u[h][j]);
+                let dd = dz[h][j];
+                // The image neuron is z + δ: in z(B) + δ as well as in z(f(B)).
+                let yl = s.bz.l[h][j].max(add_down(zl, dd.lo));
+                let yu = s.bz.u[h][j].min(add_up(zu, dd.hi));
+                if c.lo >= 0.0 {
+                    let (sl, t) = diff_upper(yl, yu, dd.lo, dd.hi);
+                    cst = cst + c * I::point(t);
+                    c * I::point(sl)
+                } else if c.hi <= 0.0 {
+                    let (sl, t) = diff_lower(zl, zu, dd.lo, dd.hi);
+                    cst = cst + c * I::point(t);
+                    c * I::point(sl)
+                } else {
+                    // A coefficient of either sign: c·Δa ≤ |c|·|δ| (|Δa| ≤ |δ|).
+                    cst = cst + I::new(0.0, mul_up(c.mag(), dd.mag()));
+                    I::ZERO
+                }
+            })
+            .collect();
+        k = h;
+    }
+}
+
+/// As `h4_crown`, with the lower ReLU slopes of a C4 leaf: `al` for the lower end of `ω` over
+/// the box, `au` for its upper end over the image (SCHEMA.md "Leaf kinds"); any slopes in
+/// [0, 1] give a sound bound.
+pub fn h4_crown_alphas(
+    net: &Net,
+    s: &mut H4Scratch,
+    b: &[I],
+    img: &FixedUImage,
+    al: &[f64],
+    au: &[f64],
+) -> f64 {
+    s.bb.alpha = al.to_vec();
+    s.bz.alpha = au.to_vec();
+    let h = h4_crown(net, s, b, img);
+    s.bb.alpha.clear();
+    s.bz.alpha.clear();
+    h
+}
+
 pub fn h4_crown(net: &Net, s: &mut H4Scratch, b: &[I], img: &FixedUImage) -> f64 {
     let n = net.n;
     let mua = net.crown_linear(&mut s.bz, -1.0, &mut s.ca);

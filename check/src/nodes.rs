@@ -282,6 +282,7 @@ const METHODS: &[(&str, Method)] = &[
     ("ibp", Method::Ibp),
     ("mean_value", Method::MeanValue),
     ("crown", Method::Crown),
+    ("difference", Method::Difference),
 ];
 const WITNESSES: &[(&str, WitnessKind)] = &[("policy", WitnessKind::Policy)];
 

@@ -349,6 +349,9 @@ pub enum Method {
     Ibp,
     MeanValue,
     Crown,
+    /// C4: CROWN on the differences of the two copies of the network (SCHEMA.md "C4: the
+    /// difference bound").
+    Difference,
 }
 
 impl Method {
@@ -357,6 +360,7 @@ impl Method {
             Method::Ibp => "ibp",
             Method::MeanValue => "mean_value",
             Method::Crown => "crown",
+            Method::Difference => "difference",
         }
     }
 }

@@ -10,7 +10,9 @@ use dosverify_check::check;
 use dosverify_check::eval::{eval, Dynamics, FixedUImage};
 use dosverify_check::expr::parse;
 use dosverify_check::interval::I;
-use dosverify_check::net::{h4_crown, h4_mean_value, H4Scratch, Net};
+use dosverify_check::net::{
+    h4_crown, h4_crown_alphas, h4_difference, h4_mean_value, H4Scratch, Net,
+};
 use dosverify_check::schema::{FixedPoint, LocalMethod};
 use dosverify_check::schema::{LayerSpec, MlpSpec};
 use proptest::prelude::*;
@@ -250,10 +252,17 @@ proptest! {
         net.ibp(&img.z, &mut s.bz);
         let mv = h4_mean_value(&net, &mut s, &b, &img);
         let cr = h4_crown(&net, &mut s, &b, &img);
+        let df = h4_difference(&net, &s, &b, &img);
         net.refine(&mut s.bb);
         net.refine(&mut s.bz);
         let mv2 = h4_mean_value(&net, &mut s, &b, &img);
         let cr2 = h4_crown(&net, &mut s, &b, &img);
+        let df2 = h4_difference(&net, &s, &b, &img);
+        // Any slopes give a sound composed bound: random ones for both copies.
+        let w = 40;
+        let mut slopes = || -> Vec<f64> { (0..w).map(|_| rng.range(0.0, 1.0)).collect() };
+        let (al, au) = (slopes(), slopes());
+        let ca = h4_crown_alphas(&net, &mut s, &b, &img, &al, &au);
         let mut bp = net.new_bounds();
         for _ in 0..80 {
             let x = sample(&mut rng, &b);
@@ -262,7 +271,7 @@ proptest! {
             let wf = net.ibp(&fx, &mut bp);
             let wx = net.eval_point(&x, &mut bp);
             let h = wf - wx;
-            for ub in [mv, cr, mv2, cr2] {
+            for ub in [mv, cr, mv2, cr2, df, df2, ca] {
                 prop_assert!(h.lo <= ub, "h4 at {:?} ⊆ {:?} above bound {}", x, h, ub);
             }
         }
@@ -310,6 +319,49 @@ fn h4_composed_bounds_beat_natural_on_small_boxes() {
         best += mv.min(cr) - h0;
     }
     assert!(best < 0.5 * nat, "composed {best} vs natural {nat}");
+}
+
+/// The difference bound on a fine time step (dt = 0.01), where the composed bound's error is
+/// of the size of the box and the difference bound's of the size of the step: sound at every
+/// sample (counted), and tighter than composed CROWN on most boxes.
+#[test]
+fn h4_difference_is_sound_and_wins_on_a_fine_time_step() {
+    let mut rng = Rng(29);
+    let d = dynamics(&["x1 + 0.01*x2", "x2 + 0.01*(x1 + x1^3 + x2 + u)"], 2);
+    let (mut checked, mut wins, mut boxes) = (0, 0, 0);
+    for _ in 0..100 {
+        let net = random_net(&mut rng, 2, &[16, 16]);
+        let b = random_box(&mut rng, 2, 0.1);
+        let u = [rng.range(-0.5, 0.5)];
+        let mut img = FixedUImage::new(2);
+        d.image_fixed_u(&b, &u, &mut img);
+        let mut s = H4Scratch::new(&net);
+        net.ibp(&b, &mut s.bb);
+        net.ibp(&img.z, &mut s.bz);
+        net.refine(&mut s.bb);
+        net.refine(&mut s.bz);
+        let cr = h4_crown(&net, &mut s, &b, &img);
+        let df = h4_difference(&net, &s, &b, &img);
+        boxes += 1;
+        wins += usize::from(df < cr);
+        let mut bp = net.new_bounds();
+        for _ in 0..40 {
+            let x = sample(&mut rng, &b);
+            let vars = [I::point(x[0]), I::point(x[1]), I::point(u[0])];
+            let fx: Vec<I> = d.exprs.iter().map(|e| eval(e, &vars)).collect();
+            let h = net.ibp(&fx, &mut bp) - net.eval_point(&x, &mut bp);
+            assert!(
+                h.lo <= df,
+                "h4 at {x:?} ⊆ {h:?} above the difference bound {df}"
+            );
+            checked += 1;
+        }
+    }
+    assert_eq!(checked, 4000);
+    assert!(
+        2 * wins > boxes,
+        "the difference bound won on {wins} of {boxes} boxes"
+    );
 }
 
 /// A 2-D certificate whose first steps pass for any data: constant dynamics `f ≡ c` (so the

@@ -141,6 +141,12 @@ pub struct Ibp {
     pub refined: bool,
 }
 
+/// One f64 CROWN backward pass with given slopes (`StateNet::relaxed_forward`).
+struct RelaxedPass {
+    nus: Vec<Vec<f64>>,
+    cst: f64,
+}
+
 /// Buffers of one CROWN backward pass (`StateNet::backward_ws`).
 #[derive(Default)]
 struct BackWs {
@@ -625,10 +631,28 @@ impl StateNet {
         rad: &[f64],
         grad: &mut [f64],
     ) -> f64 {
+        let pass = self.relaxed_forward(pre, sign, alpha);
+        let value = pass.cst
+            + pass.nus[0]
+                .iter()
+                .zip(mid.iter().zip(rad))
+                .map(|(c, (m, r))| c * m + c.abs() * r)
+                .sum::<f64>();
+        let gnu: Vec<f64> = pass.nus[0]
+            .iter()
+            .zip(mid.iter().zip(rad))
+            .map(|(c, (m, r))| m + c.signum() * r)
+            .collect();
+        self.relaxed_adjoint(pre, alpha, &pass, gnu, grad);
+        value
+    }
+
+    /// The f64 CROWN backward pass of `sign·ω` with slopes `alpha`, keeping every layer's
+    /// coefficients (`lams[l]` over the output of layer `l`, `nus[l] = W_lᵀ lams[l]`; `nus[0]`
+    /// is over `x`) and the constant, for `relaxed_adjoint`.
+    fn relaxed_forward(&self, pre: &[Vec<Interval>], sign: f64, alpha: &[f64]) -> RelaxedPass {
         let last = self.layers.len() - 1;
         let offs = &self.alpha_offs;
-        // Forward through the backward pass, keeping every layer's coefficients: lams[l] over
-        // the output of layer l, nus[l] = W_lᵀ lams[l].
         let mut lams: Vec<Vec<f64>> = vec![Vec::new(); last + 1];
         let mut nus: Vec<Vec<f64>> = vec![Vec::new(); last + 1];
         lams[last] = vec![sign];
@@ -665,19 +689,24 @@ impl StateNet {
             }
             nus[l] = nu;
         }
-        let value = cst
-            + nus[0]
-                .iter()
-                .zip(mid.iter().zip(rad))
-                .map(|(c, (m, r))| c * m + c.abs() * r)
-                .sum::<f64>();
+        RelaxedPass { nus, cst }
+    }
+
+    /// The gradient over the slopes (in `grad`, zero for the slopes the pass does not use) of
+    /// an objective `cst + φ(nus[0])` of a `relaxed_forward` pass, given `gnu = ∂φ/∂nus[0]`.
+    fn relaxed_adjoint(
+        &self,
+        pre: &[Vec<Interval>],
+        alpha: &[f64],
+        pass: &RelaxedPass,
+        mut gnu: Vec<f64>,
+        grad: &mut [f64],
+    ) {
+        let last = self.layers.len() - 1;
+        let offs = &self.alpha_offs;
+        let nus = &pass.nus;
         // Adjoints: g over nus[l] (then over lams[l]), bottom up.
         grad.iter_mut().for_each(|g| *g = 0.0);
-        let mut gnu: Vec<f64> = nus[0]
-            .iter()
-            .zip(mid.iter().zip(rad))
-            .map(|(c, (m, r))| m + c.signum() * r)
-            .collect();
         for l in 0..=last {
             let d = &self.layers[l];
             // nu = W_lᵀ lam_l and cst += lam_l·b_l.
@@ -713,7 +742,155 @@ impl StateNet {
                 })
                 .collect();
         }
-        value
+    }
+
+    /// An upper bound of `lam·δ_top` (the differences at the output of layer `top`) over the
+    /// box, by the backward pass of `difference_sup` through the differences below `top`
+    /// (`dz`: their bounds), ending in `bottom`, the enclosure of a linear form in `d(x)`.
+    fn difference_back(
+        &self,
+        top: usize,
+        mut lam: Vec<Interval>,
+        ibp_x: &Ibp,
+        ibp_y: &Ibp,
+        dz: &[Vec<Interval>],
+        bottom: &impl Fn(&[Interval]) -> Interval,
+    ) -> f64 {
+        let mut cst = Interval::ZERO;
+        let mut l = top;
+        loop {
+            let d = &self.layers[l];
+            let mut nu = vec![Interval::ZERO; d.nin];
+            for (i, li) in lam.iter().enumerate().take(d.nout) {
+                if li.lo == 0.0 && li.hi == 0.0 {
+                    continue;
+                }
+                for (nj, w) in nu.iter_mut().zip(&d.w[i * d.nin..(i + 1) * d.nin]) {
+                    *nj = *nj + *w * *li;
+                }
+            }
+            if l == 0 {
+                let v = cst + bottom(&nu);
+                return if v.hi.is_nan() { f64::INFINITY } else { v.hi };
+            }
+            let (zx, zy, dl) = (&ibp_x.pre[l - 1], &ibp_y.pre[l - 1], &dz[l - 1]);
+            lam = nu
+                .iter()
+                .enumerate()
+                .map(|(j, c)| {
+                    if c.lo == 0.0 && c.hi == 0.0 {
+                        return Interval::ZERO;
+                    }
+                    // c·Δa = m·Δa + (c − m)·Δa with |c − m| ≤ r and |Δa| ≤ |δ|.
+                    let m = c.mid();
+                    let r = (*c - Interval::point(m)).mag();
+                    cst = cst + Interval::point(r) * Interval::point(dl[j].mag());
+                    // The image neuron is `z + δ`: also in `z(B) + δ`.
+                    let y = (zx[j] + dl[j]).intersect(&zy[j]).unwrap_or(zy[j]);
+                    let (s, t) = difference_relaxation(zx[j], y, dl[j], m > 0.0);
+                    cst = cst + Interval::point(m) * Interval::point(t);
+                    Interval::point(m) * Interval::point(s)
+                })
+                .collect();
+            l -= 1;
+        }
+    }
+
+    /// The adaptive lower slopes of `crown_linear` (1 where a neuron is mostly active), flat.
+    fn adaptive_alpha(&self, pre: &[Vec<Interval>]) -> Vec<f64> {
+        let last = self.layers.len() - 1;
+        let mut alpha: Vec<f64> = Vec::with_capacity(self.hidden_width());
+        for z in pre.iter().take(last) {
+            alpha.extend(z.iter().map(|z| if z.hi > -z.lo { 1.0 } else { 0.0 }));
+        }
+        alpha
+    }
+
+    /// Lower ReLU slopes for the composed one-step bound (`crown_step_sup`): those of the lower
+    /// end of `ω` over the box `b` (`pre_x`) and of the upper end over the image (`pre_y`),
+    /// optimized together by projected gradient steps on the f64 form of the composed bound
+    /// `sup_x [Λ·(f(c) + J(x − c)) + κ_y − C·x − κ_x]`, from the adaptive choice. The two ends
+    /// optimized apart loosen the composed bound (their linear parts stop cancelling), so the
+    /// objective is the composition itself. A hint only: any slopes give a sound bound. Returns
+    /// `(α_x, α_y)`, the best seen, quantized.
+    pub fn optimize_step_alphas(
+        &self,
+        b: &[Interval],
+        pre_x: &[Vec<Interval>],
+        pre_y: &[Vec<Interval>],
+        jx: &[Interval],
+        fc: &[Interval],
+        steps: usize,
+    ) -> (Alphas, Alphas) {
+        let n = b.len();
+        let c: Vec<f64> = b.iter().map(|x| x.mid()).collect();
+        let rad: Vec<f64> = b.iter().zip(&c).map(|(x, m)| x.hi - m).collect();
+        let jm: Vec<f64> = jx.iter().map(|j| j.mid()).collect();
+        let jr: Vec<f64> = jx.iter().zip(&jm).map(|(j, m)| j.hi - m).collect();
+        let fcm: Vec<f64> = fc.iter().map(|v| v.mid()).collect();
+        let w = self.hidden_width();
+        let mut alpha = self.adaptive_alpha(pre_x);
+        alpha.extend(self.adaptive_alpha(pre_y));
+        let split = |a: &[f64]| {
+            (
+                Alphas::quantize(&a[..w], &self.alpha_offs),
+                Alphas::quantize(&a[w..], &self.alpha_offs),
+            )
+        };
+        let mut grad = vec![0.0; 2 * w];
+        let (mut m1, mut m2) = (vec![0.0; 2 * w], vec![0.0; 2 * w]);
+        let lr = 0.1;
+        let mut best = (f64::INFINITY, split(&alpha));
+        for step in 0..=steps {
+            let (qx, qy) = split(&alpha);
+            let (ax, ay) = (qx.values(), qy.values());
+            let px = self.relaxed_forward(pre_x, -1.0, &ax);
+            let py = self.relaxed_forward(pre_y, 1.0, &ay);
+            let (cx, lam) = (&px.nus[0], &py.nus[0]);
+            let g: Vec<f64> = (0..n)
+                .map(|j| cx[j] + (0..n).map(|k| lam[k] * jm[k * n + j]).sum::<f64>())
+                .collect();
+            let mut v = px.cst + py.cst;
+            for k in 0..n {
+                v += lam[k] * fcm[k]
+                    + lam[k].abs() * (0..n).map(|j| jr[k * n + j] * rad[j]).sum::<f64>();
+            }
+            for j in 0..n {
+                v += cx[j] * c[j] + g[j].abs() * rad[j];
+            }
+            if v < best.0 {
+                best = (v, (qx, qy));
+            }
+            if step == steps || !v.is_finite() {
+                break;
+            }
+            let gc: Vec<f64> = (0..n).map(|j| c[j] + g[j].signum() * rad[j]).collect();
+            let gl: Vec<f64> = (0..n)
+                .map(|k| {
+                    fcm[k]
+                        + (0..n)
+                            .map(|j| {
+                                g[j].signum() * jm[k * n + j] * rad[j]
+                                    + lam[k].signum() * jr[k * n + j] * rad[j]
+                            })
+                            .sum::<f64>()
+                })
+                .collect();
+            let (gx, gy) = grad.split_at_mut(w);
+            self.relaxed_adjoint(pre_x, &ax, &px, gc, gx);
+            self.relaxed_adjoint(pre_y, &ay, &py, gl, gy);
+            if grad.iter().all(|g| *g == 0.0) {
+                break;
+            }
+            let t = (step + 1) as i32;
+            let (c1, c2) = (1.0 - 0.9f64.powi(t), 1.0 - 0.999f64.powi(t));
+            for ((a, g), (m, v)) in alpha.iter_mut().zip(&grad).zip(m1.iter_mut().zip(&mut m2)) {
+                *m = 0.9 * *m + 0.1 * g;
+                *v = 0.999 * *v + 0.001 * g * g;
+                *a = (*a - lr * (*m / c1) / ((*v / c2).sqrt() + 1e-12)).clamp(0.0, 1.0);
+            }
+        }
+        best.1
     }
 
     /// Enclosure of `ω` over `b`: the intersection of IBP and CROWN.
@@ -913,6 +1090,9 @@ pub struct StepBound {
     pub mean_value_sup: f64,
     pub ibp_sup: f64,
     pub crown_sup: f64,
+    /// When `sup` is the composed CROWN bound with optimized slopes: those of the lower end of
+    /// `ω` over the box and of its upper end over the image (the leaf's `al`, `au`).
+    pub slopes: Option<(Alphas, Alphas)>,
 }
 
 /// The parts of the one-step bound that depend only on the box (not on the input): computed
@@ -994,7 +1174,27 @@ pub fn step_bound_with(
     let (fx, jx, _) = sys.jacobian_interval(b, &ui);
     let mut fc = vec![Interval::ZERO; n];
     sys.step_interval(&xs.centre_i, &ui, &mut fc);
-    step_bound_of_image(net, b, xs, fx, &jx, &fc)
+    step_bound_of_image(net, b, xs, fx, &jx, &fc, None)
+}
+
+/// As `step_bound_with` on the refined box side `xr`, and where the bound stays above
+/// `target`, also the difference bound (`difference_sup`) and then the composed CROWN bound
+/// with slopes optimized for it (`crown_step_sup_alpha`): the escalation of a C4 box. The
+/// slopes that win are returned in `slopes`; the checker recomputes the bound with exactly them.
+pub fn step_bound_slopes(
+    net: &StateNet,
+    sys: &System,
+    b: &[Interval],
+    xr: &BoxSide,
+    u: &[f64],
+    target: f64,
+) -> StepBound {
+    let n = sys.n;
+    let ui: Vec<Interval> = u.iter().map(|&v| Interval::point(v)).collect();
+    let (fx, jx, _) = sys.jacobian_interval(b, &ui);
+    let mut fc = vec![Interval::ZERO; n];
+    sys.step_interval(&xr.centre_i, &ui, &mut fc);
+    step_bound_of_image(net, b, xr, fx, &jx, &fc, Some(target))
 }
 
 /// As `step_bound_with` for the closed loop under the policy, `h(x) = ω(f(x, π(x))) − ω(x)`:
@@ -1008,16 +1208,19 @@ pub fn step_bound_policy(
     pol: &crate::policy::Policy,
     b: &[Interval],
     xs: &BoxSide,
+    escalate: Option<f64>,
 ) -> StepBound {
     let (fx, jx) = crate::policy::closed_loop_image(sys, pol, b);
     let uc = pol.bound(&xs.centre_i);
     let mut fc = vec![Interval::ZERO; sys.n];
     sys.step_interval(&xs.centre_i, &uc, &mut fc);
-    step_bound_of_image(net, b, xs, fx, &jx, &fc)
+    step_bound_of_image(net, b, xs, fx, &jx, &fc, escalate)
 }
 
 /// The one-step bound from an enclosure `fx` of the image of `b`, the slope matrix `jx` of the
-/// map over `b` (n×n, row-major) and an enclosure `fc` of the midpoint's image.
+/// map over `b` (n×n, row-major) and an enclosure `fc` of the midpoint's image. With
+/// `escalate = Some(t)` and a best bound above `t`, the difference bound is tried, then the
+/// composed bound with optimized slopes.
 fn step_bound_of_image(
     net: &StateNet,
     b: &[Interval],
@@ -1025,6 +1228,7 @@ fn step_bound_of_image(
     fx: Vec<Interval>,
     jx: &[Interval],
     fc: &[Interval],
+    escalate: Option<f64>,
 ) -> StepBound {
     let n = b.len();
     let ibp_y = if xs.refined {
@@ -1070,6 +1274,25 @@ fn step_bound_of_image(
         sup = crown;
         method = Method::Crown;
     }
+    let mut slopes = None;
+    // The C4 margin (`value.rs`) allows for 2 % of the spread: escalate where that misses.
+    let misses = |sup: f64| escalate.is_some_and(|t| sup + 0.02 * spread > t);
+    if net.layers.len() > 1 && misses(sup) {
+        let d = difference_sup(net, b, &xs.ibp, &ibp_y, jx, fc);
+        if d < sup {
+            sup = d;
+            method = Method::Difference;
+        }
+    }
+    if net.layers.len() > 1 && misses(sup) {
+        let (s_alpha, ax, ay) =
+            crown_step_sup_alpha(net, b, &xs.ibp, &ibp_y, &fx, jx, fc, ALPHA_STEPS);
+        if s_alpha < sup {
+            sup = s_alpha;
+            method = Method::Crown;
+            slopes = Some((ax, ay));
+        }
+    }
     StepBound {
         image: fx,
         sup,
@@ -1079,7 +1302,159 @@ fn step_bound_of_image(
         mean_value_sup: mv.hi,
         ibp_sup,
         crown_sup: crown,
+        slopes,
     }
+}
+
+/// Linear bounds `Δa ≤ s·δ + t` (`upper`) or `Δa ≥ s·δ + t` of one neuron's difference
+/// `Δa = relu(z + δ) − relu(z)`, given bounds `z` of its pre-activation at `x`, `y` at the image
+/// point (`z + δ`) and `d` of `δ`. Always `Δa ∈ hull(0, δ)` (ReLU is monotone and 1-Lipschitz);
+/// at an image neuron that is active `Δa ≤ δ` (`relu(z) ≥ z`), inactive `Δa ≤ 0`; at an active
+/// neuron of `x` `Δa ≥ δ`, inactive `Δa ≥ 0`; else the chord of `max(0, δ)` (resp.
+/// `min(0, δ)`) over `d`, its slope rounded up (any larger slope through the same end is valid).
+fn difference_relaxation(z: Interval, y: Interval, d: Interval, upper: bool) -> (f64, f64) {
+    // The neuron's own phases first: with both fixed, `Δa` is `δ` or 0 exactly.
+    if upper {
+        if y.lo >= 0.0 {
+            (1.0, 0.0)
+        } else if y.hi <= 0.0 {
+            (0.0, 0.0)
+        } else if d.lo >= 0.0 {
+            (1.0, 0.0)
+        } else if d.hi <= 0.0 {
+            (0.0, 0.0)
+        } else {
+            // max(0, δ) ≤ s(δ − d.lo) with s ≥ d.hi/(d.hi − d.lo).
+            let s = round::div_up(d.hi, round::sub_down(d.hi, d.lo));
+            (s, round::mul_up(s, -d.lo))
+        }
+    } else if z.lo >= 0.0 {
+        (1.0, 0.0)
+    } else if z.hi <= 0.0 {
+        (0.0, 0.0)
+    } else if d.hi <= 0.0 {
+        (1.0, 0.0)
+    } else if d.lo >= 0.0 {
+        (0.0, 0.0)
+    } else {
+        // min(0, δ) ≥ s(δ − d.hi) with s ≥ −d.lo/(d.hi − d.lo).
+        let s = round::div_up(-d.lo, round::sub_down(d.hi, d.lo));
+        (s, -round::mul_up(s, d.hi))
+    }
+}
+
+/// The difference bound on `h(x) = ω(f(x)) − ω(x)` over `b` (SCHEMA.md "C4: the difference
+/// bound"): CROWN on the network of differences of the two copies, `δ_1 = W_1 d(x)`,
+/// `Δa = relu(z + δ) − relu(z)`, `δ_{l+1} = W_{l+1} Δa` (biases cancel), `h = δ_L`, with the
+/// displacement `d(x) = f(x) − x ∈ f(c) − c + (J − I)(x − c)`. The relaxations of `Δa` are
+/// linear in `δ` with errors of the size of `δ`, the step, not of the box: on a fine time step
+/// this is far tighter than bounding the two copies apart (`crown_step_sup`). `ibp_x`, `ibp_y`:
+/// the hidden pre-activation bounds over `b` and over the image `Y ∋ f(x)`; `jx`, `fc`: the
+/// slope matrix over `b` and an enclosure of `f(c)`. Intermediate bounds of every `δ` come from
+/// the same backward pass, intersected with `z(Y) − z(B)`. Sound in outward-rounded interval
+/// arithmetic.
+pub fn difference_sup(
+    net: &StateNet,
+    b: &[Interval],
+    ibp_x: &Ibp,
+    ibp_y: &Ibp,
+    jx: &[Interval],
+    fc: &[Interval],
+) -> f64 {
+    let n = b.len();
+    let last = net.layers.len() - 1;
+    if last == 0 {
+        return f64::INFINITY;
+    }
+    let c: Vec<Interval> = b.iter().map(|x| Interval::point(x.mid())).collect();
+    // d(x) ∈ dc + A (x − c), A = J − I.
+    let dc: Vec<Interval> = (0..n).map(|k| fc[k] - c[k]).collect();
+    let a: Vec<Interval> = (0..n * n)
+        .map(|kj| {
+            if kj / n == kj % n {
+                jx[kj] - Interval::point(1.0)
+            } else {
+                jx[kj]
+            }
+        })
+        .collect();
+    let bc: Vec<Interval> = (0..n).map(|j| b[j] - c[j]).collect();
+    // The enclosure of `nu·d(x)` over the box.
+    let bottom = |nu: &[Interval]| -> Interval {
+        let mut v = Interval::ZERO;
+        for k in 0..n {
+            v = v + nu[k] * dc[k];
+        }
+        for j in 0..n {
+            let mut q = Interval::ZERO;
+            for k in 0..n {
+                q = q + nu[k] * a[k * n + j];
+            }
+            v = v + q * bc[j];
+        }
+        v
+    };
+    let mut dz: Vec<Vec<Interval>> = Vec::with_capacity(last);
+    for l in 0..last {
+        let w = net.layers[l].nout;
+        let mut row = Vec::with_capacity(w);
+        for i in 0..w {
+            let mut e = vec![Interval::ZERO; w];
+            e[i] = Interval::point(1.0);
+            let hi = net.difference_back(l, e.clone(), ibp_x, ibp_y, &dz, &bottom);
+            e[i] = Interval::point(-1.0);
+            let lo = -net.difference_back(l, e, ibp_x, ibp_y, &dz, &bottom);
+            let d = Interval::new(lo.min(hi), hi.max(lo));
+            // δ = z(y) − z(x) also lies in z(Y) − z(B).
+            let by_ibp = ibp_y.pre[l][i] - ibp_x.pre[l][i];
+            row.push(if lo <= hi {
+                d.intersect(&by_ibp).unwrap_or(d)
+            } else {
+                by_ibp
+            });
+        }
+        dz.push(row);
+    }
+    net.difference_back(last, vec![Interval::point(1.0)], ibp_x, ibp_y, &dz, &bottom)
+}
+
+/// The composed CROWN bound of `step_bound_of_image` with lower slopes optimized for it
+/// (`StateNet::optimize_step_alphas`) on the intermediate bounds `ibp_x` of the box and `ibp_y`
+/// of the image `y`: the upper bound and the slopes `(α_x, α_y)` that give it.
+#[allow(clippy::too_many_arguments)]
+pub fn crown_step_sup_alpha(
+    net: &StateNet,
+    b: &[Interval],
+    ibp_x: &Ibp,
+    ibp_y: &Ibp,
+    y: &[Interval],
+    jx: &[Interval],
+    fc: &[Interval],
+    steps: usize,
+) -> (f64, Alphas, Alphas) {
+    let (ax, ay) = net.optimize_step_alphas(b, &ibp_x.pre, &ibp_y.pre, jx, fc, steps);
+    let sup = crown_step_sup_given(net, b, ibp_x, ibp_y, y, jx, fc, &ax, &ay);
+    (sup, ax, ay)
+}
+
+/// The composed CROWN bound with the lower slopes `α_x` (lower end of `ω` over `b`) and `α_y`
+/// (upper end over the image `y`) given.
+#[allow(clippy::too_many_arguments)]
+pub fn crown_step_sup_given(
+    net: &StateNet,
+    b: &[Interval],
+    ibp_x: &Ibp,
+    ibp_y: &Ibp,
+    y: &[Interval],
+    jx: &[Interval],
+    fc: &[Interval],
+    ax: &Alphas,
+    ay: &Alphas,
+) -> f64 {
+    let y_lin = net.crown_linear_alpha(&ibp_y.pre, 1.0, ay);
+    let x_lin = net.crown_linear_alpha(&ibp_x.pre, -1.0, ax);
+    let c: Vec<f64> = b.iter().map(|i| i.mid()).collect();
+    crown_step_sup(&y_lin, &x_lin, b, y, jx, fc, &c)
 }
 
 /// CROWN through the composed graph: `ω(y) ≤ Λ·y + κ` over `Y = f(B,u)` and
@@ -1520,6 +1895,93 @@ mod tests {
         );
     }
 
+    /// The difference bound and the composed bound with optimized slopes (C4's escalation):
+    /// every sampled `ω(f(x, u)) − ω(x)` lies below both, on IBP and on refined intermediate
+    /// bounds, on random networks of one to three hidden layers, at the paper's time step and at
+    /// a ten times finer one. Guards: the samples are counted, and the difference bound must
+    /// beat the composed CROWN bound on most boxes at the fine step (where it is built to win)
+    /// and the slopes must improve it on some.
+    #[test]
+    fn difference_and_slope_bounds_contain_samples() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(28);
+        let (mut checked, mut diff_wins, mut fine_boxes, mut alpha_wins) = (0usize, 0, 0, 0);
+        for dt in [0.1, 0.01] {
+            let mut spec: serde_json::Value =
+                serde_json::from_str(&std::fs::read_to_string("examples/paper_2d.json").unwrap())
+                    .unwrap();
+            spec["params"]["dt"] = serde_json::json!(dt);
+            let sys =
+                System::from_spec(serde_json::from_value(spec).unwrap(), "paper_2d.json").unwrap();
+            for seed in 0..60u64 {
+                let widths: &[usize] = match seed % 3 {
+                    0 => &[12],
+                    1 => &[10, 10],
+                    _ => &[8, 8, 8],
+                };
+                let net = StateNet::new(&random_net(2, widths, seed), 2).unwrap();
+                let c = [rng.gen_range(-0.9..0.9), rng.gen_range(-0.9..0.9)];
+                let w = rng.gen_range(0.002..0.2);
+                let b = [
+                    Interval::new(c[0] - w, c[0] + w),
+                    Interval::new(c[1] - w, c[1] + w),
+                ];
+                let u = [rng.gen_range(-0.5..0.5)];
+                let ui = [Interval::point(u[0])];
+                let (fx, jx, _) = sys.jacobian_interval(&b, &ui);
+                let ci: Vec<Interval> = b.iter().map(|x| Interval::point(x.mid())).collect();
+                let mut fc = vec![Interval::ZERO; 2];
+                sys.step_interval(&ci, &ui, &mut fc);
+                let (ix, iy) = (net.ibp(&b), net.ibp(&fx));
+                let (rx, ry) = (net.refine(&b, &ix), net.refine(&fx, &iy));
+                let d_cheap = difference_sup(&net, &b, &ix, &iy, &jx, &fc);
+                let d_ref = difference_sup(&net, &b, &rx, &ry, &jx, &fc);
+                let (a_sup, ax, ay) = crown_step_sup_alpha(&net, &b, &rx, &ry, &fx, &jx, &fc, 20);
+                // The same slopes recomputed (what the checker does with the leaf's hex).
+                let (ax2, ay2) = (
+                    net.alphas_from_hex(&ax.to_hex()).unwrap(),
+                    net.alphas_from_hex(&ay.to_hex()).unwrap(),
+                );
+                let a_again = crown_step_sup_given(&net, &b, &rx, &ry, &fx, &jx, &fc, &ax2, &ay2);
+                assert_eq!(a_sup, a_again);
+                let sr = step_bound_with(&net, &sys, &b, &BoxSide::refined(&net, &b), &u);
+                for _ in 0..40 {
+                    let x = [
+                        rng.gen_range(b[0].lo..=b[0].hi),
+                        rng.gen_range(b[1].lo..=b[1].hi),
+                    ];
+                    let mut y = [0.0; 2];
+                    sys.step(&x, &u, &mut y);
+                    let h = net.eval(&y) - net.eval(&x);
+                    for (name, v) in [
+                        ("difference (IBP)", d_cheap),
+                        ("difference (refined)", d_ref),
+                        ("composed with slopes", a_sup),
+                    ] {
+                        assert!(
+                            h <= v + 1e-12,
+                            "h = {h} > {name} bound {v} (seed {seed}, dt {dt})"
+                        );
+                        checked += 1;
+                    }
+                }
+                if dt < 0.05 && net.layers.len() > 1 {
+                    fine_boxes += 1;
+                    diff_wins += usize::from(d_ref < sr.crown_sup);
+                }
+                alpha_wins += usize::from(a_sup < sr.crown_sup);
+            }
+        }
+        assert_eq!(checked, 2 * 60 * 40 * 3);
+        assert!(
+            2 * diff_wins > fine_boxes,
+            "the difference bound beat composed CROWN on {diff_wins} of {fine_boxes} boxes at dt = 0.01"
+        );
+        assert!(
+            alpha_wins >= 10,
+            "optimized slopes improved only {alpha_wins} bounds"
+        );
+    }
+
     /// C4's closed-loop bound under a random ReLU policy (kinks and the clamp inside the boxes):
     /// every sampled `ω(f(x, π(x))) − ω(x)` lies below each of its three bounds, and every image
     /// in its enclosure.
@@ -1555,8 +2017,16 @@ mod tests {
                 Interval::new(c[1] - w, c[1] + w),
             ];
             let xs = BoxSide::new(&net, &b);
-            let sb = step_bound_policy(&net, &sys, &pol, &b, &xs);
-            let sr = step_bound_policy(&net, &sys, &pol, &b, &BoxSide::refined(&net, &b));
+            let sb = step_bound_policy(&net, &sys, &pol, &b, &xs, None);
+            // Escalated everywhere (target −∞): the difference bound and the slopes as well.
+            let sr = step_bound_policy(
+                &net,
+                &sys,
+                &pol,
+                &b,
+                &BoxSide::refined(&net, &b),
+                Some(f64::NEG_INFINITY),
+            );
             let mut us = Vec::new();
             for _ in 0..50 {
                 let x = [

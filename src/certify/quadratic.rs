@@ -428,6 +428,7 @@ impl Condition for C1Cond<'_> {
             return Verdict::Proved {
                 witness: None,
                 method,
+                slopes: None,
             };
         }
         // Proved violation at the centre (all in intervals at the point).
@@ -587,6 +588,7 @@ impl Condition for C2Cond<'_> {
                 return Verdict::Proved {
                     witness: Some(best_u),
                     method,
+                    slopes: None,
                 };
             }
             grad_for_split = Some(grad);

@@ -6,7 +6,7 @@
 //! margin (so that an independent checker with slightly different rounding also accepts it);
 //! `Refuted` only when no input in `U` works at the reported point, proved with intervals.
 
-use super::net::{step_bound_policy, step_bound_with, BoxSide, StateNet};
+use super::net::{step_bound_policy, step_bound_slopes, step_bound_with, BoxSide, StateNet};
 use super::slack::{self, above, below};
 use crate::bnb::{widest_dim, Condition, Method, Verdict};
 use crate::interval::Interval;
@@ -30,6 +30,7 @@ impl Condition for C3<'_> {
             return Verdict::Proved {
                 witness: None,
                 method: Method::Ibp,
+                slopes: None,
             };
         }
         let w = self.net.bounds(b);
@@ -161,7 +162,9 @@ pub fn is_policy_witness(w: &[f64], m: usize) -> bool {
 /// certificate is the same; only the time changes).
 #[derive(Clone, Debug)]
 enum WitnessSearch {
-    Proved(Vec<f64>, Method),
+    /// The witness, the bound that proved it and, for the composed bound with optimized
+    /// slopes, those slopes (hex: lower end over the box, upper end over the image).
+    Proved(Vec<f64>, Method, Option<Box<(String, String)>>),
     /// No witness; whether the best sampled candidate already fails at the centre, and `ω` there.
     Failed {
         centre_fails: bool,
@@ -253,8 +256,9 @@ impl C4<'_> {
         } else {
             self.tries
         };
-        // Candidates whose bound missed by less than its spread over the box (what refined
-        // bounds can win back) get a second try on refined bounds.
+        // Candidates whose bound missed by less than its spread over the box (what tighter
+        // bounds can win back) are escalated. Escalating the others as well was measured: the
+        // same leaves on both goldens, 7 % more time.
         let mut near: Vec<(f64, usize)> = Vec::new();
         for &(h, k) in scored.iter().take(tries) {
             if h > target {
@@ -267,22 +271,29 @@ impl C4<'_> {
             }
             let margin = slack::LEVEL_REL * target.abs() + 0.02 * sb.spread;
             if sb.sup + margin <= target {
-                return WitnessSearch::Proved(u.clone(), sb.method);
+                return WitnessSearch::Proved(u.clone(), sb.method, None);
             }
             let gap = sb.sup + margin - target;
             if gap < (sb.sup - sb.centre.hi).max(0.0) {
                 near.push((gap, k));
             }
         }
-        if !near.is_empty() && self.net.depth() >= 3 {
-            near.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
-            let xr = BoxSide::refined(self.net, b);
+        // Escalation on refined bounds: the three bounds again, the difference bound (whose
+        // error is of the size of the step, not of the box), and slopes optimized for the
+        // composed bound (carried by the leaf, recomputed by the checker).
+        near.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+        let mut xr: Option<BoxSide> = None;
+        if !near.is_empty() && self.net.depth() >= 2 {
+            let xr = xr.get_or_insert_with(|| BoxSide::refined(self.net, b));
             for &(_, k) in near.iter().take(REFINED_TRIES) {
                 let u = &self.candidates[k];
-                let sb = step_bound_with(self.net, self.sys, b, &xr, u);
+                let sb = step_bound_slopes(self.net, self.sys, b, xr, u, target);
                 let margin = slack::LEVEL_REL * target.abs() + 0.02 * sb.spread;
                 if self.image_in_domain(&sb.image) && sb.sup + margin <= target {
-                    return WitnessSearch::Proved(u.clone(), sb.method);
+                    let slopes = sb
+                        .slopes
+                        .map(|(al, au)| Box::new((al.to_hex(), au.to_hex())));
+                    return WitnessSearch::Proved(u.clone(), sb.method, slopes);
                 }
             }
         }
@@ -295,10 +306,21 @@ impl C4<'_> {
                 .sampled_change(&c, wc, &uc)
                 .is_some_and(|h| h <= target)
             {
-                let sb = step_bound_policy(self.net, self.sys, pol, b, xs);
+                let sb = step_bound_policy(self.net, self.sys, pol, b, xs, None);
                 let margin = slack::LEVEL_REL * target.abs() + 0.02 * sb.spread;
                 if self.image_in_domain(&sb.image) && sb.sup + margin <= target {
-                    return WitnessSearch::Proved(policy_witness(), sb.method);
+                    return WitnessSearch::Proved(policy_witness(), sb.method, None);
+                }
+                if self.image_in_domain(&sb.image) && self.net.depth() >= 2 {
+                    let xr = xr.get_or_insert_with(|| BoxSide::refined(self.net, b));
+                    let sb = step_bound_policy(self.net, self.sys, pol, b, xr, Some(target));
+                    let margin = slack::LEVEL_REL * target.abs() + 0.02 * sb.spread;
+                    if self.image_in_domain(&sb.image) && sb.sup + margin <= target {
+                        let slopes = sb
+                            .slopes
+                            .map(|(al, au)| Box::new((al.to_hex(), au.to_hex())));
+                        return WitnessSearch::Proved(policy_witness(), sb.method, slopes);
+                    }
                 }
             }
         }
@@ -313,7 +335,7 @@ impl C4<'_> {
                 let sb = step_bound_with(self.net, self.sys, b, xs, &u);
                 let margin = slack::LEVEL_REL * target.abs() + 0.02 * sb.spread;
                 if self.image_in_domain(&sb.image) && sb.sup + margin <= target {
-                    return WitnessSearch::Proved(u, sb.method);
+                    return WitnessSearch::Proved(u, sb.method, None);
                 }
             }
         }
@@ -427,10 +449,11 @@ impl Condition for C4<'_> {
             }
         };
         let (centre_fails, wc) = match search {
-            WitnessSearch::Proved(u, method) => {
+            WitnessSearch::Proved(u, method, slopes) => {
                 return Verdict::Proved {
                     witness: Some(u),
                     method,
+                    slopes,
                 }
             }
             WitnessSearch::Failed {

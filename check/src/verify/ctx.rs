@@ -51,25 +51,27 @@ pub(crate) enum How {
     Natural,
     MeanValue,
     Crown,
+    Difference,
     InD,
     Reach,
     NotClaimed,
 }
 
-pub(crate) const HOWS: [How; 9] = [
+pub(crate) const HOWS: [How; 10] = [
     How::Excluded,
     How::Local,
     How::Level,
     How::Natural,
     How::MeanValue,
     How::Crown,
+    How::Difference,
     How::InD,
     How::Reach,
     How::NotClaimed,
 ];
 
 /// Leaf counts by [`How`].
-pub(crate) type HowCounts = [u64; 9];
+pub(crate) type HowCounts = [u64; 10];
 
 impl How {
     pub(crate) fn name(self) -> &'static str {
@@ -80,6 +82,7 @@ impl How {
             How::Natural => "natural",
             How::MeanValue => "mean_value",
             How::Crown => "crown",
+            How::Difference => "difference",
             How::InD => "in_d",
             How::Reach => "reach",
             How::NotClaimed => "none",

@@ -11,7 +11,7 @@ use super::trees::{LeafBox, Tree, Trees};
 use super::{box_subset, fmt_box, fmt_vec};
 use crate::interval::rnd::sub_up;
 use crate::interval::I;
-use crate::net::{h4_crown, h4_mean_value};
+use crate::net::{h4_crown, h4_crown_alphas, h4_difference, h4_mean_value};
 use crate::policy::Witness;
 use crate::schema::{Certificate, Leaf, LeafKind};
 use std::collections::BTreeMap;
@@ -68,11 +68,18 @@ pub(crate) fn attributes(cond: Cond, lb: &LeafBox, n: usize) -> Result<(), Strin
     }
     if (leaf.al.is_some() || leaf.au.is_some())
         && !(matches!(cond, Cond::C3 | Cond::C4) && t == LeafKind::Excluded)
+        && !(cond == Cond::C4 && t == LeafKind::Proved)
     {
         return Err(format!(
-            "slopes `al` / `au` are only allowed on excluded leaves of C3 and C4, not on a {t} leaf of {}",
+            "slopes `al` / `au` are only allowed on excluded leaves of C3 and C4 and proved leaves of C4, not on a {t} leaf of {}",
             cond.name()
         ));
+    }
+    if cond == Cond::C4 && t == LeafKind::Proved && leaf.al.is_some() != leaf.au.is_some() {
+        return Err(
+            "a proved C4 leaf carries slopes for both ends (`al` over the box, `au` over the image) or none"
+                .into(),
+        );
     }
     if let Some(x) = &leaf.x {
         if t != LeafKind::Refuted {
@@ -196,8 +203,9 @@ pub(crate) fn excluded(
 }
 
 /// `sup h4(B) ≤ −δω` by the tightest of: natural (ω bounds), mean-value form, composed CROWN,
-/// each first with IBP hidden bounds and then with CROWN-refined ones.
-fn h4_proved(ctx: &Ctx, b: &[I], sc: &mut Scratch) -> Result<How, String> {
+/// each first with IBP hidden bounds and then with CROWN-refined ones, and last composed CROWN
+/// on the refined bounds with the leaf's slopes (`al`, `au`) when it carries them.
+fn h4_proved(ctx: &Ctx, b: &[I], sc: &mut Scratch, leaf: &Leaf) -> Result<How, String> {
     let target = -ctx.dw;
     let net = &ctx.net;
     let s = &mut sc.h4;
@@ -226,6 +234,11 @@ fn h4_proved(ctx: &Ctx, b: &[I], sc: &mut Scratch) -> Result<How, String> {
         if cr <= target {
             return Ok(How::Crown);
         }
+        let df = h4_difference(net, s, b, img);
+        best = best.min(df);
+        if df <= target {
+            return Ok(How::Difference);
+        }
         let wb = net.tighten_out(&mut s.bb);
         let wz = net.tighten_out(&mut s.bz);
         let nat = sub_up(wz.hi, wb.lo);
@@ -234,8 +247,17 @@ fn h4_proved(ctx: &Ctx, b: &[I], sc: &mut Scratch) -> Result<How, String> {
             return Ok(How::Natural);
         }
     }
+    if let (Some(al), Some(au)) = (&leaf.al, &leaf.au) {
+        let al = net.parse_alphas(al).map_err(|e| format!("`al`: {e}"))?;
+        let au = net.parse_alphas(au).map_err(|e| format!("`au`: {e}"))?;
+        let cr = h4_crown_alphas(net, s, b, img, &al, &au);
+        best = best.min(cr);
+        if cr <= target {
+            return Ok(How::Crown);
+        }
+    }
     Err(format!(
-        "upper bound on sup h4(B) = sup ω(f(x,u)) − ω(x) is {best:e} > −δω = {target:e} (best of natural, mean-value and CROWN bounds)"
+        "upper bound on sup h4(B) = sup ω(f(x,u)) − ω(x) is {best:e} > −δω = {target:e} (best of natural, mean-value, CROWN and difference bounds)"
     ))
 }
 
@@ -297,7 +319,7 @@ fn check_leaf(ctx: &Ctx, cond: Cond, lb: &LeafBox, sc: &mut Scratch) -> Result<H
                 Witness::Policy(p) => crate::policy::image(&ctx.dynm, p, b, &mut sc.img),
             }
             ctx.image_in_domain(&sc.img)?;
-            h4_proved(ctx, b, sc)?
+            h4_proved(ctx, b, sc, leaf)?
         }
         (c, k) => {
             return Err(format!(
@@ -340,11 +362,11 @@ where
     let next = AtomicUsize::new(0);
     let min_fail = AtomicUsize::new(usize::MAX);
     let fails: Mutex<Vec<(usize, String)>> = Mutex::new(Vec::new());
-    let counts: Mutex<HowCounts> = Mutex::new([0; 9]);
+    let counts: Mutex<HowCounts> = Mutex::new([0; HOWS.len()]);
     let nt = threads().min(nchunks.max(1));
     let work = || {
         let mut sc = Scratch::new(ctx);
-        let mut local: HowCounts = [0; 9];
+        let mut local: HowCounts = [0; HOWS.len()];
         loop {
             let c = next.fetch_add(1, Ordering::Relaxed);
             if c >= nchunks {
@@ -399,7 +421,7 @@ where
             lb.leaf.t
         ));
     }
-    Ok(counts.into_inner().unwrap_or([0; 9]))
+    Ok(counts.into_inner().unwrap_or([0; HOWS.len()]))
 }
 
 /// Record a condition's counts by bound in `stats` and a fact.
