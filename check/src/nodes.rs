@@ -679,7 +679,7 @@ mod tests {
             (r#"{"t":"reach","s":true}"#, "`s`: expected a non-negative integer (at most 4294967295), found true"),
             (r#"{"t":"reach","s":null}"#, "`s`: expected a non-negative integer (at most 4294967295), found null"),
             (r#"{"t":"reach","k":"6"}"#, "`k`: expected"),
-            (r#"{"t":"proved","m":"magic"}"#, "`m`: expected one of \"ibp\", \"mean_value\", \"crown\", found the string \"magic\""),
+            (r#"{"t":"proved","m":"magic"}"#, "`m`: expected one of \"ibp\", \"mean_value\", \"crown\", \"difference\", found the string \"magic\""),
             (r#"{"t":"proved","u":[1,"a"]}"#, "`u[1]`: expected a number"),
             (r#"{"t":"magic"}"#, "`t`: expected one of"),
             (r#"{"u":[1]}"#, "`t`: missing"),
