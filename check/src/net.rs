@@ -1,9 +1,10 @@
 //! The value network `ω(x) = ω̃(x, x)` (a ReLU MLP from `MlpSpec`) and the checker's own sound
 //! bounds on it over a box `B`: interval bound propagation (IBP), CROWN backward linear bounds
 //! (adaptive lower slopes, upper relaxation `u(z−l)/(u−l)`), CROWN-refined intermediate bounds,
-//! an interval gradient (ReLU derivative `[0,1]` on unstable neurons), and the two bounds on
-//! `h4(x) = ω(f(x,u)) − ω(x)` that keep the correlation through `x`: the mean-value form and CROWN
-//! through both copies of the network with `f` relaxed by its mean-value form over `B`.
+//! an interval gradient (ReLU derivative `[0,1]` on unstable neurons), and the three bounds on
+//! `h4(x) = ω(f(x,u)) − ω(x)` that keep the correlation through `x`: the mean-value form, CROWN
+//! through both copies of the network with `f` relaxed by its mean-value form over `B` (with the
+//! adaptive slopes or a leaf's), and CROWN through the network of differences of the two copies.
 //! Guarantees: every returned bound holds for all `x ∈ B` in exact real arithmetic. Linear
 //! coefficients are floats; every rounding error of a coefficient is charged to the constant term
 //! using the known activation bounds, so the floats need not be exact.

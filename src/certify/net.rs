@@ -1,8 +1,9 @@
 //! Sound bounds for the learned value function `ω(x) = ω̃(x, x)` over boxes: interval bound
 //! propagation (IBP), CROWN backward linear bounds (with adaptive or given lower slopes `α`, and
-//! on IBP or CROWN-refined intermediate bounds), interval gradients, and the mean-value and
-//! CROWN bounds of the one-step change `h(x) = ω(f(x,u)) − ω(x)` through the composed graph. The
-//! slope optimization is only a hint: any slopes in `[0, 1]` give a sound bound.
+//! on IBP or CROWN-refined intermediate bounds), interval gradients, and the bounds of the
+//! one-step change `h(x) = ω(f(x,u)) − ω(x)`: mean-value, CROWN through the composed graph (with
+//! adaptive or optimized slopes), and CROWN through the network of differences of the two copies.
+//! The slope optimization is only a hint: any slopes in `[0, 1]` give a sound bound.
 //! Guarantee: every returned interval encloses the exact real value for every point of the box
 //! (all arithmetic outward-rounded, or f64 dot products whose rounding is covered by an explicit
 //! error bound `γ·Σ|terms|`; the first layer's folding `W[:, :n] + W[:, n:]` is kept as an
