@@ -199,12 +199,16 @@ fn step_table(path: &str) {
                 secs[2] += t.elapsed().as_secs_f64();
                 let mut all = true;
                 for x in &pts {
-                    sys.step(x, u, &mut y);
-                    let h = net.eval(&y) - net.eval(x);
+                    // An enclosure of the exact change: the bounds are checked without tolerance.
+                    let xi: Vec<Interval> = x.iter().map(|&v| Interval::point(v)).collect();
+                    let mut yi = vec![Interval::ZERO; sys.n];
+                    sys.step_interval(&xi, &ui, &mut yi);
+                    let h = net.bounds(&yi) - net.bounds(&xi);
                     for v in [sb.sup, sa, sd] {
-                        assert!(h <= v + 1e-12, "h = {h} at {x:?} above the bound {v}");
+                        assert!(h.lo <= v, "h ∈ {h:?} at {x:?} above the bound {v}");
                     }
-                    all &= sys.in_domain(&y) && h <= target;
+                    sys.step(x, u, &mut y);
+                    all &= sys.in_domain(&y) && h.hi <= target;
                 }
                 feasible |= all;
                 for (bst, v) in best.iter_mut().zip([sb.sup, sa, sd]) {

@@ -44,6 +44,17 @@ fn leaves(p: &Partition) -> Vec<(usize, Vec<Interval>)> {
     out
 }
 
+/// The checker rejects `t` (whose `what` got failing slopes) for a reason naming `why`.
+fn assert_rejected_for(t: &Certificate, what: &str, why: &str) {
+    let rep = dosverify_check::verify::check(t);
+    assert!(!rep.accepted, "{what} with failing slopes was accepted");
+    let failure = format!("{:?}", rep.failure);
+    assert!(
+        failure.contains(why),
+        "rejected for another reason: {failure}"
+    );
+}
+
 fn leaf_mut(p: &mut Partition, i: usize) -> &mut Leaf {
     match &mut p.nodes[i] {
         Node::Leaf(l) => std::sync::Arc::make_mut(l),
@@ -99,16 +110,7 @@ fn slope_leaves_are_accepted_and_tampered_slopes_rejected() {
         let Some(bad) = bad else { continue };
         let mut t = cert.clone();
         leaf_mut(&mut t.conditions.c3, *i).al = Some(bad);
-        let rep = dosverify_check::verify::check(&t);
-        assert!(
-            !rep.accepted,
-            "C3 leaf {i} with failing slopes was accepted"
-        );
-        let why = format!("{:?}", rep.failure);
-        assert!(
-            why.contains("ω_lo(B)"),
-            "rejected for another reason: {why}"
-        );
+        assert_rejected_for(&t, &format!("C3 leaf {i}"), "ω_lo(B)");
         rejected += 1;
     }
     assert!(
@@ -215,16 +217,7 @@ fn c4_slope_leaves_are_checked_with_their_slopes() {
         let leaf = leaf_mut(&mut t.conditions.c4, *i);
         leaf.al = Some(bad.clone());
         leaf.au = Some(bad);
-        let rep = dosverify_check::verify::check(&t);
-        assert!(
-            !rep.accepted,
-            "C4 leaf {i} with failing slopes was accepted"
-        );
-        let why = format!("{:?}", rep.failure);
-        assert!(
-            why.contains("sup h4(B)"),
-            "rejected for another reason: {why}"
-        );
+        assert_rejected_for(&t, &format!("C4 leaf {i}"), "sup h4(B)");
         rejected += 1;
     }
     assert!(

@@ -611,7 +611,8 @@ pub fn h4_difference(net: &Net, s: &H4Scratch, b: &[I], img: &FixedUImage) -> f6
 
 /// `Δa ≤ s·δ + t` for one neuron with pre-activation in `[zl, zu]` at `x`, `[yl, yu]` at the
 /// image and `δ ∈ [dl, du]`: `δ` where the image neuron is active, 0 where it is inactive,
-/// else the chord of `max(0, δ)`.
+/// else the chord of `max(0, δ)` (`+∞` when `δ` is unbounded: a zero slope times an infinite
+/// end must not give a finite constant).
 fn diff_upper(yl: f64, yu: f64, dl: f64, du: f64) -> (f64, f64) {
     if yl >= 0.0 {
         (1.0, 0.0)
@@ -621,6 +622,8 @@ fn diff_upper(yl: f64, yu: f64, dl: f64, du: f64) -> (f64, f64) {
         (1.0, 0.0)
     } else if du <= 0.0 {
         (0.0, 0.0)
+    } else if !(dl.is_finite() && du.is_finite()) {
+        (0.0, f64::INFINITY)
     } else {
         let sl = div_up(du, sub_down(du, dl));
         (sl, mul_up(sl, -dl))
@@ -628,7 +631,7 @@ fn diff_upper(yl: f64, yu: f64, dl: f64, du: f64) -> (f64, f64) {
 }
 
 /// `Δa ≥ s·δ + t`: `δ` where the neuron is active at `x`, 0 where inactive, else the chord of
-/// `min(0, δ)`.
+/// `min(0, δ)` (`−∞` when `δ` is unbounded).
 fn diff_lower(zl: f64, zu: f64, dl: f64, du: f64) -> (f64, f64) {
     if zl >= 0.0 {
         (1.0, 0.0)
@@ -638,6 +641,8 @@ fn diff_lower(zl: f64, zu: f64, dl: f64, du: f64) -> (f64, f64) {
         (1.0, 0.0)
     } else if dl >= 0.0 {
         (0.0, 0.0)
+    } else if !(dl.is_finite() && du.is_finite()) {
+        (0.0, f64::NEG_INFINITY)
     } else {
         let sl = div_up(-dl, sub_down(du, dl));
         (sl, -mul_up(sl, du))
@@ -766,4 +771,22 @@ pub fn h4_crown(net: &Net, s: &mut H4Scratch, b: &[I], img: &FixedUImage) -> f64
         h = h + q * (b[k] - ck);
     }
     h.hi
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{diff_lower, diff_upper};
+
+    /// Where a chord is needed and the bounds of `δ` are unbounded, the relaxation is the
+    /// constant `±∞`; with the neuron's phases fixed it stays exact whatever `δ`'s bounds.
+    #[test]
+    fn difference_relaxations_on_unbounded_deltas() {
+        let inf = f64::INFINITY;
+        for (dl, du) in [(-inf, 0.5), (-0.5, inf), (-inf, inf)] {
+            assert_eq!(diff_upper(-1.0, 1.0, dl, du), (0.0, inf));
+            assert_eq!(diff_lower(-1.0, 1.0, dl, du), (0.0, -inf));
+            assert_eq!(diff_upper(0.5, 1.0, dl, du), (1.0, 0.0));
+            assert_eq!(diff_lower(-2.0, -1.0, dl, du), (0.0, 0.0));
+        }
+    }
 }

@@ -245,11 +245,7 @@ proptest! {
         let net = random_net(&mut rng, 2, &[20, 20]);
         let b = random_box(&mut rng, 2, if seed % 2 == 0 { 0.05 } else { 0.003 });
         let u = [rng.range(-0.5, 0.5)];
-        let mut img = FixedUImage::new(2);
-        d.image_fixed_u(&b, &u, &mut img);
-        let mut s = H4Scratch::new(&net);
-        net.ibp(&b, &mut s.bb);
-        net.ibp(&img.z, &mut s.bz);
+        let (img, mut s) = h4_setup(&d, &net, &b, &u);
         let mv = h4_mean_value(&net, &mut s, &b, &img);
         let cr = h4_crown(&net, &mut s, &b, &img);
         let df = h4_difference(&net, &s, &b, &img);
@@ -266,16 +262,35 @@ proptest! {
         let mut bp = net.new_bounds();
         for _ in 0..80 {
             let x = sample(&mut rng, &b);
-            let vars = [I::point(x[0]), I::point(x[1]), I::point(u[0])];
-            let fx: Vec<I> = d.exprs.iter().map(|e| eval(e, &vars)).collect();
-            let wf = net.ibp(&fx, &mut bp);
-            let wx = net.eval_point(&x, &mut bp);
-            let h = wf - wx;
+            let h = h4_at(&d, &net, &x, &u, &mut bp);
             for ub in [mv, cr, mv2, cr2, df, df2, ca] {
                 prop_assert!(h.lo <= ub, "h4 at {:?} ⊆ {:?} above bound {}", x, h, ub);
             }
         }
     }
+}
+
+/// The image data of `B` under `u` and the scratch with IBP hidden bounds of `B` and the image.
+fn h4_setup(d: &Dynamics, net: &Net, b: &[I], u: &[f64]) -> (FixedUImage, H4Scratch) {
+    let mut img = FixedUImage::new(b.len());
+    d.image_fixed_u(b, u, &mut img);
+    let mut s = H4Scratch::new(net);
+    net.ibp(b, &mut s.bb);
+    net.ibp(&img.z, &mut s.bz);
+    (img, s)
+}
+
+/// An enclosure of the exact `h4(x) = ω(f(x, u)) − ω(x)` at the point `x`.
+fn h4_at(
+    d: &Dynamics,
+    net: &Net,
+    x: &[f64],
+    u: &[f64],
+    bp: &mut dosverify_check::net::Bounds,
+) -> I {
+    let vars: Vec<I> = x.iter().chain(u).map(|&v| I::point(v)).collect();
+    let fx: Vec<I> = d.exprs.iter().map(|e| eval(e, &vars)).collect();
+    net.ibp(&fx, bp) - net.eval_point(x, bp)
 }
 
 #[test]
@@ -333,11 +348,7 @@ fn h4_difference_is_sound_and_wins_on_a_fine_time_step() {
         let net = random_net(&mut rng, 2, &[16, 16]);
         let b = random_box(&mut rng, 2, 0.1);
         let u = [rng.range(-0.5, 0.5)];
-        let mut img = FixedUImage::new(2);
-        d.image_fixed_u(&b, &u, &mut img);
-        let mut s = H4Scratch::new(&net);
-        net.ibp(&b, &mut s.bb);
-        net.ibp(&img.z, &mut s.bz);
+        let (img, mut s) = h4_setup(&d, &net, &b, &u);
         net.refine(&mut s.bb);
         net.refine(&mut s.bz);
         let cr = h4_crown(&net, &mut s, &b, &img);
@@ -347,9 +358,7 @@ fn h4_difference_is_sound_and_wins_on_a_fine_time_step() {
         let mut bp = net.new_bounds();
         for _ in 0..40 {
             let x = sample(&mut rng, &b);
-            let vars = [I::point(x[0]), I::point(x[1]), I::point(u[0])];
-            let fx: Vec<I> = d.exprs.iter().map(|e| eval(e, &vars)).collect();
-            let h = net.ibp(&fx, &mut bp) - net.eval_point(&x, &mut bp);
+            let h = h4_at(&d, &net, &x, &u, &mut bp);
             assert!(
                 h.lo <= df,
                 "h4 at {x:?} ⊆ {h:?} above the difference bound {df}"

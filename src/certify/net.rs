@@ -1313,7 +1313,9 @@ fn step_bound_of_image(
 /// at an image neuron that is active `Δa ≤ δ` (`relu(z) ≥ z`), inactive `Δa ≤ 0`; at an active
 /// neuron of `x` `Δa ≥ δ`, inactive `Δa ≥ 0`; else the chord of `max(0, δ)` (resp.
 /// `min(0, δ)`) over `d`, its slope rounded up (any larger slope through the same end is valid).
+/// Where that chord is needed and `d` is unbounded, the bound is the constant `±∞`.
 fn difference_relaxation(z: Interval, y: Interval, d: Interval, upper: bool) -> (f64, f64) {
+    let unbounded = !(d.lo.is_finite() && d.hi.is_finite());
     // The neuron's own phases first: with both fixed, `Δa` is `δ` or 0 exactly.
     if upper {
         if y.lo >= 0.0 {
@@ -1324,6 +1326,8 @@ fn difference_relaxation(z: Interval, y: Interval, d: Interval, upper: bool) -> 
             (1.0, 0.0)
         } else if d.hi <= 0.0 {
             (0.0, 0.0)
+        } else if unbounded {
+            (0.0, f64::INFINITY)
         } else {
             // max(0, δ) ≤ s(δ − d.lo) with s ≥ d.hi/(d.hi − d.lo).
             let s = round::div_up(d.hi, round::sub_down(d.hi, d.lo));
@@ -1337,6 +1341,8 @@ fn difference_relaxation(z: Interval, y: Interval, d: Interval, upper: bool) -> 
         (1.0, 0.0)
     } else if d.lo >= 0.0 {
         (0.0, 0.0)
+    } else if unbounded {
+        (0.0, f64::NEG_INFINITY)
     } else {
         // min(0, δ) ≥ s(δ − d.hi) with s ≥ −d.lo/(d.hi − d.lo).
         let s = round::div_up(-d.lo, round::sub_down(d.hi, d.lo));
@@ -1896,6 +1902,39 @@ mod tests {
         );
     }
 
+    /// An enclosure of the exact `ω(f(x, u)) − ω(x)` at the point `x` (interval evaluation).
+    fn sampled_step(net: &StateNet, sys: &System, x: &[f64], u: &[Interval]) -> Interval {
+        let xi: Vec<Interval> = x.iter().map(|&v| Interval::point(v)).collect();
+        let mut y = vec![Interval::ZERO; x.len()];
+        sys.step_interval(&xi, u, &mut y);
+        net.bounds(&y) - net.bounds(&xi)
+    }
+
+    /// Where a chord is needed and the bounds of `δ` are unbounded, the relaxation is the
+    /// constant `±∞` (a zero slope times an infinite end must not become a finite bound).
+    #[test]
+    fn difference_relaxation_is_infinite_on_unbounded_deltas() {
+        let z = Interval::new(-1.0, 1.0);
+        for d in [
+            Interval::new(f64::NEG_INFINITY, 0.5),
+            Interval::new(-0.5, f64::INFINITY),
+            Interval::ENTIRE,
+        ] {
+            assert_eq!(difference_relaxation(z, z, d, true).1, f64::INFINITY);
+            assert_eq!(difference_relaxation(z, z, d, false).1, f64::NEG_INFINITY);
+        }
+        // Fixed phases need no chord and stay exact.
+        let on = Interval::new(0.5, 1.0);
+        assert_eq!(
+            difference_relaxation(on, on, Interval::ENTIRE, true),
+            (1.0, 0.0)
+        );
+        assert_eq!(
+            difference_relaxation(on, on, Interval::ENTIRE, false),
+            (1.0, 0.0)
+        );
+    }
+
     /// The difference bound and the composed bound with optimized slopes (C4's escalation):
     /// every sampled `ω(f(x, u)) − ω(x)` lies below both, on IBP and on refined intermediate
     /// bounds, on random networks of one to three hidden layers, at the paper's time step and at
@@ -1950,17 +1989,16 @@ mod tests {
                         rng.gen_range(b[0].lo..=b[0].hi),
                         rng.gen_range(b[1].lo..=b[1].hi),
                     ];
-                    let mut y = [0.0; 2];
-                    sys.step(&x, &u, &mut y);
-                    let h = net.eval(&y) - net.eval(&x);
+                    let h = sampled_step(&net, &sys, &x, &ui);
                     for (name, v) in [
                         ("difference (IBP)", d_cheap),
                         ("difference (refined)", d_ref),
                         ("composed with slopes", a_sup),
                     ] {
+                        // `h` encloses the exact change: no tolerance.
                         assert!(
-                            h <= v + 1e-12,
-                            "h = {h} > {name} bound {v} (seed {seed}, dt {dt})"
+                            h.lo <= v,
+                            "h ∈ {h:?} above the {name} bound {v} (seed {seed}, dt {dt})"
                         );
                         checked += 1;
                     }
