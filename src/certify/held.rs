@@ -46,6 +46,17 @@ pub fn step(sys: &System, w: Witness, b: &[Interval]) -> (Vec<Interval>, Vec<Int
     }
 }
 
+/// The enclosure of `g(c)` for a point box `c`: the interval evaluation of `f(c, w(c))` alone.
+fn point_image(sys: &System, w: Witness, c: &[Interval]) -> Vec<Interval> {
+    let u: Vec<Interval> = match w {
+        Witness::Const(u) => u.iter().map(|&v| Interval::point(v)).collect(),
+        Witness::Policy(p) => p.bound(c),
+    };
+    let mut out = vec![Interval::ZERO; sys.n];
+    sys.step_interval(c, &u, &mut out);
+    out
+}
+
 /// Visit the enclosures `Y_1, …, Y_steps` of `g^j(b)` in order (module doc); `visit(j, Y_j)`
 /// returns whether to go on. With one step this is exactly `step`'s image.
 pub fn images(
@@ -87,7 +98,13 @@ pub fn images(
         } else {
             mj = jac;
         }
-        cj = step(sys, w, &cj).0;
+        // The centre is a point box at the first step: its image needs no Jacobians, which
+        // would be half of a one-step reach test under the policy.
+        cj = if j == 1 {
+            point_image(sys, w, &cj)
+        } else {
+            step(sys, w, &cj).0
+        };
         y = (0..n)
             .map(|i| {
                 let mut cf = cj[i];
@@ -100,5 +117,61 @@ pub fn images(
         if !y.iter().all(|v| v.is_finite()) || !visit(j, &y) {
             return;
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+
+    #[test]
+    fn the_centre_image_is_the_one_step_image_of_the_point() {
+        // `images` takes the centre's first image from `point_image`; on a point box it must
+        // be exactly `step`'s image (so the shortcut changes no reach test), under constant
+        // inputs and under a policy.
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        let mut compared = 0usize;
+        for file in [
+            "examples/paper_2d.json",
+            "examples/pendulum.json",
+            "examples/cartpole.json",
+            "examples/quadrotor2d.json",
+        ] {
+            let sys = System::load(std::path::Path::new(file)).expect("bundled system");
+            let k: Vec<Vec<f64>> = (0..sys.m)
+                .map(|_| (0..sys.n).map(|_| rng.gen_range(-2.0..2.0)).collect())
+                .collect();
+            let spec = crate::schema::PolicySpec {
+                network: policy::train::linear_channel_network(&k, &sys.x_eq, 4, 3),
+                centre: "equilibrium".into(),
+            };
+            let pol = Policy::from_spec(&spec, &sys).expect("shapes fit");
+            for _ in 0..300 {
+                let c: Vec<Interval> = sys
+                    .domain
+                    .iter()
+                    .map(|d| Interval::point(rng.gen_range(d.lo..=d.hi)))
+                    .collect();
+                let u: Vec<f64> = sys
+                    .input_box
+                    .iter()
+                    .map(|b| rng.gen_range(b.lo..=b.hi))
+                    .collect();
+                for w in [Witness::Const(&u), Witness::Policy(&pol)] {
+                    let fast = point_image(&sys, w, &c);
+                    let full = step(&sys, w, &c).0;
+                    for (a, b) in fast.iter().zip(&full) {
+                        assert!(a.lo == b.lo && a.hi == b.hi, "{file}: {a:?} against {b:?}");
+                        compared += 1;
+                    }
+                }
+            }
+        }
+        assert_eq!(
+            compared,
+            300 * 2 * (2 + 2 + 4 + 6),
+            "every coordinate compared"
+        );
     }
 }

@@ -41,13 +41,14 @@ impl ExtensionProblem<'_> {
     /// layer `since` or later: otherwise a search of `b` now sees the same set as its failed
     /// search at `since` and fails again. (Testing each candidate's image `f(b, u)` instead
     /// prunes nothing more on the paper's 3-D system, measured, at several times the cost.)
-    pub(super) fn fresh(&self, grid: &Grid, b: &[Interval], since: u32) -> bool {
-        let Some(y) = self.hull(b) else {
+    pub(super) fn fresh(&self, grid: &Grid, memo: &CentreMemo, b: &[Interval], since: u32) -> bool {
+        let entry = memo.entry(b);
+        let Some(y) = entry.hull.get_or_init(|| self.hull(b)).as_ref() else {
             return true;
         };
-        !grid.each_cell_meeting(&y, |c| {
+        !grid.each_cell_meeting(y, |c| {
             grid.max_layer[c] < since
-                || grid.leaves_meeting(c, &y, since, |l, _| {
+                || grid.leaves_meeting(c, y, since, |l, _| {
                     !(l.kind == LeafKind::Reach && l.layer >= since)
                 })
         })
@@ -243,7 +244,8 @@ impl ExtensionProblem<'_> {
         let mut stop = String::from("no frontier box joined");
         // An eighth of the memory budget (the nodes take the rest).
         let scores = self.slots();
-        let entry = (8 * scores + 16 * n + 128) as u64;
+        // The key, the scores, the hull and the map's overhead.
+        let entry = (8 * scores + 16 * n + 16 * n + 160) as u64;
         let memo = CentreMemo::new(
             self.max_nodes
                 .saturating_mul(crate::settings::bytes_per_leaf(n))
@@ -269,6 +271,7 @@ impl ExtensionProblem<'_> {
             }
             // A layer can take minutes: a line every 10 s while it runs.
             let beat = crate::progress::heartbeat(&format!("C5 layer {k}"));
+            let t_layer = Instant::now();
             let frontier: Vec<usize> = hulls
                 .meeting(&grid.per_dim, &changed)
                 .into_iter()
@@ -349,9 +352,15 @@ impl ExtensionProblem<'_> {
                     "C5 layer {k}: {} frontier cells, {joined} boxes joined",
                     frontier.len()
                 );
-                // Without a terminal the spinner is invisible: every tenth layer as a line.
-                if k % 10 == 1 && !std::io::IsTerminal::is_terminal(&std::io::stderr()) {
-                    crate::progress::line(&format!("  {msg}, {:.1} s", t0.elapsed().as_secs_f64()));
+                // Without a terminal the spinner is invisible: every tenth layer as a line, and
+                // every layer that took seconds (in 4–6 states each takes minutes).
+                let slow = t_layer.elapsed().as_secs_f64() >= 5.0;
+                if (k % 10 == 1 || slow) && !std::io::IsTerminal::is_terminal(&std::io::stderr()) {
+                    crate::progress::line(&format!(
+                        "  {msg}, {:.1} s (layer {:.1} s)",
+                        t0.elapsed().as_secs_f64(),
+                        t_layer.elapsed().as_secs_f64()
+                    ));
                 }
                 p.set_message(msg);
                 p.set_position(k as u64);

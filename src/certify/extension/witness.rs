@@ -6,19 +6,27 @@
 
 use super::*;
 
-/// Per box, what does not change from layer to layer about its centre's images under the
-/// candidates: `ω` there, computed the first time a ranking needs it. A failed box is searched
-/// again in later layers (most searches are), and without this every search would evaluate the
-/// network once per candidate. Only a hint for the ranking is stored, as pure values (so the
-/// result does not depend on which thread stored what); bounded by a number of entries.
+/// Per box, what does not change from layer to layer: `ω` at its centre's images under the
+/// candidates, computed the first time a ranking needs it, and its image hull (`hull`), computed
+/// the first time a `fresh` test needs it. A failed box is searched again in later layers (most
+/// searches are); without this every search would evaluate the network once per candidate, and
+/// every `fresh` test would recompute the hull (with the policy, up to `policy_hold` closed-loop
+/// images: a fifth of a cart-pole layer, measured). Only pure functions of the box are stored
+/// (so the result does not depend on which thread stored what); bounded by a number of entries.
 pub(super) struct CentreMemo {
-    pub(super) shards: Vec<std::sync::Mutex<std::collections::HashMap<Vec<u64>, Scores>>>,
+    pub(super) shards: Vec<std::sync::Mutex<std::collections::HashMap<Vec<u64>, Memo>>>,
     pub(super) per_shard: usize,
     pub(super) candidates: usize,
 }
 
-/// `ω` at the centre's image per candidate, as f64 bits; `UNKNOWN` until computed.
-pub(super) type Scores = std::sync::Arc<[std::sync::atomic::AtomicU64]>;
+/// One box's entry: `ω` at the centre's image per candidate, as f64 bits (`UNKNOWN` until
+/// computed), and the image hull once computed.
+pub(super) struct BoxMemo {
+    pub(super) scores: Box<[std::sync::atomic::AtomicU64]>,
+    pub(super) hull: std::sync::OnceLock<Option<Vec<Interval>>>,
+}
+
+pub(super) type Memo = std::sync::Arc<BoxMemo>;
 
 /// A NaN payload no evaluation produces (a network's NaN is the canonical one).
 pub(super) const UNKNOWN: u64 = 0x7ff4_0000_0000_0001;
@@ -33,12 +41,15 @@ impl CentreMemo {
         }
     }
 
-    /// The scores of box `b` (a fresh, unstored set when the memo is full).
-    pub(super) fn scores(&self, b: &[Interval]) -> Scores {
-        let fresh = || -> Scores {
-            (0..self.candidates)
-                .map(|_| std::sync::atomic::AtomicU64::new(UNKNOWN))
-                .collect()
+    /// The entry of box `b` (a fresh, unstored one when the memo is full).
+    pub(super) fn entry(&self, b: &[Interval]) -> Memo {
+        let fresh = || -> Memo {
+            std::sync::Arc::new(BoxMemo {
+                scores: (0..self.candidates)
+                    .map(|_| std::sync::atomic::AtomicU64::new(UNKNOWN))
+                    .collect(),
+                hull: std::sync::OnceLock::new(),
+            })
         };
         // The key on the stack up to 16 dimensions (allocated only when stored).
         let mut buf = [0u64; 32];
@@ -92,7 +103,8 @@ impl ExtensionProblem<'_> {
         let c: Vec<f64> = b.iter().map(|x| x.mid()).collect();
         let mut y = vec![0.0; n];
         let mut x = vec![0.0; n];
-        let scores = memo.scores(b);
+        let entry = memo.entry(b);
+        let scores = &entry.scores;
         let omega_at = |i: usize, y: &[f64]| {
             use std::sync::atomic::Ordering::Relaxed;
             let known = scores[i].load(Relaxed);
@@ -256,7 +268,7 @@ impl ExtensionProblem<'_> {
     ) -> Sub {
         let none = || Sub::Leaf(CLeaf::searched(outside, k));
         // Past the time limit nothing more is searched (a `none` leaf claims nothing).
-        if past(deadline) || (since > 0 && !self.fresh(grid, b, since)) {
+        if past(deadline) || (since > 0 && !self.fresh(grid, memo, b, since)) {
             return none();
         }
         JOINS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
