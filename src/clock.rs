@@ -126,7 +126,10 @@ pub mod weights {
     pub const BASELINE: f64 = 15.0;
     pub const TRAIN: f64 = 20.0;
     pub const CERTIFY: f64 = 60.0;
-    pub const FINISH: f64 = 5.0;
+    /// The checker re-proves every C5 leaf, and the policy's reach leaves hold for up to 32
+    /// steps: on the cart-pole's run with the faster policy images (257 k reach leaves) the
+    /// check took 54 s of the 59 s that a weight of 5 left; 8 leaves about 90 s.
+    pub const FINISH: f64 = 8.0;
 }
 
 #[cfg(test)]

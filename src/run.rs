@@ -47,7 +47,7 @@ pub struct RunArgs {
     pub steps: usize,
     /// Time budget of the whole run in seconds (default: the system file's `time_budget_s`,
     /// else 900 = 15 minutes), shared by the stages (baseline 15, training 20, certification
-    /// 60, check + simulation + report 5, by weight; a stage's unused time passes on). A stage
+    /// 60, check + simulation + report 8, by weight; a stage's unused time passes on). A stage
     /// that runs out ends with what it proved and says so; a certificate cut short is still a
     /// valid, partial one.
     #[arg(long, value_name = "SECS")]

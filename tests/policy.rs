@@ -63,6 +63,19 @@ fn policy_leaves_are_accepted_and_a_changed_policy_is_rejected() {
     let (cs, bs) = settings(&m);
     let out = certify::certify(&m, &cs, &bs, true).expect("certify");
     let cert = out.cert;
+    // The policy's passes drop its dead neurons and C5 memoizes each box's image hull across
+    // layers: the certificate must still not depend on the thread count.
+    let one = rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build()
+        .unwrap()
+        .install(|| certify::certify(&m, &cs, &bs, true))
+        .expect("certify on one thread");
+    assert_eq!(
+        serde_json::to_vec(&one.cert).unwrap(),
+        serde_json::to_vec(&cert).unwrap(),
+        "the policy certificate differs on one thread"
+    );
     let c5 = cert.conditions.c5.as_ref().expect("C5 ran");
     let n_policy = policy_leaves(c5);
     assert!(n_policy > 0, "no reach leaf uses the policy");

@@ -75,6 +75,7 @@ impl Policy {
                 "policy.network: {fin} outputs, but the system has m = {m} inputs"
             ));
         }
+        let layers = without_dead_neurons(layers);
         let mut p = Policy {
             layers,
             centred,
@@ -139,31 +140,39 @@ impl Policy {
         self.clamp(&self.unclamped(&self.ibp(b).0))
     }
 
-    /// `π(B)` and the interval Jacobian of `π` over `B`, m×n row-major.
+    /// `π(B)` and the interval Jacobian of `π` over `B`, m×n row-major. The first layer's
+    /// Jacobian is `W_1` itself, and the rows of inactive neurons (zero) are skipped in the next
+    /// product: both only leave out exact zeros.
     pub fn jacobian(&self, b: &[I]) -> (Vec<I>, Vec<I>) {
         let n = b.len();
         let (z, pre) = self.ibp(b);
-        let mut ja: Vec<I> = (0..n * n)
-            .map(|e| if e / n == e % n { I::ONE } else { I::ZERO })
-            .collect();
+        let mut ja: Vec<I> = Vec::new();
+        let mut dead: Vec<bool> = Vec::new();
         let last = self.layers.len() - 1;
         for (l, (w, _, fin, fout)) in self.layers.iter().enumerate() {
             let mut jz = vec![I::ZERO; fout * n];
             for i in 0..*fout {
-                for j in 0..n {
-                    let mut s = I::ZERO;
-                    for k in 0..*fin {
-                        let wik = w[i * fin + k];
-                        if wik != 0.0 {
-                            s = s + I::point(wik) * ja[k * n + j];
-                        }
+                let row = &mut jz[i * n..(i + 1) * n];
+                if l == 0 {
+                    for (j, e) in row.iter_mut().enumerate() {
+                        *e = I::point(w[i * fin + j]);
                     }
-                    jz[i * n + j] = s;
+                    continue;
+                }
+                for k in 0..*fin {
+                    let wik = w[i * fin + k];
+                    if wik == 0.0 || dead[k] {
+                        continue;
+                    }
+                    for (e, a) in row.iter_mut().zip(&ja[k * n..(k + 1) * n]) {
+                        *e = *e + I::point(wik) * *a;
+                    }
                 }
             }
+            dead = vec![false; *fout];
             if l < last {
                 for i in 0..*fout {
-                    slope(pre[l][i].lo, pre[l][i].hi, &mut jz[i * n..(i + 1) * n]);
+                    dead[i] = slope(pre[l][i].lo, pre[l][i].hi, &mut jz[i * n..(i + 1) * n]);
                 }
             }
             ja = jz;
@@ -184,16 +193,53 @@ impl Policy {
     }
 }
 
-/// A ReLU's slope over `[lo, hi]` applied to a Jacobian row: 1, 0 or `[0, 1]`.
-fn slope(lo: f64, hi: f64, row: &mut [I]) {
+/// A ReLU's slope over `[lo, hi]` applied to a Jacobian row: 1, 0 or `[0, 1]`; whether the row
+/// is now zero.
+fn slope(lo: f64, hi: f64, row: &mut [I]) -> bool {
     if lo >= 0.0 {
-        return;
+        return false;
     }
     if hi <= 0.0 {
         row.iter_mut().for_each(|e| *e = I::ZERO);
+        true
     } else {
         row.iter_mut().for_each(|e| *e = e.hull(I::ZERO));
+        false
     }
+}
+
+/// The layers without the hidden neurons no output depends on: a neuron is dead when every
+/// weight from it into a live neuron of the next layer is zero (the outputs are live). Its
+/// terms in the sums are exact zeros, so dropping it changes no enclosure; an untrained policy
+/// (the linear channel beside a residual with zero output weights) keeps `2m` of its hidden
+/// neurons per layer.
+fn without_dead_neurons(
+    layers: Vec<(Vec<f64>, Vec<f64>, usize, usize)>,
+) -> Vec<(Vec<f64>, Vec<f64>, usize, usize)> {
+    let nl = layers.len();
+    let mut live: Vec<Vec<bool>> = layers.iter().map(|l| vec![true; l.3]).collect();
+    for l in (0..nl - 1).rev() {
+        let (w, _, fin, fout) = &layers[l + 1];
+        for j in 0..*fin {
+            live[l][j] = (0..*fout).any(|i| live[l + 1][i] && w[i * fin + j] != 0.0);
+        }
+    }
+    let mut out = Vec::with_capacity(nl);
+    for (l, (w, bias, fin, fout)) in layers.iter().enumerate() {
+        let cols: Vec<usize> = if l == 0 {
+            (0..*fin).collect()
+        } else {
+            (0..*fin).filter(|&j| live[l - 1][j]).collect()
+        };
+        let rows: Vec<usize> = (0..*fout).filter(|&i| live[l][i]).collect();
+        let mut w2 = Vec::with_capacity(rows.len() * cols.len());
+        for &i in &rows {
+            w2.extend(cols.iter().map(|&j| w[i * fin + j]));
+        }
+        let b2 = rows.iter().map(|&i| bias[i]).collect();
+        out.push((w2, b2, cols.len(), rows.len()));
+    }
+    out
 }
 
 /// A C5 witness: a constant input or the policy.
@@ -301,7 +347,18 @@ pub fn held(
             }
             m2
         };
-        cj = step(dynm, w, &cj).0;
+        // The midpoint is a point box at the first step: its image needs no Jacobian.
+        cj = if j == 1 {
+            let u = match w {
+                Witness::Const(u) => u.iter().map(|&v| I::point(v)).collect(),
+                Witness::Policy(p) => p.bound(&cj),
+            };
+            let mut img = vec![I::ZERO; n];
+            dynm.eval_box(&cj, &u, &mut img);
+            img
+        } else {
+            step(dynm, w, &cj).0
+        };
         for i in 0..n {
             let mut cf = cj[i];
             for k in 0..n {

@@ -672,3 +672,106 @@ fn krawczyk_is_sound() {
     println!("Krawczyk: accepted {acc}, rejected {rej}");
     assert!(acc > 40 && rej > 40, "accepted {acc}, rejected {rej}");
 }
+
+/// A policy network `n → h → h → m` with random weights; `dead` of each hidden layer's neurons
+/// get zero outgoing weights (as the residual of an untrained policy has), so the checker's
+/// `Policy::new` drops them.
+fn policy_spec(rng: &mut Rng, n: usize, m: usize, h: usize, dead: usize) -> MlpSpec {
+    let layer = |fin: usize, fout: usize, rng: &mut Rng| LayerSpec {
+        weights: (0..fout)
+            .map(|_| (0..fin).map(|_| rng.range(-1.5, 1.5)).collect())
+            .collect(),
+        biases: (0..fout).map(|_| rng.range(-0.5, 0.5)).collect(),
+    };
+    let mut layers = vec![layer(n, h, rng), layer(h, h, rng), layer(h, m, rng)];
+    for l in 1..3 {
+        for row in &mut layers[l].weights {
+            for v in row.iter_mut().skip(h - dead) {
+                *v = 0.0;
+            }
+        }
+    }
+    MlpSpec { layers }
+}
+
+/// `spec` with the last `dead` neurons of each hidden layer removed outright.
+fn without_last(spec: &MlpSpec, dead: usize) -> MlpSpec {
+    let mut s = spec.clone();
+    let h = s.layers[0].biases.len();
+    for l in 0..2 {
+        s.layers[l].weights.truncate(h - dead);
+        s.layers[l].biases.truncate(h - dead);
+    }
+    for l in 1..3 {
+        for row in &mut s.layers[l].weights {
+            row.truncate(h - dead);
+        }
+    }
+    s
+}
+
+#[test]
+fn policy_enclosures_are_sound_and_dead_neurons_change_nothing() {
+    use dosverify_check::policy::Policy;
+    use dosverify_check::schema::PolicySpec;
+    let mut rng = Rng(23);
+    let (mut overlaps, mut same) = (0usize, 0usize);
+    for &(n, m) in &[(4usize, 1usize), (3, 2), (6, 2)] {
+        let xeq: Vec<f64> = (0..n).map(|_| rng.range(-0.2, 0.2)).collect();
+        let ueq: Vec<f64> = (0..m).map(|_| rng.range(-0.5, 0.5)).collect();
+        let ubox: Vec<I> = (0..m).map(|_| I { lo: -2.0, hi: 2.0 }).collect();
+        for trial in 0..6 {
+            let dead = [0, 3, 10][trial % 3];
+            let net = policy_spec(&mut rng, n, m, 12, dead);
+            let make = |network: MlpSpec| {
+                let spec = PolicySpec {
+                    network,
+                    centre: "equilibrium".into(),
+                };
+                Policy::new(&spec, n, &xeq, &ueq, &ubox).expect("shapes fit")
+            };
+            let p = make(net.clone());
+            let cut = make(without_last(&net, dead));
+            for _ in 0..150 {
+                let w = 0.5f64.powi((rng.next() * 6.0) as i32);
+                let b: Vec<I> = (0..n)
+                    .map(|_| {
+                        let lo = rng.range(-1.0, 1.0 - w);
+                        I { lo, hi: lo + w }
+                    })
+                    .collect();
+                let (ub, jac) = p.jacobian(&b);
+                // The network with its dead neurons and the one without them: the same
+                // enclosures bit for bit.
+                let (ub2, jac2) = cut.jacobian(&b);
+                for (a, c) in ub.iter().chain(&jac).zip(ub2.iter().chain(&jac2)) {
+                    assert!(a.lo.to_bits() == c.lo.to_bits() && a.hi.to_bits() == c.hi.to_bits());
+                    same += 1;
+                }
+                // Two points of the box: `π(x) − π(y)` (enclosed at the points) must meet
+                // `J·(x − y)`, and `π(x)` must meet `π(B)`; both hold for the exact values.
+                let x: Vec<f64> = b.iter().map(|v| rng.range(v.lo, v.hi)).collect();
+                let y: Vec<f64> = b.iter().map(|v| rng.range(v.lo, v.hi)).collect();
+                let px = p.bound(&x.iter().map(|&v| I::point(v)).collect::<Vec<_>>());
+                let py = p.bound(&y.iter().map(|&v| I::point(v)).collect::<Vec<_>>());
+                for i in 0..m {
+                    let mut lin = I::ZERO;
+                    for k in 0..n {
+                        lin = lin + jac[i * n + k] * (I::point(x[k]) - I::point(y[k]));
+                    }
+                    let diff = px[i] - py[i];
+                    assert!(
+                        diff.lo <= lin.hi && lin.lo <= diff.hi,
+                        "π(x) − π(y) ∈ {diff:?} misses J·(x − y) ∈ {lin:?} on {b:?}"
+                    );
+                    assert!(px[i].lo <= ub[i].hi && ub[i].lo <= px[i].hi);
+                    overlaps += 1;
+                }
+            }
+        }
+    }
+    // Not vacuous: every sample counted.
+    assert_eq!(overlaps, 6 * 150 * (1 + 2 + 2));
+    assert_eq!(same, 6 * 150 * (1 + 4 + 2 + 6 + 2 + 12));
+    eprintln!("{overlaps} sampled differences, {same} entries compared with the pruned network");
+}
