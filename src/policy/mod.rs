@@ -340,17 +340,22 @@ impl Policy {
         let v = self.unclamped_interval(&z);
         let mut out: Vec<Vec<Interval>> = ja.chunks(n).map(|r| r.to_vec()).collect();
         for (row, (vi, u)) in out.iter_mut().zip(v.iter().zip(&self.ubox)) {
-            // The clamp: slope 1 strictly inside U, 0 where v stays on one side of it.
-            if vi.lo >= u.lo && vi.hi <= u.hi {
-                continue;
-            }
-            if vi.hi <= u.lo || vi.lo >= u.hi {
-                row.iter_mut().for_each(|e| *e = Interval::ZERO);
-            } else {
-                row.iter_mut().for_each(|e| *e = e.hull(&Interval::ZERO));
-            }
+            clamp_slope(*vi, *u, row);
         }
         (self.clamp_interval(&v), out)
+    }
+}
+
+/// Multiply a Jacobian row by the clamp's slope for the unclamped range `v` in `[u.lo, u.hi]`:
+/// 1 strictly inside U, 0 where `v` stays on one side of it, else `[0, 1]`.
+fn clamp_slope(v: Interval, u: Interval, row: &mut [Interval]) {
+    if v.lo >= u.lo && v.hi <= u.hi {
+        return;
+    }
+    if v.hi <= u.lo || v.lo >= u.hi {
+        row.iter_mut().for_each(|e| *e = Interval::ZERO);
+    } else {
+        row.iter_mut().for_each(|e| *e = e.hull(&Interval::ZERO));
     }
 }
 
@@ -467,14 +472,7 @@ mod tests {
         }
         let v = p.unclamped_interval(&z);
         for (row, (vi, u)) in ja.iter_mut().zip(v.iter().zip(&p.ubox)) {
-            if vi.lo >= u.lo && vi.hi <= u.hi {
-                continue;
-            }
-            if vi.hi <= u.lo || vi.lo >= u.hi {
-                row.iter_mut().for_each(|e| *e = Interval::ZERO);
-            } else {
-                row.iter_mut().for_each(|e| *e = e.hull(&Interval::ZERO));
-            }
+            clamp_slope(*vi, *u, row);
         }
         ja
     }

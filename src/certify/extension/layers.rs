@@ -41,8 +41,7 @@ impl ExtensionProblem<'_> {
     /// layer `since` or later: otherwise a search of `b` now sees the same set as its failed
     /// search at `since` and fails again. (Testing each candidate's image `f(b, u)` instead
     /// prunes nothing more on the paper's 3-D system, measured, at several times the cost.)
-    pub(super) fn fresh(&self, grid: &Grid, memo: &CentreMemo, b: &[Interval], since: u32) -> bool {
-        let entry = memo.entry(b);
+    pub(super) fn fresh(&self, grid: &Grid, entry: &Memo, b: &[Interval], since: u32) -> bool {
         let Some(y) = entry.hull.get_or_init(|| self.hull(b)).as_ref() else {
             return true;
         };

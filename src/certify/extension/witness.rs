@@ -94,7 +94,7 @@ impl ExtensionProblem<'_> {
     pub(super) fn ranked(
         &self,
         grid: &Grid,
-        memo: &CentreMemo,
+        entry: &Memo,
         b: &[Interval],
         k: u32,
         corners: bool,
@@ -103,7 +103,6 @@ impl ExtensionProblem<'_> {
         let c: Vec<f64> = b.iter().map(|x| x.mid()).collect();
         let mut y = vec![0.0; n];
         let mut x = vec![0.0; n];
-        let entry = memo.entry(b);
         let scores = &entry.scores;
         let omega_at = |i: usize, y: &[f64]| {
             use std::sync::atomic::Ordering::Relaxed;
@@ -268,11 +267,16 @@ impl ExtensionProblem<'_> {
     ) -> Sub {
         let none = || Sub::Leaf(CLeaf::searched(outside, k));
         // Past the time limit nothing more is searched (a `none` leaf claims nothing).
-        if past(deadline) || (since > 0 && !self.fresh(grid, memo, b, since)) {
+        if past(deadline) {
+            return none();
+        }
+        // One memo lookup per box, for both the `fresh` test and the ranking.
+        let entry = memo.entry(b);
+        if since > 0 && !self.fresh(grid, &entry, b, since) {
             return none();
         }
         JOINS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-        let Some(order) = self.ranked(grid, memo, b, k, depth < max) else {
+        let Some(order) = self.ranked(grid, &entry, b, k, depth < max) else {
             return none();
         };
 
